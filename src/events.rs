@@ -1,0 +1,217 @@
+//! The event model: one event, columnar batches of events, and the sensor size.
+//!
+//! Pixel convention, used everywhere in EventPoint: an event at `(x, y)` belongs to the
+//! pixel whose centre is at the continuous coordinate `(x, y)` (integer coordinates are
+//! pixel centres, as in OpenCV and SuperPoint); `x` grows to the right, `y` downwards.
+
+use serde::{Deserialize, Serialize};
+
+/// Width and height of an event sensor in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct SensorSize {
+    /// Number of pixel columns; valid `x` are `0..width`.
+    pub width: u16,
+    /// Number of pixel rows; valid `y` are `0..height`.
+    pub height: u16,
+}
+
+impl SensorSize {
+    /// A sensor of `width` × `height` pixels.
+    pub const fn new(width: u16, height: u16) -> Self {
+        Self { width, height }
+    }
+
+    /// Whether `(x, y)` is a pixel of this sensor.
+    #[inline]
+    pub fn contains(&self, x: u16, y: u16) -> bool {
+        x < self.width && y < self.height
+    }
+
+    /// Number of pixels.
+    pub fn pixel_count(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+}
+
+impl std::fmt::Display for SensorSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.width, self.height)
+    }
+}
+
+impl std::str::FromStr for SensorSize {
+    type Err = String;
+
+    /// Parses `WIDTHxHEIGHT`, e.g. `640x480`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let (w, h) = s
+            .split_once(['x', 'X'])
+            .ok_or_else(|| format!("sensor size `{s}` is not WIDTHxHEIGHT"))?;
+        let parse = |v: &str| {
+            v.trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|&n| n > 0)
+                .ok_or_else(|| format!("sensor size `{s}`: `{v}` is not a positive 16-bit integer"))
+        };
+        Ok(Self::new(parse(w)?, parse(h)?))
+    }
+}
+
+/// One brightness-change event.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Event {
+    /// Timestamp in microseconds, in the recording's own clock.
+    pub t_us: i64,
+    /// Pixel column.
+    pub x: u16,
+    /// Pixel row.
+    pub y: u16,
+    /// `true` for an ON (brightness increase) event, `false` for OFF.
+    pub on: bool,
+}
+
+/// Events stored column by column (struct of arrays), the unit every stage passes on.
+///
+/// Columns always have equal length. Polarity is `1` for ON and `0` for OFF.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct EventBatch {
+    /// Timestamps in microseconds.
+    pub t_us: Vec<i64>,
+    /// Pixel columns.
+    pub x: Vec<u16>,
+    /// Pixel rows.
+    pub y: Vec<u16>,
+    /// Polarities: 1 = ON, 0 = OFF.
+    pub p: Vec<u8>,
+}
+
+impl EventBatch {
+    /// An empty batch with room for `n` events.
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            t_us: Vec::with_capacity(n),
+            x: Vec::with_capacity(n),
+            y: Vec::with_capacity(n),
+            p: Vec::with_capacity(n),
+        }
+    }
+
+    /// Number of events.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.t_us.len()
+    }
+
+    /// Whether the batch holds no event.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.t_us.is_empty()
+    }
+
+    /// Removes every event, keeping the allocations.
+    pub fn clear(&mut self) {
+        self.t_us.clear();
+        self.x.clear();
+        self.y.clear();
+        self.p.clear();
+    }
+
+    /// Reserves room for `n` more events.
+    pub fn reserve(&mut self, n: usize) {
+        self.t_us.reserve(n);
+        self.x.reserve(n);
+        self.y.reserve(n);
+        self.p.reserve(n);
+    }
+
+    /// Appends one event given by its fields.
+    #[inline(always)]
+    pub fn push_raw(&mut self, t_us: i64, x: u16, y: u16, on: bool) {
+        self.t_us.push(t_us);
+        self.x.push(x);
+        self.y.push(y);
+        self.p.push(on as u8);
+    }
+
+    /// Appends one event.
+    #[inline]
+    pub fn push(&mut self, e: Event) {
+        self.push_raw(e.t_us, e.x, e.y, e.on);
+    }
+
+    /// The event at index `i`.
+    #[inline]
+    pub fn get(&self, i: usize) -> Event {
+        Event { t_us: self.t_us[i], x: self.x[i], y: self.y[i], on: self.p[i] != 0 }
+    }
+
+    /// Iterates over the events in order.
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = Event> + '_ {
+        (0..self.len()).map(|i| self.get(i))
+    }
+
+    /// Appends all events of `other`.
+    pub fn extend_from(&mut self, other: &EventBatch) {
+        self.extend_from_range(other, 0..other.len());
+    }
+
+    /// Appends the events `range` of `other`.
+    pub fn extend_from_range(&mut self, other: &EventBatch, range: std::ops::Range<usize>) {
+        self.t_us.extend_from_slice(&other.t_us[range.clone()]);
+        self.x.extend_from_slice(&other.x[range.clone()]);
+        self.y.extend_from_slice(&other.y[range.clone()]);
+        self.p.extend_from_slice(&other.p[range]);
+    }
+
+    /// Index range of the events with `t0_us <= t < t1_us`, assuming sorted timestamps.
+    pub fn window(&self, t0_us: i64, t1_us: i64) -> std::ops::Range<usize> {
+        let start = self.t_us.partition_point(|&t| t < t0_us);
+        let end = start + self.t_us[start..].partition_point(|&t| t < t1_us);
+        start..end
+    }
+
+    /// A new batch with the events of `range`.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> EventBatch {
+        let mut out = EventBatch::with_capacity(range.len());
+        out.extend_from_range(self, range);
+        out
+    }
+
+    /// Adds `offset_us` to every timestamp.
+    pub fn shift_time(&mut self, offset_us: i64) {
+        self.t_us.iter_mut().for_each(|t| *t += offset_us);
+    }
+}
+
+impl FromIterator<Event> for EventBatch {
+    fn from_iter<I: IntoIterator<Item = Event>>(iter: I) -> Self {
+        let mut b = EventBatch::default();
+        iter.into_iter().for_each(|e| b.push(e));
+        b
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sensor_size_parses_and_rejects() {
+        assert_eq!("640x480".parse::<SensorSize>().unwrap(), SensorSize::new(640, 480));
+        assert!("640".parse::<SensorSize>().is_err());
+        assert!("0x480".parse::<SensorSize>().is_err());
+        assert!("70000x1".parse::<SensorSize>().is_err());
+    }
+
+    #[test]
+    fn window_is_half_open() {
+        let b: EventBatch = [1, 2, 2, 3, 5]
+            .iter()
+            .map(|&t| Event { t_us: t, x: 0, y: 0, on: true })
+            .collect();
+        assert_eq!(b.window(2, 5), 1..4);
+        assert_eq!(b.window(0, 1), 0..0);
+        assert_eq!(b.window(5, 9), 4..5);
+    }
+}

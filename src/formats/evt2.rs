@@ -1,0 +1,133 @@
+//! Prophesee EVT 2.0: 32-bit little-endian words, the type in the top 4 bits.
+//!
+//! CD words carry the low 6 bits of the timestamp, `TIME_HIGH` words bits 33..6.
+//! As for EVT3 (OpenEB semantics): CD words before the first `TIME_HIGH` are skipped and
+//! counted; a `TIME_HIGH` that falls by more than half its range is a rollover of the
+//! 34-bit counter and is unwrapped. The files carry no geometry line: the sensor comes
+//! from the plugin name in the header, or from `--sensor`.
+
+use std::path::PathBuf;
+
+use super::prophesee_header::PropheseeHeader;
+use super::{ByteSource, DecodeReport, Decoder, OutOfSensor, ReadError, ReadOptions};
+use crate::events::{EventBatch, SensorSize};
+
+const HIGH_HALF_RANGE: u32 = 1 << 27;
+const ROLLOVER_US: i64 = 1 << 34;
+
+/// [`Decoder`] over an EVT 2.0 `.raw` file.
+pub(crate) struct Evt2Decoder {
+    src: ByteSource,
+    sensor: Option<SensorSize>,
+    policy: OutOfSensor,
+    epoch_us: i64,
+    time_high: u32,
+    have_time_high: bool,
+    report: DecodeReport,
+    before_time_high: u64,
+    others: u64,
+    continued: u64,
+    reserved: u64,
+}
+
+impl Evt2Decoder {
+    pub fn new(mut src: ByteSource, options: &ReadOptions) -> Result<Self, ReadError> {
+        let header = PropheseeHeader::parse(&mut src)?;
+        Ok(Self {
+            src,
+            sensor: options.sensor.or(header.sensor()),
+            policy: options.out_of_sensor,
+            epoch_us: 0,
+            time_high: 0,
+            have_time_high: false,
+            report: DecodeReport::default(),
+            before_time_high: 0,
+            others: 0,
+            continued: 0,
+            reserved: 0,
+        })
+    }
+}
+
+impl Decoder for Evt2Decoder {
+    fn decode(&mut self, out: &mut EventBatch, batch_events: usize) -> Result<bool, ReadError> {
+        let offset = self.src.offset();
+        let want = batch_events * 4;
+        let bytes = self.src.peek(want)?;
+        if bytes.len() < 4 {
+            if !bytes.is_empty() {
+                let what = format!("EVT2 word: {} bytes of 4", bytes.len());
+                return Err(ReadError::truncated(self.src.path(), offset, what));
+            }
+            return Ok(false);
+        }
+        let n = bytes.len().min(want) & !3;
+        let (width, height) = self.sensor.map_or((u16::MAX, u16::MAX), |s| (s.width, s.height));
+        let base = self.epoch_us + ((self.time_high as i64) << 6);
+        let mut base = base;
+        out.reserve(n / 4);
+        let bytes = &self.src.available()[..n];
+        for (i, chunk) in bytes.chunks_exact(4).enumerate() {
+            let w = u32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
+            match w >> 28 {
+                kind @ (0x0 | 0x1) => {
+                    if !self.have_time_high {
+                        self.before_time_high += 1;
+                        continue;
+                    }
+                    let t = base + ((w >> 22) & 0x3f) as i64;
+                    let x = ((w >> 11) & 0x7ff) as u16;
+                    let y = (w & 0x7ff) as u16;
+                    if x < width && y < height {
+                        out.push_raw(t, x, y, kind == 1);
+                    } else if self.policy == OutOfSensor::Drop {
+                        self.report.out_of_sensor_dropped += 1;
+                    } else {
+                        let path: PathBuf = self.src.path().into();
+                        let sensor = self.sensor.map(|s| s.to_string()).unwrap_or_default();
+                        return Err(ReadError::corrupt(
+                            &path,
+                            offset + 4 * i as u64,
+                            format!("event at ({x}, {y}) lies outside the {sensor} sensor"),
+                        ));
+                    }
+                }
+                0x8 => {
+                    let high = w & 0x0fff_ffff;
+                    if self.have_time_high && high < self.time_high && self.time_high - high > HIGH_HALF_RANGE {
+                        self.epoch_us += ROLLOVER_US;
+                        self.report.time_rollovers += 1;
+                    }
+                    self.have_time_high = true;
+                    self.time_high = high;
+                    base = self.epoch_us + ((high as i64) << 6);
+                }
+                0xa => self.report.trigger_events += 1,
+                0xe => self.others += 1,
+                0xf => self.continued += 1,
+                _ => self.reserved += 1,
+            }
+        }
+        self.src.consume(n);
+        Ok(true)
+    }
+
+    fn sensor(&self) -> Option<SensorSize> {
+        self.sensor
+    }
+
+    fn report(&self) -> DecodeReport {
+        let mut r = self.report.clone();
+        for (kind, n) in [
+            ("before_first_time_high", self.before_time_high),
+            ("others", self.others),
+            ("continued", self.continued),
+            ("reserved", self.reserved),
+        ] {
+            if n > 0 {
+                r.skip(kind, n);
+            }
+        }
+        r
+    }
+}

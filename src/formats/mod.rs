@@ -1,0 +1,444 @@
+//! Event file formats: streaming readers, writers, and format detection.
+//!
+//! Every reader decodes in chunks with constant memory and hands out [`EventBatch`]es.
+//! Bad input never panics: it gives a [`ReadError`] naming the file and the byte offset
+//! (binary formats) or line (text formats), or a repair that is counted in the
+//! [`DecodeReport`] and documented on the format's module.
+
+pub mod aedat4;
+pub mod dat;
+pub mod evt2;
+pub mod evt3;
+pub mod npy;
+mod prophesee_header;
+mod source;
+pub mod text;
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Read};
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::events::{EventBatch, SensorSize};
+pub use source::ByteSource;
+
+/// Events decoded per call of [`EventReader::next_batch`] (about 1.3 MB of columns).
+pub const DEFAULT_BATCH_EVENTS: usize = 1 << 17;
+
+/// A supported event file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// Text, one event a line: `t[s] x y p` (RPG Event Camera Dataset), `p` in {0, 1}.
+    Rpg,
+    /// CSV with a header naming the columns (see [`text`]).
+    Csv,
+    /// Prophesee EVT 2.0 `.raw`.
+    Evt2,
+    /// Prophesee EVT 3.0 `.raw`.
+    Evt3,
+    /// Prophesee `.dat` (CD events, 8 bytes each).
+    Dat,
+    /// iniVation AEDAT 4.0.
+    Aedat4,
+    /// NumPy `.npy`, a structured array with fields t, x, y, p, or an (N, 4) array.
+    Npy,
+}
+
+impl Format {
+    /// Every format, for listings.
+    pub const ALL: [Format; 7] =
+        [Format::Rpg, Format::Csv, Format::Evt2, Format::Evt3, Format::Dat, Format::Aedat4, Format::Npy];
+
+    /// Short lowercase name, as accepted by `--format`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Rpg => "rpg",
+            Format::Csv => "csv",
+            Format::Evt2 => "evt2",
+            Format::Evt3 => "evt3",
+            Format::Dat => "dat",
+            Format::Aedat4 => "aedat4",
+            Format::Npy => "npy",
+        }
+    }
+
+    /// Whether [`open_writer`] can write this format.
+    pub fn writable(self) -> bool {
+        matches!(self, Format::Rpg | Format::Csv | Format::Npy | Format::Evt3)
+    }
+
+    /// The format a file name's extension suggests, where it is unambiguous.
+    pub fn from_extension(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        Some(match ext.as_str() {
+            "txt" => Format::Rpg,
+            "csv" => Format::Csv,
+            "dat" => Format::Dat,
+            "aedat4" => Format::Aedat4,
+            "npy" => Format::Npy,
+            "evt3" => Format::Evt3,
+            "evt2" => Format::Evt2,
+            _ => return None,
+        })
+    }
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why reading an event file failed. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The operating system could not open or read the file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The bytes do not follow the format.
+    #[error("{path}: byte {offset}: {what}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// Offset of the offending byte from the start of the file.
+        offset: u64,
+        /// What is wrong there.
+        what: String,
+    },
+    /// The file ends in the middle of a record.
+    #[error("{path}: truncated at byte {offset}: {what}")]
+    Truncated {
+        /// The file.
+        path: PathBuf,
+        /// Offset where the incomplete record starts.
+        offset: u64,
+        /// What was being read.
+        what: String,
+    },
+    /// A text line that cannot be parsed.
+    #[error("{path}: line {line}: {what}")]
+    BadLine {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: u64,
+        /// What is wrong on it.
+        what: String,
+    },
+    /// The format could not be recognized.
+    #[error("{path}: unknown event file format ({why}); name one with --format")]
+    UnknownFormat {
+        /// The file.
+        path: PathBuf,
+        /// What was looked at.
+        why: String,
+    },
+}
+
+impl ReadError {
+    pub(crate) fn corrupt(path: &Path, offset: u64, what: impl Into<String>) -> Self {
+        ReadError::Corrupt { path: path.to_path_buf(), offset, what: what.into() }
+    }
+
+    pub(crate) fn truncated(path: &Path, offset: u64, what: impl Into<String>) -> Self {
+        ReadError::Truncated { path: path.to_path_buf(), offset, what: what.into() }
+    }
+
+    pub(crate) fn bad_line(path: &Path, line: u64, what: impl Into<String>) -> Self {
+        ReadError::BadLine { path: path.to_path_buf(), line, what: what.into() }
+    }
+
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        ReadError::Io { path: path.to_path_buf(), source }
+    }
+}
+
+/// What to do with an event whose coordinates lie outside the sensor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum OutOfSensor {
+    /// Stop with a [`ReadError`] naming where the event is.
+    #[default]
+    Error,
+    /// Drop the event and count it in [`DecodeReport::out_of_sensor_dropped`].
+    Drop,
+}
+
+/// How to read a file; the defaults detect everything.
+#[derive(Clone, Debug)]
+pub struct ReadOptions {
+    /// Format to use instead of detecting it.
+    pub format: Option<Format>,
+    /// Sensor size to use where the file has none, or instead of the file's.
+    pub sensor: Option<SensorSize>,
+    /// Policy for coordinates outside the sensor.
+    pub out_of_sensor: OutOfSensor,
+    /// Events per batch (a hint; a batch may be somewhat larger).
+    pub batch_events: usize,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        Self { format: None, sensor: None, out_of_sensor: OutOfSensor::Error, batch_events: DEFAULT_BATCH_EVENTS }
+    }
+}
+
+/// Counted repairs and skipped content of one read, so that nothing is lost silently.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct DecodeReport {
+    /// Events dropped because they lay outside the sensor (policy [`OutOfSensor::Drop`]).
+    pub out_of_sensor_dropped: u64,
+    /// Events whose timestamp is smaller than the one before; they are kept as decoded.
+    pub time_backsteps: u64,
+    /// Rollovers of the format's timestamp counter that were unwrapped.
+    pub time_rollovers: u64,
+    /// External-trigger events, which are not CD events and are not returned.
+    pub trigger_events: u64,
+    /// Words or records of kinds that carry no CD event and were skipped (by kind).
+    pub skipped: BTreeMap<String, u64>,
+}
+
+impl DecodeReport {
+    pub(crate) fn skip(&mut self, kind: &str, n: u64) {
+        *self.skipped.entry(kind.to_string()).or_insert(0) += n;
+    }
+}
+
+/// Format-specific decoding behind [`EventReader`].
+pub(crate) trait Decoder: Send {
+    /// Appends the next events to `out` (at least one unless the stream ended).
+    /// Returns `Ok(false)` once the stream has ended and nothing was appended.
+    fn decode(&mut self, out: &mut EventBatch, batch_events: usize) -> Result<bool, ReadError>;
+    /// The sensor size, from the file or the options.
+    fn sensor(&self) -> Option<SensorSize>;
+    /// Counters of what was repaired or skipped so far.
+    fn report(&self) -> DecodeReport;
+}
+
+/// A streaming reader over one event file of any supported format.
+pub struct EventReader {
+    path: PathBuf,
+    format: Format,
+    decoder: Box<dyn Decoder>,
+    batch_events: usize,
+    last_t_us: i64,
+    time_backsteps: u64,
+}
+
+impl EventReader {
+    /// Opens `path`, detecting the format unless `options.format` names one.
+    pub fn open(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Self, ReadError> {
+        let path = path.as_ref();
+        let file = File::open(path).map_err(|e| ReadError::io(path, e))?;
+        Self::from_reader(Box::new(file), path, options)
+    }
+
+    /// Reads events from any byte stream; `path` is the name used in errors.
+    pub fn from_reader(
+        input: Box<dyn Read + Send>,
+        path: &Path,
+        options: &ReadOptions,
+    ) -> Result<Self, ReadError> {
+        let mut src = ByteSource::new(input, path.to_path_buf());
+        let format = match options.format {
+            Some(f) => f,
+            None => detect(&mut src)?,
+        };
+        let decoder: Box<dyn Decoder> = match format {
+            Format::Rpg => Box::new(text::TextDecoder::new(src, options, text::Dialect::Rpg)?),
+            Format::Csv => Box::new(text::TextDecoder::new(src, options, text::Dialect::Csv)?),
+            Format::Evt2 => Box::new(evt2::Evt2Decoder::new(src, options)?),
+            Format::Evt3 => Box::new(evt3::Evt3FileDecoder::new(src, options)?),
+            Format::Dat => Box::new(dat::DatDecoder::new(src, options)?),
+            Format::Aedat4 => Box::new(aedat4::Aedat4Decoder::new(src, options)?),
+            Format::Npy => Box::new(npy::NpyDecoder::new(src, options)?),
+        };
+        Ok(Self {
+            path: path.to_path_buf(),
+            format,
+            decoder,
+            batch_events: options.batch_events.max(1),
+            last_t_us: i64::MIN,
+            time_backsteps: 0,
+        })
+    }
+
+    /// The file being read.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The format in use.
+    pub fn format(&self) -> Format {
+        self.format
+    }
+
+    /// The sensor size, from the file's header or the options; `None` if neither says.
+    pub fn sensor(&self) -> Option<SensorSize> {
+        self.decoder.sensor()
+    }
+
+    /// Clears `out` and fills it with the next events. Returns `Ok(false)` at the end.
+    pub fn next_batch(&mut self, out: &mut EventBatch) -> Result<bool, ReadError> {
+        out.clear();
+        while out.is_empty() {
+            if !self.decoder.decode(out, self.batch_events)? {
+                return Ok(false);
+            }
+        }
+        let mut last = self.last_t_us;
+        let mut backsteps = 0u64;
+        for &t in &out.t_us {
+            backsteps += (t < last) as u64;
+            last = t;
+        }
+        self.last_t_us = last;
+        self.time_backsteps += backsteps;
+        Ok(true)
+    }
+
+    /// Reads every remaining event into one batch.
+    pub fn read_all(&mut self) -> Result<EventBatch, ReadError> {
+        let mut all = EventBatch::default();
+        let mut batch = EventBatch::default();
+        while self.next_batch(&mut batch)? {
+            all.extend_from(&batch);
+        }
+        Ok(all)
+    }
+
+    /// What was repaired or skipped so far.
+    pub fn report(&self) -> DecodeReport {
+        let mut r = self.decoder.report();
+        r.time_backsteps = self.time_backsteps;
+        r
+    }
+}
+
+/// Reads a whole file with default options: its events and sensor size.
+pub fn read_file(path: impl AsRef<Path>) -> Result<(EventBatch, Option<SensorSize>), ReadError> {
+    let mut reader = EventReader::open(path, &ReadOptions::default())?;
+    let events = reader.read_all()?;
+    Ok((events, reader.sensor()))
+}
+
+/// Looks at the start of the stream (without consuming it) to name its format.
+fn detect(src: &mut ByteSource) -> Result<Format, ReadError> {
+    let head = src.peek(4096)?.to_vec();
+    let path = src.path().to_path_buf();
+    if head.starts_with(aedat4::MAGIC) {
+        return Ok(Format::Aedat4);
+    }
+    if head.starts_with(npy::MAGIC) {
+        return Ok(Format::Npy);
+    }
+    if head.first() == Some(&b'%') {
+        let text = String::from_utf8_lossy(&head).to_ascii_lowercase();
+        let header_lines: Vec<&str> = text.lines().take_while(|l| l.starts_with('%')).collect();
+        let says = |needle: &str| header_lines.iter().any(|l| l.contains(needle));
+        if says("evt 3.0") || says("format evt3") {
+            return Ok(Format::Evt3);
+        }
+        if says("evt 2.0") || says("format evt2") {
+            return Ok(Format::Evt2);
+        }
+        if Format::from_extension(&path) == Some(Format::Dat) || says("% version") || says("% data file") {
+            return Ok(Format::Dat);
+        }
+        return Err(ReadError::UnknownFormat {
+            path,
+            why: "a `%` header without `evt 2.0`, `evt 3.0` or DAT lines".into(),
+        });
+    }
+    if let Some(f) = Format::from_extension(&path) {
+        return Ok(f);
+    }
+    let first_line = head.split(|&b| b == b'\n').next().unwrap_or(&[]);
+    let first_line = String::from_utf8_lossy(first_line);
+    let first_field = first_line.trim_start().chars().next();
+    if first_line.contains(',') && first_field.is_some_and(|c| c.is_ascii_alphabetic()) {
+        return Ok(Format::Csv);
+    }
+    if first_field.is_some_and(|c| c.is_ascii_digit() || c == '-' || c == '.' || c == '#') {
+        return Ok(Format::Rpg);
+    }
+    Err(ReadError::UnknownFormat { path, why: "no known magic number, header or extension".into() })
+}
+
+/// Why writing an event file failed.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// The operating system could not create or write the file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The events cannot be represented in the format.
+    #[error("{path}: event {index}: {what}")]
+    Unrepresentable {
+        /// The file.
+        path: PathBuf,
+        /// Index of the event in the written stream.
+        index: u64,
+        /// Why it does not fit.
+        what: String,
+    },
+    /// The format has no writer.
+    #[error("{path}: writing {format} is not supported (writable: rpg, csv, npy, evt3)")]
+    Unsupported {
+        /// The file.
+        path: PathBuf,
+        /// The format asked for.
+        format: Format,
+    },
+}
+
+/// A streaming writer of one event file.
+pub trait EventWriter {
+    /// Appends a batch of events (timestamps should not decrease).
+    fn write_batch(&mut self, events: &EventBatch) -> Result<(), WriteError>;
+    /// Completes the file (headers that need the event count, buffered bytes).
+    fn finish(self: Box<Self>) -> Result<(), WriteError>;
+}
+
+/// Creates `path` and a writer for `format` on it.
+pub fn open_writer(
+    path: &Path,
+    format: Format,
+    sensor: Option<SensorSize>,
+) -> Result<Box<dyn EventWriter>, WriteError> {
+    let io = |source| WriteError::Io { path: path.to_path_buf(), source };
+    let file = || -> Result<BufWriter<File>, WriteError> {
+        Ok(BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?))
+    };
+    Ok(match format {
+        Format::Rpg => Box::new(text::TextWriter::new(file()?, path, text::Dialect::Rpg)?),
+        Format::Csv => Box::new(text::TextWriter::new(file()?, path, text::Dialect::Csv)?),
+        Format::Npy => Box::new(npy::NpyWriter::new(File::create(path).map_err(io)?, path)?),
+        Format::Evt3 => Box::new(evt3::Evt3Writer::new(file()?, path, sensor)?),
+        other => return Err(WriteError::Unsupported { path: path.to_path_buf(), format: other }),
+    })
+}
+
+/// Writes a whole batch to `path` in `format`.
+pub fn write_file(
+    path: &Path,
+    format: Format,
+    sensor: Option<SensorSize>,
+    events: &EventBatch,
+) -> Result<(), WriteError> {
+    let mut w = open_writer(path, format, sensor)?;
+    w.write_batch(events)?;
+    w.finish()
+}

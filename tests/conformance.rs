@@ -1,0 +1,130 @@
+//! Every real recording in `../shared/data/real` decodes to the reference figures of its
+//! README: event count, first and last timestamp, x and y ranges, ON count.
+
+mod common;
+
+use eventpoint::formats::{EventReader, Format, ReadOptions};
+use eventpoint::stats::StreamStats;
+use eventpoint::SensorSize;
+
+/// One row of the README's table.
+struct Reference {
+    file: &'static str,
+    format: Format,
+    count: u64,
+    t: (i64, i64),
+    x: (u16, u16),
+    y: (u16, u16),
+    on: u64,
+}
+
+const RPG: [(&str, i64, i64, u64); 6] = [
+    ("boxes_rotation", 49_006_624, 49_012_157, 12_823),
+    ("boxes_translation", 18_579_911, 18_591_259, 13_456),
+    ("dynamic_rotation", 17_276_289, 17_295_544, 12_479),
+    ("dynamic_translation", 32_886_657, 32_925_995, 12_206),
+    ("poster_translation", 49_303_025, 49_313_903, 13_502),
+    ("shapes_translation", 51_980_787, 52_026_841, 13_107),
+];
+
+fn references() -> Vec<Reference> {
+    let r = |file, format, count, t, x, y, on| Reference { file, format, count, t, x, y, on };
+    vec![
+        r("prophesee/gen41_street_evt3.raw", Format::Evt3, 219_596, (11_718_656, 11_727_457), (0, 1279), (0, 719), 115_532),
+        r("prophesee/gen3_blob_evt2.raw", Format::Evt2, 539_481, (1_317_888, 1_367_888), (60, 599), (18, 475), 367_855),
+        r("prophesee/gen3_sparklers_evt2.raw", Format::Evt2, 521_252, (913_716_224, 913_812_095), (0, 639), (0, 479), 185_861),
+        r("prophesee/imx636_sky_evt3.raw", Format::Evt3, 1_218_618, (11_200_224, 21_968_221), (0, 1279), (0, 719), 553_295),
+        r("prophesee/imx636_sky.dat", Format::Dat, 1_218_618, (5_856, 10_773_853), (0, 1279), (0, 719), 553_295),
+        r("prophesee/ncars_sample.dat", Format::Dat, 2_009, (0, 99_952), (0, 77), (0, 41), 1_350),
+        r("aedat4/davis346_static.aedat4", Format::Aedat4, 78_830, (1_589_163_147_368_868, 1_589_163_149_728_813), (0, 345), (2, 259), 41_257),
+        r("aedat4/dvxplorer_head.aedat4", Format::Aedat4, 111_954, (1_605_537_493_718_345, 1_605_537_494_308_262), (0, 319), (0, 239), 55_023),
+    ]
+}
+
+fn check(reference: &Reference, stats: &StreamStats) {
+    let f = reference.file;
+    assert_eq!(stats.count, reference.count, "{f}: count");
+    assert_eq!((stats.t_first_us, stats.t_last_us), (Some(reference.t.0), Some(reference.t.1)), "{f}: first/last t");
+    assert_eq!(stats.x_range, Some(reference.x), "{f}: x range");
+    assert_eq!(stats.y_range, Some(reference.y), "{f}: y range");
+    assert_eq!(stats.on_count, reference.on, "{f}: ON count");
+}
+
+/// Streams the file in small batches, so that chunk boundaries are exercised too.
+fn stats_of(path: &std::path::Path, sensor: Option<SensorSize>) -> (StreamStats, EventReader) {
+    let options = ReadOptions { sensor, batch_events: 4093, ..ReadOptions::default() };
+    let mut reader = EventReader::open(path, &options).unwrap_or_else(|e| panic!("{e}"));
+    let mut stats = StreamStats::default();
+    let mut batch = Default::default();
+    while reader.next_batch(&mut batch).unwrap_or_else(|e| panic!("{e}")) {
+        stats.add(&batch);
+    }
+    (stats, reader)
+}
+
+#[test]
+fn binary_recordings_match_the_reference_figures() {
+    let dir = common::real_data();
+    for reference in references() {
+        let (stats, reader) = stats_of(&dir.join(reference.file), None);
+        assert_eq!(reader.format(), reference.format, "{}: detected format", reference.file);
+        check(&reference, &stats);
+    }
+}
+
+#[test]
+fn rpg_text_slices_match_the_reference_figures() {
+    let dir = common::real_data().join("rpg_ecd");
+    for (name, t0, t1, on) in RPG {
+        let (stats, reader) = stats_of(&dir.join(name).join("events.txt"), Some(SensorSize::new(240, 180)));
+        assert_eq!(reader.format(), Format::Rpg);
+        assert_eq!(stats.count, 30_000, "{name}");
+        assert_eq!((stats.t_first_us, stats.t_last_us), (Some(t0), Some(t1)), "{name}");
+        assert_eq!(stats.on_count, on, "{name}");
+        let (x, y) = (stats.x_range.unwrap(), stats.y_range.unwrap());
+        assert!(x.1 < 240 && y.1 < 180, "{name}: inside the DAVIS240C");
+    }
+}
+
+#[test]
+fn sensor_sizes_come_from_headers_and_plugin_names() {
+    let dir = common::real_data();
+    let expect = [
+        ("prophesee/gen41_street_evt3.raw", Some(SensorSize::new(1280, 720))),
+        ("prophesee/gen3_blob_evt2.raw", Some(SensorSize::new(640, 480))),
+        ("prophesee/imx636_sky_evt3.raw", Some(SensorSize::new(1280, 720))),
+        ("prophesee/imx636_sky.dat", Some(SensorSize::new(1280, 720))),
+        ("prophesee/ncars_sample.dat", None),
+        ("aedat4/davis346_static.aedat4", Some(SensorSize::new(346, 260))),
+        ("aedat4/dvxplorer_head.aedat4", Some(SensorSize::new(320, 240))),
+    ];
+    for (file, sensor) in expect {
+        let reader = EventReader::open(dir.join(file), &ReadOptions::default()).unwrap();
+        assert_eq!(reader.sensor(), sensor, "{file}");
+    }
+}
+
+#[test]
+fn evt3_and_dat_of_the_same_recording_agree_up_to_a_time_offset() {
+    let dir = common::real_data().join("prophesee");
+    let (evt3, _) = eventpoint::formats::read_file(dir.join("imx636_sky_evt3.raw")).unwrap();
+    let (dat, _) = eventpoint::formats::read_file(dir.join("imx636_sky.dat")).unwrap();
+    assert_eq!(evt3.len(), dat.len());
+    let offset = evt3.t_us[0] - dat.t_us[0];
+    let mut shifted = dat.clone();
+    shifted.shift_time(offset);
+    assert_eq!(evt3, shifted, "same events, same order, constant offset {offset} us");
+}
+
+#[test]
+fn what_was_skipped_is_reported() {
+    let dir = common::real_data();
+    let mut r = EventReader::open(dir.join("aedat4/davis346_static.aedat4"), &ReadOptions::default()).unwrap();
+    r.read_all().unwrap();
+    let rep = r.report();
+    assert_eq!(rep.skipped.get("frme_packets"), Some(&59), "{rep:?}");
+    assert!(rep.skipped.contains_key("imus_packets"), "{rep:?}");
+    let mut r = EventReader::open(dir.join("prophesee/imx636_sky_evt3.raw"), &ReadOptions::default()).unwrap();
+    r.read_all().unwrap();
+    assert_eq!(r.report().time_rollovers, 1, "the 24-bit counter wraps once in 11..22 s");
+}
