@@ -1,0 +1,259 @@
+//! The event simulator, EventPoint's source of ground truth for training and evaluation.
+//!
+//! A planar texture ([`texture`], [`procedural`] or an image file) is seen by a camera
+//! moving under a homography trajectory ([`trajectory`]); the [`camera`] model turns the
+//! changing log intensity into events. [`Scene`] knows the exact sensor → texture
+//! homography at any time and, for "shapes" and checkerboard textures, where every
+//! corner is on the sensor. Everything is deterministic for a seed.
+
+pub mod camera;
+pub mod procedural;
+pub mod rng;
+pub mod texture;
+pub mod trajectory;
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+pub use camera::{CameraConfig, CameraStats, EventCamera};
+pub use procedural::Procedural;
+use rng::Rng;
+use texture::Texture;
+pub use trajectory::{MotionConfig, Trajectory};
+
+use crate::events::{EventBatch, SensorSize};
+use crate::geometry::Homography;
+
+/// What the camera looks at.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TextureSource {
+    /// A procedural texture.
+    Procedural(Procedural),
+    /// An image file (PNG or JPEG), converted to gray.
+    Image(PathBuf),
+}
+
+/// Everything that defines a simulated recording.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneConfig {
+    /// Sensor size.
+    pub sensor: SensorSize,
+    /// The texture.
+    pub texture: TextureSource,
+    /// The camera motion.
+    pub motion: MotionConfig,
+    /// The sensor model.
+    pub camera: CameraConfig,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Timestamp of the first instant, microseconds.
+    pub t_start_us: i64,
+}
+
+impl SceneConfig {
+    /// A procedural scene with default motion and camera.
+    pub fn procedural(sensor: SensorSize, kind: Procedural, seed: u64) -> Self {
+        Self {
+            sensor,
+            texture: TextureSource::Procedural(kind),
+            motion: MotionConfig::default(),
+            camera: CameraConfig::default(),
+            seed,
+            t_start_us: 0,
+        }
+    }
+}
+
+/// Why a scene could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A configuration value is out of range.
+    #[error("invalid simulation setting: {0}")]
+    Config(String),
+    /// The texture image could not be loaded.
+    #[error("texture {path}: {source}")]
+    Texture {
+        /// The image file.
+        path: PathBuf,
+        /// Why it failed.
+        source: image::ImageError,
+    },
+}
+
+/// A scene: texture, trajectory and the exact geometry between sensor and texture.
+pub struct Scene {
+    /// The configuration it was made from.
+    pub config: SceneConfig,
+    /// The texture, intensities in [0, 1].
+    pub texture: Texture,
+    /// `ln(I + LOG_EPS)` of the texture, what the sensor responds to.
+    pub log_texture: Texture,
+    /// The camera motion.
+    pub trajectory: Trajectory,
+    /// Factor by which an image texture was enlarged (1 for procedural textures).
+    pub image_scale: f64,
+}
+
+impl Scene {
+    /// Builds the scene of `config`.
+    pub fn new(config: SceneConfig) -> Result<Self, SimError> {
+        config.motion.validate().map_err(SimError::Config)?;
+        config.camera.validate().map_err(SimError::Config)?;
+        if config.sensor.width < 8 || config.sensor.height < 8 {
+            return Err(SimError::Config(format!("sensor {} is smaller than 8x8", config.sensor)));
+        }
+        let root = Rng::new(config.seed);
+        let (w, h) = Trajectory::texture_size_for(&config.motion, config.sensor);
+        let (texture, image_scale) = match &config.texture {
+            TextureSource::Procedural(kind) => (procedural::generate(*kind, w, h, &mut root.fork(1)), 1.0),
+            TextureSource::Image(path) => Texture::from_image(path, w, h)
+                .map_err(|source| SimError::Texture { path: path.clone(), source })?,
+        };
+        let trajectory = Trajectory::new(config.motion, config.sensor, (texture.width, texture.height), &mut root.fork(2));
+        let log_texture = texture.map(|v| (v + camera::LOG_EPS).ln());
+        Ok(Self { config, texture, log_texture, trajectory, image_scale })
+    }
+
+    /// Exact homography mapping sensor pixels to texture pixels at `t_us`.
+    pub fn homography_at(&self, t_us: i64) -> Homography {
+        self.trajectory.homography_at((t_us - self.config.t_start_us) as f64 * 1e-6)
+    }
+
+    /// Homography mapping sensor pixels at `t1_us` to sensor pixels at `t2_us`.
+    pub fn sensor_homography(&self, t1_us: i64, t2_us: i64) -> Option<Homography> {
+        Some(self.homography_at(t2_us).inverse()?.compose(&self.homography_at(t1_us)))
+    }
+
+    /// Corners on the sensor at `t_us`: (corner index, x, y) for those inside it.
+    pub fn corners_at(&self, t_us: i64) -> Vec<(usize, f64, f64)> {
+        let Some(inv) = self.homography_at(t_us).inverse() else { return Vec::new() };
+        let (w, h) = (self.config.sensor.width as f64 - 0.5, self.config.sensor.height as f64 - 0.5);
+        self.texture
+            .corners
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| {
+                let (x, y) = inv.apply(c[0], c[1])?;
+                (x >= -0.5 && y >= -0.5 && x < w && y < h).then_some((i, x, y))
+            })
+            .collect()
+    }
+
+    /// A simulator of this scene's events.
+    pub fn simulator(&self) -> EventCamera {
+        let mut rng = Rng::new(self.config.seed).fork(3);
+        EventCamera::new(self.config.camera, &self.trajectory, &self.log_texture, self.config.t_start_us, &mut rng)
+    }
+
+    /// Simulates `[t_start, t_start + duration_us)` at once.
+    pub fn simulate(&self, duration_us: i64) -> (EventBatch, CameraStats) {
+        let mut cam = self.simulator();
+        let mut out = EventBatch::default();
+        cam.advance(self.config.t_start_us + duration_us, &self.trajectory, &self.log_texture, &mut out);
+        (out, cam.stats())
+    }
+
+    /// Ground truth sampled every `step_us` over `[t_start, t_start + duration_us]`.
+    pub fn ground_truth(&self, duration_us: i64, step_us: i64) -> GroundTruth {
+        let step_us = step_us.max(1);
+        let t0 = self.config.t_start_us;
+        let samples: Vec<GroundTruthSample> = (0..=duration_us / step_us)
+            .map(|k| {
+                let t_us = t0 + k * step_us;
+                GroundTruthSample {
+                    t_us,
+                    sensor_to_texture: self.homography_at(t_us),
+                    corners: self.corners_at(t_us).into_iter().map(|(i, x, y)| (i, [x, y])).collect(),
+                }
+            })
+            .collect();
+        GroundTruth {
+            config: self.config.clone(),
+            texture_size: [self.texture.width, self.texture.height],
+            image_scale: self.image_scale,
+            trajectory: self.trajectory.clone(),
+            corners_texture: self.texture.corners.clone(),
+            samples,
+        }
+    }
+}
+
+/// The exact geometry of a simulated recording, as `eventpoint simulate` saves it (JSON).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct GroundTruth {
+    /// The scene's configuration (rebuilds the scene exactly).
+    pub config: SceneConfig,
+    /// Texture width and height, pixels.
+    pub texture_size: [usize; 2],
+    /// Enlargement of an image texture.
+    pub image_scale: f64,
+    /// The drawn trajectory (gives `H(t)` at any time through [`Trajectory::homography_at`]).
+    pub trajectory: Trajectory,
+    /// Corner positions in texture pixels, indexed by corner id.
+    pub corners_texture: Vec<[f64; 2]>,
+    /// Samples over time.
+    pub samples: Vec<GroundTruthSample>,
+}
+
+/// Geometry at one instant.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct GroundTruthSample {
+    /// Time, microseconds.
+    pub t_us: i64,
+    /// Sensor pixel → texture pixel.
+    pub sensor_to_texture: Homography,
+    /// Corners on the sensor: (corner id, [x, y]).
+    pub corners: Vec<(usize, [f64; 2])>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_events_and_other_seed_other_events() {
+        let cfg = SceneConfig::procedural(SensorSize::new(64, 48), Procedural::Shapes, 5);
+        let (a, _) = Scene::new(cfg.clone()).unwrap().simulate(20_000);
+        let (b, _) = Scene::new(cfg.clone()).unwrap().simulate(20_000);
+        assert_eq!(a, b);
+        assert!(a.len() > 100, "{} events", a.len());
+        assert!(a.t_us.windows(2).all(|w| w[0] <= w[1]), "sorted");
+        let (c, _) = Scene::new(SceneConfig { seed: 6, ..cfg }).unwrap().simulate(20_000);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn streaming_in_pieces_gives_exactly_the_events_of_one_go() {
+        let scene = Scene::new(SceneConfig::procedural(SensorSize::new(48, 32), Procedural::Checkerboard, 2)).unwrap();
+        let (whole, _) = scene.simulate(30_000);
+        let mut cam = scene.simulator();
+        let mut parts = EventBatch::default();
+        for until in [7_000, 10_000, 10_001, 23_456, 30_000] {
+            cam.advance(until, &scene.trajectory, &scene.log_texture, &mut parts);
+        }
+        assert_eq!(whole, parts);
+        assert!(*whole.t_us.last().unwrap() < 30_000);
+    }
+
+    #[test]
+    fn events_appear_where_corners_move() {
+        let mut cfg = SceneConfig::procedural(SensorSize::new(160, 120), Procedural::Shapes, 11);
+        cfg.camera.noise_rate_hz = 0.0;
+        let scene = Scene::new(cfg).unwrap();
+        let (ev, stats) = scene.simulate(30_000);
+        assert_eq!(stats.noise_events, 0);
+        let corners = scene.corners_at(15_000);
+        assert!(!corners.is_empty());
+        // Most corners have an event within 2 px during the middle 10 ms.
+        let range = ev.window(10_000, 20_000);
+        let near = corners
+            .iter()
+            .filter(|(_, cx, cy)| {
+                range.clone().any(|i| (ev.x[i] as f64 - cx).abs() <= 2.0 && (ev.y[i] as f64 - cy).abs() <= 2.0)
+            })
+            .count();
+        assert!(near * 10 >= corners.len() * 8, "{near} of {} corners saw events", corners.len());
+    }
+}

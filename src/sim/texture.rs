@@ -1,0 +1,116 @@
+//! The planar scene the simulated camera looks at: a gray texture with bilinear lookup.
+
+use std::path::Path;
+
+/// A gray texture, intensities in [0, 1], with the corner points known for it (texture
+/// pixel coordinates; empty when the texture has no exactly known corners).
+#[derive(Clone, Debug)]
+pub struct Texture {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Intensities, row-major.
+    pub data: Vec<f32>,
+    /// Exactly known corner positions, in texture pixels.
+    pub corners: Vec<[f64; 2]>,
+}
+
+impl Texture {
+    /// A texture of constant intensity `v`.
+    pub fn constant(width: usize, height: usize, v: f32) -> Self {
+        Self { width, height, data: vec![v; width * height], corners: Vec::new() }
+    }
+
+    /// Loads an image file as gray (BT.601 luma), enlarged (never shrunk) to at least
+    /// `min_width` × `min_height`; returns the texture and the enlargement factor.
+    pub fn from_image(path: &Path, min_width: usize, min_height: usize) -> Result<(Self, f64), image::ImageError> {
+        let img = image::open(path)?.to_luma32f();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        // Enlarge small pictures so the camera's view stays on the texture.
+        let scale = (min_width as f64 / w as f64).max(min_height as f64 / h as f64).max(1.0);
+        let img = if scale > 1.0 {
+            let (nw, nh) = ((w as f64 * scale).ceil() as u32, (h as f64 * scale).ceil() as u32);
+            image::imageops::resize(&img, nw, nh, image::imageops::FilterType::Triangle)
+        } else {
+            img
+        };
+        let (width, height) = (img.width() as usize, img.height() as usize);
+        Ok((Self { width, height, data: img.into_raw(), corners: Vec::new() }, scale))
+    }
+
+    /// Bilinear lookup at continuous `(x, y)` (pixel centres at integers), clamped at the
+    /// borders.
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> f32 {
+        let xm = (self.width - 1) as f32;
+        let ym = (self.height - 1) as f32;
+        let x = x.clamp(0.0, xm);
+        let y = y.clamp(0.0, ym);
+        let x0 = (x as usize).min(self.width.saturating_sub(2));
+        let y0 = (y as usize).min(self.height.saturating_sub(2));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let i = y0 * self.width + x0;
+        let (w1, h1) = ((self.width > 1) as usize, if self.height > 1 { self.width } else { 0 });
+        let a = self.data[i] + (self.data[i + w1] - self.data[i]) * fx;
+        let b = self.data[i + h1] + (self.data[i + h1 + w1] - self.data[i + h1]) * fx;
+        a + (b - a) * fy
+    }
+
+    /// Separable Gaussian blur with standard deviation `sigma` pixels (anti-aliasing).
+    pub fn blur(&mut self, sigma: f32) {
+        if sigma <= 0.0 {
+            return;
+        }
+        let r = (3.0 * sigma).ceil() as isize;
+        let kernel: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+        let norm: f32 = kernel.iter().sum();
+        let kernel: Vec<f32> = kernel.iter().map(|k| k / norm).collect();
+        let (w, h) = (self.width as isize, self.height as isize);
+        let mut tmp = vec![0.0f32; self.data.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = 0.0;
+                for (k, kv) in kernel.iter().enumerate() {
+                    let xx = (x + k as isize - r).clamp(0, w - 1);
+                    acc += kv * self.data[(y * w + xx) as usize];
+                }
+                tmp[(y * w + x) as usize] = acc;
+            }
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = 0.0;
+                for (k, kv) in kernel.iter().enumerate() {
+                    let yy = (y + k as isize - r).clamp(0, h - 1);
+                    acc += kv * tmp[(yy * w + x) as usize];
+                }
+                self.data[(y * w + x) as usize] = acc;
+            }
+        }
+    }
+
+    /// The texture with every value replaced by `f(value)`.
+    pub fn map(&self, f: impl Fn(f32) -> f32) -> Texture {
+        Texture { data: self.data.iter().map(|&v| f(v)).collect(), ..self.clone() }
+    }
+
+    /// Writes the texture as an 8-bit gray PNG.
+    pub fn save_png(&self, path: &Path) -> Result<(), image::ImageError> {
+        let bytes: Vec<u8> = self.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+        image::save_buffer(path, &bytes, self.width as u32, self.height as u32, image::ColorType::L8)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bilinear_interpolates_and_clamps() {
+        let t = Texture { width: 2, height: 2, data: vec![0.0, 1.0, 0.0, 1.0], corners: vec![] };
+        assert!((t.sample(0.25, 0.5) - 0.25).abs() < 1e-6);
+        assert_eq!(t.sample(-5.0, 0.0), 0.0);
+        assert_eq!(t.sample(9.0, 9.0), 1.0);
+    }
+}

@@ -1,0 +1,145 @@
+//! Camera motion over the plane: a smooth homography trajectory `H(t)` that maps sensor
+//! pixels to texture pixels.
+//!
+//! `H(t) = T(c_tex + d(t)) · R(θ(t)) · S(s(t)) · P(p(t)) · T(−c_sensor)`: each component
+//! is a sinusoid with its own random phase, so the view sweeps back and forth over the
+//! texture for any duration without leaving it. `speed_px_s` is the peak speed of the
+//! translation; rotation, zoom and perspective share its angular frequency.
+
+use serde::{Deserialize, Serialize};
+
+use super::rng::Rng;
+use crate::events::SensorSize;
+use crate::geometry::Homography;
+
+/// How the camera moves.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotionConfig {
+    /// Peak translation speed over the texture, pixels per second.
+    pub speed_px_s: f64,
+    /// Translation amplitude, as a fraction of the sensor's larger side.
+    pub translation_amplitude: f64,
+    /// Rotation amplitude, degrees.
+    pub rotation_deg: f64,
+    /// Zoom amplitude: the scale swings within `[1/(1+z), 1+z]`.
+    pub zoom: f64,
+    /// Perspective amplitude: the largest `|h31|, |h32|` times the sensor's larger side.
+    pub perspective: f64,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        Self { speed_px_s: 200.0, translation_amplitude: 0.25, rotation_deg: 10.0, zoom: 0.1, perspective: 0.1 }
+    }
+}
+
+impl MotionConfig {
+    /// Checks the values are usable, naming the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        let checks = [
+            ("speed_px_s", self.speed_px_s, 0.0, 1e5),
+            ("translation_amplitude", self.translation_amplitude, 0.0, 4.0),
+            ("rotation_deg", self.rotation_deg, 0.0, 180.0),
+            ("zoom", self.zoom, 0.0, 1.0),
+            ("perspective", self.perspective, 0.0, 0.5),
+        ];
+        for (name, v, lo, hi) in checks {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(format!("motion.{name} = {v} must lie in [{lo}, {hi}]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A concrete trajectory: a motion config with its random phases drawn.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trajectory {
+    /// The motion it was drawn from.
+    pub motion: MotionConfig,
+    /// The sensor it moves.
+    pub sensor: SensorSize,
+    /// Texture point the sensor centre looks at on average.
+    pub texture_centre: [f64; 2],
+    /// Angular frequency of every component, rad/s.
+    pub omega_rad_s: f64,
+    /// Translation amplitude, pixels.
+    pub amplitude_px: f64,
+    /// Phases: x, y, rotation, zoom, perspective.
+    pub phases: [f64; 5],
+    /// Direction of the translation sweep and of the perspective tilt, radians.
+    pub directions: [f64; 2],
+}
+
+impl Trajectory {
+    /// Draws a trajectory for `sensor` over a texture of `texture_size` (w, h).
+    pub fn new(motion: MotionConfig, sensor: SensorSize, texture_size: (usize, usize), rng: &mut Rng) -> Self {
+        let side = sensor.width.max(sensor.height) as f64;
+        let amplitude_px = (motion.translation_amplitude * side).max(1e-6);
+        let omega_rad_s = motion.speed_px_s / amplitude_px;
+        let phases = std::array::from_fn(|_| rng.range(0.0, std::f64::consts::TAU));
+        let directions = std::array::from_fn(|_| rng.range(0.0, std::f64::consts::TAU));
+        let texture_centre = [(texture_size.0 as f64 - 1.0) / 2.0, (texture_size.1 as f64 - 1.0) / 2.0];
+        Self { motion, sensor, texture_centre, omega_rad_s, amplitude_px, phases, directions }
+    }
+
+    /// Texture size a motion needs so the view stays on the texture: the sensor's
+    /// diagonal, swept by the translation, enlarged by the zoom-out.
+    pub fn texture_size_for(motion: &MotionConfig, sensor: SensorSize) -> (usize, usize) {
+        let side = sensor.width.max(sensor.height) as f64;
+        let diag = (sensor.width as f64).hypot(sensor.height as f64);
+        let reach = diag * (1.0 + motion.zoom) * (1.0 + 2.0 * motion.perspective) + 2.0 * motion.translation_amplitude * side;
+        let n = (reach.ceil() as usize + 16).max(32);
+        (n, n)
+    }
+
+    /// `H(t)`: sensor pixel → texture pixel at `t_s` seconds from the trajectory's start.
+    pub fn homography_at(&self, t_s: f64) -> Homography {
+        let m = &self.motion;
+        let w = self.omega_rad_s * t_s;
+        let p = &self.phases;
+        // Translation along a random direction plus a perpendicular sway (a Lissajous path).
+        let (along, across) = (self.amplitude_px * (w + p[0]).sin(), 0.5 * self.amplitude_px * (0.7 * w + p[1]).sin());
+        let (sd, cd) = self.directions[0].sin_cos();
+        let (dx, dy) = (along * cd - across * sd, along * sd + across * cd);
+        let angle = m.rotation_deg.to_radians() * (0.9 * w + p[2]).sin();
+        let scale = (1.0 + m.zoom).powf((1.1 * w + p[3]).sin());
+        let side = self.sensor.width.max(self.sensor.height) as f64;
+        let tilt = m.perspective / side * (0.8 * w + p[4]).sin();
+        let (st, ct) = self.directions[1].sin_cos();
+        let c = [(self.sensor.width as f64 - 1.0) / 2.0, (self.sensor.height as f64 - 1.0) / 2.0];
+        // Perspective about the sensor centre: normalize so the centre maps to itself.
+        Homography::translation(self.texture_centre[0] + dx, self.texture_centre[1] + dy)
+            .compose(&Homography::rotation_scale(angle, scale))
+            .compose(&Homography::perspective(tilt * ct, tilt * st))
+            .compose(&Homography::translation(-c[0], -c[1]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_view_stays_on_the_texture_and_moves_at_the_asked_speed() {
+        let sensor = SensorSize::new(240, 180);
+        let motion = MotionConfig { rotation_deg: 0.0, zoom: 0.0, perspective: 0.0, ..MotionConfig::default() };
+        let size = Trajectory::texture_size_for(&MotionConfig::default(), sensor);
+        let traj = Trajectory::new(motion, sensor, size, &mut Rng::new(1));
+        let mut peak = 0.0f64;
+        for k in 0..4000 {
+            let t = k as f64 * 1e-3;
+            let (a, b) = (traj.homography_at(t), traj.homography_at(t + 1e-4));
+            let (x0, y0) = a.apply(120.0, 90.0).unwrap();
+            let (x1, y1) = b.apply(120.0, 90.0).unwrap();
+            peak = peak.max((x1 - x0).hypot(y1 - y0) / 1e-4);
+            for (sx, sy) in [(0.0, 0.0), (239.0, 179.0)] {
+                let (x, y) = a.apply(sx, sy).unwrap();
+                assert!(x >= 0.0 && y >= 0.0 && x < size.0 as f64 && y < size.1 as f64);
+            }
+        }
+        // The sway adds to the sweep: peak speed is the configured one up to that share.
+        assert!(peak > 190.0 && peak < 260.0, "peak speed {peak}");
+    }
+}
