@@ -245,6 +245,10 @@ impl Decoder for Aedat4Decoder {
         Ok(any || !out.is_empty())
     }
 
+    fn position(&self) -> u64 {
+        self.src.offset()
+    }
+
     fn sensor(&self) -> Option<SensorSize> {
         self.sensor
     }

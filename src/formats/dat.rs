@@ -93,6 +93,10 @@ impl Decoder for DatDecoder {
         Ok(true)
     }
 
+    fn position(&self) -> u64 {
+        self.src.offset()
+    }
+
     fn sensor(&self) -> Option<SensorSize> {
         self.sensor
     }

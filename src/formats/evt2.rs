@@ -112,6 +112,10 @@ impl Decoder for Evt2Decoder {
         Ok(true)
     }
 
+    fn position(&self) -> u64 {
+        self.src.offset()
+    }
+
     fn sensor(&self) -> Option<SensorSize> {
         self.sensor
     }

@@ -216,6 +216,10 @@ impl Decoder for Evt3FileDecoder {
         Ok(true)
     }
 
+    fn position(&self) -> u64 {
+        self.src.offset()
+    }
+
     fn sensor(&self) -> Option<SensorSize> {
         self.words.sensor
     }

@@ -221,6 +221,8 @@ pub(crate) trait Decoder: Send {
     fn sensor(&self) -> Option<SensorSize>;
     /// Counters of what was repaired or skipped so far.
     fn report(&self) -> DecodeReport;
+    /// Bytes of the input consumed so far (for progress).
+    fn position(&self) -> u64;
 }
 
 /// A streaming reader over one event file of any supported format.
@@ -315,6 +317,11 @@ impl EventReader {
         Ok(all)
     }
 
+    /// Bytes of the input consumed so far.
+    pub fn position(&self) -> u64 {
+        self.decoder.position()
+    }
+
     /// What was repaired or skipped so far.
     pub fn report(&self) -> DecodeReport {
         let mut r = self.decoder.report();
@@ -328,6 +335,29 @@ pub fn read_file(path: impl AsRef<Path>) -> Result<(EventBatch, Option<SensorSiz
     let mut reader = EventReader::open(path, &ReadOptions::default())?;
     let events = reader.read_all()?;
     Ok((events, reader.sensor()))
+}
+
+/// Reads the events with `t0_us <= t < t1_us`, stopping once the stream has passed `t1_us`.
+pub fn read_window(
+    path: impl AsRef<Path>,
+    options: &ReadOptions,
+    t0_us: i64,
+    t1_us: i64,
+) -> Result<(EventBatch, Option<SensorSize>), ReadError> {
+    let mut reader = EventReader::open(path, options)?;
+    let mut out = EventBatch::default();
+    let mut batch = EventBatch::default();
+    while reader.next_batch(&mut batch)? {
+        for i in 0..batch.len() {
+            if (t0_us..t1_us).contains(&batch.t_us[i]) {
+                out.push(batch.get(i));
+            }
+        }
+        if batch.t_us[0] >= t1_us {
+            break;
+        }
+    }
+    Ok((out, reader.sensor()))
 }
 
 /// Looks at the start of the stream (without consuming it) to name its format.

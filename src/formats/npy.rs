@@ -233,6 +233,10 @@ impl Decoder for NpyDecoder {
         Ok(true)
     }
 
+    fn position(&self) -> u64 {
+        self.src.offset()
+    }
+
     fn sensor(&self) -> Option<SensorSize> {
         self.sensor
     }

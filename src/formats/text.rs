@@ -179,6 +179,10 @@ impl Decoder for TextDecoder {
         Ok(parsed_any)
     }
 
+    fn position(&self) -> u64 {
+        self.src.offset()
+    }
+
     fn sensor(&self) -> Option<SensorSize> {
         self.sensor
     }

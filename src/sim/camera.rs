@@ -73,7 +73,8 @@ pub const LOG_EPS: f32 = 0.03;
 const MAX_DT_US: f64 = 1000.0;
 const MIN_DT_US: f64 = 5.0;
 
-/// Counters of the simulation.
+/// Counters of the simulation. They count events as generated, including those of the
+/// last step that lie past the requested end and are held back for the next call.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct CameraStats {
     /// Render steps taken.

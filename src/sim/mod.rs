@@ -155,6 +155,27 @@ impl Scene {
         (out, cam.stats())
     }
 
+    /// Simulates `[t_start, t_start + duration_us)` in pieces of `chunk_us`, handing each
+    /// piece's events to `sink` (constant memory; the events equal [`Scene::simulate`]'s).
+    pub fn simulate_into<E>(
+        &self,
+        duration_us: i64,
+        chunk_us: i64,
+        mut sink: impl FnMut(&EventBatch, i64) -> Result<(), E>,
+    ) -> Result<CameraStats, E> {
+        let mut cam = self.simulator();
+        let mut batch = EventBatch::default();
+        let end = self.config.t_start_us + duration_us.max(0);
+        let mut t = self.config.t_start_us;
+        while t < end {
+            t = (t + chunk_us.max(1)).min(end);
+            batch.clear();
+            cam.advance(t, &self.trajectory, &self.log_texture, &mut batch);
+            sink(&batch, t)?;
+        }
+        Ok(cam.stats())
+    }
+
     /// Ground truth sampled every `step_us` over `[t_start, t_start + duration_us]`.
     pub fn ground_truth(&self, duration_us: i64, step_us: i64) -> GroundTruth {
         let step_us = step_us.max(1);

@@ -1,0 +1,91 @@
+//! Subcommands of the `eventpoint` tool, one module each.
+
+mod convert;
+mod demo;
+mod encode;
+mod info;
+mod simulate;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use eventpoint::formats::{Format, OutOfSensor, ReadOptions};
+use eventpoint::SensorSize;
+
+/// Learned interest points for event cameras.
+#[derive(Parser)]
+#[command(name = "eventpoint", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a scene, decode it again, build Tencode frames; print and save a summary.
+    Demo(demo::Args),
+    /// Describe an event file: format, sensor, count, span, rate, polarity, monotonicity.
+    Info(info::Args),
+    /// Turn the events of a time window into a picture (Tencode and other representations).
+    Encode(encode::Args),
+    /// Generate events of a textured plane seen by a moving camera, with ground truth.
+    Simulate(simulate::Args),
+    /// Convert an event file to another format.
+    Convert(convert::Args),
+}
+
+/// Options every command that reads an event file takes.
+#[derive(clap::Args, Clone, Debug)]
+struct InputArgs {
+    /// Format of the input, instead of detecting it.
+    #[arg(long, value_enum)]
+    format: Option<Format>,
+    /// Sensor size WIDTHxHEIGHT, where the file has none or to override it.
+    #[arg(long)]
+    sensor: Option<SensorSize>,
+    /// What to do with events outside the sensor.
+    #[arg(long, value_enum, default_value_t = OutOfSensor::Error)]
+    out_of_sensor: OutOfSensor,
+}
+
+impl InputArgs {
+    fn options(&self) -> ReadOptions {
+        ReadOptions { format: self.format, sensor: self.sensor, out_of_sensor: self.out_of_sensor, ..ReadOptions::default() }
+    }
+}
+
+/// A byte-progress bar on stderr for reading `path` (hidden when stderr is no terminal).
+fn file_progress(path: &std::path::Path) -> indicatif::ProgressBar {
+    let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {bytes}/{total_bytes} {wide_bar} {eta}")
+            .expect("valid template"),
+    );
+    bar
+}
+
+/// Parses and runs the command line.
+pub fn run() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Info(a) => info::run(a),
+        Command::Encode(a) => encode::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Convert(a) => convert::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,159 @@
+//! `eventpoint simulate`: events and ground truth of a textured plane under camera motion.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use eventpoint::formats::{open_writer, Format};
+use eventpoint::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, TextureSource};
+use eventpoint::SensorSize;
+
+/// Arguments of `eventpoint simulate`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Where to write the events.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Output format (default: from the extension; `.raw` means EVT3).
+    #[arg(long, value_enum)]
+    pub to: Option<Format>,
+    /// Texture: polygons, stripes, checkerboard, blobs, shapes, or an image file.
+    #[arg(long, default_value = "shapes")]
+    pub texture: String,
+    /// Sensor size.
+    #[arg(long, default_value = "320x240")]
+    pub sensor: SensorSize,
+    /// Duration, milliseconds.
+    #[arg(long, default_value_t = 1000)]
+    pub duration_ms: i64,
+    /// Timestamp of the first instant, microseconds.
+    #[arg(long, default_value_t = 0)]
+    pub t_start_us: i64,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Peak translation speed, pixels per second.
+    #[arg(long, default_value_t = MotionConfig::default().speed_px_s)]
+    pub speed_px_s: f64,
+    /// Translation amplitude, fraction of the sensor's larger side.
+    #[arg(long, default_value_t = MotionConfig::default().translation_amplitude)]
+    pub translation: f64,
+    /// Rotation amplitude, degrees.
+    #[arg(long, default_value_t = MotionConfig::default().rotation_deg)]
+    pub rotation_deg: f64,
+    /// Zoom amplitude.
+    #[arg(long, default_value_t = MotionConfig::default().zoom)]
+    pub zoom: f64,
+    /// Perspective amplitude.
+    #[arg(long, default_value_t = MotionConfig::default().perspective)]
+    pub perspective: f64,
+    /// Contrast threshold (ON and OFF), log intensity.
+    #[arg(long, default_value_t = CameraConfig::default().contrast_on)]
+    pub contrast: f64,
+    /// Per-pixel threshold mismatch (standard deviation).
+    #[arg(long, default_value_t = CameraConfig::default().threshold_sigma)]
+    pub threshold_sigma: f64,
+    /// Refractory period, microseconds.
+    #[arg(long, default_value_t = CameraConfig::default().refractory_us)]
+    pub refractory_us: i64,
+    /// Background-activity noise, events per pixel per second.
+    #[arg(long, default_value_t = CameraConfig::default().noise_rate_hz)]
+    pub noise_hz: f64,
+    /// Ground-truth JSON (default: the output path with `.gt.json`).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Ground-truth sampling period, milliseconds.
+    #[arg(long, default_value_t = 1.0)]
+    pub gt_step_ms: f64,
+    /// Also save the texture as a PNG here.
+    #[arg(long)]
+    pub texture_png: Option<PathBuf>,
+}
+
+impl Args {
+    /// The scene these arguments describe.
+    pub fn scene_config(&self) -> SceneConfig {
+        let texture = match clap::ValueEnum::from_str(&self.texture, true) {
+            Ok(kind) => TextureSource::Procedural(kind),
+            Err(_) => TextureSource::Image(PathBuf::from(&self.texture)),
+        };
+        SceneConfig {
+            sensor: self.sensor,
+            texture,
+            motion: MotionConfig {
+                speed_px_s: self.speed_px_s,
+                translation_amplitude: self.translation,
+                rotation_deg: self.rotation_deg,
+                zoom: self.zoom,
+                perspective: self.perspective,
+            },
+            camera: CameraConfig {
+                contrast_on: self.contrast,
+                contrast_off: self.contrast,
+                threshold_sigma: self.threshold_sigma,
+                refractory_us: self.refractory_us,
+                noise_rate_hz: self.noise_hz,
+                ..CameraConfig::default()
+            },
+            seed: self.seed,
+            t_start_us: self.t_start_us,
+        }
+    }
+}
+
+/// What a simulation produced, for the caller to print or save.
+pub struct Outcome {
+    pub scene: Scene,
+    pub events: u64,
+    pub wall_s: f64,
+    pub gt_path: PathBuf,
+}
+
+/// Simulates in 10 ms pieces straight into the writer (constant memory) and saves the
+/// ground truth.
+pub fn simulate(args: &Args) -> Result<Outcome> {
+    let format = super::convert::output_format(&args.out, args.to)?;
+    let scene = Scene::new(args.scene_config())?;
+    if let Some(p) = &args.texture_png {
+        scene.texture.save_png(p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let duration_us = args.duration_ms.max(0) * 1000;
+    let mut writer = open_writer(&args.out, format, Some(args.sensor))?;
+    let bar = indicatif::ProgressBar::new(duration_us as u64);
+    let started = Instant::now();
+    let mut events = 0u64;
+    scene.simulate_into(duration_us, 10_000, |batch, t| {
+        events += batch.len() as u64;
+        bar.set_position((t - args.t_start_us) as u64);
+        writer.write_batch(batch)
+    })?;
+    writer.finish()?;
+    let wall_s = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let gt_path = args.gt.clone().unwrap_or_else(|| {
+        let mut p = args.out.clone().into_os_string();
+        p.push(".gt.json");
+        p.into()
+    });
+    let gt = scene.ground_truth(duration_us, (args.gt_step_ms * 1e3).round().max(1.0) as i64);
+    std::fs::write(&gt_path, serde_json::to_vec(&gt)?).with_context(|| format!("writing {}", gt_path.display()))?;
+    Ok(Outcome { scene, events, wall_s, gt_path })
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let o = simulate(&args)?;
+    let sim_s = args.duration_ms as f64 * 1e-3;
+    println!(
+        "{}: {} events over {:.3} s of {} ({} corners known), simulated in {:.2} s ({:.2} Mev/s, {:.2}x real time)",
+        args.out.display(),
+        o.events,
+        sim_s,
+        args.texture,
+        o.scene.texture.corners.len(),
+        o.wall_s,
+        o.events as f64 / o.wall_s.max(1e-9) * 1e-6,
+        sim_s / o.wall_s.max(1e-9),
+    );
+    println!("ground truth: {}", o.gt_path.display());
+    Ok(())
+}
