@@ -30,7 +30,7 @@ pub struct Args {
     tau_ms: f64,
     /// Instead: the three Tencode frames F_h, F_m, F_l centred on T (Sec. 3.2), with these
     /// lengths in ms, written as OUT with `_h`, `_m`, `_l` before the extension.
-    #[arg(long, value_delimiter = ',', num_args = 3, value_names = ["H", "M", "L"])]
+    #[arg(long, value_delimiter = ',', value_name = "H,M,L")]
     triplet_ms: Option<Vec<f64>>,
     /// Output PNG.
     #[arg(long, short)]
@@ -46,6 +46,9 @@ fn us(seconds: f64) -> i64 {
 pub fn run(args: Args) -> Result<()> {
     if !(args.window_ms > 0.0) {
         bail!("--window-ms must be positive");
+    }
+    if args.triplet_ms.as_ref().is_some_and(|l| l.len() != 3) {
+        bail!("--triplet-ms takes three lengths, H,M,L");
     }
     let options = args.input.options();
     let t_start = match args.t {
