@@ -26,12 +26,57 @@ const ROLLOVER_US: i64 = 1 << 24;
 const TIME_BASE_KEY: &str = "eventpoint_time_base_us";
 
 /// Names of the word types that carry no CD event, by type nibble, for the report.
-const SKIPPED_KIND: [&str; 16] = [
-    "", "reserved_0x1", "", "", "", "", "", "continued_4", "", "reserved_0x9", "", "reserved_0xb",
-    "reserved_0xc", "reserved_0xd", "others", "continued_12",
-];
+const SKIPPED_KIND: [&str; 16] =
+    ["", "reserved", "", "", "", "", "", "", "", "", "", "", "", "", "others", "continued"];
+
+/// Words decoded per inner block; the scratch columns hold the most events a block can
+/// give (12 per word, all vector words).
+const BLOCK_WORDS: usize = 1024;
+const SCRATCH_EVENTS: usize = 16 * 1024;
+/// Scratch indices are masked so the compiler drops bounds checks; a block never
+/// yields more than `12 * BLOCK_WORDS < SCRATCH_EVENTS` events, so nothing wraps.
+const SCRATCH_MASK: usize = SCRATCH_EVENTS - 1;
+
+/// Per word type: which time bits survive, and the factor that places the word's value
+/// (TIME_LOW replaces bits 11..0; TIME_HIGH sets bits 23..12 and clears 11..0; other
+/// words leave the time alone).
+const TIME_RULE: [(i64, i64); 16] = {
+    let mut r = [(!0i64, 0i64); 16];
+    r[0x6] = (!0xfff, 1);
+    r[0x8] = (0, 1 << 12);
+    r
+};
+/// Counters of the words that carry no CD event, packed in 16-bit lanes of one u64
+/// (a block has fewer than 2^16 words): triggers, OTHERS, CONTINUED, reserved types.
+const TALLY: [u64; 16] = {
+    let mut t = [0u64; 16];
+    t[0xa] = 1;
+    t[0xe] = 1 << 16;
+    t[0x7] = 1 << 32;
+    t[0xf] = 1 << 32;
+    t[0x1] = 1 << 48;
+    t[0x9] = 1 << 48;
+    t[0xb] = 1 << 48;
+    t[0xc] = 1 << 48;
+    t[0xd] = 1 << 48;
+    t
+};
+
+/// Fixed-size scratch columns for one block; `xyp` packs x (bits 10..0), polarity
+/// (bit 11) and y (bits 22..12) so the hot loop stores two values per word.
+#[derive(Clone, Debug)]
+struct Scratch {
+    t_us: [i64; SCRATCH_EVENTS],
+    xyp: [u32; SCRATCH_EVENTS],
+    x: [u16; SCRATCH_EVENTS],
+    y: [u16; SCRATCH_EVENTS],
+    p: [u8; SCRATCH_EVENTS],
+}
 
 /// Streaming EVT 3.0 word decoder, usable on files and on network or MCAP payloads.
+///
+/// The inner loop decodes a block of words into fixed scratch columns with no bounds
+/// checks or allocation; sensor bounds are checked afterwards over whole columns.
 #[derive(Clone, Debug)]
 pub struct Evt3Decoder {
     sensor: Option<SensorSize>,
@@ -47,11 +92,20 @@ pub struct Evt3Decoder {
     report: DecodeReport,
     before_time_high: u64,
     skipped_by_type: [u64; 16],
+    scratch: Box<Scratch>,
 }
 
 impl Evt3Decoder {
     /// A decoder for a sensor of `sensor` size (bounds are not checked when `None`).
+    /// `time_base_us` is added to every timestamp.
     pub fn new(sensor: Option<SensorSize>, policy: OutOfSensor, time_base_us: i64) -> Self {
+        let scratch = Box::new(Scratch {
+            t_us: [0; SCRATCH_EVENTS],
+            xyp: [0; SCRATCH_EVENTS],
+            x: [0; SCRATCH_EVENTS],
+            y: [0; SCRATCH_EVENTS],
+            p: [0; SCRATCH_EVENTS],
+        });
         Self {
             sensor,
             policy,
@@ -66,6 +120,7 @@ impl Evt3Decoder {
             report: DecodeReport::default(),
             before_time_high: 0,
             skipped_by_type: [0; 16],
+            scratch,
         }
     }
 
@@ -92,90 +147,180 @@ impl Evt3Decoder {
         path: &Path,
         out: &mut EventBatch,
     ) -> Result<(), ReadError> {
-        let (width, height) = self.sensor.map_or((u16::MAX, u16::MAX), |s| (s.width, s.height));
-        let mut t = self.time_base_us + self.epoch_us + ((self.time_high as i64) << 12 | self.time_low as i64);
-        let mut dropped = 0u64;
-        let mut i = 0usize;
-        let words = bytes.len() / 2;
-        out.reserve(words);
-        while i < words {
-            let w = u16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]]);
-            let kind = (w >> 12) as usize;
-            if !self.have_time_high && kind != 0x8 {
-                self.before_time_high += 1;
-                i += 1;
-                continue;
+        let mut bytes = &bytes[..bytes.len() & !1];
+        let mut offset = offset;
+        if !self.have_time_high {
+            // Words before the first TIME_HIGH have no time base (OpenEB skips them too).
+            let first = bytes.chunks_exact(2).position(|w| w[1] >> 4 == 0x8);
+            let skip = first.map_or(bytes.len(), |i| 2 * i);
+            self.before_time_high += skip as u64 / 2;
+            bytes = &bytes[skip..];
+            offset += skip as u64;
+            if bytes.is_empty() {
+                return Ok(());
             }
-            match kind {
-                0x0 => self.y = w & 0x7ff,
-                0x2 => {
-                    let x = w & 0x7ff;
-                    let on = w & 0x800 != 0;
-                    if x < width && self.y < height {
-                        out.push_raw(t, x, self.y, on);
-                    } else {
-                        self.out_of_sensor(offset + 2 * i as u64, x, path, &mut dropped)?;
-                    }
-                }
-                0x3 => {
-                    self.base_x = w & 0x7ff;
-                    self.on = w & 0x800 != 0;
-                }
-                0x4 | 0x5 => {
-                    let (mut mask, span) = if kind == 0x4 { (w & 0xfff, 12) } else { (w & 0xff, 8) };
-                    let y = self.y;
-                    while mask != 0 {
-                        let x = self.base_x + mask.trailing_zeros() as u16;
-                        mask &= mask - 1;
-                        if x < width && y < height {
-                            out.push_raw(t, x, y, self.on);
-                        } else {
-                            self.out_of_sensor(offset + 2 * i as u64, x, path, &mut dropped)?;
-                        }
-                    }
-                    self.base_x = self.base_x.wrapping_add(span);
-                }
-                0x6 => {
-                    self.time_low = w & 0xfff;
-                    t = self.time_base_us + self.epoch_us + ((self.time_high as i64) << 12 | self.time_low as i64);
-                }
-                0x8 => {
-                    let high = w & 0xfff;
-                    if self.have_time_high && high < self.time_high && self.time_high - high > TIME_HIGH_HALF_RANGE {
-                        self.epoch_us += ROLLOVER_US;
-                        self.report.time_rollovers += 1;
-                    }
-                    self.have_time_high = true;
-                    self.time_high = high;
-                    self.time_low = 0;
-                    t = self.time_base_us + self.epoch_us + ((high as i64) << 12);
-                }
-                0xa => self.report.trigger_events += 1,
-                _ => self.skipped_by_type[kind] += 1,
-            }
-            i += 1;
+            self.have_time_high = true;
+            self.time_high = u16::from_le_bytes([bytes[0], bytes[1]]) & 0xfff;
+            self.time_low = 0;
+            bytes = &bytes[2..];
+            offset += 2;
         }
-        self.report.out_of_sensor_dropped += dropped;
+        for (k, block) in bytes.chunks(2 * BLOCK_WORDS).enumerate() {
+            let n = self.decode_block(block, offset + (k * 2 * BLOCK_WORDS) as u64, path)?;
+            let s = &self.scratch;
+            out.t_us.extend_from_slice(&s.t_us[..n]);
+            out.x.extend_from_slice(&s.x[..n]);
+            out.y.extend_from_slice(&s.y[..n]);
+            out.p.extend_from_slice(&s.p[..n]);
+        }
         Ok(())
     }
 
-    #[cold]
-    fn out_of_sensor(&self, offset: u64, x: u16, path: &Path, dropped: &mut u64) -> Result<(), ReadError> {
-        match self.policy {
-            OutOfSensor::Drop => {
-                *dropped += 1;
-                Ok(())
+    /// Decodes one block into the scratch columns; returns the number of events.
+    fn decode_block(&mut self, block: &[u8], offset: u64, path: &Path) -> Result<usize, ReadError> {
+        // Time register: TIME_HIGH in bits 23..12, TIME_LOW in bits 11..0.
+        let mut time = ((self.time_high as i64) << 12) | self.time_low as i64;
+        let epoch_at_start = self.time_base_us + self.epoch_us;
+        let mut epoch = epoch_at_start;
+        let (mut y, mut base_x, mut on) = (self.y as u32, self.base_x, self.on as u32);
+        let y_at_start = self.y;
+        let mut n = 0usize;
+        let mut tally = 0u64;
+        let s = &mut *self.scratch;
+        let mut step = |w: u32, n: &mut usize| {
+            let kind = (w >> 12) as usize;
+            let value = (w & 0xfff) as i64;
+            if kind == 0x8 && (time >> 12) - value > TIME_HIGH_HALF_RANGE as i64 {
+                epoch += ROLLOVER_US; // rare: a predictable branch
             }
-            OutOfSensor::Error => Err(ReadError::corrupt(
-                path,
-                offset,
-                format!(
-                    "event at ({x}, {}) lies outside the {} sensor",
-                    self.y,
-                    self.sensor.map(|s| s.to_string()).unwrap_or_default()
-                ),
-            )),
+            // Branch-free for the frequent words, which alternate too irregularly for a
+            // branch predictor: `time = (time & keep) | value * scale` with keep and
+            // scale looked up by word type, and every word writes a candidate event at
+            // slot n, which only an ADDR_X keeps.
+            let (keep, scale) = TIME_RULE[kind];
+            time = (time & keep) | value * scale;
+            tally += TALLY[kind];
+            y = if kind == 0x0 { w & 0x7ff } else { y };
+            let i = *n & SCRATCH_MASK;
+            s.t_us[i] = epoch + time;
+            s.xyp[i] = (w & 0xfff) | y << 12;
+            *n += (kind == 0x2) as usize;
+            if (kind as u32).wrapping_sub(3) < 3 {
+                // VECT_BASE_X, VECT_12, VECT_8: ordinary branches.
+                if kind == 0x3 {
+                    base_x = (w & 0x7ff) as u16;
+                    on = w >> 11 & 1;
+                } else {
+                    let (mut mask, span) = if kind == 0x4 { (w & 0xfff, 12) } else { (w & 0xff, 8) };
+                    let (t, yp) = (epoch + time, y << 12 | on << 11);
+                    while mask != 0 {
+                        let i = *n & SCRATCH_MASK;
+                        s.t_us[i] = t;
+                        s.xyp[i] = yp | base_x.wrapping_add(mask.trailing_zeros() as u16) as u32 & 0x7ff;
+                        *n += 1;
+                        mask &= mask - 1;
+                    }
+                    base_x = base_x.wrapping_add(span);
+                }
+            }
+        };
+        // Four words per load.
+        let mut quads = block.chunks_exact(8);
+        for q in &mut quads {
+            let v = u64::from_le_bytes(q.try_into().expect("8 bytes"));
+            step(v as u32 & 0xffff, &mut n);
+            step((v >> 16) as u32 & 0xffff, &mut n);
+            step((v >> 32) as u32 & 0xffff, &mut n);
+            step((v >> 48) as u32, &mut n);
         }
+        for pair in quads.remainder().chunks_exact(2) {
+            step(u16::from_le_bytes([pair[0], pair[1]]) as u32, &mut n);
+        }
+        let s = &mut *self.scratch;
+        // Unpack addresses and polarity (a vectorizable pass).
+        for i in 0..n {
+            let v = s.xyp[i];
+            s.x[i] = (v & 0x7ff) as u16;
+            s.y[i] = (v >> 12 & 0x7ff) as u16;
+            s.p[i] = (v >> 11 & 1) as u8;
+        }
+        self.report.time_rollovers += ((epoch - epoch_at_start) / ROLLOVER_US) as u64;
+        self.report.trigger_events += tally & 0xffff;
+        self.skipped_by_type[0xe] += tally >> 16 & 0xffff;
+        self.skipped_by_type[0xf] += tally >> 32 & 0xffff;
+        self.skipped_by_type[0x1] += tally >> 48;
+        (self.y, self.base_x, self.on) = (y as u16, base_x, on != 0);
+        self.time_high = (time >> 12) as u16;
+        self.time_low = (time & 0xfff) as u16;
+        self.epoch_us = epoch - self.time_base_us;
+        if let Some(sensor) = self.sensor {
+            // Bounds are checked over the decoded columns (vectorized), not per word.
+            let s = &self.scratch;
+            let x_max = s.x[..n].iter().copied().max().unwrap_or(0);
+            let y_max = s.y[..n].iter().copied().max().unwrap_or(0);
+            if x_max >= sensor.width || y_max >= sensor.height {
+                return self.drop_outside(n, block, offset, path, y_at_start);
+            }
+        }
+        Ok(n)
+    }
+
+    /// Removes the scratch events outside the sensor (policy `Drop`), or names the first
+    /// such word (policy `Error`), found by decoding the block's addresses again.
+    #[cold]
+    fn drop_outside(
+        &mut self,
+        n: usize,
+        block: &[u8],
+        offset: u64,
+        path: &Path,
+        y_at_start: u16,
+    ) -> Result<usize, ReadError> {
+        let sensor = self.sensor.expect("bounds are checked only with a sensor");
+        if self.policy == OutOfSensor::Error {
+            let (mut y, mut base_x) = (y_at_start, 0u16);
+            for (j, pair) in block.chunks_exact(2).enumerate() {
+                let w = u16::from_le_bytes([pair[0], pair[1]]);
+                let xs: Vec<u16> = match w >> 12 {
+                    0x0 => {
+                        y = w & 0x7ff;
+                        vec![]
+                    }
+                    0x2 => vec![w & 0x7ff],
+                    0x3 => {
+                        base_x = w & 0x7ff;
+                        vec![]
+                    }
+                    k @ (0x4 | 0x5) => {
+                        let (mask, span) = if k == 0x4 { (w & 0xfff, 12) } else { (w & 0xff, 8) };
+                        let xs = (0..span).filter(|b| mask >> b & 1 == 1).map(|b| base_x.wrapping_add(b)).collect();
+                        base_x = base_x.wrapping_add(span);
+                        xs
+                    }
+                    _ => vec![],
+                };
+                if let Some(&x) = xs.iter().find(|&&x| !sensor.contains(x, y)) {
+                    return Err(ReadError::corrupt(
+                        path,
+                        offset + 2 * j as u64,
+                        format!("event at ({x}, {y}) lies outside the {sensor} sensor"),
+                    ));
+                }
+            }
+        }
+        let s = &mut *self.scratch;
+        let mut kept = 0;
+        for i in 0..n {
+            if sensor.contains(s.x[i], s.y[i]) {
+                s.t_us[kept] = s.t_us[i];
+                s.x[kept] = s.x[i];
+                s.y[kept] = s.y[i];
+                s.p[kept] = s.p[i];
+                kept += 1;
+            }
+        }
+        self.report.out_of_sensor_dropped += (n - kept) as u64;
+        Ok(kept)
     }
 }
 
@@ -403,5 +548,11 @@ mod tests {
         assert!(err.contains("byte 4") && err.contains("(9, 2)"), "{err}");
         let (ev, rep) = decode(&words, sensor, OutOfSensor::Drop).unwrap();
         assert_eq!((ev.len(), rep.out_of_sensor_dropped), (1, 1));
+        // A vector running past the right edge: x 6, 7 kept, 8, 9 outside.
+        let words = [0x8000, 0x0003, 0x3000 | 6, 0x4000 | 0b1111];
+        let (ev, rep) = decode(&words, sensor, OutOfSensor::Drop).unwrap();
+        assert_eq!((ev.x.clone(), rep.out_of_sensor_dropped), (vec![6, 7], 2));
+        let err = decode(&words, sensor, OutOfSensor::Error).unwrap_err().to_string();
+        assert!(err.contains("byte 6") && err.contains("(8, 3)"), "{err}");
     }
 }
