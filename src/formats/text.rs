@@ -45,6 +45,20 @@ struct Columns {
     p: usize,
     count: usize,
     unit: TimeUnit,
+    /// For each of the first 16 fields: 0 = t, 1 = x, 2 = y, 3 = p, 255 = ignored.
+    roles: [u8; 16],
+}
+
+impl Columns {
+    fn new(t: usize, x: usize, y: usize, p: usize, count: usize, unit: TimeUnit) -> Self {
+        let mut roles = [255u8; 16];
+        for (role, field) in [t, x, y, p].into_iter().enumerate() {
+            if field < roles.len() {
+                roles[field] = role as u8;
+            }
+        }
+        Self { t, x, y, p, count, unit, roles }
+    }
 }
 
 /// [`Decoder`] over a text file.
@@ -63,7 +77,7 @@ impl TextDecoder {
     pub fn new(mut src: ByteSource, options: &ReadOptions, dialect: Dialect) -> Result<Self, ReadError> {
         let mut line = 0u64;
         let mut sensor = options.sensor;
-        let mut columns = Columns { t: 0, x: 1, y: 2, p: 3, count: 4, unit: TimeUnit::Seconds };
+        let mut columns = Columns::new(0, 1, 2, 3, 4, TimeUnit::Seconds);
         if dialect == Dialect::Csv {
             loop {
                 let text = next_line(&mut src, line + 1)?
@@ -112,7 +126,7 @@ impl TextDecoder {
         if n < c.count {
             return Err(bad(format!("{n} fields, expected {}", c.count)));
         }
-        let field = |i: usize| trim(fields[i.min(15)]);
+        let field = |i: usize| trim(fields[i]);
         let t = match c.unit {
             TimeUnit::Seconds => parse_seconds_as_us(field(c.t)),
             TimeUnit::Micros => parse_int(field(c.t)),
@@ -170,9 +184,17 @@ impl Decoder for TextDecoder {
             };
             let chunk = avail[..=last_nl].to_vec();
             self.src.consume(chunk.len());
-            for text in chunk[..last_nl].split(|&b| b == b'\n') {
+            let sensor = self.sensor.unwrap_or(SensorSize::new(u16::MAX, u16::MAX));
+            let mut start = 0;
+            for end in memchr::memchr_iter(b'\n', &chunk) {
+                let text = &chunk[start..end];
+                let line_start = start;
+                start = end + 1;
                 self.line += 1;
-                self.handle_line(text, out)?;
+                match fast_line(&chunk[line_start..], text.len(), &self.columns, self.dialect) {
+                    Some((t, x, y, on)) if sensor.contains(x, y) => out.push_raw(t, x, y, on),
+                    _ => self.handle_line(text, out)?,
+                }
             }
             parsed_any = true;
         }
@@ -206,6 +228,152 @@ impl TextDecoder {
         }
         self.parse_line(body, out)
     }
+}
+
+const POW10_U64: [u64; 20] = {
+    let mut p = [1u64; 20];
+    let mut k = 1;
+    while k < 20 {
+        p[k] = p[k - 1] * 10;
+        k += 1;
+    }
+    p
+};
+
+/// The run of decimal digits at `buf[i..]` (at most 16) as a number and its length,
+/// eight bytes at a time without a branch per digit: a digit-length loop would
+/// mispredict once for every field of varying width.
+#[inline]
+fn digits_swar(buf: &[u8], i: usize) -> (u64, usize) {
+    let (first, len) = digits8(buf, i);
+    if len < 8 {
+        return (first, len);
+    }
+    let (second, len2) = digits8(buf, i + 8);
+    (first * POW10_U64[len2] + second, 8 + len2)
+}
+
+/// Up to 8 leading digits of `buf[i..]`.
+#[inline]
+fn digits8(buf: &[u8], i: usize) -> (u64, usize) {
+    let v = match buf.get(i..i + 8) {
+        Some(b) => u64::from_le_bytes(b.try_into().expect("8 bytes")),
+        None => {
+            let mut pad = [b' '; 8];
+            let rest = buf.get(i..).unwrap_or(&[]);
+            pad[..rest.len()].copy_from_slice(rest);
+            u64::from_le_bytes(pad)
+        }
+    };
+    // A byte is a digit when its high nibble is 3 and its low nibble at most 9.
+    let high_not_3 = (v & 0xf0f0_f0f0_f0f0_f0f0) ^ 0x3030_3030_3030_3030;
+    let low_over_9 = ((v & 0x0f0f_0f0f_0f0f_0f0f) + 0x0606_0606_0606_0606) & 0xf0f0_f0f0_f0f0_f0f0;
+    let not_digit = high_not_3 | low_over_9;
+    let len = (not_digit.trailing_zeros() / 8) as usize;
+    if len == 0 {
+        return (0, 0);
+    }
+    // Digits to the top bytes (zeros below act as leading zeros), then pairwise sums.
+    let mut d = (v & 0x0f0f_0f0f_0f0f_0f0f) << (8 * (8 - len));
+    d = (d * 10 + (d >> 8)) & 0x00ff_00ff_00ff_00ff;
+    d = (d * 100 + (d >> 16)) & 0x0000_ffff_0000_ffff;
+    d = (d * 10000 + (d >> 32)) & 0xffff_ffff;
+    (d, len)
+}
+
+/// One numeric field as read in one pass: sign, digits as an integer, digits after the
+/// decimal point (`None` without a point).
+#[derive(Clone, Copy)]
+struct Number {
+    negative: bool,
+    mantissa: u64,
+    frac_digits: Option<usize>,
+}
+
+impl Number {
+    fn int(self) -> Option<i64> {
+        let v = i64::try_from(self.mantissa).ok()?;
+        self.frac_digits.is_none().then_some(if self.negative { -v } else { v })
+    }
+
+    /// Seconds to microseconds exactly as [`parse_seconds_as_us`] does.
+    fn seconds_as_us(self) -> Option<i64> {
+        const POW10: [f64; 16] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15];
+        let v = self.mantissa as f64 / POW10[self.frac_digits.unwrap_or(0)];
+        Some(((if self.negative { -v } else { v }) * 1e6) as i64)
+    }
+}
+
+/// One well-formed line in one pass, numbers parsed while scanning, or `None` for
+/// anything unusual (comments, blank lines, long numbers, errors), which the general path
+/// then judges and reports precisely.
+/// `buf` starts with the line, whose length is `n`; it may continue past the line (the
+/// digit reader looks up to 16 bytes ahead, and a newline stops it).
+#[inline]
+fn fast_line(buf: &[u8], n: usize, c: &Columns, dialect: Dialect) -> Option<(i64, u16, u16, bool)> {
+    let text = &buf[..n];
+    let csv = dialect == Dialect::Csv;
+    let mut values = [Number { negative: false, mantissa: 0, frac_digits: None }; 4];
+    let mut i = 0usize;
+    let mut field = 0usize;
+    while i < n {
+        let b = text[i];
+        if !csv && (b == b' ' || b == b'\t') {
+            i += 1;
+            continue;
+        }
+        if b == b'\r' && i + 1 == n {
+            break;
+        }
+        // A field: [-]digits[.digits], at most 15 digits, read 8 bytes at a time.
+        let negative = b == b'-';
+        i += negative as usize;
+        let (int, int_len) = digits_swar(buf, i);
+        i += int_len;
+        let (mut mantissa, mut digits, mut frac_digits) = (int, int_len, None);
+        if i < n && text[i] == b'.' {
+            let (frac, frac_len) = digits_swar(buf, i + 1);
+            i += 1 + frac_len;
+            mantissa = mantissa.wrapping_mul(POW10_U64[frac_len.min(19)]).wrapping_add(frac);
+            digits += frac_len;
+            frac_digits = Some(frac_len);
+        }
+        if digits == 0 || digits > 15 || i > n {
+            return None;
+        }
+        let num = Number { negative, mantissa, frac_digits };
+        if let Some(&role) = c.roles.get(field) {
+            if (role as usize) < values.len() {
+                values[role as usize] = num;
+            }
+        }
+        field += 1;
+        if i < n {
+            match text[i] {
+                b',' if csv => i += 1,
+                b' ' | b'\t' if !csv => {}
+                b'\r' if i + 1 == n => break,
+                _ => return None,
+            }
+        }
+    }
+    if field != c.count {
+        return None;
+    }
+    let [t, x, y, p] = values;
+    let t = match c.unit {
+        TimeUnit::Seconds => t.seconds_as_us()?,
+        TimeUnit::Micros => t.int()?,
+        TimeUnit::Nanos => t.int()?.div_euclid(1000),
+    };
+    let x = u16::try_from(x.int()?).ok()?;
+    let y = u16::try_from(y.int()?).ok()?;
+    let on = match p.int()? {
+        1 => true,
+        0 => false,
+        _ => return None,
+    };
+    Some((t, x, y, on))
 }
 
 /// Reads one line (without its newline) during header parsing.
@@ -242,7 +410,10 @@ fn parse_csv_header(header: &str) -> Result<Columns, String> {
     let x = need(&["x"], "x")?;
     let y = need(&["y"], "y")?;
     let p = need(&["p", "polarity", "pol", "on"], "polarity (p)")?;
-    Ok(Columns { t, x, y, p, count: names.len(), unit })
+    if names.len() > 16 {
+        return Err(format!("CSV header `{header}` has {} columns; at most 16 are supported", names.len()));
+    }
+    Ok(Columns::new(t, x, y, p, names.len(), unit))
 }
 
 fn trim(mut s: &[u8]) -> &[u8] {
@@ -280,9 +451,39 @@ fn parse_int(s: &[u8]) -> Option<i64> {
 /// datasets does (`int(float(t) * 1e6)`, truncating), which the reference figures of the
 /// shared recordings follow: `32.925996000` becomes 32 925 995 µs.
 pub fn parse_seconds_as_us(s: &[u8]) -> Option<i64> {
-    let v: f64 = std::str::from_utf8(s).ok()?.parse().ok()?;
+    let v = parse_decimal(s).or_else(|| std::str::from_utf8(s).ok()?.parse::<f64>().ok())?;
     let us = v * 1e6;
     (us.is_finite() && us.abs() < 9.2e18).then_some(us as i64)
+}
+
+/// Plain decimals (`[-]digits[.digits]`, at most 15 significant digits) as the
+/// correctly rounded f64 that a full float parser gives: the digits form an exact
+/// integer below 2^53 and the power of ten is exact, so one IEEE division rounds once.
+/// Anything else (exponents, more digits) returns `None` for the general parser.
+fn parse_decimal(s: &[u8]) -> Option<f64> {
+    const POW10: [f64; 16] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15];
+    let (neg, body) = match s {
+        [b'-', rest @ ..] => (true, rest),
+        _ => (false, s),
+    };
+    let mut mantissa = 0u64;
+    let mut digits = 0usize;
+    let mut frac_digits = None;
+    for (i, &b) in body.iter().enumerate() {
+        match b {
+            b'0'..=b'9' => {
+                mantissa = mantissa * 10 + (b - b'0') as u64;
+                digits += 1;
+            }
+            b'.' if frac_digits.is_none() => frac_digits = Some(body.len() - i - 1),
+            _ => return None,
+        }
+    }
+    if digits == 0 || digits > 15 {
+        return None;
+    }
+    let v = mantissa as f64 / POW10[frac_digits.unwrap_or(0)];
+    Some(if neg { -v } else { v })
 }
 
 /// Writes the text dialects.
@@ -349,6 +550,23 @@ mod tests {
         assert_eq!(parse_seconds_as_us(b"1e-3"), Some(1000));
         assert_eq!(parse_seconds_as_us(b"abc"), None);
         assert_eq!(parse_seconds_as_us(b"inf"), None);
+        assert_eq!(parse_seconds_as_us(b"-0.5"), Some(-500_000));
+        // The fast path gives exactly what the float parser gives.
+        for text in ["49.012157999", "0.000001", "913.716224", "17.2955449999", "123456.789012"] {
+            let slow = (text.parse::<f64>().unwrap() * 1e6) as i64;
+            assert_eq!(parse_seconds_as_us(text.as_bytes()), Some(slow), "{text}");
+        }
+    }
+
+    #[test]
+    fn swar_digits_match_a_plain_parse() {
+        for text in ["0", "7", "12", "1234567", "12345678", "123456789", "1234567890123456", "12x", "x", ""] {
+            let want_len = text.bytes().take_while(u8::is_ascii_digit).count().min(16);
+            let want = text[..want_len].parse::<u64>().unwrap_or(0);
+            assert_eq!(digits_swar(text.as_bytes(), 0), (want, want_len), "{text}");
+        }
+        let line = b"49.012157999 12 7 1\n";
+        assert_eq!(fast_line(line, line.len() - 1, &Columns::new(0, 1, 2, 3, 4, TimeUnit::Seconds), Dialect::Rpg), Some((49_012_157, 12, 7, true)));
     }
 
     #[test]
