@@ -93,3 +93,20 @@ fn demo_runs_end_to_end() {
         assert!(f["events"].as_u64().unwrap() > 0 && f["corners_visible"].as_u64().unwrap() > 0);
     }
 }
+
+#[test]
+fn shipped_scene_files_simulate_and_document_the_defaults() {
+    let dir = tempfile::tempdir().unwrap();
+    let configs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&configs).unwrap() {
+        let path = entry.unwrap().path();
+        let out = dir.path().join("s.raw");
+        let text = ok(&["simulate", "--config", path.to_str().unwrap(), "--duration-ms", "20", "--out", out.to_str().unwrap()]);
+        assert!(text.contains("events over 0.020 s"), "{}: {text}", path.display());
+        seen += 1;
+    }
+    assert!(seen >= 2);
+    let defaults = eventpoint::sim::SceneConfig::from_toml_file(&configs.join("shapes_320x240.toml")).unwrap();
+    assert_eq!(defaults, eventpoint::sim::SceneConfig::default(), "the commented defaults are the real ones");
+}

@@ -17,6 +17,10 @@ pub struct Args {
     /// Output format (default: from the extension; `.raw` means EVT3).
     #[arg(long, value_enum)]
     pub to: Option<Format>,
+    /// Scene from a TOML file (see `config/sim/`), instead of the scene options below
+    /// (texture, sensor, t-start, seed, motion and camera).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Texture: polygons, stripes, checkerboard, blobs, shapes, or an image file.
     #[arg(long, default_value = "shapes")]
     pub texture: String,
@@ -72,12 +76,15 @@ pub struct Args {
 
 impl Args {
     /// The scene these arguments describe.
-    pub fn scene_config(&self) -> SceneConfig {
+    pub fn scene_config(&self) -> Result<SceneConfig> {
+        if let Some(path) = &self.config {
+            return Ok(SceneConfig::from_toml_file(path)?);
+        }
         let texture = match clap::ValueEnum::from_str(&self.texture, true) {
             Ok(kind) => TextureSource::Procedural(kind),
             Err(_) => TextureSource::Image(PathBuf::from(&self.texture)),
         };
-        SceneConfig {
+        Ok(SceneConfig {
             sensor: self.sensor,
             texture,
             motion: MotionConfig {
@@ -97,7 +104,7 @@ impl Args {
             },
             seed: self.seed,
             t_start_us: self.t_start_us,
-        }
+        })
     }
 }
 
@@ -113,18 +120,19 @@ pub struct Outcome {
 /// ground truth.
 pub fn simulate(args: &Args) -> Result<Outcome> {
     let format = super::convert::output_format(&args.out, args.to)?;
-    let scene = Scene::new(args.scene_config())?;
+    let scene = Scene::new(args.scene_config()?)?;
+    let sensor = scene.config.sensor;
     if let Some(p) = &args.texture_png {
         scene.texture.save_png(p).with_context(|| format!("writing {}", p.display()))?;
     }
     let duration_us = args.duration_ms.max(0) * 1000;
-    let mut writer = open_writer(&args.out, format, Some(args.sensor))?;
+    let mut writer = open_writer(&args.out, format, Some(sensor))?;
     let bar = indicatif::ProgressBar::new(duration_us as u64);
     let started = Instant::now();
     let mut events = 0u64;
     scene.simulate_into(duration_us, 10_000, |batch, t| {
         events += batch.len() as u64;
-        bar.set_position((t - args.t_start_us) as u64);
+        bar.set_position((t - scene.config.t_start_us) as u64);
         writer.write_batch(batch)
     })?;
     writer.finish()?;
@@ -148,7 +156,10 @@ pub fn run(args: Args) -> Result<()> {
         args.out.display(),
         o.events,
         sim_s,
-        args.texture,
+        match &o.scene.config.texture {
+            TextureSource::Procedural(kind) => format!("{kind:?}").to_lowercase(),
+            TextureSource::Image(p) => p.display().to_string(),
+        },
         o.scene.texture.corners.len(),
         o.wall_s,
         o.events as f64 / o.wall_s.max(1e-9) * 1e-6,

@@ -472,3 +472,24 @@ pub fn write_file(
     w.write_batch(events)?;
     w.finish()
 }
+
+/// The entry point of the `cargo fuzz` targets (`fuzz/`) and of their regression tests.
+pub mod fuzzing {
+    use super::*;
+
+    /// Decodes `data` as `format` (detected when `None`) twice — as the file says, and
+    /// with a small sensor whose outside events are dropped — in small batches, so that
+    /// chunk boundaries and every bounds path are exercised. Returns the event counts;
+    /// errors are fine, panics are bugs.
+    pub fn decode(data: &[u8], format: Option<Format>) -> [Result<usize, ReadError>; 2] {
+        let plain = ReadOptions { format, batch_events: 97, ..ReadOptions::default() };
+        let small = ReadOptions { sensor: Some(SensorSize::new(64, 48)), out_of_sensor: OutOfSensor::Drop, ..plain.clone() };
+        [plain, small].map(|options| {
+            let input = Box::new(std::io::Cursor::new(data.to_vec()));
+            let mut reader = EventReader::from_reader(input, Path::new("fuzz-input"), &options)?;
+            let events = reader.read_all()?;
+            let _ = reader.report();
+            Ok(events.len())
+        })
+    }
+}

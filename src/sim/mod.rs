@@ -35,8 +35,10 @@ pub enum TextureSource {
     Image(PathBuf),
 }
 
-/// Everything that defines a simulated recording.
+/// Everything that defines a simulated recording. In TOML (see `config/sim/`), every
+/// key is optional and defaults as [`SceneConfig::default`] says; unknown keys are errors.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SceneConfig {
     /// Sensor size.
     pub sensor: SensorSize,
@@ -52,7 +54,21 @@ pub struct SceneConfig {
     pub t_start_us: i64,
 }
 
+impl Default for SceneConfig {
+    /// A 320×240 "shapes" scene, seed 0, default motion and camera, starting at t = 0.
+    fn default() -> Self {
+        Self::procedural(SensorSize::new(320, 240), Procedural::Shapes, 0)
+    }
+}
+
 impl SceneConfig {
+    /// Reads a scene from a TOML file; errors name the file and the line.
+    pub fn from_toml_file(path: &std::path::Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SimError::ConfigFile { path: path.to_path_buf(), message: e.to_string() })?;
+        toml::from_str(&text).map_err(|e| SimError::ConfigFile { path: path.to_path_buf(), message: e.to_string() })
+    }
+
     /// A procedural scene with default motion and camera.
     pub fn procedural(sensor: SensorSize, kind: Procedural, seed: u64) -> Self {
         Self {
@@ -72,6 +88,14 @@ pub enum SimError {
     /// A configuration value is out of range.
     #[error("invalid simulation setting: {0}")]
     Config(String),
+    /// A scene file could not be read or parsed.
+    #[error("{path}: {message}")]
+    ConfigFile {
+        /// The TOML file.
+        path: PathBuf,
+        /// What is wrong, with the line.
+        message: String,
+    },
     /// The texture image could not be loaded.
     #[error("texture {path}: {source}")]
     Texture {
@@ -232,6 +256,23 @@ pub struct GroundTruthSample {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scene_files_parse_and_bad_keys_are_named() {
+        let dir = std::env::temp_dir().join(format!("ep-scene-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.toml");
+        std::fs::write(&good, "seed = 4\ntexture = { procedural = \"stripes\" }\n[sensor]\nwidth = 64\nheight = 48\n[motion]\nspeed_px_s = 50.0\n").unwrap();
+        let cfg = SceneConfig::from_toml_file(&good).unwrap();
+        assert_eq!((cfg.seed, cfg.sensor, cfg.motion.speed_px_s), (4, SensorSize::new(64, 48), 50.0));
+        assert_eq!(cfg.texture, TextureSource::Procedural(Procedural::Stripes));
+        assert_eq!(cfg.camera, CameraConfig::default());
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "seed = 1\n[camera]\ncontrast = 0.2\n").unwrap();
+        let e = SceneConfig::from_toml_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.toml") && e.contains("contrast") && e.contains("line 3"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn same_seed_same_events_and_other_seed_other_events() {
