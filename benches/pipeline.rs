@@ -1,5 +1,5 @@
-//! Tencode encoding and ring-buffer insertion per core, events per second, each beside a
-//! baseline in the same run (a plain copy of the same columns).
+//! Tencode encoding, ring-buffer insertion and the simulator per core, events per second;
+//! encoding and insertion beside a baseline in the same run (a plain copy of the columns).
 //!
 //! `cargo bench --bench pipeline`
 
@@ -46,9 +46,22 @@ fn ring(c: &mut Criterion) {
     g.finish();
 }
 
+/// The simulator at training-crop and VGA sizes: 100 ms of scene per iteration, so the
+/// time per iteration over 100 ms is the fraction of real time it needs.
+fn simulate(c: &mut Criterion) {
+    let mut g = c.benchmark_group("simulate_100ms");
+    for (w, h) in [(160, 120), (320, 240), (640, 480)] {
+        let scene = Scene::new(SceneConfig::procedural(SensorSize::new(w, h), Procedural::Shapes, 3)).unwrap();
+        let events = scene.simulate(100_000).0.len();
+        g.throughput(Throughput::Elements(events as u64));
+        g.bench_function(format!("shapes_{w}x{h}"), |b| b.iter(|| scene.simulate(100_000)));
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
-    config = Criterion::default().sample_size(20);
-    targets = encode, ring
+    config = Criterion::default().sample_size(10);
+    targets = encode, ring, simulate
 }
 criterion_main!(benches);
