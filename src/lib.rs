@@ -1,14 +1,17 @@
 //! EventPoint: learned interest points for event cameras, from raw events to features.
 //!
 //! The modules follow the data path: [`formats`] (file readers and writers) →
-//! [`buffer`] (the daemon's ring buffer) → [`encode`] (Tencode and other frames), with
-//! [`sim`] (the event simulator that provides ground truth) and [`geometry`] beside them.
+//! [`buffer`] (the daemon's ring buffer) → [`encode`] (Tencode and other frames) →
+//! [`features`] (keypoints, descriptors, matching) → [`geometry`] (homographies), with
+//! [`sim`] (the event simulator that provides ground truth) beside them.
 
 pub mod buffer;
 pub mod encode;
 pub mod events;
 pub mod formats;
+pub mod features;
 pub mod geometry;
+pub mod rng;
 pub mod sim;
 pub mod stats;
 

@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::rng::Rng;
+use crate::rng::Rng;
 use super::texture::Texture;
 use super::trajectory::Trajectory;
 use crate::events::{EventBatch, SensorSize};

@@ -8,7 +8,6 @@
 
 pub mod camera;
 pub mod procedural;
-pub mod rng;
 pub mod texture;
 pub mod trajectory;
 
@@ -18,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 pub use camera::{CameraConfig, CameraStats, EventCamera};
 pub use procedural::Procedural;
-use rng::Rng;
+use crate::rng::Rng;
 use texture::Texture;
 pub use trajectory::{MotionConfig, Trajectory};
 

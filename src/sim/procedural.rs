@@ -4,7 +4,7 @@
 //! Shapes are drawn at pixel resolution and then blurred slightly (σ = 0.7 px) against
 //! aliasing; a corner's position is its polygon vertex, exact in texture coordinates.
 
-use super::rng::Rng;
+use crate::rng::Rng;
 use super::texture::Texture;
 
 /// Which procedural texture.

@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::rng::Rng;
+use crate::rng::Rng;
 use crate::events::SensorSize;
 use crate::geometry::Homography;
 

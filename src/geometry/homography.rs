@@ -1,4 +1,4 @@
-//! Plane projective geometry: 3×3 homographies acting on pixel coordinates.
+//! The 3×3 homography type acting on pixel coordinates.
 //!
 //! Points use the pixel convention of [`crate::events`]: integer coordinates are pixel
 //! centres. A homography maps `(x, y, 1)` to `(x', y', w')` and then to `(x'/w', y'/w')`.
@@ -65,12 +65,25 @@ impl Homography {
         if s.abs() > 1e-15 { Homography(self.0.map(|r| r.map(|v| v / s))) } else { *self }
     }
 
-    /// Maps a point; `None` when it goes to infinity (or behind the camera, `w' <= 0`).
+    /// Maps a point; `None` when it goes to infinity or behind the camera (`w' <= 0`),
+    /// which is what a camera-to-plane map means.
     #[inline]
     pub fn apply(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         let m = &self.0;
         let w = m[2][0] * x + m[2][1] * y + m[2][2];
         if w <= 1e-12 {
+            return None;
+        }
+        Some(((m[0][0] * x + m[0][1] * y + m[0][2]) / w, (m[1][0] * x + m[1][1] * y + m[1][2]) / w))
+    }
+
+    /// Maps a point for any sign of `w'` (the projective map, for estimated homographies
+    /// whose overall sign is arbitrary); `None` only at infinity.
+    #[inline]
+    pub fn apply_projective(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let m = &self.0;
+        let w = m[2][0] * x + m[2][1] * y + m[2][2];
+        if w.abs() <= 1e-12 {
             return None;
         }
         Some(((m[0][0] * x + m[0][1] * y + m[0][2]) / w, (m[1][0] * x + m[1][1] * y + m[1][2]) / w))

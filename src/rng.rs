@@ -1,7 +1,8 @@
-//! The simulator's random numbers: xoshiro256** seeded through SplitMix64.
+//! Seeded random numbers for the simulator and RANSAC: xoshiro256** seeded through
+//! SplitMix64.
 //!
-//! Our own few lines rather than a crate, so that a seed gives the same scene, bit for
-//! bit, whatever dependency versions a build resolves.
+//! Our own few lines rather than a crate, so that a seed gives the same scene and the
+//! same estimate, bit for bit, whatever dependency versions a build resolves.
 
 /// A small, fast, seedable generator.
 #[derive(Clone, Debug)]

@@ -1,0 +1,11 @@
+//! From network outputs to features: keypoints and descriptors ([`keypoints`]) and
+//! descriptor matching ([`matching`]).
+//!
+//! The outputs follow the SuperPoint convention: `semi` is [65, H/8, W/8] (64 positions
+//! of an 8×8 cell plus a "no keypoint" dustbin), `desc` is [D, H/8, W/8].
+
+pub mod keypoints;
+pub mod matching;
+
+pub use keypoints::{detect, heatmap, sample_descriptors, DetectorParams, Interpolation, Keypoint};
+pub use matching::{match_descriptors, Match, MatchParams};

@@ -1,0 +1,376 @@
+//! Homography from point correspondences: normalized DLT inside RANSAC.
+//!
+//! RANSAC draws minimal samples of 4 matches (rejecting samples with 3 nearly collinear
+//! points), fits each by the normalized DLT, and scores it by the number of matches whose
+//! forward reprojection error is under the threshold. The iteration count adapts to the
+//! best inlier ratio so far (confidence 0.999). The best model is refit on all its
+//! inliers (and the inliers recounted). Too few or degenerate matches give a
+//! [`NoHomography`] saying why — never NaN, never a panic.
+
+use serde::Serialize;
+
+use super::Homography;
+use crate::rng::Rng;
+
+/// RANSAC settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RansacParams {
+    /// Inlier threshold on the reprojection error, pixels.
+    pub threshold_px: f64,
+    /// Probability that the returned model comes from an all-inlier sample.
+    pub confidence: f64,
+    /// Upper bound on the iterations.
+    pub max_iterations: usize,
+    /// Fewest inliers accepted.
+    pub min_inliers: usize,
+    /// Seed of the sampling (estimates are reproducible).
+    pub seed: u64,
+}
+
+impl Default for RansacParams {
+    fn default() -> Self {
+        Self { threshold_px: 3.0, confidence: 0.999, max_iterations: 2000, min_inliers: 8, seed: 0 }
+    }
+}
+
+/// A homography with its support.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HomographyEstimate {
+    /// Maps points of the first set to the second.
+    pub homography: Homography,
+    /// For each correspondence, whether it is an inlier.
+    pub inliers: Vec<bool>,
+    /// Number of inliers.
+    pub inlier_count: usize,
+    /// RANSAC iterations run.
+    pub iterations: usize,
+}
+
+/// Why no homography was found.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, thiserror::Error)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum NoHomography {
+    /// Fewer correspondences than a homography needs (or than `min_inliers`).
+    #[error("too few matches: {count} (need at least {needed})")]
+    TooFewMatches {
+        /// Correspondences given.
+        count: usize,
+        /// The least that could work.
+        needed: usize,
+    },
+    /// Every sample was degenerate (points collinear or coincident) or gave a singular fit.
+    #[error("degenerate configuration: no 4 matches in general position")]
+    Degenerate,
+    /// The best model had too few inliers.
+    #[error("no consensus: best model has {best} inliers (need {needed})")]
+    NoConsensus {
+        /// Inliers of the best model.
+        best: usize,
+        /// Required inliers.
+        needed: usize,
+    },
+}
+
+/// Estimates `H` with `H · a[i] ≈ b[i]`.
+pub fn estimate_homography(
+    a: &[[f64; 2]],
+    b: &[[f64; 2]],
+    params: &RansacParams,
+) -> Result<HomographyEstimate, NoHomography> {
+    let n = a.len().min(b.len());
+    let needed = params.min_inliers.max(4);
+    if n < needed {
+        return Err(NoHomography::TooFewMatches { count: n, needed });
+    }
+    if a[..n].iter().chain(&b[..n]).flatten().any(|v| !v.is_finite()) {
+        return Err(NoHomography::Degenerate);
+    }
+    let mut rng = Rng::new(params.seed);
+    let t2 = params.threshold_px * params.threshold_px;
+    let mut best: Option<(Homography, usize)> = None;
+    let mut iterations = 0;
+    let mut needed_iterations = params.max_iterations;
+    let mut fits = 0usize;
+    while iterations < needed_iterations.min(params.max_iterations) {
+        iterations += 1;
+        let Some(sample) = draw_sample(&mut rng, n) else { break };
+        let sa: Vec<[f64; 2]> = sample.iter().map(|&i| a[i]).collect();
+        let sb: Vec<[f64; 2]> = sample.iter().map(|&i| b[i]).collect();
+        if degenerate(&sa) || degenerate(&sb) {
+            continue;
+        }
+        let Some(h) = dlt(&sa, &sb) else { continue };
+        fits += 1;
+        let count = (0..n).filter(|&i| error2(&h, a[i], b[i]) < t2).count();
+        if best.as_ref().is_none_or(|(_, c)| count > *c) {
+            best = Some((h, count));
+            let w = count as f64 / n as f64;
+            needed_iterations = adaptive_iterations(w, params.confidence);
+        }
+    }
+    let Some((h, _)) = best else {
+        // No sample gave a model: try once more with every match before giving up.
+        return if fits == 0 && !degenerate(&a[..n]) {
+            dlt(&a[..n], &b[..n]).map_or(Err(NoHomography::Degenerate), |h| finish(h, a, b, n, t2, needed, iterations))
+        } else {
+            Err(NoHomography::Degenerate)
+        };
+    };
+    finish(h, a, b, n, t2, needed, iterations)
+}
+
+/// Refits on the inliers of `h`, recounts, and checks the support.
+fn finish(
+    h: Homography,
+    a: &[[f64; 2]],
+    b: &[[f64; 2]],
+    n: usize,
+    t2: f64,
+    needed: usize,
+    iterations: usize,
+) -> Result<HomographyEstimate, NoHomography> {
+    let inliers_of = |h: &Homography| -> Vec<bool> { (0..n).map(|i| error2(h, a[i], b[i]) < t2).collect() };
+    let mut inliers = inliers_of(&h);
+    let mut homography = h;
+    let ia: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| a[i]).collect();
+    let ib: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| b[i]).collect();
+    if ia.len() >= 4 {
+        if let Some(refit) = dlt(&ia, &ib) {
+            let refit_inliers = inliers_of(&refit);
+            if refit_inliers.iter().filter(|&&v| v).count() >= ia.len() {
+                homography = refit;
+                inliers = refit_inliers;
+            }
+        }
+    }
+    let inlier_count = inliers.iter().filter(|&&v| v).count();
+    if inlier_count < needed {
+        return Err(NoHomography::NoConsensus { best: inlier_count, needed });
+    }
+    Ok(HomographyEstimate { homography, inliers, inlier_count, iterations })
+}
+
+/// Iterations so that an all-inlier sample is drawn with probability `confidence`.
+fn adaptive_iterations(inlier_ratio: f64, confidence: f64) -> usize {
+    let p_good = inlier_ratio.powi(4);
+    if p_good >= 1.0 - 1e-12 {
+        return 1;
+    }
+    if p_good <= 1e-12 {
+        return usize::MAX;
+    }
+    ((1.0 - confidence).ln() / (1.0 - p_good).ln()).ceil().max(1.0) as usize
+}
+
+/// Four distinct indices below `n`.
+fn draw_sample(rng: &mut Rng, n: usize) -> Option<[usize; 4]> {
+    if n < 4 {
+        return None;
+    }
+    let mut s = [0usize; 4];
+    let mut k = 0;
+    while k < 4 {
+        let i = rng.below(n as u64) as usize;
+        if !s[..k].contains(&i) {
+            s[k] = i;
+            k += 1;
+        }
+    }
+    Some(s)
+}
+
+/// Whether some three of the points are (nearly) collinear or coincident.
+fn degenerate(p: &[[f64; 2]]) -> bool {
+    if p.len() > 4 {
+        // For larger sets: degenerate only when all points lie near one line.
+        let (cx, cy) = p.iter().fold((0.0, 0.0), |(x, y), q| (x + q[0], y + q[1]));
+        let (cx, cy) = (cx / p.len() as f64, cy / p.len() as f64);
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for q in p {
+            let (dx, dy) = (q[0] - cx, q[1] - cy);
+            sxx += dx * dx;
+            sxy += dx * dy;
+            syy += dy * dy;
+        }
+        let tr = sxx + syy;
+        let det = sxx * syy - sxy * sxy;
+        let small = tr / 2.0 - ((tr * tr / 4.0 - det).max(0.0)).sqrt();
+        return small <= 1e-6 * tr.max(1e-12);
+    }
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            for k in j + 1..p.len() {
+                let (a, b, c) = (p[i], p[j], p[k]);
+                let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+                let scale = ((b[0] - a[0]).hypot(b[1] - a[1])).max((c[0] - a[0]).hypot(c[1] - a[1]));
+                if area.abs() <= 1e-3 * scale * scale || scale < 1e-9 {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}
+
+/// Squared forward reprojection error; infinite where the point maps to infinity.
+fn error2(h: &Homography, a: [f64; 2], b: [f64; 2]) -> f64 {
+    match h.apply_projective(a[0], a[1]) {
+        Some((x, y)) => (x - b[0]).powi(2) + (y - b[1]).powi(2),
+        None => f64::INFINITY,
+    }
+}
+
+/// Hartley normalization: centroid to the origin, mean distance √2.
+fn normalization(p: &[[f64; 2]]) -> Option<Homography> {
+    let n = p.len() as f64;
+    let (cx, cy) = p.iter().fold((0.0, 0.0), |(x, y), q| (x + q[0], y + q[1]));
+    let (cx, cy) = (cx / n, cy / n);
+    let mean = p.iter().map(|q| (q[0] - cx).hypot(q[1] - cy)).sum::<f64>() / n;
+    if !(mean > 1e-12) {
+        return None;
+    }
+    let s = std::f64::consts::SQRT_2 / mean;
+    Some(Homography([[s, 0.0, -s * cx], [0.0, s, -s * cy], [0.0, 0.0, 1.0]]))
+}
+
+/// The normalized direct linear transform: least squares over all correspondences.
+fn dlt(a: &[[f64; 2]], b: &[[f64; 2]]) -> Option<Homography> {
+    let (ta, tb) = (normalization(a)?, normalization(b)?);
+    // Accumulate AᵀA (9×9) from the two rows each correspondence gives.
+    let mut ata = [[0.0f64; 9]; 9];
+    for (p, q) in a.iter().zip(b) {
+        let (x, y) = ta.apply_projective(p[0], p[1])?;
+        let (u, v) = tb.apply_projective(q[0], q[1])?;
+        let r1 = [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u];
+        let r2 = [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v];
+        for r in [r1, r2] {
+            for i in 0..9 {
+                for j in 0..9 {
+                    ata[i][j] += r[i] * r[j];
+                }
+            }
+        }
+    }
+    let h = smallest_eigenvector(ata);
+    let hn = Homography([[h[0], h[1], h[2]], [h[3], h[4], h[5]], [h[6], h[7], h[8]]]);
+    let h = tb.inverse()?.compose(&hn).compose(&ta);
+    let m = &h.0;
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    if !det.is_finite() || det.abs() < 1e-12 || m[2][2].abs() < 1e-12 {
+        return None;
+    }
+    let h = h.normalized();
+    h.0.iter().flatten().all(|v| v.is_finite()).then_some(h)
+}
+
+/// Eigenvector of the smallest eigenvalue of a symmetric 9×9 matrix (cyclic Jacobi).
+fn smallest_eigenvector(mut m: [[f64; 9]; 9]) -> [f64; 9] {
+    let mut v = [[0.0f64; 9]; 9];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..60 {
+        let off: f64 = (0..9).flat_map(|i| (0..9).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| m[i][j] * m[i][j]).sum();
+        let diag: f64 = (0..9).map(|i| m[i][i] * m[i][i]).sum();
+        if off <= 1e-30 * diag.max(1e-300) {
+            break;
+        }
+        for p in 0..9 {
+            for q in p + 1..9 {
+                if m[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = (m[q][q] - m[p][p]) / (2.0 * m[p][q]);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..9 {
+                    let (mkp, mkq) = (m[k][p], m[k][q]);
+                    m[k][p] = c * mkp - s * mkq;
+                    m[k][q] = s * mkp + c * mkq;
+                }
+                for k in 0..9 {
+                    let (mpk, mqk) = (m[p][k], m[q][k]);
+                    m[p][k] = c * mpk - s * mqk;
+                    m[q][k] = s * mpk + c * mqk;
+                }
+                for row in v.iter_mut() {
+                    let (vp, vq) = (row[p], row[q]);
+                    row[p] = c * vp - s * vq;
+                    row[q] = s * vp + c * vq;
+                }
+            }
+        }
+    }
+    let k = (0..9).min_by(|&i, &j| m[i][i].total_cmp(&m[j][j])).expect("nine eigenvalues");
+    std::array::from_fn(|i| v[i][k])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth() -> Homography {
+        Homography([[1.05, 0.08, 12.0], [-0.06, 0.97, -7.0], [2e-4, -1e-4, 1.0]])
+    }
+
+    fn points(n: usize, seed: u64) -> Vec<[f64; 2]> {
+        let mut r = Rng::new(seed);
+        (0..n).map(|_| [r.range(0.0, 640.0), r.range(0.0, 480.0)]).collect()
+    }
+
+    #[test]
+    fn exact_correspondences_give_the_homography() {
+        let a = points(20, 1);
+        let h = truth();
+        let b: Vec<[f64; 2]> = a.iter().map(|p| h.apply(p[0], p[1]).map(|(x, y)| [x, y]).unwrap()).collect();
+        let e = estimate_homography(&a, &b, &RansacParams::default()).unwrap();
+        assert_eq!(e.inlier_count, 20);
+        for (x, y) in [(0.0, 0.0), (640.0, 480.0), (320.0, 10.0)] {
+            let (p, q) = (e.homography.apply(x, y).unwrap(), h.apply(x, y).unwrap());
+            assert!((p.0 - q.0).abs() < 1e-6 && (p.1 - q.1).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn half_outliers_and_noise_are_handled() {
+        let a = points(200, 2);
+        let h = truth();
+        let mut r = Rng::new(9);
+        let b: Vec<[f64; 2]> = a
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if i % 2 == 0 {
+                    let (x, y) = h.apply(p[0], p[1]).unwrap();
+                    [x + 0.5 * r.normal(), y + 0.5 * r.normal()]
+                } else {
+                    [r.range(0.0, 640.0), r.range(0.0, 480.0)]
+                }
+            })
+            .collect();
+        let e = estimate_homography(&a, &b, &RansacParams::default()).unwrap();
+        assert!(e.inlier_count >= 95 && e.inlier_count <= 110, "{} inliers", e.inlier_count);
+        let (p, q) = (e.homography.apply(320.0, 240.0).unwrap(), h.apply(320.0, 240.0).unwrap());
+        assert!((p.0 - q.0).hypot(p.1 - q.1) < 1.0);
+        let again = estimate_homography(&a, &b, &RansacParams::default()).unwrap();
+        assert_eq!(e, again, "seeded: reproducible");
+    }
+
+    #[test]
+    fn too_few_degenerate_and_inconsistent_inputs_say_why() {
+        let a = points(3, 3);
+        assert_eq!(estimate_homography(&a, &a, &RansacParams::default()), Err(NoHomography::TooFewMatches { count: 3, needed: 8 }));
+        let line: Vec<[f64; 2]> = (0..20).map(|i| [i as f64, 2.0 * i as f64]).collect();
+        assert_eq!(estimate_homography(&line, &line, &RansacParams::default()), Err(NoHomography::Degenerate));
+        let same: Vec<[f64; 2]> = vec![[5.0, 5.0]; 20];
+        assert_eq!(estimate_homography(&same, &same, &RansacParams::default()), Err(NoHomography::Degenerate));
+        let (a, b) = (points(30, 4), points(30, 5));
+        assert!(matches!(estimate_homography(&a, &b, &RansacParams::default()), Err(NoHomography::NoConsensus { .. })));
+        let mut nan = points(10, 6);
+        nan[3][0] = f64::NAN;
+        assert_eq!(estimate_homography(&nan, &nan, &RansacParams::default()), Err(NoHomography::Degenerate));
+    }
+}
