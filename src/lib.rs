@@ -11,6 +11,7 @@ pub mod events;
 pub mod formats;
 pub mod features;
 pub mod geometry;
+pub mod infer;
 pub mod rng;
 pub mod sim;
 pub mod stats;

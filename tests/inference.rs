@@ -1,0 +1,87 @@
+//! The real ONNX Runtime on models we build: the contract is checked on load, and a
+//! frame's keypoints come out where the model's weights put them.
+
+use std::path::Path;
+
+use eventpoint::encode::GrayFrame;
+use eventpoint::features::{detect, match_descriptors, sample_descriptors, DetectorParams, Interpolation, MatchParams};
+use eventpoint::infer::onnx::{Dim, OnnxGraph};
+use eventpoint::infer::{probe, Model, ModelError, SessionOptions};
+use eventpoint::SensorSize;
+
+fn frame_with(sensor: SensorSize, lit: &[(usize, usize)]) -> GrayFrame {
+    let mut f = GrayFrame::zeros(sensor);
+    for &(x, y) in lit {
+        f.data[y * f.width + x] = 1.0;
+    }
+    f
+}
+
+#[test]
+fn the_probe_finds_its_pixels_and_descriptors_match_across_a_shift() {
+    let bytes = probe::corner_probe(16, 10_000);
+    let mut model = Model::from_bytes(&bytes, Path::new("probe.onnx"), SessionOptions { intra_threads: 1 }).unwrap();
+    assert_eq!(model.info().window_us, Some(10_000));
+    assert_eq!(model.info().descriptor_dim, Some(16));
+    let lit = [(13, 21), (60, 29), (100, 62), (33, 50)];
+    // 124x84 is cropped to 120x80.
+    let out = model.run(&frame_with(SensorSize::new(124, 84), &lit)).unwrap();
+    assert_eq!(out.semi.dim(), (65, 10, 15));
+    let kps = detect(out.semi.view(), &DetectorParams::default());
+    let mut found: Vec<(usize, usize)> = kps.iter().map(|k| (k.x as usize, k.y as usize)).collect();
+    found.sort();
+    let mut want = lit.to_vec();
+    want.sort();
+    assert_eq!(found, want);
+    // The same pattern moved by one cell: each keypoint matches its counterpart.
+    let shifted: Vec<(usize, usize)> = lit.iter().map(|&(x, y)| (x + 8, y + 8)).collect();
+    let out2 = model.run(&frame_with(SensorSize::new(124, 84), &shifted)).unwrap();
+    let kps2 = detect(out2.semi.view(), &DetectorParams::default());
+    let d1 = sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic);
+    let d2 = sample_descriptors(out2.desc.view(), &kps2, Interpolation::Bicubic);
+    let matches = match_descriptors(d1.view(), d2.view(), &MatchParams::default());
+    assert_eq!(matches.len(), 4);
+    for m in matches {
+        assert_eq!((kps[m.i].x + 8.0, kps[m.i].y + 8.0), (kps2[m.j].x, kps2[m.j].y));
+        assert!(m.similarity > 0.999);
+    }
+}
+
+#[test]
+fn models_that_break_the_contract_are_refused_with_the_reason() {
+    let opts = SessionOptions { intra_threads: 1 };
+    let dynamic = |n: &str| Dim::Dynamic(n.into());
+    // An identity graph whose input is misnamed.
+    let mut g = OnnxGraph::new();
+    g.input("x", vec![dynamic("n"), Dim::Fixed(1), dynamic("h"), dynamic("w")])
+        .output("semi", vec![dynamic("n"), Dim::Fixed(1), dynamic("h"), dynamic("w")])
+        .node("Identity", &["x"], &["semi"], vec![]);
+    let e = Model::from_bytes(&g.to_bytes(), Path::new("misnamed.onnx"), opts).err().unwrap();
+    assert!(matches!(&e, ModelError::Contract { .. }) && e.to_string().contains("one input named `image`"), "{e}");
+    // Right input, no `desc`.
+    let mut g = OnnxGraph::new();
+    g.input("image", vec![dynamic("n"), Dim::Fixed(1), dynamic("h"), dynamic("w")])
+        .output("semi", vec![dynamic("n"), Dim::Fixed(1), dynamic("h"), dynamic("w")])
+        .node("Identity", &["image"], &["semi"], vec![]);
+    let e = Model::from_bytes(&g.to_bytes(), Path::new("half.onnx"), opts).err().unwrap();
+    assert!(e.to_string().contains("no output `desc`"), "{e}");
+    // A valid graph that declares another representation.
+    let mut bytes = probe::corner_probe(8, 10_000);
+    let needle = b"tencode-gray";
+    let at = bytes.windows(needle.len()).position(|w| w == needle).unwrap();
+    bytes[at..at + needle.len()].copy_from_slice(b"time-surface");
+    let e = Model::from_bytes(&bytes, Path::new("ts.onnx"), opts).err().unwrap();
+    assert!(e.to_string().contains("expects `time-surface` frames"), "{e}");
+    // Not a model at all, and no file.
+    let e = Model::from_bytes(b"not onnx", Path::new("junk.onnx"), opts).err().unwrap();
+    assert!(matches!(e, ModelError::Load { .. }) && e.to_string().contains("junk.onnx"), "{e}");
+    let e = Model::load(Path::new("/nonexistent/model.onnx"), opts).err().unwrap();
+    assert!(e.to_string().contains("no such file"), "{e}");
+}
+
+#[test]
+fn frames_smaller_than_a_cell_are_refused() {
+    let mut model = Model::from_bytes(&probe::corner_probe(8, 10_000), Path::new("p.onnx"), SessionOptions::default()).unwrap();
+    let e = model.run(&GrayFrame::zeros(SensorSize::new(7, 40))).err().unwrap();
+    assert!(matches!(e, ModelError::Frame { width: 7, .. }), "{e}");
+}
