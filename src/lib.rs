@@ -15,5 +15,6 @@ pub mod infer;
 pub mod rng;
 pub mod sim;
 pub mod stats;
+pub mod viz;
 
 pub use events::{Event, EventBatch, SensorSize};

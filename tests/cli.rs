@@ -110,3 +110,62 @@ fn shipped_scene_files_simulate_and_document_the_defaults() {
     let defaults = eventpoint::sim::SceneConfig::from_toml_file(&configs.join("shapes_320x240.toml")).unwrap();
     assert_eq!(defaults, eventpoint::sim::SceneConfig::default(), "the commented defaults are the real ones");
 }
+
+/// Isolated dots in window 1 and the same dots moved by (16, 8) px in window 2, as CSV.
+fn dots_file(dir: &Path) -> std::path::PathBuf {
+    // Distinct cells, and distinct places within their cells so descriptors differ.
+    let dots = [(38, 83), (77, 24), (55, 85), (68, 88), (85, 9), (124, 68), (99, 68), (77, 78), (68, 58), (89, 27), (57, 9), (107, 11)];
+    let mut csv = String::from("# sensor 160x120\nt_us,x,y,p\n");
+    for (k, (x, y)) in dots.iter().enumerate() {
+        csv += &format!("{},{x},{y},1\n", 1000 + k as i64 * 100);
+    }
+    for (k, (x, y)) in dots.iter().enumerate() {
+        csv += &format!("{},{},{},1\n", 51_000 + k as i64 * 100, x + 16, y + 8);
+    }
+    let p = dir.join("dots.csv");
+    std::fs::write(&p, csv).unwrap();
+    p
+}
+
+#[test]
+fn match_json_follows_the_contract_on_a_model_with_known_response() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("probe.onnx");
+    std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let events = dots_file(dir.path());
+    let png = dir.path().join("pair.png");
+    let args = ["match", events.to_str().unwrap(), "--t1", "0", "--t2", "0.05", "--window", "0.01", "--model", model.to_str().unwrap()];
+    let out = ok(&[&args[..], &["--json", "--png", png.to_str().unwrap()]].concat());
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["keypoints1"].as_array().unwrap().len(), 12, "{v}");
+    assert_eq!(v["keypoints2"].as_array().unwrap().len(), 12, "{v}");
+    assert_eq!(v["matches"].as_array().unwrap().len(), 12, "{v}");
+    for m in v["matches"].as_array().unwrap() {
+        let m: Vec<f64> = m.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!((m[2] - m[0], m[3] - m[1]), (16.0, 8.0), "{m:?}");
+    }
+    assert_eq!(v["inliers"], 12);
+    let h: Vec<Vec<f64>> = serde_json::from_value(v["homography"].clone()).unwrap();
+    assert!((h[0][2] - 16.0).abs() < 1e-6 && (h[1][2] - 8.0).abs() < 1e-6 && (h[0][0] - 1.0).abs() < 1e-9, "{h:?}");
+    for key in ["read", "encode", "infer", "postprocess", "match", "homography", "total"] {
+        assert!(v["timing_ms"][key].is_number(), "timing_ms.{key}");
+    }
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (320, 120));
+    // An empty window: an empty result that says why, not an error.
+    let v: serde_json::Value = serde_json::from_str(&ok(&[
+        "match", events.to_str().unwrap(), "--t1", "0.02", "--t2", "0.05", "--window", "0.01", "--model", model.to_str().unwrap(), "--json",
+    ]))
+    .unwrap();
+    assert!(v["homography"].is_null() && v["homography_reason"].as_str().unwrap().contains("too few matches"), "{v}");
+    assert!(v["warnings"][0].as_str().unwrap().contains("no events"));
+    // Times outside the file and a missing model are errors that say so.
+    let (success, _, stderr) = eventpoint(&[
+        "match", events.to_str().unwrap(), "--t1", "5", "--t2", "0.05", "--window", "0.01", "--model", model.to_str().unwrap(),
+    ]);
+    assert!(!success && stderr.contains("outside the file's events"), "{stderr}");
+    let (success, _, stderr) = eventpoint(&[
+        "match", events.to_str().unwrap(), "--t1", "0", "--t2", "0.05", "--window", "0.01", "--model", "/nope.onnx",
+    ]);
+    assert!(!success && stderr.contains("/nope.onnx"), "{stderr}");
+}

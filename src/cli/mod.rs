@@ -4,6 +4,7 @@ mod convert;
 mod demo;
 mod encode;
 mod info;
+mod pair;
 mod simulate;
 
 use std::process::ExitCode;
@@ -32,6 +33,8 @@ enum Command {
     Simulate(simulate::Args),
     /// Convert an event file to another format.
     Convert(convert::Args),
+    /// Keypoints of two time windows, their matches and the homography between them.
+    Match(pair::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -80,6 +83,7 @@ pub fn run() -> ExitCode {
         Command::Encode(a) => encode::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::Convert(a) => convert::run(a),
+        Command::Match(a) => pair::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

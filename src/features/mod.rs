@@ -1,11 +1,12 @@
-//! From network outputs to features: keypoints and descriptors ([`keypoints`]) and
-//! descriptor matching ([`matching`]).
+//! From network outputs to features: keypoints and descriptors ([`keypoints`]),
+//! descriptor matching ([`matching`]), and the frame-pair path built on them ([`pair`]).
 //!
 //! The outputs follow the SuperPoint convention: `semi` is [65, H/8, W/8] (64 positions
 //! of an 8×8 cell plus a "no keypoint" dustbin), `desc` is [D, H/8, W/8].
 
 pub mod keypoints;
 pub mod matching;
+pub mod pair;
 
 pub use keypoints::{detect, heatmap, sample_descriptors, DetectorParams, Interpolation, Keypoint};
 pub use matching::{match_descriptors, Match, MatchParams};

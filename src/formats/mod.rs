@@ -344,20 +344,49 @@ pub fn read_window(
     t0_us: i64,
     t1_us: i64,
 ) -> Result<(EventBatch, Option<SensorSize>), ReadError> {
+    let mut read = read_windows(path, options, &[(t0_us, t1_us)])?;
+    Ok((read.windows.remove(0), read.sensor))
+}
+
+/// The events of several windows of one file, read in one pass.
+#[derive(Clone, Debug)]
+pub struct WindowsRead {
+    /// The events of each window, in the order asked.
+    pub windows: Vec<EventBatch>,
+    /// The file's sensor size, if known.
+    pub sensor: Option<SensorSize>,
+    /// First timestamp of the file.
+    pub t_first_us: Option<i64>,
+    /// Last timestamp read (the file's last when `reached_end`).
+    pub t_last_us: Option<i64>,
+    /// Whether the whole file was read.
+    pub reached_end: bool,
+}
+
+/// Reads the events of each `[t0_us, t1_us)` window, stopping once the stream has passed
+/// the last window's end.
+pub fn read_windows(path: impl AsRef<Path>, options: &ReadOptions, windows: &[(i64, i64)]) -> Result<WindowsRead, ReadError> {
     let mut reader = EventReader::open(path, options)?;
-    let mut out = EventBatch::default();
+    let end = windows.iter().map(|w| w.1).max().unwrap_or(i64::MIN);
+    let mut out = vec![EventBatch::default(); windows.len()];
     let mut batch = EventBatch::default();
+    let (mut t_first_us, mut t_last_us, mut reached_end) = (None, None, true);
     while reader.next_batch(&mut batch)? {
-        for i in 0..batch.len() {
-            if (t0_us..t1_us).contains(&batch.t_us[i]) {
-                out.push(batch.get(i));
+        t_first_us.get_or_insert(batch.t_us[0]);
+        t_last_us = batch.t_us.last().copied();
+        for (w, dest) in windows.iter().zip(out.iter_mut()) {
+            for i in 0..batch.len() {
+                if (w.0..w.1).contains(&batch.t_us[i]) {
+                    dest.push(batch.get(i));
+                }
             }
         }
-        if batch.t_us[0] >= t1_us {
+        if batch.t_us[0] >= end {
+            reached_end = false;
             break;
         }
     }
-    Ok((out, reader.sensor()))
+    Ok(WindowsRead { windows: out, sensor: reader.sensor(), t_first_us, t_last_us, reached_end })
 }
 
 /// Looks at the start of the stream (without consuming it) to name its format.

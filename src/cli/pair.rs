@@ -1,0 +1,214 @@
+//! `eventpoint match`: features of two time windows of a file, their matches and the
+//! homography between them. A public contract: scripts read its `--json` output.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use eventpoint::encode::{tencode, Window};
+use eventpoint::features::pair::{extract, match_pair, PairParams};
+use eventpoint::features::{DetectorParams, Interpolation, MatchParams};
+use eventpoint::formats::read_windows;
+use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::stats::StreamStats;
+use eventpoint::{viz, SensorSize};
+use serde::Serialize;
+
+use super::InputArgs;
+
+/// Arguments of `eventpoint match`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The event file.
+    events: PathBuf,
+    /// Start of the first window, seconds in the file's own clock.
+    #[arg(long)]
+    t1: f64,
+    /// Start of the second window, seconds.
+    #[arg(long)]
+    t2: f64,
+    /// Window length, seconds: frames are made from the events in [T, T + DT).
+    #[arg(long)]
+    window: f64,
+    /// The ONNX model (no trained model ships yet, so this is required).
+    #[arg(long)]
+    model: PathBuf,
+    /// Print one JSON object (the documented contract) instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Draw both frames with keypoints and inlier matches into this PNG.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Detector threshold τ.
+    #[arg(long, default_value_t = DetectorParams::default().threshold)]
+    threshold: f32,
+    /// Non-maximum suppression radius, pixels.
+    #[arg(long, default_value_t = DetectorParams::default().nms_radius)]
+    nms_radius: usize,
+    /// Keep at most this many keypoints per frame.
+    #[arg(long)]
+    top_k: Option<usize>,
+    /// Descriptor interpolation.
+    #[arg(long, value_enum, default_value_t = Interpolation::Bicubic)]
+    interpolation: Interpolation,
+    /// Lowe ratio test threshold.
+    #[arg(long)]
+    ratio: Option<f32>,
+    /// Minimum descriptor similarity of a match.
+    #[arg(long)]
+    min_similarity: Option<f32>,
+    /// RANSAC inlier threshold, pixels.
+    #[arg(long, default_value_t = 3.0)]
+    ransac_px: f64,
+    /// ONNX Runtime intra-op threads (0: every core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    #[command(flatten)]
+    input: InputArgs,
+}
+
+/// Milliseconds per stage.
+#[derive(Serialize, Default)]
+struct Timing {
+    read: f64,
+    encode: f64,
+    infer: f64,
+    postprocess: f64,
+    #[serde(rename = "match")]
+    matching: f64,
+    homography: f64,
+    total: f64,
+}
+
+/// The `--json` object.
+#[derive(Serialize)]
+struct Output {
+    keypoints1: Vec<[f32; 3]>,
+    keypoints2: Vec<[f32; 3]>,
+    matches: Vec<[f32; 5]>,
+    homography: Option<[[f64; 3]; 3]>,
+    inliers: usize,
+    /// Why `homography` is null.
+    homography_reason: Option<String>,
+    /// Events in each window.
+    events: [usize; 2],
+    /// Conditions worth knowing (empty windows).
+    warnings: Vec<String>,
+    timing_ms: Timing,
+}
+
+fn us(seconds: f64) -> i64 {
+    (seconds * 1e6).round() as i64
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let started = Instant::now();
+    if !(args.window > 0.0) {
+        bail!("--window must be positive (seconds)");
+    }
+    let dt = us(args.window);
+    let windows = [Window::starting_at(us(args.t1), dt), Window::starting_at(us(args.t2), dt)];
+    let mut model = Model::load(&args.model, SessionOptions { intra_threads: args.threads })?;
+    let mut timing = Timing::default();
+    let t = Instant::now();
+    let read = read_windows(&args.events, &args.input.options(), &windows.map(|w| (w.t0_us, w.t1_us)))?;
+    timing.read = t.elapsed().as_secs_f64() * 1e3;
+    let (first, last) = (read.t_first_us.unwrap_or(0), read.t_last_us.unwrap_or(0));
+    for (w, name) in windows.iter().zip(["--t1", "--t2"]) {
+        let after_end = read.reached_end && w.t0_us > last;
+        if read.t_first_us.is_none() || w.t1_us <= first || after_end {
+            bail!(
+                "{}: {name} window [{:.6}, {:.6}) s lies outside the file's events ({:.6} .. {:.6} s)",
+                args.events.display(),
+                w.t0_us as f64 * 1e-6,
+                w.t1_us as f64 * 1e-6,
+                first as f64 * 1e-6,
+                last as f64 * 1e-6
+            );
+        }
+    }
+    let sensor = match read.sensor.or(args.input.sensor) {
+        Some(s) => s,
+        None => {
+            let mut stats = StreamStats::default();
+            read.windows.iter().for_each(|b| stats.add(b));
+            let (x, y) = stats.x_range.zip(stats.y_range).context("no sensor size and no events; give --sensor")?;
+            SensorSize::new(x.1 + 1, y.1 + 1)
+        }
+    };
+    let mut warnings = Vec::new();
+    let t = Instant::now();
+    let frames: Vec<_> = windows
+        .iter()
+        .zip(&read.windows)
+        .enumerate()
+        .map(|(k, (w, ev))| {
+            if ev.is_empty() {
+                warnings.push(format!("window {} has no events; its frame is empty", k + 1));
+            }
+            tencode::rgb(ev, 0..ev.len(), *w, sensor)
+        })
+        .collect();
+    let grays: Vec<_> = frames.iter().map(|f| f.to_gray()).collect();
+    timing.encode = t.elapsed().as_secs_f64() * 1e3;
+    let params = PairParams {
+        detector: DetectorParams { threshold: args.threshold, nms_radius: args.nms_radius, top_k: args.top_k, ..DetectorParams::default() },
+        interpolation: args.interpolation,
+        matching: MatchParams { ratio: args.ratio, min_similarity: args.min_similarity },
+        ransac: eventpoint::geometry::RansacParams { threshold_px: args.ransac_px, ..Default::default() },
+    };
+    let mut features = Vec::new();
+    for g in &grays {
+        let (f, tm) = extract(&mut model, g, &params)?;
+        timing.infer += tm.infer_ms;
+        timing.postprocess += tm.postprocess_ms;
+        features.push(f);
+    }
+    let pair = match_pair(&features[0], &features[1], &params);
+    timing.matching = pair.match_ms;
+    timing.homography = pair.homography_ms;
+    let (a, b) = (&features[0], &features[1]);
+    let inlier = |k: usize| pair.homography.as_ref().is_ok_and(|h| h.inliers[k]);
+    if let Some(path) = &args.png {
+        let mut pic = viz::side_by_side(&frames[0], &frames[1]);
+        let dx = frames[0].width as f32;
+        a.keypoints.iter().for_each(|k| viz::cross(&mut pic, k.x, k.y, viz::KEYPOINT));
+        b.keypoints.iter().for_each(|k| viz::cross(&mut pic, k.x + dx, k.y, viz::KEYPOINT));
+        for (_, m) in pair.matches.iter().enumerate().filter(|(k, _)| inlier(*k)) {
+            let (p, q) = (a.keypoints[m.i], b.keypoints[m.j]);
+            viz::line(&mut pic, p.x, p.y, q.x + dx, q.y, viz::INLIER);
+        }
+        pic.save_png(path).with_context(|| format!("writing {}", path.display()))?;
+    }
+    timing.total = started.elapsed().as_secs_f64() * 1e3;
+    let output = Output {
+        keypoints1: a.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect(),
+        keypoints2: b.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect(),
+        matches: pair
+            .matches
+            .iter()
+            .map(|m| [a.keypoints[m.i].x, a.keypoints[m.i].y, b.keypoints[m.j].x, b.keypoints[m.j].y, m.similarity])
+            .collect(),
+        homography: pair.homography.as_ref().ok().map(|h| h.homography.0),
+        inliers: pair.homography.as_ref().map_or(0, |h| h.inlier_count),
+        homography_reason: pair.homography.as_ref().err().map(|e| e.to_string()),
+        events: [read.windows[0].len(), read.windows[1].len()],
+        warnings,
+        timing_ms: timing,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&output)?);
+    } else {
+        println!("frame 1: {} events, {} keypoints", output.events[0], output.keypoints1.len());
+        println!("frame 2: {} events, {} keypoints", output.events[1], output.keypoints2.len());
+        println!("matches: {}, inliers: {}", output.matches.len(), output.inliers);
+        match (&output.homography, &output.homography_reason) {
+            (Some(h), _) => println!("homography (frame 1 -> frame 2): {h:?}"),
+            (None, Some(r)) => println!("no homography: {r}"),
+            _ => {}
+        }
+        output.warnings.iter().for_each(|w| println!("warning: {w}"));
+        println!("time: {:.1} ms", output.timing_ms.total);
+    }
+    Ok(())
+}
