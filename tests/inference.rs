@@ -85,3 +85,23 @@ fn frames_smaller_than_a_cell_are_refused() {
     let e = model.run(&GrayFrame::zeros(SensorSize::new(7, 40))).err().unwrap();
     assert!(matches!(e, ModelError::Frame { width: 7, .. }), "{e}");
 }
+
+#[test]
+fn the_paper_architecture_runs_with_unit_descriptors() {
+    use eventpoint::infer::architecture::Architecture;
+    let lite = Architecture { width: 0.25, descriptor_dim: 64 };
+    let bytes = lite.random_onnx(1, 10_000);
+    let mut model = Model::from_bytes(&bytes, Path::new("lite.onnx"), SessionOptions::default()).unwrap();
+    assert_eq!(model.info().descriptor_dim, Some(64));
+    let mut frame = GrayFrame::zeros(SensorSize::new(64, 48));
+    frame.data.iter_mut().enumerate().for_each(|(i, v)| *v = ((i * 7919) % 13) as f32 / 13.0);
+    let out = model.run(&frame).unwrap();
+    assert_eq!((out.semi.dim(), out.desc.dim()), ((65, 6, 8), (64, 6, 8)));
+    for i in 0..6 {
+        for j in 0..8 {
+            let n: f32 = (0..64).map(|k| out.desc[[k, i, j]].powi(2)).sum();
+            assert!((n - 1.0).abs() < 1e-4, "cell ({i}, {j}) norm² {n}");
+        }
+    }
+    assert_eq!(Architecture::PAPER.parameter_count(), 1_300_865);
+}

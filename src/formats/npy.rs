@@ -133,8 +133,8 @@ fn parse_header(h: &str) -> Result<(Layout, u64), String> {
     if value_of("fortran_order")?.starts_with("True") {
         return Err("Fortran-ordered arrays are not supported".into());
     }
-    let shape = value_of("shape")?;
-    let shape = &shape[1..shape.find(')').ok_or("unterminated shape")?];
+    let shape = value_of("shape")?.strip_prefix('(').ok_or("shape is not a tuple")?;
+    let shape = &shape[..shape.find(')').ok_or("unterminated shape")?];
     let dims: Vec<u64> = shape
         .split(',')
         .map(str::trim)
@@ -142,11 +142,11 @@ fn parse_header(h: &str) -> Result<(Layout, u64), String> {
         .map(|s| s.parse::<u64>().map_err(|_| format!("shape entry `{s}` is not a count")))
         .collect::<Result<_, _>>()?;
     let descr = value_of("descr")?;
-    if descr.starts_with('[') {
+    if let Some(list) = descr.strip_prefix('[') {
         if dims.len() != 1 {
             return Err(format!("a structured array must be 1-D, shape has {} dimensions", dims.len()));
         }
-        let list = &descr[1..descr.find(']').ok_or("unterminated descr list")?];
+        let list = &list[..list.find(']').ok_or("unterminated descr list")?];
         let mut offset = 0usize;
         let mut found: [Option<(usize, Scalar)>; 4] = [None; 4];
         for item in list.split(')').map(|s| s.trim_start_matches([',', ' ', '('])).filter(|s| !s.trim().is_empty()) {

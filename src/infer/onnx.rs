@@ -32,15 +32,16 @@ struct Node {
     attrs: Vec<(String, Attr)>,
 }
 
-/// A float tensor stored in the model.
+/// A tensor stored in the model: float, or int64 (shapes, axes).
 #[derive(Clone, Debug)]
 struct Initializer {
     name: String,
     dims: Vec<i64>,
-    data: Vec<f32>,
+    data_type: u64,
+    raw: Vec<u8>,
 }
 
-/// An ONNX graph under construction (float tensors only).
+/// An ONNX graph under construction (float inputs and outputs).
 #[derive(Clone, Debug, Default)]
 pub struct OnnxGraph {
     nodes: Vec<Node>,
@@ -50,8 +51,9 @@ pub struct OnnxGraph {
     metadata: Vec<(String, String)>,
 }
 
-/// ONNX `TensorProto.DataType.FLOAT`.
+/// ONNX `TensorProto.DataType.FLOAT` and `INT64`.
 const FLOAT: u64 = 1;
+const INT64: u64 = 7;
 /// IR version and default-domain opset written.
 const IR_VERSION: u64 = 8;
 const OPSET: u64 = 17;
@@ -77,7 +79,16 @@ impl OnnxGraph {
     /// Adds a float initializer of shape `dims` (row-major `data`).
     pub fn initializer(&mut self, name: &str, dims: &[i64], data: Vec<f32>) -> &mut Self {
         assert_eq!(dims.iter().product::<i64>() as usize, data.len(), "initializer {name}: shape and data differ");
-        self.initializers.push(Initializer { name: name.into(), dims: dims.to_vec(), data });
+        let raw = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.initializers.push(Initializer { name: name.into(), dims: dims.to_vec(), data_type: FLOAT, raw });
+        self
+    }
+
+    /// Adds an int64 initializer (for operator inputs such as axes).
+    pub fn initializer_i64(&mut self, name: &str, dims: &[i64], data: Vec<i64>) -> &mut Self {
+        assert_eq!(dims.iter().product::<i64>() as usize, data.len(), "initializer {name}: shape and data differ");
+        let raw = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.initializers.push(Initializer { name: name.into(), dims: dims.to_vec(), data_type: INT64, raw });
         self
     }
 
@@ -132,10 +143,9 @@ impl OnnxGraph {
         for init in &self.initializers {
             let mut t = Vec::new();
             init.dims.iter().for_each(|d| varint_field(&mut t, 1, *d as u64));
-            varint_field(&mut t, 2, FLOAT);
+            varint_field(&mut t, 2, init.data_type);
             bytes_field(&mut t, 8, init.name.as_bytes());
-            let raw: Vec<u8> = init.data.iter().flat_map(|v| v.to_le_bytes()).collect();
-            bytes_field(&mut t, 9, &raw);
+            bytes_field(&mut t, 9, &init.raw);
             bytes_field(&mut graph, 5, &t);
         }
         for (field, list) in [(11, &self.inputs), (12, &self.outputs)] {

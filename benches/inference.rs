@@ -1,0 +1,62 @@
+//! Per-frame cost on this machine: ONNX Runtime inference of the paper-size network
+//! and its lite variants at 640×480 and 320×240 (random weights: the cost does not
+//! depend on them), and post-processing plus matching at 1000 keypoints.
+//!
+//! `scripts/setup && cargo bench --bench inference`
+
+use std::path::Path;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use eventpoint::encode::GrayFrame;
+use eventpoint::features::{detect, match_descriptors, sample_descriptors, DetectorParams, Interpolation, MatchParams};
+use eventpoint::infer::architecture::Architecture;
+use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::rng::Rng;
+use eventpoint::SensorSize;
+use ndarray::Array3;
+
+fn inference(c: &mut Criterion) {
+    let mut g = c.benchmark_group("ort_inference");
+    for (name, arch) in [
+        ("paper_w1.0", Architecture::PAPER),
+        ("half_w0.5", Architecture { width: 0.5, descriptor_dim: 256 }),
+        ("quarter_w0.25", Architecture { width: 0.25, descriptor_dim: 128 }),
+    ] {
+        let mut model = Model::from_bytes(&arch.random_onnx(1, 10_000), Path::new(name), SessionOptions::default()).unwrap();
+        for (w, h) in [(640, 480), (320, 240)] {
+            let mut frame = GrayFrame::zeros(SensorSize::new(w, h));
+            let mut rng = Rng::new(2);
+            frame.data.iter_mut().for_each(|v| *v = if rng.unit() < 0.05 { rng.unit() as f32 } else { 0.0 });
+            g.bench_function(format!("{name}/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
+        }
+    }
+    g.finish();
+}
+
+/// 1000 keypoints: detection, bicubic descriptor sampling, mutual-NN matching (D = 256
+/// and the lite D = 128, 64).
+fn postprocess_and_match(c: &mut Criterion) {
+    let (hc, wc) = (60, 80);
+    let mut rng = Rng::new(3);
+    let semi = Array3::from_shape_fn((65, hc, wc), |_| rng.normal() as f32 * 3.0);
+    let params = DetectorParams { threshold: 0.0, top_k: Some(1000), ..DetectorParams::default() };
+    let mut g = c.benchmark_group("postprocess_match_1000kp");
+    g.bench_function("detect_640x480", |b| b.iter(|| detect(semi.view(), &params)));
+    let kps = detect(semi.view(), &params);
+    assert_eq!(kps.len(), 1000);
+    for dim in [256, 128, 64] {
+        let desc = Array3::from_shape_fn((dim, hc, wc), |_| rng.normal() as f32);
+        g.bench_function(format!("sample_bicubic_d{dim}"), |b| b.iter(|| sample_descriptors(desc.view(), &kps, Interpolation::Bicubic)));
+        let d1 = sample_descriptors(desc.view(), &kps, Interpolation::Bicubic);
+        let d2 = sample_descriptors(desc.view(), &kps[..], Interpolation::Bilinear);
+        g.bench_function(format!("match_d{dim}"), |b| b.iter(|| match_descriptors(d1.view(), d2.view(), &MatchParams::default())));
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10);
+    targets = inference, postprocess_and_match
+}
+criterion_main!(benches);
