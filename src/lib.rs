@@ -7,6 +7,7 @@
 
 pub mod buffer;
 pub mod encode;
+pub mod eval;
 pub mod events;
 pub mod formats;
 pub mod features;
