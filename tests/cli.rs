@@ -169,3 +169,26 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     ]);
     assert!(!success && stderr.contains("/nope.onnx"), "{stderr}");
 }
+
+#[test]
+fn eval_planar_tabulates_every_gap() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("probe.onnx");
+    std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let out = dir.path().join("eval");
+    let table = ok(&[
+        "eval", "planar", "--model", model.to_str().unwrap(), "--sequences", "1", "--sensor", "160x120", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(table.contains("| probe | 25 | 3 |") && table.contains("| probe | 100 | 3 |"), "{table}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("planar.json")).unwrap()).unwrap();
+    let gaps = json[0]["gaps"].as_array().unwrap();
+    assert_eq!(gaps.len(), 3);
+    for g in gaps {
+        let s = g["success_rate"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&s));
+        if let Some(p) = g["match_precision"].as_f64() {
+            assert!((0.0..=1.0).contains(&p));
+        }
+    }
+    assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
+}

@@ -3,6 +3,7 @@
 mod convert;
 mod demo;
 mod encode;
+mod eval;
 mod info;
 mod pair;
 mod simulate;
@@ -35,6 +36,8 @@ enum Command {
     Convert(convert::Args),
     /// Keypoints of two time windows, their matches and the homography between them.
     Match(pair::Args),
+    /// Evaluate models on a protocol with ground truth.
+    Eval(eval::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -84,6 +87,7 @@ pub fn run() -> ExitCode {
         Command::Simulate(a) => simulate::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Match(a) => pair::run(a),
+        Command::Eval(a) => eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

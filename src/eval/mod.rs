@@ -1,6 +1,8 @@
 //! Evaluation against exact ground truth (simulated planar scenes).
 //!
 //! [`metrics`] holds the measures of the paper's planar protocol (Sec. 4, HVGA ATIS) and
-//! of SuperPoint's homography benchmark, computed from one frame pair.
+//! of SuperPoint's homography benchmark, computed from one frame pair; [`planar`] runs
+//! the planar protocol over simulated scenes and tabulates it.
 
 pub mod metrics;
+pub mod planar;

@@ -1,0 +1,177 @@
+//! The planar protocol (the paper's HVGA-ATIS evaluation, Sec. 4) on simulated scenes
+//! with exact ground truth: for frame pairs whose starts differ by 25, 50 and 100 ms,
+//! Tencode frames of Δt = 10 ms are matched and a homography is estimated; the measures
+//! of [`super::metrics`] are averaged per gap.
+//!
+//! A frame's geometry is taken at its window's end, where Tencode's newest (brightest in
+//! red/blue, darkest in green) events are: the true homography of a pair maps sensor
+//! pixels at `T1 + Δt` to sensor pixels at `T2 + Δt`.
+
+use serde::Serialize;
+
+use super::metrics::{corner_error, match_precision, repeatability, reprojection_error, PairMetrics, SUCCESS_CORNER_ERROR_PX};
+use crate::encode::{tencode, Window};
+use crate::features::pair::{extract, match_pair, PairParams};
+use crate::infer::{Model, ModelError};
+use crate::sim::{Scene, SceneConfig, SimError};
+
+/// What to evaluate on.
+#[derive(Clone, Debug)]
+pub struct PlanarProtocol {
+    /// Scene of the first evaluation sequence; sequence k uses seed `scene.seed + k`.
+    pub scene: SceneConfig,
+    /// Number of sequences.
+    pub sequences: usize,
+    /// Frame-pair starts per sequence, microseconds after the sequence start.
+    pub t1_us: Vec<i64>,
+    /// Gaps T2 − T1, microseconds.
+    pub gaps_us: Vec<i64>,
+    /// Window length Δt, microseconds.
+    pub window_us: i64,
+    /// Correct-match threshold, pixels.
+    pub precision_px: f64,
+}
+
+impl PlanarProtocol {
+    /// The paper's settings (gaps 25, 50, 100 ms; Δt = 10 ms; 3 px) on `scene`.
+    pub fn paper(scene: SceneConfig, sequences: usize) -> Self {
+        Self {
+            scene,
+            sequences,
+            t1_us: vec![100_000, 250_000, 400_000],
+            gaps_us: vec![25_000, 50_000, 100_000],
+            window_us: 10_000,
+            precision_px: 3.0,
+        }
+    }
+}
+
+/// Averages over the pairs of one gap.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GapSummary {
+    /// T2 − T1, milliseconds.
+    pub gap_ms: f64,
+    /// Pairs evaluated.
+    pub pairs: usize,
+    /// Mean reprojection error over pairs with a homography, pixels.
+    pub reprojection_error_px: Option<f64>,
+    /// Mean match precision over pairs with matches.
+    pub match_precision: Option<f64>,
+    /// Mean corner error over pairs with a homography, pixels.
+    pub corner_error_px: Option<f64>,
+    /// Share of pairs whose corner error is under 5 px (no homography counts as failure).
+    pub success_rate: f64,
+    /// Mean repeatability.
+    pub repeatability: Option<f64>,
+    /// Mean number of matches.
+    pub matches: f64,
+}
+
+/// Why an evaluation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A scene could not be made.
+    #[error(transparent)]
+    Scene(#[from] SimError),
+    /// The model failed.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let (s, n) = v.flatten().fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| s / n as f64)
+}
+
+/// Runs the protocol with `model`; one summary per gap, in the protocol's order.
+pub fn evaluate(model: &mut Model, protocol: &PlanarProtocol, params: &PairParams) -> Result<Vec<GapSummary>, EvalError> {
+    let mut per_gap: Vec<Vec<PairMetrics>> = vec![Vec::new(); protocol.gaps_us.len()];
+    let end_us = protocol.t1_us.iter().max().copied().unwrap_or(0)
+        + protocol.gaps_us.iter().max().copied().unwrap_or(0)
+        + protocol.window_us;
+    for k in 0..protocol.sequences {
+        let mut config = protocol.scene.clone();
+        config.seed += k as u64;
+        let sensor = config.sensor;
+        let scene = Scene::new(config)?;
+        let t0 = scene.config.t_start_us;
+        let (events, _) = scene.simulate(end_us + 1);
+        let mut frame_features = |start_us: i64| -> Result<_, ModelError> {
+            let w = Window::starting_at(t0 + start_us, protocol.window_us);
+            let range = events.window(w.t0_us, w.t1_us);
+            let gray = tencode::gray(&events, range, w, sensor);
+            Ok((extract(model, &gray, params)?.0, w.t1_us))
+        };
+        for &t1 in &protocol.t1_us {
+            let (f1, at1) = frame_features(t1)?;
+            for (g, &gap) in protocol.gaps_us.iter().enumerate() {
+                let (f2, at2) = frame_features(t1 + gap)?;
+                let Some(truth) = scene.sensor_homography(at1, at2) else { continue };
+                let pair = match_pair(&f1, &f2, params);
+                let (w, h) = (sensor.width as f64, sensor.height as f64);
+                let mut m = PairMetrics {
+                    match_precision: match_precision(&f1.keypoints, &f2.keypoints, &pair.matches, &truth, protocol.precision_px),
+                    repeatability: repeatability(&f1.keypoints, &f2.keypoints, &truth, w, h, protocol.precision_px),
+                    matches: pair.matches.len(),
+                    ..PairMetrics::default()
+                };
+                if let Ok(est) = &pair.homography {
+                    let inliers: Vec<_> = pair
+                        .matches
+                        .iter()
+                        .zip(&est.inliers)
+                        .filter(|(_, ok)| **ok)
+                        .map(|(mm, _)| {
+                            let (p, q) = (f1.keypoints[mm.i], f2.keypoints[mm.j]);
+                            ((p.x as f64, p.y as f64), (q.x as f64, q.y as f64))
+                        })
+                        .collect();
+                    m.inliers = est.inlier_count;
+                    m.reprojection_error_px = reprojection_error(&est.homography, &inliers);
+                    m.corner_error_px = corner_error(&est.homography, &truth, w, h);
+                    m.success = m.corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX);
+                }
+                per_gap[g].push(m);
+            }
+        }
+    }
+    Ok(protocol
+        .gaps_us
+        .iter()
+        .zip(per_gap)
+        .map(|(&gap, pairs)| GapSummary {
+            gap_ms: gap as f64 / 1000.0,
+            pairs: pairs.len(),
+            reprojection_error_px: mean(pairs.iter().map(|p| p.reprojection_error_px)),
+            match_precision: mean(pairs.iter().map(|p| p.match_precision)),
+            corner_error_px: mean(pairs.iter().map(|p| p.corner_error_px)),
+            success_rate: pairs.iter().filter(|p| p.success).count() as f64 / pairs.len().max(1) as f64,
+            repeatability: mean(pairs.iter().map(|p| p.repeatability)),
+            matches: pairs.iter().map(|p| p.matches as f64).sum::<f64>() / pairs.len().max(1) as f64,
+        })
+        .collect())
+}
+
+/// The summaries as a markdown table, one row per method and gap.
+pub fn markdown_table(rows: &[(String, Vec<GapSummary>)]) -> String {
+    let f = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |x| format!("{x:.digits$}"));
+    let mut s = String::from(
+        "| method | gap ms | pairs | reprojection px | precision@3px | corner error px | success | repeatability | matches |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (method, gaps) in rows {
+        for g in gaps {
+            s += &format!(
+                "| {method} | {} | {} | {} | {} | {} | {:.0} % | {} | {:.0} |\n",
+                g.gap_ms,
+                g.pairs,
+                f(g.reprojection_error_px, 2),
+                f(g.match_precision, 2),
+                f(g.corner_error_px, 2),
+                100.0 * g.success_rate,
+                f(g.repeatability, 2),
+                g.matches
+            );
+        }
+    }
+    s
+}
