@@ -32,19 +32,23 @@ pub fn rgb(events: &EventBatch, range: Range<usize>, window: Window, sensor: Sen
 
 /// As [`rgb`], into an existing black frame (to reuse its allocation).
 pub fn rgb_into(events: &EventBatch, range: Range<usize>, window: Window, frame: &mut RgbFrame) {
+    let data = &mut frame.data;
+    paint(events, range, window, frame.width, frame.height, |pixel, on, g| {
+        data[3 * pixel..3 * pixel + 3].copy_from_slice(&if on { [255, g, 0] } else { [0, g, 255] });
+    });
+}
+
+/// Calls `set(pixel_index, on, green)` for each event of `range` that lies in a
+/// `width` × `height` frame, in order, so later events overwrite earlier ones.
+#[inline(always)]
+fn paint(events: &EventBatch, range: Range<usize>, window: Window, width: usize, height: usize, mut set: impl FnMut(usize, bool, u8)) {
     let (t_max, scale) = time_scale(events, &range, window);
-    let w = frame.width;
     let (ts, xs, ys, ps) = (&events.t_us[range.clone()], &events.x[range.clone()], &events.y[range.clone()], &events.p[range]);
     for i in 0..ts.len() {
         let (x, y) = (xs[i] as usize, ys[i] as usize);
-        if x >= w || y >= frame.height {
-            continue;
+        if x < width && y < height {
+            set(y * width + x, ps[i] != 0, green(t_max, ts[i], scale));
         }
-        let on = ps[i] != 0;
-        let px = &mut frame.data[3 * (y * w + x)..3 * (y * w + x) + 3];
-        px[0] = if on { 255 } else { 0 };
-        px[1] = green(t_max, ts[i], scale);
-        px[2] = if on { 0 } else { 255 };
     }
 }
 
@@ -71,18 +75,11 @@ fn gray_tables() -> &'static GrayTables {
 
 /// As [`gray`], into an existing zeroed frame (to reuse its allocation).
 pub fn gray_into(events: &EventBatch, range: Range<usize>, window: Window, frame: &mut GrayFrame) {
-    let (t_max, scale) = time_scale(events, &range, window);
     let tables = gray_tables();
-    let w = frame.width;
-    let (ts, xs, ys, ps) = (&events.t_us[range.clone()], &events.x[range.clone()], &events.y[range.clone()], &events.p[range]);
-    for i in 0..ts.len() {
-        let (x, y) = (xs[i] as usize, ys[i] as usize);
-        if x >= w || y >= frame.height {
-            continue;
-        }
-        let g = green(t_max, ts[i], scale) as usize;
-        frame.data[y * w + x] = if ps[i] != 0 { tables.on[g] } else { tables.off[g] };
-    }
+    let data = &mut frame.data;
+    paint(events, range, window, frame.width, frame.height, |pixel, on, g| {
+        data[pixel] = if on { tables.on[g as usize] } else { tables.off[g as usize] };
+    });
 }
 
 #[cfg(test)]
