@@ -128,3 +128,27 @@ fn what_was_skipped_is_reported() {
     r.read_all().unwrap();
     assert_eq!(r.report().time_rollovers, 1, "the 24-bit counter wraps once in 11..22 s");
 }
+
+/// DSEC `events.h5` (Blosc-Zstd), against the same events as CSV, both made by
+/// `tools/make_dsec_fixture.py` with h5py and hdf5plugin.
+#[cfg(feature = "dsec")]
+#[test]
+fn dsec_h5_matches_its_csv_twin() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let options = ReadOptions { batch_events: 1000, ..ReadOptions::default() };
+    let mut reader = EventReader::open(data.join("dsec_mini.h5"), &options).unwrap();
+    assert_eq!(reader.format(), Format::Dsec);
+    assert_eq!(reader.sensor(), Some(SensorSize::new(640, 480)));
+    let h5 = reader.read_all().unwrap();
+    let (csv, _) = eventpoint::formats::read_file(data.join("dsec_mini.csv")).unwrap();
+    assert_eq!(h5.len(), 6000);
+    assert_eq!(h5, csv);
+}
+
+#[cfg(not(feature = "dsec"))]
+#[test]
+fn dsec_h5_without_the_feature_says_how_to_get_it() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let e = EventReader::open(data.join("dsec_mini.h5"), &ReadOptions::default()).err().unwrap();
+    assert!(e.to_string().contains("--features dsec"), "{e}");
+}

@@ -7,6 +7,8 @@
 
 pub mod aedat4;
 pub mod dat;
+#[cfg(feature = "dsec")]
+mod dsec;
 pub mod evt2;
 pub mod evt3;
 pub mod npy;
@@ -23,6 +25,9 @@ use serde::Serialize;
 
 use crate::events::{EventBatch, SensorSize};
 pub use source::ByteSource;
+
+/// The signature at the start of every HDF5 file.
+const HDF5_MAGIC: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
 
 /// Events decoded per call of [`EventReader::next_batch`] (about 1.3 MB of columns).
 pub const DEFAULT_BATCH_EVENTS: usize = 1 << 17;
@@ -45,12 +50,14 @@ pub enum Format {
     Aedat4,
     /// NumPy `.npy`, a structured array with fields t, x, y, p, or an (N, 4) array.
     Npy,
+    /// DSEC `events.h5` (HDF5, Blosc-Zstd); needs the `dsec` cargo feature.
+    Dsec,
 }
 
 impl Format {
     /// Every format, for listings.
-    pub const ALL: [Format; 7] =
-        [Format::Rpg, Format::Csv, Format::Evt2, Format::Evt3, Format::Dat, Format::Aedat4, Format::Npy];
+    pub const ALL: [Format; 8] =
+        [Format::Rpg, Format::Csv, Format::Evt2, Format::Evt3, Format::Dat, Format::Aedat4, Format::Npy, Format::Dsec];
 
     /// Short lowercase name, as accepted by `--format`.
     pub fn name(self) -> &'static str {
@@ -62,6 +69,7 @@ impl Format {
             Format::Dat => "dat",
             Format::Aedat4 => "aedat4",
             Format::Npy => "npy",
+            Format::Dsec => "dsec",
         }
     }
 
@@ -81,6 +89,7 @@ impl Format {
             "npy" => Format::Npy,
             "evt3" => Format::Evt3,
             "evt2" => Format::Evt2,
+            "h5" | "hdf5" => Format::Dsec,
             _ => return None,
         })
     }
@@ -131,6 +140,14 @@ pub enum ReadError {
         /// 1-based line number.
         line: u64,
         /// What is wrong on it.
+        what: String,
+    },
+    /// The format needs a cargo feature this build lacks, or a file rather than a stream.
+    #[error("{path}: {what}")]
+    Unsupported {
+        /// The file.
+        path: PathBuf,
+        /// What is missing.
         what: String,
     },
     /// The format could not be recognized.
@@ -239,8 +256,34 @@ impl EventReader {
     /// Opens `path`, detecting the format unless `options.format` names one.
     pub fn open(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Self, ReadError> {
         let path = path.as_ref();
+        let mut file = File::open(path).map_err(|e| ReadError::io(path, e))?;
+        let mut magic = [0u8; 8];
+        let is_hdf5 = file.read_exact(&mut magic).is_ok() && magic == *HDF5_MAGIC;
+        if options.format == Some(Format::Dsec) || (options.format.is_none() && is_hdf5) {
+            return Self::open_dsec(path, options);
+        }
         let file = File::open(path).map_err(|e| ReadError::io(path, e))?;
         Self::from_reader(Box::new(file), path, options)
+    }
+
+    #[cfg(feature = "dsec")]
+    fn open_dsec(path: &Path, options: &ReadOptions) -> Result<Self, ReadError> {
+        Ok(Self {
+            path: path.to_path_buf(),
+            format: Format::Dsec,
+            decoder: Box::new(dsec::DsecDecoder::open(path, options)?),
+            batch_events: options.batch_events.max(1),
+            last_t_us: i64::MIN,
+            time_backsteps: 0,
+        })
+    }
+
+    #[cfg(not(feature = "dsec"))]
+    fn open_dsec(path: &Path, _options: &ReadOptions) -> Result<Self, ReadError> {
+        Err(ReadError::Unsupported {
+            path: path.to_path_buf(),
+            what: "DSEC/HDF5 files need the `dsec` cargo feature: `scripts/setup` (libhdf5-dev), then build with `--features dsec`".into(),
+        })
     }
 
     /// Reads events from any byte stream; `path` is the name used in errors.
@@ -262,6 +305,12 @@ impl EventReader {
             Format::Dat => Box::new(dat::DatDecoder::new(src, options)?),
             Format::Aedat4 => Box::new(aedat4::Aedat4Decoder::new(src, options)?),
             Format::Npy => Box::new(npy::NpyDecoder::new(src, options)?),
+            Format::Dsec => {
+                return Err(ReadError::Unsupported {
+                    path: path.to_path_buf(),
+                    what: "DSEC/HDF5 is read from a file, not a stream".into(),
+                });
+            }
         };
         Ok(Self {
             path: path.to_path_buf(),
