@@ -38,8 +38,13 @@ fn inference(c: &mut Criterion) {
 fn postprocess_and_match(c: &mut Criterion) {
     let (hc, wc) = (60, 80);
     let mut rng = Rng::new(3);
-    let semi = Array3::from_shape_fn((65, hc, wc), |_| rng.normal() as f32 * 3.0);
-    let params = DetectorParams { threshold: 0.0, top_k: Some(1000), ..DetectorParams::default() };
+    // A realistic map: the dustbin wins in most cells; 1500 cells hold a clear peak.
+    let mut semi = Array3::from_shape_fn((65, hc, wc), |(k, _, _)| if k == 64 { 6.0 } else { rng.normal() as f32 });
+    for _ in 0..1500 {
+        let (k, i, j) = (rng.below(64) as usize, rng.below(hc as u64) as usize, rng.below(wc as u64) as usize);
+        semi[[k, i, j]] = 12.0;
+    }
+    let params = DetectorParams { top_k: Some(1000), ..DetectorParams::default() };
     let mut g = c.benchmark_group("postprocess_match_1000kp");
     g.bench_function("detect_640x480", |b| b.iter(|| detect(semi.view(), &params)));
     let kps = detect(semi.view(), &params);

@@ -41,8 +41,11 @@ fn ring(c: &mut Criterion) {
     let mut g = c.benchmark_group("ring_insert");
     g.throughput(Throughput::Elements(ev.len() as u64));
     g.bench_function("append_64k_batches", |b| b.iter(|| chunks.iter().for_each(|c| ring.append(c))));
+    g.finish();
+    let mut g = c.benchmark_group("ring_read");
     let mut out = EventBatch::default();
-    g.bench_function("read_window_all", |b| b.iter(|| ring.read_window(i64::MIN, i64::MAX, &mut out)));
+    g.throughput(Throughput::Elements(ring.len() as u64));
+    g.bench_function("read_window_full_ring", |b| b.iter(|| ring.read_window(i64::MIN, i64::MAX, &mut out)));
     g.finish();
 }
 

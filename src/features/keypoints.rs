@@ -129,39 +129,45 @@ fn cubic_weights(t: f32) -> [f32; 4] {
 pub fn sample_descriptors(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpolation: Interpolation) -> Array2<f32> {
     let (d, hc, wc) = desc.dim();
     let mut out = Array2::<f32>::zeros((keypoints.len(), d));
-    if hc == 0 || wc == 0 {
+    if hc == 0 || wc == 0 || keypoints.is_empty() {
         return out;
     }
+    // Channel-last copy: each grid cell's descriptor becomes one contiguous run, so a
+    // tap is a contiguous multiply-add instead of D strided reads.
+    let cells = desc.permuted_axes([1, 2, 0]).as_standard_layout().into_owned();
+    let cells = cells.as_slice().expect("standard layout");
     let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-    for (row, kp) in out.rows_mut().into_iter().zip(keypoints) {
+    let mut taps: Vec<(usize, f32)> = Vec::with_capacity(16);
+    for (mut row, kp) in out.rows_mut().into_iter().zip(keypoints) {
         let gx = (kp.x - 3.5) / 8.0;
         let gy = (kp.y - 3.5) / 8.0;
         let (x0, y0) = (gx.floor(), gy.floor());
         let (tx, ty) = (gx - x0, gy - y0);
         let (x0, y0) = (x0 as isize, y0 as isize);
-        let mut row = row;
-        let taps: Vec<(usize, usize, f32)> = match interpolation {
-            Interpolation::Bilinear => [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)]
-                .iter()
-                .map(|&(dx, dy, w)| (clamp(y0 + dy, hc), clamp(x0 + dx, wc), w))
-                .collect(),
+        taps.clear();
+        match interpolation {
+            Interpolation::Bilinear => {
+                for (dx, dy, w) in [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)] {
+                    taps.push((clamp(y0 + dy, hc) * wc + clamp(x0 + dx, wc), w));
+                }
+            }
             Interpolation::Bicubic => {
                 let (wx, wy) = (cubic_weights(tx), cubic_weights(ty));
-                let mut taps = Vec::with_capacity(16);
                 for (j, wyj) in wy.iter().enumerate() {
                     for (i, wxi) in wx.iter().enumerate() {
-                        taps.push((clamp(y0 - 1 + j as isize, hc), clamp(x0 - 1 + i as isize, wc), wxi * wyj));
+                        taps.push((clamp(y0 - 1 + j as isize, hc) * wc + clamp(x0 - 1 + i as isize, wc), wxi * wyj));
                     }
                 }
-                taps
             }
-        };
-        for k in 0..d {
-            row[k] = taps.iter().map(|&(yy, xx, w)| w * desc[[k, yy, xx]]).sum();
+        }
+        let row = row.as_slice_mut().expect("rows of a standard array are contiguous");
+        for &(cell, w) in &taps {
+            let src = &cells[cell * d..(cell + 1) * d];
+            row.iter_mut().zip(src).for_each(|(o, s)| *o += w * s);
         }
         let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
         if norm > 1e-12 {
-            row.mapv_inplace(|v| v / norm);
+            row.iter_mut().for_each(|v| *v /= norm);
         }
     }
     out

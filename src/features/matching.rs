@@ -31,28 +31,39 @@ pub fn match_descriptors(a: ArrayView2<f32>, b: ArrayView2<f32>, params: &MatchP
     }
     let sim = a.dot(&b.t());
     let (n, m) = sim.dim();
-    // Best and second best per row, best per column.
-    let mut row_best = vec![(0usize, f32::NEG_INFINITY, f32::NEG_INFINITY); n];
-    let mut col_best = vec![(0usize, f32::NEG_INFINITY); m];
-    for (i, row) in sim.rows().into_iter().enumerate() {
-        let rb = &mut row_best[i];
-        for (j, &s) in row.iter().enumerate() {
-            if s > rb.1 {
-                *rb = (j, s, rb.1);
-            } else if s > rb.2 {
-                rb.2 = s;
+    let sim = sim.as_standard_layout();
+    let sim = sim.as_slice().expect("standard layout");
+    // Best and second best per row; best per column in a second, branch-light pass.
+    let row_best: Vec<(usize, f32, f32)> = sim
+        .chunks_exact(m)
+        .map(|row| {
+            let (mut j_best, mut best, mut second) = (0usize, f32::NEG_INFINITY, f32::NEG_INFINITY);
+            for (j, &s) in row.iter().enumerate() {
+                if s > best {
+                    (j_best, second, best) = (j, best, s);
+                } else if s > second {
+                    second = s;
+                }
             }
-            if s > col_best[j].1 {
-                col_best[j] = (i, s);
-            }
+            (j_best, best, second)
+        })
+        .collect();
+    let mut col_max = vec![f32::NEG_INFINITY; m];
+    let mut col_arg = vec![0u32; m];
+    for (i, row) in sim.chunks_exact(m).enumerate() {
+        for ((best, arg), &s) in col_max.iter_mut().zip(col_arg.iter_mut()).zip(row) {
+            let better = s > *best;
+            *best = if better { s } else { *best };
+            *arg = if better { i as u32 } else { *arg };
         }
     }
+    debug_assert_eq!(row_best.len(), n);
     // Distances between unit vectors: d² = 2 − 2s.
     let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();
     row_best
         .iter()
         .enumerate()
-        .filter(|&(i, &(j, _, _))| col_best[j].0 == i)
+        .filter(|&(i, &(j, _, _))| col_arg[j] as usize == i)
         .filter(|&(_, &(_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
         .filter(|&(_, &(_, s, s2))| {
             params.ratio.is_none_or(|r| m < 2 || dist(s) < r * dist(s2))
