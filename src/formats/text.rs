@@ -64,13 +64,19 @@ impl Columns {
 /// [`Decoder`] over a text file.
 pub(crate) struct TextDecoder {
     src: ByteSource,
+    rules: LineRules,
+    line: u64,
+    report: DecodeReport,
+    comments: u64,
+}
+
+/// How lines are read: layout, columns, sensor bounds.
+#[derive(Clone, Copy, Debug)]
+struct LineRules {
     dialect: Dialect,
     columns: Columns,
     sensor: Option<SensorSize>,
     policy: OutOfSensor,
-    line: u64,
-    report: DecodeReport,
-    comments: u64,
 }
 
 impl TextDecoder {
@@ -98,19 +104,32 @@ impl TextDecoder {
         }
         Ok(Self {
             src,
-            dialect,
-            columns,
-            sensor,
-            policy: options.out_of_sensor,
+            rules: LineRules { dialect, columns, sensor, policy: options.out_of_sensor },
             line,
             report: DecodeReport::default(),
             comments: 0,
         })
     }
+}
 
-    fn parse_line(&mut self, text: &[u8], out: &mut EventBatch) -> Result<(), ReadError> {
-        let line = self.line;
-        let path = self.src.path();
+impl LineRules {
+    /// The general path for one line: comments and blank lines are counted, anything
+    /// malformed is an error naming the line.
+    fn parse(
+        &self,
+        path: &Path,
+        line: u64,
+        text: &[u8],
+        report: &mut DecodeReport,
+        comments: &mut u64,
+        out: &mut EventBatch,
+    ) -> Result<(), ReadError> {
+        let text = text.strip_suffix(b"\r").unwrap_or(text);
+        let text = trim(text);
+        if text.is_empty() || text[0] == b'#' {
+            *comments += 1;
+            return Ok(());
+        }
         let bad = |what: String| ReadError::bad_line(path, line, what);
         let separator = if self.dialect == Dialect::Csv { b',' } else { b' ' };
         let mut fields: [&[u8]; 16] = [&[]; 16];
@@ -147,7 +166,7 @@ impl TextDecoder {
         };
         if self.sensor.is_some_and(|s| !s.contains(x, y)) {
             if self.policy == OutOfSensor::Drop {
-                self.report.out_of_sensor_dropped += 1;
+                report.out_of_sensor_dropped += 1;
                 return Ok(());
             }
             let s = self.sensor.map(|s| s.to_string()).unwrap_or_default();
@@ -160,42 +179,37 @@ impl TextDecoder {
 
 impl Decoder for TextDecoder {
     fn decode(&mut self, out: &mut EventBatch, batch_events: usize) -> Result<bool, ReadError> {
-        let at_end = self.src.peek(CHUNK_BYTES)?.is_empty();
-        if at_end {
-            return Ok(false);
-        }
         let mut parsed_any = false;
+        let sensor = self.rules.sensor.unwrap_or(SensorSize::new(u16::MAX, u16::MAX));
         while out.len() < batch_events {
-            let avail = self.src.peek(CHUNK_BYTES)?;
-            if avail.is_empty() {
+            if self.src.peek(CHUNK_BYTES)?.is_empty() {
                 break;
             }
+            let (avail, path) = (self.src.available(), self.src.path());
             // Whole lines only; the last line of the file may lack its newline.
             let Some(last_nl) = avail.iter().rposition(|&b| b == b'\n') else {
-                if avail.len() >= MAX_LINE_BYTES && avail.len() >= CHUNK_BYTES {
-                    return Err(ReadError::bad_line(self.src.path(), self.line + 1, "line longer than 64 KiB"));
+                if avail.len() >= CHUNK_BYTES {
+                    return Err(ReadError::bad_line(path, self.line + 1, "line longer than 1 MiB"));
                 }
-                let tail = avail.to_vec();
-                self.src.consume(tail.len());
                 self.line += 1;
-                self.handle_line(&tail, out)?;
+                self.rules.parse(path, self.line, avail, &mut self.report, &mut self.comments, out)?;
+                let n = avail.len();
+                self.src.consume(n);
                 parsed_any = true;
                 break;
             };
-            let chunk = avail[..=last_nl].to_vec();
-            self.src.consume(chunk.len());
-            let sensor = self.sensor.unwrap_or(SensorSize::new(u16::MAX, u16::MAX));
+            let chunk = &avail[..=last_nl];
             let mut start = 0;
-            for end in memchr::memchr_iter(b'\n', &chunk) {
+            for end in memchr::memchr_iter(b'\n', chunk) {
                 let text = &chunk[start..end];
-                let line_start = start;
-                start = end + 1;
                 self.line += 1;
-                match fast_line(&chunk[line_start..], text.len(), &self.columns, self.dialect) {
+                match fast_line(&chunk[start..], text.len(), &self.rules.columns, self.rules.dialect) {
                     Some((t, x, y, on)) if sensor.contains(x, y) => out.push_raw(t, x, y, on),
-                    _ => self.handle_line(text, out)?,
+                    _ => self.rules.parse(path, self.line, text, &mut self.report, &mut self.comments, out)?,
                 }
+                start = end + 1;
             }
+            self.src.consume(last_nl + 1);
             parsed_any = true;
         }
         Ok(parsed_any)
@@ -206,7 +220,7 @@ impl Decoder for TextDecoder {
     }
 
     fn sensor(&self) -> Option<SensorSize> {
-        self.sensor
+        self.rules.sensor
     }
 
     fn report(&self) -> DecodeReport {
@@ -218,17 +232,6 @@ impl Decoder for TextDecoder {
     }
 }
 
-impl TextDecoder {
-    fn handle_line(&mut self, text: &[u8], out: &mut EventBatch) -> Result<(), ReadError> {
-        let text = text.strip_suffix(b"\r").unwrap_or(text);
-        let body = trim(text);
-        if body.is_empty() || body[0] == b'#' {
-            self.comments += 1;
-            return Ok(());
-        }
-        self.parse_line(body, out)
-    }
-}
 
 const POW10_U64: [u64; 20] = {
     let mut p = [1u64; 20];
