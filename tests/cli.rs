@@ -177,10 +177,16 @@ fn eval_planar_tabulates_every_gap() {
     std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
     let out = dir.path().join("eval");
     let table = ok(&[
-        "eval", "planar", "--model", model.to_str().unwrap(), "--sequences", "1", "--sensor", "160x120", "--out", out.to_str().unwrap(),
+        "eval", "planar", "--model", model.to_str().unwrap(), "--baselines", "orb,sift", "--sequences", "1", "--sensor", "160x120",
+        "--out", out.to_str().unwrap(),
     ]);
-    assert!(table.contains("| probe | 25 | 3 |") && table.contains("| probe | 100 | 3 |"), "{table}");
+    for method in ["probe", "orb", "sift"] {
+        assert!(table.contains(&format!("| {method} | 25 | 3 |")) && table.contains(&format!("| {method} | 100 | 3 |")), "{table}");
+    }
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("planar.json")).unwrap()).unwrap();
+    assert_eq!(json.as_array().unwrap().len(), 3);
+    let orb = json[1]["gaps"][0]["matches"].as_f64().unwrap();
+    assert!(orb > 5.0, "ORB finds and matches corners of the shapes: {orb}");
     let gaps = json[0]["gaps"].as_array().unwrap();
     assert_eq!(gaps.len(), 3);
     for g in gaps {

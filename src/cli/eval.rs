@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use eventpoint::eval::planar::{evaluate, markdown_table, PlanarProtocol};
+use eventpoint::eval::baseline::{Baseline, CvWorker};
+use eventpoint::eval::planar::{evaluate, markdown_table, Method, PlanarProtocol};
 use eventpoint::features::pair::PairParams;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{SceneConfig, TextureSource};
@@ -26,8 +27,11 @@ enum Protocol {
 #[derive(clap::Args)]
 struct PlanarArgs {
     /// Models to evaluate (ONNX); each is a row group of the table.
-    #[arg(long, required = true, num_args = 1..)]
+    #[arg(long, num_args = 1..)]
     model: Vec<PathBuf>,
+    /// Classical baselines on the same Tencode frames, through OpenCV.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    baselines: Vec<Baseline>,
     /// Scene file (TOML, as for `simulate --config`); default: 320x240 shapes.
     #[arg(long)]
     scene: Option<PathBuf>,
@@ -67,11 +71,20 @@ fn planar(args: PlanarArgs) -> Result<()> {
     }
     let protocol = PlanarProtocol::paper(scene, args.sequences);
     let params = PairParams::default();
+    if args.model.is_empty() && args.baselines.is_empty() {
+        anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
+    }
     let mut rows = Vec::new();
     for path in &args.model {
         let mut model = Model::load(path, SessionOptions::default())?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
-        rows.push((name, evaluate(&mut model, &protocol, &params)?));
+        rows.push((name, evaluate(&mut Method::Model(&mut model), &protocol, &params)?));
+    }
+    if !args.baselines.is_empty() {
+        let mut worker = CvWorker::start()?;
+        for b in &args.baselines {
+            rows.push((b.name().to_string(), evaluate(&mut Method::Baseline(*b, &mut worker), &protocol, &params)?));
+        }
     }
     let table = markdown_table(&rows);
     print!("{table}");

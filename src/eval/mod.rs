@@ -4,5 +4,6 @@
 //! of SuperPoint's homography benchmark, computed from one frame pair; [`planar`] runs
 //! the planar protocol over simulated scenes and tabulates it.
 
+pub mod baseline;
 pub mod metrics;
 pub mod planar;

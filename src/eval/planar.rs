@@ -11,7 +11,9 @@ use serde::Serialize;
 
 use super::metrics::{corner_error, match_precision, repeatability, reprojection_error, PairMetrics, SUCCESS_CORNER_ERROR_PX};
 use crate::encode::{tencode, Window};
-use crate::features::pair::{extract, match_pair, PairParams};
+use super::baseline::{Baseline, BaselineError, CvWorker};
+use crate::encode::GrayFrame;
+use crate::features::pair::{extract, match_pair, Features, PairParams};
 use crate::infer::{Model, ModelError};
 use crate::sim::{Scene, SceneConfig, SimError};
 
@@ -76,6 +78,29 @@ pub enum EvalError {
     /// The model failed.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// A baseline failed.
+    #[error(transparent)]
+    Baseline(#[from] BaselineError),
+}
+
+/// Keypoints kept per frame by the baselines (OpenCV's `nfeatures`).
+pub const BASELINE_MAX_KEYPOINTS: usize = 1000;
+
+/// A method under evaluation: an EventPoint model, or a classical baseline.
+pub enum Method<'a> {
+    /// An ONNX model through the inference path.
+    Model(&'a mut Model),
+    /// ORB or SIFT through OpenCV.
+    Baseline(Baseline, &'a mut CvWorker),
+}
+
+impl Method<'_> {
+    fn features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Features, EvalError> {
+        Ok(match self {
+            Method::Model(model) => extract(model, frame, params)?.0,
+            Method::Baseline(b, worker) => worker.features(*b, frame, BASELINE_MAX_KEYPOINTS)?,
+        })
+    }
 }
 
 fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
@@ -83,8 +108,9 @@ fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
     (n > 0).then(|| s / n as f64)
 }
 
-/// Runs the protocol with `model`; one summary per gap, in the protocol's order.
-pub fn evaluate(model: &mut Model, protocol: &PlanarProtocol, params: &PairParams) -> Result<Vec<GapSummary>, EvalError> {
+/// Runs the protocol with `method` on the same Tencode frames for every method; one
+/// summary per gap, in the protocol's order.
+pub fn evaluate(method: &mut Method, protocol: &PlanarProtocol, params: &PairParams) -> Result<Vec<GapSummary>, EvalError> {
     let mut per_gap: Vec<Vec<PairMetrics>> = vec![Vec::new(); protocol.gaps_us.len()];
     let end_us = protocol.t1_us.iter().max().copied().unwrap_or(0)
         + protocol.gaps_us.iter().max().copied().unwrap_or(0)
@@ -96,11 +122,11 @@ pub fn evaluate(model: &mut Model, protocol: &PlanarProtocol, params: &PairParam
         let scene = Scene::new(config)?;
         let t0 = scene.config.t_start_us;
         let (events, _) = scene.simulate(end_us + 1);
-        let mut frame_features = |start_us: i64| -> Result<_, ModelError> {
+        let mut frame_features = |start_us: i64| -> Result<_, EvalError> {
             let w = Window::starting_at(t0 + start_us, protocol.window_us);
             let range = events.window(w.t0_us, w.t1_us);
             let gray = tencode::gray(&events, range, w, sensor);
-            Ok((extract(model, &gray, params)?.0, w.t1_us))
+            Ok((method.features(&gray, params)?, w.t1_us))
         };
         for &t1 in &protocol.t1_us {
             let (f1, at1) = frame_features(t1)?;

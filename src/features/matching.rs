@@ -1,5 +1,6 @@
 //! Descriptor matching: mutual nearest neighbours on cosine similarity, computed as one
-//! matrix product, with an optional ratio test and minimum similarity.
+//! matrix product, with an optional ratio test and minimum similarity; and mutual
+//! nearest neighbours on Hamming distance for binary descriptors (ORB baselines).
 
 use ndarray::ArrayView2;
 use serde::Serialize;
@@ -22,6 +23,82 @@ pub struct MatchParams {
     pub ratio: Option<f32>,
     /// Drop matches less similar than this.
     pub min_similarity: Option<f32>,
+}
+
+/// Descriptors of one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Descriptors {
+    /// Unit-length float vectors, one row each (EventPoint, SIFT).
+    Float(ndarray::Array2<f32>),
+    /// 256-bit binary strings (ORB).
+    Binary(Vec<[u8; 32]>),
+}
+
+impl Descriptors {
+    /// Number of descriptors.
+    pub fn len(&self) -> usize {
+        match self {
+            Descriptors::Float(d) => d.nrows(),
+            Descriptors::Binary(d) => d.len(),
+        }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Mutual nearest neighbours of two descriptor sets of the same kind (none otherwise).
+/// For binary descriptors the similarity is `1 − hamming / 256`, and the ratio test
+/// and minimum similarity apply to it as to floats.
+pub fn match_any(a: &Descriptors, b: &Descriptors, params: &MatchParams) -> Vec<Match> {
+    match (a, b) {
+        (Descriptors::Float(a), Descriptors::Float(b)) => match_descriptors(a.view(), b.view(), params),
+        (Descriptors::Binary(a), Descriptors::Binary(b)) => match_binary(a, b, params),
+        _ => Vec::new(),
+    }
+}
+
+/// Mutual nearest neighbours on Hamming distance.
+pub fn match_binary(a: &[[u8; 32]], b: &[[u8; 32]], params: &MatchParams) -> Vec<Match> {
+    let hamming = |x: &[u8; 32], y: &[u8; 32]| -> u32 {
+        (0..4)
+            .map(|k| {
+                let (u, v) = (u64::from_le_bytes(x[8 * k..8 * k + 8].try_into().expect("8")), u64::from_le_bytes(y[8 * k..8 * k + 8].try_into().expect("8")));
+                (u ^ v).count_ones()
+            })
+            .sum()
+    };
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    let mut col_best = vec![(u32::MAX, 0usize); b.len()];
+    let mut row_best = Vec::with_capacity(a.len());
+    for (i, x) in a.iter().enumerate() {
+        let (mut best, mut second, mut j_best) = (u32::MAX, u32::MAX, 0usize);
+        for (j, y) in b.iter().enumerate() {
+            let d = hamming(x, y);
+            if d < best {
+                (second, best, j_best) = (best, d, j);
+            } else if d < second {
+                second = d;
+            }
+            if d < col_best[j].0 {
+                col_best[j] = (d, i);
+            }
+        }
+        row_best.push((j_best, best, second));
+    }
+    let sim = |d: u32| 1.0 - d as f32 / 256.0;
+    row_best
+        .iter()
+        .enumerate()
+        .filter(|&(i, &(j, _, _))| col_best[j].1 == i)
+        .filter(|&(_, &(_, d, _))| params.min_similarity.is_none_or(|t| sim(d) >= t))
+        .filter(|&(_, &(_, d, d2))| params.ratio.is_none_or(|r| b.len() < 2 || (d as f32) < r * d2 as f32))
+        .map(|(i, &(j, d, _))| Match { i, j, similarity: sim(d) })
+        .collect()
 }
 
 /// Mutual nearest neighbours between unit descriptors `a` [N, D] and `b` [M, D].
@@ -90,5 +167,18 @@ mod tests {
         let tight = MatchParams { min_similarity: Some(0.99), ..Default::default() };
         assert_eq!(pairs(match_descriptors(a.view(), b.view(), &tight)), vec![(1, 0)]);
         assert!(match_descriptors(a.view(), array![[1.0, 0.0, 0.0]].view(), &MatchParams::default()).is_empty());
+    }
+
+    #[test]
+    fn binary_descriptors_match_on_hamming_distance() {
+        let mut a = [[0u8; 32]; 3];
+        a[1][0] = 0xff;
+        a[2][5] = 0x0f;
+        let mut b = a;
+        b[1][1] = 0x01; // one bit away from a[1]
+        b.swap(0, 2);
+        let m = match_binary(&a, &b, &MatchParams::default());
+        assert_eq!(m.iter().map(|m| (m.i, m.j)).collect::<Vec<_>>(), vec![(0, 2), (1, 1), (2, 0)]);
+        assert!((m[1].similarity - (1.0 - 1.0 / 256.0)).abs() < 1e-6);
     }
 }

@@ -3,21 +3,21 @@
 
 use std::time::Instant;
 
-use ndarray::Array2;
 use serde::Serialize;
 
-use super::{detect, match_descriptors, sample_descriptors, DetectorParams, Interpolation, Keypoint, Match, MatchParams};
+use super::matching::{match_any, Descriptors};
+use super::{detect, sample_descriptors, DetectorParams, Interpolation, Keypoint, Match, MatchParams};
 use crate::encode::GrayFrame;
 use crate::geometry::{estimate_homography, HomographyEstimate, NoHomography, RansacParams};
 use crate::infer::{Model, ModelError};
 
-/// Keypoints and their unit descriptors (one row each).
+/// Keypoints and their descriptors (one each, in the same order).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Features {
     /// Keypoints, strongest first.
     pub keypoints: Vec<Keypoint>,
-    /// Descriptors, [keypoints, D], L2-normalized.
-    pub descriptors: Array2<f32>,
+    /// Descriptors: for EventPoint, [keypoints, D] and L2-normalized.
+    pub descriptors: Descriptors,
 }
 
 /// Milliseconds spent in each stage of one extraction.
@@ -53,7 +53,7 @@ pub fn extract(model: &mut Model, frame: &GrayFrame, params: &PairParams) -> Res
         infer_ms: (t1 - t0).as_secs_f64() * 1e3,
         postprocess_ms: t1.elapsed().as_secs_f64() * 1e3,
     };
-    Ok((Features { keypoints, descriptors }, timing))
+    Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors) }, timing))
 }
 
 /// Matches between two frames and the homography mapping frame-1 pixels to frame-2 pixels.
@@ -72,7 +72,7 @@ pub struct PairResult {
 /// Matches `a` to `b` and estimates the homography from the matches.
 pub fn match_pair(a: &Features, b: &Features, params: &PairParams) -> PairResult {
     let t0 = Instant::now();
-    let matches = match_descriptors(a.descriptors.view(), b.descriptors.view(), &params.matching);
+    let matches = match_any(&a.descriptors, &b.descriptors, &params.matching);
     let t1 = Instant::now();
     let pa: Vec<[f64; 2]> = matches.iter().map(|m| [a.keypoints[m.i].x as f64, a.keypoints[m.i].y as f64]).collect();
     let pb: Vec<[f64; 2]> = matches.iter().map(|m| [b.keypoints[m.j].x as f64, b.keypoints[m.j].y as f64]).collect();

@@ -1,0 +1,137 @@
+//! ORB and SIFT baselines through OpenCV (the `opencv-python-headless` wheel, which
+//! `scripts/setup` installs), run on the same Tencode frames as EventPoint. A persistent
+//! python3 worker (`cv_features.py`, embedded in the binary) answers one frame at a time
+//! over pipes, so OpenCV starts once per evaluation.
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+
+use ndarray::Array2;
+
+use crate::encode::GrayFrame;
+use crate::features::matching::Descriptors;
+use crate::features::pair::Features;
+use crate::features::Keypoint;
+
+const WORKER: &str = include_str!("cv_features.py");
+
+/// A classical detector-descriptor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Baseline {
+    /// ORB (oriented FAST, rotated BRIEF; binary descriptors, Hamming matching).
+    Orb,
+    /// SIFT (float descriptors, L2-normalized, matched like EventPoint's).
+    Sift,
+}
+
+impl Baseline {
+    /// Lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Baseline::Orb => "orb",
+            Baseline::Sift => "sift",
+        }
+    }
+}
+
+/// Why a baseline could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BaselineError {
+    /// python3 or OpenCV is missing, or the worker died.
+    #[error("OpenCV worker: {0}; install OpenCV with `scripts/setup` (pip install opencv-python-headless)")]
+    Worker(String),
+    /// The worker refused a frame.
+    #[error("OpenCV {method}: {message}")]
+    Frame {
+        /// The method.
+        method: &'static str,
+        /// What OpenCV said.
+        message: String,
+    },
+}
+
+/// The running OpenCV worker.
+pub struct CvWorker {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl CvWorker {
+    /// Starts python3 with the embedded worker; fails at once when OpenCV is missing.
+    pub fn start() -> Result<Self, BaselineError> {
+        let check = Command::new("python3").args(["-c", "import cv2"]).output();
+        match check {
+            Ok(o) if o.status.success() => {}
+            Ok(o) => return Err(BaselineError::Worker(String::from_utf8_lossy(&o.stderr).trim().lines().last().unwrap_or("").to_string())),
+            Err(e) => return Err(BaselineError::Worker(format!("cannot run python3: {e}"))),
+        }
+        let mut child = Command::new("python3")
+            .args(["-c", WORKER])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| BaselineError::Worker(format!("cannot run python3: {e}")))?;
+        let stdin = child.stdin.take().expect("piped");
+        let stdout = BufReader::new(child.stdout.take().expect("piped"));
+        Ok(Self { child, stdin, stdout })
+    }
+
+    /// Keypoints and descriptors of `method` on `frame` (converted to 8-bit gray).
+    pub fn features(&mut self, method: Baseline, frame: &GrayFrame, max_keypoints: usize) -> Result<Features, BaselineError> {
+        let died = |e: std::io::Error| BaselineError::Worker(format!("worker pipe: {e}"));
+        let request = serde_json::json!({"method": method.name(), "width": frame.width, "height": frame.height, "max_keypoints": max_keypoints});
+        writeln!(self.stdin, "{request}").map_err(died)?;
+        self.stdin.write_all(&frame.to_u8()).map_err(died)?;
+        self.stdin.flush().map_err(died)?;
+        let mut line = String::new();
+        if self.stdout.read_line(&mut line).map_err(died)? == 0 {
+            return Err(BaselineError::Worker("the worker exited".into()));
+        }
+        let reply: serde_json::Value =
+            serde_json::from_str(&line).map_err(|e| BaselineError::Worker(format!("bad reply: {e}")))?;
+        let bad = |message: String| BaselineError::Frame { method: method.name(), message };
+        if let Some(e) = reply.get("error") {
+            return Err(bad(e.to_string()));
+        }
+        let keypoints: Vec<Keypoint> = reply["keypoints"]
+            .as_array()
+            .ok_or_else(|| bad("no keypoints in the reply".into()))?
+            .iter()
+            .map(|k| Keypoint { x: k[0].as_f64().unwrap_or(0.0) as f32, y: k[1].as_f64().unwrap_or(0.0) as f32, score: k[2].as_f64().unwrap_or(0.0) as f32 })
+            .collect();
+        let hex = reply["descriptors"].as_str().unwrap_or("");
+        let bytes: Vec<u8> = (0..hex.len() / 2).filter_map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
+        let n = keypoints.len();
+        let descriptors = match method {
+            Baseline::Orb => {
+                if bytes.len() != 32 * n {
+                    return Err(bad(format!("{} descriptor bytes for {n} ORB keypoints", bytes.len())));
+                }
+                Descriptors::Binary(bytes.chunks_exact(32).map(|c| c.try_into().expect("32 bytes")).collect())
+            }
+            Baseline::Sift => {
+                if bytes.len() != 512 * n {
+                    return Err(bad(format!("{} descriptor bytes for {n} SIFT keypoints", bytes.len())));
+                }
+                let v: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+                let mut d = Array2::from_shape_vec((n, 128), v).expect("n x 128");
+                for mut row in d.rows_mut() {
+                    let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
+                    row.mapv_inplace(|x| x / norm);
+                }
+                Descriptors::Float(d)
+            }
+        };
+        Ok(Features { keypoints, descriptors })
+    }
+}
+
+impl Drop for CvWorker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
