@@ -197,4 +197,6 @@ fn eval_planar_tabulates_every_gap() {
         }
     }
     assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
+    let svg = std::fs::read_to_string(out.join("planar.svg")).unwrap();
+    assert_eq!(svg.matches("<polyline").count(), 6, "two panels, three methods");
 }

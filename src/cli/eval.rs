@@ -44,7 +44,7 @@ struct PlanarArgs {
     /// Number of sequences (seeds scene.seed, scene.seed + 1, ...).
     #[arg(long, default_value_t = 3)]
     sequences: usize,
-    /// Folder for `planar.md` and `planar.json`.
+    /// Folder for `planar.md`, `planar.json` and the chart `planar.svg`.
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
 }
@@ -92,6 +92,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
     std::fs::write(args.out.join("planar.md"), &table)?;
     let json: Vec<_> = rows.iter().map(|(m, g)| serde_json::json!({"method": m, "gaps": g})).collect();
     std::fs::write(args.out.join("planar.json"), serde_json::to_string_pretty(&json)?)?;
-    println!("saved {}", args.out.join("planar.{md,json}").display());
+    std::fs::write(args.out.join("planar.svg"), eventpoint::eval::plot::planar_svg(&rows))?;
+    println!("saved {}", args.out.join("planar.{md,json,svg}").display());
     Ok(())
 }

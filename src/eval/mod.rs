@@ -7,3 +7,4 @@
 pub mod baseline;
 pub mod metrics;
 pub mod planar;
+pub mod plot;
