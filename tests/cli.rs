@@ -199,4 +199,6 @@ fn eval_planar_tabulates_every_gap() {
     assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
     let svg = std::fs::read_to_string(out.join("planar.svg")).unwrap();
     assert_eq!(svg.matches("<polyline").count(), 6, "two panels, three methods");
+    let well_formed = svg.match_indices('<').all(|(i, _)| svg[i + 1..].starts_with(|c: char| c.is_ascii_alphabetic() || c == '/'));
+    assert!(well_formed, "every `<` opens a tag: {svg}");
 }

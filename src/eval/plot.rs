@@ -7,6 +7,11 @@ const W: f64 = 720.0;
 const H: f64 = 300.0;
 const COLOURS: [&str; 8] = ["#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"];
 
+/// `text` with XML's special characters escaped.
+fn escape(text: &str) -> String {
+    text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
 /// Two panels (success rate, precision at 3 px) over the gaps, one polyline per method.
 pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
     let gaps: Vec<f64> = rows.first().map(|r| r.1.iter().map(|g| g.gap_ms).collect()).unwrap_or_default();
@@ -14,7 +19,7 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
         "<svg xmlns='http://www.w3.org/2000/svg' width='{W}' height='{H}' font-family='sans-serif' font-size='12'>\n<rect width='100%' height='100%' fill='white'/>\n"
     );
     let panels: [(&str, fn(&GapSummary) -> Option<f64>); 2] =
-        [("homography success (corner error < 5 px)", |g| Some(g.success_rate)), ("match precision at 3 px", |g| g.match_precision)];
+        [("homography success (corner error &lt; 5 px)", |g| Some(g.success_rate)), ("match precision at 3 px", |g| g.match_precision)];
     for (p, (title, value)) in panels.iter().enumerate() {
         let (x0, y0, pw, ph) = (60.0 + p as f64 * 340.0, 40.0, 260.0, 200.0);
         svg += &format!("<text x='{}' y='20' text-anchor='middle'>{title}</text>\n", x0 + pw / 2.0);
@@ -38,7 +43,7 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
             svg += &format!("<polyline points='{}' fill='none' stroke='{colour}' stroke-width='2'/>\n", points.join(" "));
             if p == 1 {
                 let ly = y0 + 14.0 + 16.0 * r as f64;
-                svg += &format!("<text x='{}' y='{ly}' fill='{colour}'>{name}</text>\n", x0 + pw + 8.0);
+                svg += &format!("<text x='{}' y='{ly}' fill='{colour}'>{}</text>\n", x0 + pw + 8.0, escape(name));
             }
         }
     }
