@@ -1,6 +1,7 @@
 //! Drawing on RGB frames for pictures of results: side-by-side pairs, keypoints, matches.
 
 use crate::encode::RgbFrame;
+use crate::features::pair::{Features, PairResult};
 
 /// Colour of keypoints.
 pub const KEYPOINT: [u8; 3] = [0, 255, 0];
@@ -59,4 +60,19 @@ pub fn line(f: &mut RgbFrame, x0: f32, y0: f32, x1: f32, y1: f32, c: [u8; 3]) {
             y += sy;
         }
     }
+}
+
+/// The two frames side by side with every keypoint and the inlier matches.
+pub fn pair_picture(f1: &RgbFrame, f2: &RgbFrame, a: &Features, b: &Features, pair: &PairResult) -> RgbFrame {
+    let mut pic = side_by_side(f1, f2);
+    let dx = f1.width as f32;
+    a.keypoints.iter().for_each(|k| cross(&mut pic, k.x, k.y, KEYPOINT));
+    b.keypoints.iter().for_each(|k| cross(&mut pic, k.x + dx, k.y, KEYPOINT));
+    if let Ok(h) = &pair.homography {
+        for (m, _) in pair.matches.iter().zip(&h.inliers).filter(|(_, inlier)| **inlier) {
+            let (p, q) = (a.keypoints[m.i], b.keypoints[m.j]);
+            line(&mut pic, p.x, p.y, q.x + dx, q.y, INLIER);
+        }
+    }
+    pic
 }

@@ -202,3 +202,25 @@ fn eval_planar_tabulates_every_gap() {
     let well_formed = svg.match_indices('<').all(|(i, _)| svg[i + 1..].starts_with(|c: char| c.is_ascii_alphabetic() || c == '/'));
     assert!(well_formed, "every `<` opens a tag: {svg}");
 }
+
+#[test]
+fn eval_rpg_draws_every_real_slice() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = common::real_data().join("rpg_ecd");
+    let out = dir.path().join("rpg");
+    let model = dir.path().join("probe.onnx");
+    std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let table = ok(&[
+        "eval", "rpg", "--model", model.to_str().unwrap(), "--baselines", "orb", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap(),
+    ]);
+    for scene in ["boxes_rotation", "shapes_translation"] {
+        assert!(table.contains(&format!("| orb | {scene} |")), "{table}");
+        let img = image::open(out.join(format!("{scene}_orb.png"))).unwrap();
+        assert_eq!((img.width(), img.height()), (480, 180));
+        assert!(out.join(format!("{scene}_probe.png")).is_file());
+    }
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("rpg.json")).unwrap()).unwrap();
+    let orb = json.as_array().unwrap().iter().find(|m| m["method"] == "orb").unwrap();
+    assert_eq!(orb["slices"].as_array().unwrap().len(), 6);
+    assert!(orb["slices"].as_array().unwrap().iter().all(|s| s["matches"].as_u64().unwrap() > 10), "{orb}");
+}

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use eventpoint::eval::baseline::{Baseline, CvWorker};
 use eventpoint::eval::planar::{evaluate, markdown_table, Method, PlanarProtocol};
+use eventpoint::eval::rpg::pictures;
 use eventpoint::features::pair::PairParams;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{SceneConfig, TextureSource};
@@ -21,6 +22,25 @@ pub struct Args {
 enum Protocol {
     /// The paper's planar protocol (gaps 25/50/100 ms, Δt = 10 ms) on simulated scenes.
     Planar(PlanarArgs),
+    /// Pictures of keypoints and matches on the real RPG slices (no ground truth).
+    Rpg(RpgArgs),
+}
+
+/// Arguments of `eventpoint eval rpg`.
+#[derive(clap::Args)]
+struct RpgArgs {
+    /// Models to show (ONNX).
+    #[arg(long, num_args = 1..)]
+    model: Vec<PathBuf>,
+    /// Classical baselines to show, through OpenCV.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    baselines: Vec<Baseline>,
+    /// Folder of `<scene>/events.txt` slices.
+    #[arg(long, default_value = "../shared/data/real/rpg_ecd")]
+    data: PathBuf,
+    /// Folder for the pictures and `rpg.json`.
+    #[arg(long, default_value = "out/eval/rpg")]
+    out: PathBuf,
 }
 
 /// Arguments of `eventpoint eval planar`.
@@ -52,6 +72,7 @@ struct PlanarArgs {
 pub fn run(args: Args) -> Result<()> {
     match args.protocol {
         Protocol::Planar(a) => planar(a),
+        Protocol::Rpg(a) => rpg(a),
     }
 }
 
@@ -94,5 +115,35 @@ fn planar(args: PlanarArgs) -> Result<()> {
     std::fs::write(args.out.join("planar.json"), serde_json::to_string_pretty(&json)?)?;
     std::fs::write(args.out.join("planar.svg"), eventpoint::eval::plot::planar_svg(&rows))?;
     println!("saved {}", args.out.join("planar.{md,json,svg}").display());
+    Ok(())
+}
+
+fn rpg(args: RpgArgs) -> Result<()> {
+    if args.model.is_empty() && args.baselines.is_empty() {
+        anyhow::bail!("nothing to show: give --model and/or --baselines");
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let params = PairParams::default();
+    let mut all = Vec::new();
+    for path in &args.model {
+        let mut model = Model::load(path, SessionOptions::default())?;
+        let tag = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+        all.push((tag.clone(), pictures(&mut Method::Model(&mut model), &tag, &args.data, &args.out, &params)?));
+    }
+    if !args.baselines.is_empty() {
+        let mut worker = CvWorker::start()?;
+        for b in &args.baselines {
+            all.push((b.name().to_string(), pictures(&mut Method::Baseline(*b, &mut worker), b.name(), &args.data, &args.out, &params)?));
+        }
+    }
+    println!("| method | scene | window ms | keypoints | matches | inliers |\n|---|---|---|---|---|---|");
+    for (method, results) in &all {
+        for r in results {
+            println!("| {method} | {} | {:.1} | {} / {} | {} | {} |", r.scene, r.window_us as f64 / 1e3, r.keypoints[0], r.keypoints[1], r.matches, r.inliers);
+        }
+    }
+    let json: Vec<_> = all.iter().map(|(m, r)| serde_json::json!({"method": m, "slices": r})).collect();
+    std::fs::write(args.out.join("rpg.json"), serde_json::to_string_pretty(&json)?)?;
+    println!("saved pictures and rpg.json in {}", args.out.display());
     Ok(())
 }

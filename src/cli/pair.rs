@@ -168,16 +168,8 @@ pub fn run(args: Args) -> Result<()> {
     timing.matching = pair.match_ms;
     timing.homography = pair.homography_ms;
     let (a, b) = (&features[0], &features[1]);
-    let inlier = |k: usize| pair.homography.as_ref().is_ok_and(|h| h.inliers[k]);
     if let Some(path) = &args.png {
-        let mut pic = viz::side_by_side(&frames[0], &frames[1]);
-        let dx = frames[0].width as f32;
-        a.keypoints.iter().for_each(|k| viz::cross(&mut pic, k.x, k.y, viz::KEYPOINT));
-        b.keypoints.iter().for_each(|k| viz::cross(&mut pic, k.x + dx, k.y, viz::KEYPOINT));
-        for (_, m) in pair.matches.iter().enumerate().filter(|(k, _)| inlier(*k)) {
-            let (p, q) = (a.keypoints[m.i], b.keypoints[m.j]);
-            viz::line(&mut pic, p.x, p.y, q.x + dx, q.y, viz::INLIER);
-        }
+        let pic = viz::pair_picture(&frames[0], &frames[1], a, b, &pair);
         pic.save_png(path).with_context(|| format!("writing {}", path.display()))?;
     }
     timing.total = started.elapsed().as_secs_f64() * 1e3;

@@ -95,7 +95,8 @@ pub enum Method<'a> {
 }
 
 impl Method<'_> {
-    fn features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Features, EvalError> {
+    /// Keypoints and descriptors of `frame`.
+    pub fn features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Features, EvalError> {
         Ok(match self {
             Method::Model(model) => extract(model, frame, params)?.0,
             Method::Baseline(b, worker) => worker.features(*b, frame, BASELINE_MAX_KEYPOINTS)?,
