@@ -1,6 +1,7 @@
 //! Per-frame cost on this machine: ONNX Runtime inference of the paper-size network
 //! and its lite variants at 640×480 and 320×240 (random weights: the cost does not
-//! depend on them), and post-processing plus matching at 1000 keypoints.
+//! depend on them), ORB through OpenCV on the same frames, and post-processing plus
+//! matching at 1000 keypoints.
 //!
 //! `scripts/setup && cargo bench --bench inference`
 
@@ -8,12 +9,36 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use eventpoint::encode::GrayFrame;
+use eventpoint::eval::baseline::{Baseline, CvWorker};
 use eventpoint::features::{detect, match_descriptors, sample_descriptors, DetectorParams, Interpolation, MatchParams};
 use eventpoint::infer::architecture::Architecture;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
 use eventpoint::SensorSize;
 use ndarray::Array3;
+
+/// ORB through OpenCV on the same kind of frame, beside the networks (includes sending
+/// the frame to the worker: about 0.3 MB over a pipe at 640x480).
+fn orb(c: &mut Criterion) {
+    let Ok(mut worker) = CvWorker::start() else {
+        eprintln!("OpenCV missing (scripts/setup): ORB skipped");
+        return;
+    };
+    let mut g = c.benchmark_group("ort_inference");
+    for (w, h) in [(640, 480), (320, 240)] {
+        let frame = test_frame(w, h);
+        g.bench_function(format!("orb_opencv/{w}x{h}"), |b| b.iter(|| worker.features(Baseline::Orb, &frame, 1000).unwrap()));
+    }
+    g.finish();
+}
+
+/// A sparse frame like a Tencode one: 5 % of the pixels lit.
+fn test_frame(w: u16, h: u16) -> GrayFrame {
+    let mut frame = GrayFrame::zeros(SensorSize::new(w, h));
+    let mut rng = Rng::new(2);
+    frame.data.iter_mut().for_each(|v| *v = if rng.unit() < 0.05 { rng.unit() as f32 } else { 0.0 });
+    frame
+}
 
 fn inference(c: &mut Criterion) {
     let mut g = c.benchmark_group("ort_inference");
@@ -24,9 +49,7 @@ fn inference(c: &mut Criterion) {
     ] {
         let mut model = Model::from_bytes(&arch.random_onnx(1, 10_000), Path::new(name), SessionOptions::default()).unwrap();
         for (w, h) in [(640, 480), (320, 240)] {
-            let mut frame = GrayFrame::zeros(SensorSize::new(w, h));
-            let mut rng = Rng::new(2);
-            frame.data.iter_mut().for_each(|v| *v = if rng.unit() < 0.05 { rng.unit() as f32 } else { 0.0 });
+            let frame = test_frame(w, h);
             g.bench_function(format!("{name}/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
         }
     }
@@ -62,6 +85,6 @@ fn postprocess_and_match(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10);
-    targets = inference, postprocess_and_match
+    targets = inference, orb, postprocess_and_match
 }
 criterion_main!(benches);
