@@ -78,13 +78,32 @@ pub fn heatmap(semi: ArrayView3<f32>) -> Array2<f32> {
 
 /// Keypoints from `semi` [65, H/8, W/8], strongest first.
 pub fn detect(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> {
-    let heat = heatmap(semi);
-    let (h, w) = heat.dim();
-    let mut candidates: Vec<(f32, usize, usize)> = heat
-        .indexed_iter()
-        .filter(|&(_, &p)| p >= params.threshold && p.is_finite())
-        .map(|((y, x), &p)| (p, y, x))
-        .collect();
+    let (c, hc, wc) = semi.dim();
+    assert_eq!(c, 65, "semi must have 65 channels");
+    let (h, w) = (hc * 8, wc * 8);
+    let mut candidates: Vec<(f32, usize, usize)> = Vec::new();
+    let mut logits = [0f32; 65];
+    for i in 0..hc {
+        for j in 0..wc {
+            for (k, l) in logits.iter_mut().enumerate() {
+                *l = semi[[k, i, j]];
+            }
+            // A cell's best pixel has probability at most 1 / (1 + e^(dustbin − best)):
+            // cells that cannot reach the threshold skip the softmax (an exact bound).
+            let best = logits[..64].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            if 1.0 / (1.0 + (logits[64] - best).exp()) < params.threshold {
+                continue;
+            }
+            let max = best.max(logits[64]);
+            let sum: f32 = logits.iter().map(|l| (l - max).exp()).sum();
+            for k in 0..64 {
+                let p = (logits[k] - max).exp() / sum;
+                if p >= params.threshold && p.is_finite() {
+                    candidates.push((p, i * 8 + k / 8, j * 8 + k % 8));
+                }
+            }
+        }
+    }
     // Strongest first; ties in raster order, so results never depend on sort internals.
     candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
     let r = params.nms_radius;
