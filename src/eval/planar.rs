@@ -105,8 +105,7 @@ impl Method<'_> {
 }
 
 fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
-    let (s, n) = v.flatten().fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    (n > 0).then(|| s / n as f64)
+    super::metrics::mean(v.flatten())
 }
 
 /// Runs the protocol with `method` on the same Tencode frames for every method; one

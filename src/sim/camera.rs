@@ -57,12 +57,7 @@ impl CameraConfig {
             ("noise_rate_hz", self.noise_rate_hz, 0.0, 1e4),
             ("max_step_px", self.max_step_px, 0.01, 10.0),
         ];
-        for (name, v, lo, hi) in checks {
-            if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(format!("camera.{name} = {v} must lie in [{lo}, {hi}]"));
-            }
-        }
-        Ok(())
+        super::check_ranges("camera", &checks)
     }
 }
 

@@ -81,6 +81,17 @@ impl SceneConfig {
     }
 }
 
+/// Checks that each `(name, value, lo, hi)` lies in `[lo, hi]`, naming the first that
+/// does not as `section.name`.
+pub(crate) fn check_ranges(section: &str, checks: &[(&str, f64, f64, f64)]) -> Result<(), String> {
+    for &(name, v, lo, hi) in checks {
+        if !(v.is_finite() && v >= lo && v <= hi) {
+            return Err(format!("{section}.{name} = {v} must lie in [{lo}, {hi}]"));
+        }
+    }
+    Ok(())
+}
+
 /// Why a scene could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {

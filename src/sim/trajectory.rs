@@ -44,12 +44,7 @@ impl MotionConfig {
             ("zoom", self.zoom, 0.0, 1.0),
             ("perspective", self.perspective, 0.0, 0.5),
         ];
-        for (name, v, lo, hi) in checks {
-            if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(format!("motion.{name} = {v} must lie in [{lo}, {hi}]"));
-            }
-        }
-        Ok(())
+        super::check_ranges("motion", &checks)
     }
 }
 
