@@ -6,9 +6,9 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use eventpoint::formats::evt3::Evt3Decoder;
-use eventpoint::formats::{write_file, EventReader, Format, OutOfSensor, ReadOptions};
+use eventpoint::formats::{EventReader, Format, OutOfSensor, ReadOptions, write_file};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::{EventBatch, SensorSize};
 
@@ -30,7 +30,9 @@ fn read_all(bytes: &[u8], format: Format, sensor: Option<SensorSize>) -> usize {
 /// an event, mostly time words), against the `evt3` crate and a copy of the input.
 fn evt3(c: &mut Criterion) {
     let sensor = Some(SensorSize::new(1280, 720));
-    for (name, file) in [("dense_gen41", "prophesee/gen41_street_evt3.raw"), ("sparse_imx636", "prophesee/imx636_sky_evt3.raw")] {
+    for (name, file) in
+        [("dense_gen41", "prophesee/gen41_street_evt3.raw"), ("sparse_imx636", "prophesee/imx636_sky_evt3.raw")]
+    {
         let body = common::raw_body(file);
         let mut out = EventBatch::with_capacity(1 << 21);
         let decode = |out: &mut EventBatch| {

@@ -7,14 +7,14 @@
 
 use std::path::Path;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
+use eventpoint::SensorSize;
 use eventpoint::encode::GrayFrame;
 use eventpoint::eval::baseline::{Baseline, CvWorker};
-use eventpoint::features::{detect, match_descriptors, sample_descriptors, DetectorParams, Interpolation, MatchParams};
+use eventpoint::features::{DetectorParams, Interpolation, MatchParams, detect, match_descriptors, sample_descriptors};
 use eventpoint::infer::architecture::Architecture;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
-use eventpoint::SensorSize;
 use ndarray::Array3;
 
 /// ORB through OpenCV on the same kind of frame, beside the networks (includes sending
@@ -27,7 +27,9 @@ fn orb(c: &mut Criterion) {
     let mut g = c.benchmark_group("ort_inference");
     for (w, h) in [(640, 480), (320, 240)] {
         let frame = test_frame(w, h);
-        g.bench_function(format!("orb_opencv/{w}x{h}"), |b| b.iter(|| worker.features(Baseline::Orb, &frame, 1000).unwrap()));
+        g.bench_function(format!("orb_opencv/{w}x{h}"), |b| {
+            b.iter(|| worker.features(Baseline::Orb, &frame, 1000).unwrap())
+        });
     }
     g.finish();
 }
@@ -47,7 +49,8 @@ fn inference(c: &mut Criterion) {
         ("half_w0.5", Architecture { width: 0.5, descriptor_dim: 256 }),
         ("quarter_w0.25", Architecture { width: 0.25, descriptor_dim: 128 }),
     ] {
-        let mut model = Model::from_bytes(&arch.random_onnx(1, 10_000), Path::new(name), SessionOptions::default()).unwrap();
+        let mut model =
+            Model::from_bytes(&arch.random_onnx(1, 10_000), Path::new(name), SessionOptions::default()).unwrap();
         for (w, h) in [(640, 480), (320, 240)] {
             let frame = test_frame(w, h);
             g.bench_function(format!("{name}/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
@@ -74,10 +77,14 @@ fn postprocess_and_match(c: &mut Criterion) {
     assert_eq!(kps.len(), 1000);
     for dim in [256, 128, 64] {
         let desc = Array3::from_shape_fn((dim, hc, wc), |_| rng.normal() as f32);
-        g.bench_function(format!("sample_bicubic_d{dim}"), |b| b.iter(|| sample_descriptors(desc.view(), &kps, Interpolation::Bicubic)));
+        g.bench_function(format!("sample_bicubic_d{dim}"), |b| {
+            b.iter(|| sample_descriptors(desc.view(), &kps, Interpolation::Bicubic))
+        });
         let d1 = sample_descriptors(desc.view(), &kps, Interpolation::Bicubic);
         let d2 = sample_descriptors(desc.view(), &kps[..], Interpolation::Bilinear);
-        g.bench_function(format!("match_d{dim}"), |b| b.iter(|| match_descriptors(d1.view(), d2.view(), &MatchParams::default())));
+        g.bench_function(format!("match_d{dim}"), |b| {
+            b.iter(|| match_descriptors(d1.view(), d2.view(), &MatchParams::default()))
+        });
     }
     g.finish();
 }

@@ -3,9 +3,9 @@
 //!
 //! `cargo bench --bench pipeline`
 
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use eventpoint::buffer::EventRing;
-use eventpoint::encode::{tencode, GrayFrame, RgbFrame, Window};
+use eventpoint::encode::{GrayFrame, RgbFrame, Window, tencode};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::{EventBatch, SensorSize};
 
@@ -36,7 +36,8 @@ fn encode(c: &mut Criterion) {
 
 fn ring(c: &mut Criterion) {
     let (ev, _) = events();
-    let chunks: Vec<EventBatch> = (0..ev.len()).step_by(65_536).map(|s| ev.slice(s..(s + 65_536).min(ev.len()))).collect();
+    let chunks: Vec<EventBatch> =
+        (0..ev.len()).step_by(65_536).map(|s| ev.slice(s..(s + 65_536).min(ev.len()))).collect();
     let ring = EventRing::new(1 << 22);
     let mut g = c.benchmark_group("ring_insert");
     g.throughput(Throughput::Elements(ev.len() as u64));

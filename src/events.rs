@@ -44,9 +44,7 @@ impl std::str::FromStr for SensorSize {
 
     /// Parses `WIDTHxHEIGHT`, e.g. `640x480`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let (w, h) = s
-            .split_once(['x', 'X'])
-            .ok_or_else(|| format!("sensor size `{s}` is not WIDTHxHEIGHT"))?;
+        let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("sensor size `{s}` is not WIDTHxHEIGHT"))?;
         let parse = |v: &str| {
             v.trim()
                 .parse::<u16>()
@@ -206,10 +204,7 @@ mod tests {
 
     #[test]
     fn window_is_half_open() {
-        let b: EventBatch = [1, 2, 2, 3, 5]
-            .iter()
-            .map(|&t| Event { t_us: t, x: 0, y: 0, on: true })
-            .collect();
+        let b: EventBatch = [1, 2, 2, 3, 5].iter().map(|&t| Event { t_us: t, x: 0, y: 0, on: true }).collect();
         assert_eq!(b.window(2, 5), 1..4);
         assert_eq!(b.window(0, 1), 0..0);
         assert_eq!(b.window(5, 9), 4..5);

@@ -5,7 +5,7 @@ use serde::Serialize;
 use crate::events::EventBatch;
 
 /// Running statistics over batches of events, in constant memory.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, PartialEq, Default)]
 pub struct StreamStats {
     /// Number of events.
     pub count: u64,
@@ -27,23 +27,6 @@ pub struct StreamStats {
     pub time_backsteps: u64,
     /// Largest backwards step (µs).
     pub max_backstep_us: i64,
-}
-
-impl Default for StreamStats {
-    fn default() -> Self {
-        Self {
-            count: 0,
-            on_count: 0,
-            t_first_us: None,
-            t_last_us: None,
-            t_min_us: None,
-            t_max_us: None,
-            x_range: None,
-            y_range: None,
-            time_backsteps: 0,
-            max_backstep_us: 0,
-        }
-    }
 }
 
 impl StreamStats {

@@ -5,8 +5,8 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use eventpoint::formats::{EventReader, Format, OutOfSensor, ReadError, ReadOptions};
 use eventpoint::SensorSize;
+use eventpoint::formats::{EventReader, Format, OutOfSensor, ReadError, ReadOptions};
 
 fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     let p = dir.join(name);
@@ -38,7 +38,10 @@ fn every_real_file_cut_anywhere_errors_cleanly_or_reads_a_prefix() {
                     let msg = e.to_string();
                     assert!(msg.contains("cut."), "{file} cut at {cut}: error names the file: {msg}");
                     assert!(
-                        matches!(e, ReadError::Truncated { .. } | ReadError::Corrupt { .. } | ReadError::UnknownFormat { .. }),
+                        matches!(
+                            e,
+                            ReadError::Truncated { .. } | ReadError::Corrupt { .. } | ReadError::UnknownFormat { .. }
+                        ),
                         "{file} cut at {cut}: {msg}"
                     );
                 }

@@ -70,7 +70,18 @@ fn convert_then_encode_gives_pictures_of_the_sensor_size() {
     assert!(text.contains("219596 events"), "{text}");
     let png = dir.path().join("f.png");
     // The .npy has no sensor size; give it.
-    ok(&["encode", npy.to_str().unwrap(), "--sensor", "1280x720", "--t", "11.72", "--window-ms", "5", "--out", png.to_str().unwrap()]);
+    ok(&[
+        "encode",
+        npy.to_str().unwrap(),
+        "--sensor",
+        "1280x720",
+        "--t",
+        "11.72",
+        "--window-ms",
+        "5",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (1280, 720));
     let trip = dir.path().join("t.png");
@@ -78,7 +89,8 @@ fn convert_then_encode_gives_pictures_of_the_sensor_size() {
     for tag in ["h", "m", "l"] {
         assert!(dir.path().join(format!("t_{tag}.png")).is_file());
     }
-    let (success, _, stderr) = eventpoint(&["encode", src.to_str().unwrap(), "--triplet-ms", "4,6,8", "--out", "x.png"]);
+    let (success, _, stderr) =
+        eventpoint(&["encode", src.to_str().unwrap(), "--triplet-ms", "4,6,8", "--out", "x.png"]);
     assert!(!success && stderr.contains("high > mid > low"), "{stderr}");
 }
 
@@ -87,7 +99,8 @@ fn demo_runs_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = ok(&["demo", "--out", dir.path().to_str().unwrap(), "--duration-ms", "200"]);
     assert!(out.contains("EventPoint demo"), "{out}");
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
     assert!(summary["events"].as_u64().unwrap() > 10_000);
     for f in summary["frames"].as_array().unwrap() {
         assert!(f["events"].as_u64().unwrap() > 0 && f["corners_visible"].as_u64().unwrap() > 0);
@@ -102,7 +115,15 @@ fn shipped_scene_files_simulate_and_document_the_defaults() {
     for entry in std::fs::read_dir(&configs).unwrap() {
         let path = entry.unwrap().path();
         let out = dir.path().join("s.raw");
-        let text = ok(&["simulate", "--config", path.to_str().unwrap(), "--duration-ms", "20", "--out", out.to_str().unwrap()]);
+        let text = ok(&[
+            "simulate",
+            "--config",
+            path.to_str().unwrap(),
+            "--duration-ms",
+            "20",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         assert!(text.contains("events over 0.020 s"), "{}: {text}", path.display());
         seen += 1;
     }
@@ -114,7 +135,20 @@ fn shipped_scene_files_simulate_and_document_the_defaults() {
 /// Isolated dots in window 1 and the same dots moved by (16, 8) px in window 2, as CSV.
 fn dots_file(dir: &Path) -> std::path::PathBuf {
     // Distinct cells, and distinct places within their cells so descriptors differ.
-    let dots = [(38, 83), (77, 24), (55, 85), (68, 88), (85, 9), (124, 68), (99, 68), (77, 78), (68, 58), (89, 27), (57, 9), (107, 11)];
+    let dots = [
+        (38, 83),
+        (77, 24),
+        (55, 85),
+        (68, 88),
+        (85, 9),
+        (124, 68),
+        (99, 68),
+        (77, 78),
+        (68, 58),
+        (89, 27),
+        (57, 9),
+        (107, 11),
+    ];
     let mut csv = String::from("# sensor 160x120\nt_us,x,y,p\n");
     for (k, (x, y)) in dots.iter().enumerate() {
         csv += &format!("{},{x},{y},1\n", 1000 + k as i64 * 100);
@@ -134,7 +168,18 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
     let events = dots_file(dir.path());
     let png = dir.path().join("pair.png");
-    let args = ["match", events.to_str().unwrap(), "--t1", "0", "--t2", "0.05", "--window", "0.01", "--model", model.to_str().unwrap()];
+    let args = [
+        "match",
+        events.to_str().unwrap(),
+        "--t1",
+        "0",
+        "--t2",
+        "0.05",
+        "--window",
+        "0.01",
+        "--model",
+        model.to_str().unwrap(),
+    ];
     let out = ok(&[&args[..], &["--json", "--png", png.to_str().unwrap()]].concat());
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["keypoints1"].as_array().unwrap().len(), 12, "{v}");
@@ -154,18 +199,46 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     assert_eq!((img.width(), img.height()), (320, 120));
     // An empty window: an empty result that says why, not an error.
     let v: serde_json::Value = serde_json::from_str(&ok(&[
-        "match", events.to_str().unwrap(), "--t1", "0.02", "--t2", "0.05", "--window", "0.01", "--model", model.to_str().unwrap(), "--json",
+        "match",
+        events.to_str().unwrap(),
+        "--t1",
+        "0.02",
+        "--t2",
+        "0.05",
+        "--window",
+        "0.01",
+        "--model",
+        model.to_str().unwrap(),
+        "--json",
     ]))
     .unwrap();
     assert!(v["homography"].is_null() && v["homography_reason"].as_str().unwrap().contains("too few matches"), "{v}");
     assert!(v["warnings"][0].as_str().unwrap().contains("no events"));
     // Times outside the file and a missing model are errors that say so.
     let (success, _, stderr) = eventpoint(&[
-        "match", events.to_str().unwrap(), "--t1", "5", "--t2", "0.05", "--window", "0.01", "--model", model.to_str().unwrap(),
+        "match",
+        events.to_str().unwrap(),
+        "--t1",
+        "5",
+        "--t2",
+        "0.05",
+        "--window",
+        "0.01",
+        "--model",
+        model.to_str().unwrap(),
     ]);
     assert!(!success && stderr.contains("outside the file's events"), "{stderr}");
     let (success, _, stderr) = eventpoint(&[
-        "match", events.to_str().unwrap(), "--t1", "0", "--t2", "0.05", "--window", "0.01", "--model", "/nope.onnx",
+        "match",
+        events.to_str().unwrap(),
+        "--t1",
+        "0",
+        "--t2",
+        "0.05",
+        "--window",
+        "0.01",
+        "--model",
+        "/nope.onnx",
     ]);
     assert!(!success && stderr.contains("/nope.onnx"), "{stderr}");
 }
@@ -177,11 +250,24 @@ fn eval_planar_tabulates_every_gap() {
     std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
     let out = dir.path().join("eval");
     let table = ok(&[
-        "eval", "planar", "--model", model.to_str().unwrap(), "--baselines", "orb,sift", "--sequences", "1", "--sensor", "160x120",
-        "--out", out.to_str().unwrap(),
+        "eval",
+        "planar",
+        "--model",
+        model.to_str().unwrap(),
+        "--baselines",
+        "orb,sift",
+        "--sequences",
+        "1",
+        "--sensor",
+        "160x120",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     for method in ["probe", "orb", "sift"] {
-        assert!(table.contains(&format!("| {method} | 25 | 3 |")) && table.contains(&format!("| {method} | 100 | 3 |")), "{table}");
+        assert!(
+            table.contains(&format!("| {method} | 25 | 3 |")) && table.contains(&format!("| {method} | 100 | 3 |")),
+            "{table}"
+        );
     }
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("planar.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().unwrap().len(), 3);
@@ -199,7 +285,8 @@ fn eval_planar_tabulates_every_gap() {
     assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
     let svg = std::fs::read_to_string(out.join("planar.svg")).unwrap();
     assert_eq!(svg.matches("<polyline").count(), 6, "two panels, three methods");
-    let well_formed = svg.match_indices('<').all(|(i, _)| svg[i + 1..].starts_with(|c: char| c.is_ascii_alphabetic() || c == '/'));
+    let well_formed =
+        svg.match_indices('<').all(|(i, _)| svg[i + 1..].starts_with(|c: char| c.is_ascii_alphabetic() || c == '/'));
     assert!(well_formed, "every `<` opens a tag: {svg}");
 }
 
@@ -211,7 +298,16 @@ fn eval_rpg_draws_every_real_slice() {
     let model = dir.path().join("probe.onnx");
     std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
     let table = ok(&[
-        "eval", "rpg", "--model", model.to_str().unwrap(), "--baselines", "orb", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        "eval",
+        "rpg",
+        "--model",
+        model.to_str().unwrap(),
+        "--baselines",
+        "orb",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ]);
     for scene in ["boxes_rotation", "shapes_translation"] {
         assert!(table.contains(&format!("| orb | {scene} |")), "{table}");

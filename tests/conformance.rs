@@ -3,9 +3,9 @@
 
 mod common;
 
+use eventpoint::SensorSize;
 use eventpoint::formats::{EventReader, Format, ReadOptions};
 use eventpoint::stats::StreamStats;
-use eventpoint::SensorSize;
 
 /// One row of the README's table.
 struct Reference {
@@ -30,14 +30,54 @@ const RPG: [(&str, i64, i64, u64); 6] = [
 fn references() -> Vec<Reference> {
     let r = |file, format, count, t, x, y, on| Reference { file, format, count, t, x, y, on };
     vec![
-        r("prophesee/gen41_street_evt3.raw", Format::Evt3, 219_596, (11_718_656, 11_727_457), (0, 1279), (0, 719), 115_532),
+        r(
+            "prophesee/gen41_street_evt3.raw",
+            Format::Evt3,
+            219_596,
+            (11_718_656, 11_727_457),
+            (0, 1279),
+            (0, 719),
+            115_532,
+        ),
         r("prophesee/gen3_blob_evt2.raw", Format::Evt2, 539_481, (1_317_888, 1_367_888), (60, 599), (18, 475), 367_855),
-        r("prophesee/gen3_sparklers_evt2.raw", Format::Evt2, 521_252, (913_716_224, 913_812_095), (0, 639), (0, 479), 185_861),
-        r("prophesee/imx636_sky_evt3.raw", Format::Evt3, 1_218_618, (11_200_224, 21_968_221), (0, 1279), (0, 719), 553_295),
+        r(
+            "prophesee/gen3_sparklers_evt2.raw",
+            Format::Evt2,
+            521_252,
+            (913_716_224, 913_812_095),
+            (0, 639),
+            (0, 479),
+            185_861,
+        ),
+        r(
+            "prophesee/imx636_sky_evt3.raw",
+            Format::Evt3,
+            1_218_618,
+            (11_200_224, 21_968_221),
+            (0, 1279),
+            (0, 719),
+            553_295,
+        ),
         r("prophesee/imx636_sky.dat", Format::Dat, 1_218_618, (5_856, 10_773_853), (0, 1279), (0, 719), 553_295),
         r("prophesee/ncars_sample.dat", Format::Dat, 2_009, (0, 99_952), (0, 77), (0, 41), 1_350),
-        r("aedat4/davis346_static.aedat4", Format::Aedat4, 78_830, (1_589_163_147_368_868, 1_589_163_149_728_813), (0, 345), (2, 259), 41_257),
-        r("aedat4/dvxplorer_head.aedat4", Format::Aedat4, 111_954, (1_605_537_493_718_345, 1_605_537_494_308_262), (0, 319), (0, 239), 55_023),
+        r(
+            "aedat4/davis346_static.aedat4",
+            Format::Aedat4,
+            78_830,
+            (1_589_163_147_368_868, 1_589_163_149_728_813),
+            (0, 345),
+            (2, 259),
+            41_257,
+        ),
+        r(
+            "aedat4/dvxplorer_head.aedat4",
+            Format::Aedat4,
+            111_954,
+            (1_605_537_493_718_345, 1_605_537_494_308_262),
+            (0, 319),
+            (0, 239),
+            55_023,
+        ),
     ]
 }
 

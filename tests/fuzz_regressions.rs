@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use eventpoint::formats::{fuzzing, Format};
+use eventpoint::formats::{Format, fuzzing};
 
 fn formats_of(target: &str) -> Vec<Option<Format>> {
     match target {

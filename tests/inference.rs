@@ -3,11 +3,11 @@
 
 use std::path::Path;
 
-use eventpoint::encode::GrayFrame;
-use eventpoint::features::{detect, match_descriptors, sample_descriptors, DetectorParams, Interpolation, MatchParams};
-use eventpoint::infer::onnx::{Dim, OnnxGraph};
-use eventpoint::infer::{probe, Model, ModelError, SessionOptions};
 use eventpoint::SensorSize;
+use eventpoint::encode::GrayFrame;
+use eventpoint::features::{DetectorParams, Interpolation, MatchParams, detect, match_descriptors, sample_descriptors};
+use eventpoint::infer::onnx::{Dim, OnnxGraph};
+use eventpoint::infer::{Model, ModelError, SessionOptions, probe};
 
 fn frame_with(sensor: SensorSize, lit: &[(usize, usize)]) -> GrayFrame {
     let mut f = GrayFrame::zeros(sensor);
@@ -81,7 +81,8 @@ fn models_that_break_the_contract_are_refused_with_the_reason() {
 
 #[test]
 fn frames_smaller_than_a_cell_are_refused() {
-    let mut model = Model::from_bytes(&probe::corner_probe(8, 10_000), Path::new("p.onnx"), SessionOptions::default()).unwrap();
+    let mut model =
+        Model::from_bytes(&probe::corner_probe(8, 10_000), Path::new("p.onnx"), SessionOptions::default()).unwrap();
     let e = model.run(&GrayFrame::zeros(SensorSize::new(7, 40))).err().unwrap();
     assert!(matches!(e, ModelError::Frame { width: 7, .. }), "{e}");
 }

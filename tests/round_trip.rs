@@ -3,7 +3,7 @@
 
 mod common;
 
-use eventpoint::formats::{read_file, write_file, EventReader, Format, ReadOptions};
+use eventpoint::formats::{EventReader, Format, ReadOptions, read_file, write_file};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::{EventBatch, SensorSize};
 

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use eventpoint::formats::{open_writer, EventReader, Format};
 use eventpoint::EventBatch;
+use eventpoint::formats::{EventReader, Format, open_writer};
 
 use super::InputArgs;
 

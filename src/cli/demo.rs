@@ -7,11 +7,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{ensure, Context, Result};
+use anyhow::{Context, Result, ensure};
 use eventpoint::buffer::EventRing;
 use eventpoint::encode::triplet::TripletSpec;
-use eventpoint::encode::{tencode, Window};
-use eventpoint::formats::{open_writer, EventReader, Format, ReadOptions};
+use eventpoint::encode::{Window, tencode};
+use eventpoint::formats::{EventReader, Format, ReadOptions, open_writer};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::{EventBatch, SensorSize};
 use serde::Serialize;

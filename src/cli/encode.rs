@@ -2,12 +2,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
+use eventpoint::SensorSize;
 use eventpoint::encode::triplet::{self, TripletSpec};
-use eventpoint::encode::{encode, EncodeParams, Representation, Window};
+use eventpoint::encode::{EncodeParams, Representation, Window, encode};
 use eventpoint::formats::read_window;
 use eventpoint::stats::StreamStats;
-use eventpoint::SensorSize;
 
 use super::InputArgs;
 
@@ -65,7 +65,9 @@ pub fn run(args: Args) -> Result<()> {
     let (events, sensor) = read_window(&args.file, &options, t_start - span_before, t_start + span_after)?;
     let sensor = match sensor {
         Some(s) => s,
-        None => infer_sensor(&events).context("the file gives no sensor size and the window has no event; give --sensor")?,
+        None => {
+            infer_sensor(&events).context("the file gives no sensor size and the window has no event; give --sensor")?
+        }
     };
     if events.is_empty() {
         eprintln!("warning: no events in the window; the picture is empty");

@@ -3,13 +3,13 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use eventpoint::SensorSize;
 use eventpoint::eval::baseline::{Baseline, CvWorker};
-use eventpoint::eval::planar::{evaluate, markdown_table, Method, PlanarProtocol};
+use eventpoint::eval::planar::{Method, PlanarProtocol, evaluate, markdown_table};
 use eventpoint::eval::rpg::pictures;
 use eventpoint::features::pair::PairParams;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{SceneConfig, TextureSource};
-use eventpoint::SensorSize;
 
 /// Arguments of `eventpoint eval`.
 #[derive(clap::Args)]
@@ -133,13 +133,24 @@ fn rpg(args: RpgArgs) -> Result<()> {
     if !args.baselines.is_empty() {
         let mut worker = CvWorker::start()?;
         for b in &args.baselines {
-            all.push((b.name().to_string(), pictures(&mut Method::Baseline(*b, &mut worker), b.name(), &args.data, &args.out, &params)?));
+            all.push((
+                b.name().to_string(),
+                pictures(&mut Method::Baseline(*b, &mut worker), b.name(), &args.data, &args.out, &params)?,
+            ));
         }
     }
     println!("| method | scene | window ms | keypoints | matches | inliers |\n|---|---|---|---|---|---|");
     for (method, results) in &all {
         for r in results {
-            println!("| {method} | {} | {:.1} | {} / {} | {} | {} |", r.scene, r.window_us as f64 / 1e3, r.keypoints[0], r.keypoints[1], r.matches, r.inliers);
+            println!(
+                "| {method} | {} | {:.1} | {} / {} | {} | {} |",
+                r.scene,
+                r.window_us as f64 / 1e3,
+                r.keypoints[0],
+                r.keypoints[1],
+                r.matches,
+                r.inliers
+            );
         }
     }
     let json: Vec<_> = all.iter().map(|(m, r)| serde_json::json!({"method": m, "slices": r})).collect();

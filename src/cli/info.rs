@@ -76,7 +76,12 @@ fn print_text(i: &Info) {
     println!("events     {}", i.stats.count);
     println!("time       {} .. {} us (span {:.6} s)", opt(i.stats.t_first_us), opt(i.stats.t_last_us), i.span_s);
     println!("rate       {:.3} Mev/s", i.rate_ev_s * 1e-6);
-    println!("polarity   ON {} ({:.1} %), OFF {}", i.stats.on_count, 100.0 * i.on_fraction, i.stats.count - i.stats.on_count);
+    println!(
+        "polarity   ON {} ({:.1} %), OFF {}",
+        i.stats.on_count,
+        100.0 * i.on_fraction,
+        i.stats.count - i.stats.on_count
+    );
     if let (Some(x), Some(y)) = (i.stats.x_range, i.stats.y_range) {
         println!("x range    {}..{}", x.0, x.1);
         println!("y range    {}..{}", y.0, y.1);

@@ -11,8 +11,8 @@ mod simulate;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use eventpoint::formats::{Format, OutOfSensor, ReadOptions};
 use eventpoint::SensorSize;
+use eventpoint::formats::{Format, OutOfSensor, ReadOptions};
 
 /// Learned interest points for event cameras.
 #[derive(Parser)]
@@ -56,7 +56,12 @@ struct InputArgs {
 
 impl InputArgs {
     fn options(&self) -> ReadOptions {
-        ReadOptions { format: self.format, sensor: self.sensor, out_of_sensor: self.out_of_sensor, ..ReadOptions::default() }
+        ReadOptions {
+            format: self.format,
+            sensor: self.sensor,
+            out_of_sensor: self.out_of_sensor,
+            ..ReadOptions::default()
+        }
     }
 }
 
@@ -74,9 +79,7 @@ fn file_progress(path: &std::path::Path) -> indicatif::ProgressBar {
 /// Parses and runs the command line.
 pub fn run() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();

@@ -4,14 +4,14 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
-use eventpoint::encode::{tencode, Window};
-use eventpoint::features::pair::{extract, match_pair, PairParams};
+use anyhow::{Context, Result, bail};
+use eventpoint::encode::{Window, tencode};
+use eventpoint::features::pair::{PairParams, extract, match_pair};
 use eventpoint::features::{DetectorParams, Interpolation, MatchParams};
 use eventpoint::formats::read_windows;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::stats::StreamStats;
-use eventpoint::{viz, SensorSize};
+use eventpoint::{SensorSize, viz};
 use serde::Serialize;
 
 use super::InputArgs;
@@ -152,7 +152,12 @@ pub fn run(args: Args) -> Result<()> {
     let grays: Vec<_> = frames.iter().map(|f| f.to_gray()).collect();
     timing.encode = t.elapsed().as_secs_f64() * 1e3;
     let params = PairParams {
-        detector: DetectorParams { threshold: args.threshold, nms_radius: args.nms_radius, top_k: args.top_k, ..DetectorParams::default() },
+        detector: DetectorParams {
+            threshold: args.threshold,
+            nms_radius: args.nms_radius,
+            top_k: args.top_k,
+            ..DetectorParams::default()
+        },
         interpolation: args.interpolation,
         matching: MatchParams { ratio: args.ratio, min_similarity: args.min_similarity },
         ransac: eventpoint::geometry::RansacParams { threshold_px: args.ransac_px, ..Default::default() },

@@ -4,9 +4,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use eventpoint::formats::{open_writer, Format};
-use eventpoint::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, TextureSource};
 use eventpoint::SensorSize;
+use eventpoint::formats::{Format, open_writer};
+use eventpoint::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, TextureSource};
 
 /// Arguments of `eventpoint simulate`.
 #[derive(clap::Args)]

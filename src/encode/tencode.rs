@@ -7,8 +7,8 @@
 
 use std::ops::Range;
 
-use super::frame::{luma, GrayFrame, RgbFrame};
 use super::Window;
+use super::frame::{GrayFrame, RgbFrame, luma};
 use crate::events::{EventBatch, SensorSize};
 
 /// Latest timestamp in `range`, and the green-channel scale `255 / Δt`.
@@ -41,9 +41,17 @@ pub fn rgb_into(events: &EventBatch, range: Range<usize>, window: Window, frame:
 /// Calls `set(pixel_index, on, green)` for each event of `range` that lies in a
 /// `width` × `height` frame, in order, so later events overwrite earlier ones.
 #[inline(always)]
-fn paint(events: &EventBatch, range: Range<usize>, window: Window, width: usize, height: usize, mut set: impl FnMut(usize, bool, u8)) {
+fn paint(
+    events: &EventBatch,
+    range: Range<usize>,
+    window: Window,
+    width: usize,
+    height: usize,
+    mut set: impl FnMut(usize, bool, u8),
+) {
     let (t_max, scale) = time_scale(events, &range, window);
-    let (ts, xs, ys, ps) = (&events.t_us[range.clone()], &events.x[range.clone()], &events.y[range.clone()], &events.p[range]);
+    let (ts, xs, ys, ps) =
+        (&events.t_us[range.clone()], &events.x[range.clone()], &events.y[range.clone()], &events.p[range]);
     for i in 0..ts.len() {
         let (x, y) = (xs[i] as usize, ys[i] as usize);
         if x < width && y < height {

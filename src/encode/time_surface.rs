@@ -2,8 +2,8 @@
 
 use std::ops::Range;
 
-use super::frame::GrayFrame;
 use super::Window;
+use super::frame::GrayFrame;
 use crate::events::{EventBatch, SensorSize};
 
 /// `(t − t0) / Δt` of the latest event per pixel, in (0, 1]; 0 where there was none.

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::frame::GrayFrame;
-use super::{tencode, Window};
+use super::{Window, tencode};
 use crate::events::{EventBatch, SensorSize};
 
 /// The three window lengths, in microseconds.

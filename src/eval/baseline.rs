@@ -9,9 +9,9 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use ndarray::Array2;
 
 use crate::encode::GrayFrame;
+use crate::features::Keypoint;
 use crate::features::matching::Descriptors;
 use crate::features::pair::Features;
-use crate::features::Keypoint;
 
 const WORKER: &str = include_str!("cv_features.py");
 
@@ -64,7 +64,11 @@ impl CvWorker {
         let check = Command::new("python3").args(["-c", "import cv2"]).output();
         match check {
             Ok(o) if o.status.success() => {}
-            Ok(o) => return Err(BaselineError::Worker(String::from_utf8_lossy(&o.stderr).trim().lines().last().unwrap_or("").to_string())),
+            Ok(o) => {
+                return Err(BaselineError::Worker(
+                    String::from_utf8_lossy(&o.stderr).trim().lines().last().unwrap_or("").to_string(),
+                ));
+            }
             Err(e) => return Err(BaselineError::Worker(format!("cannot run python3: {e}"))),
         }
         let mut child = Command::new("python3")
@@ -80,7 +84,12 @@ impl CvWorker {
     }
 
     /// Keypoints and descriptors of `method` on `frame` (converted to 8-bit gray).
-    pub fn features(&mut self, method: Baseline, frame: &GrayFrame, max_keypoints: usize) -> Result<Features, BaselineError> {
+    pub fn features(
+        &mut self,
+        method: Baseline,
+        frame: &GrayFrame,
+        max_keypoints: usize,
+    ) -> Result<Features, BaselineError> {
         let died = |e: std::io::Error| BaselineError::Worker(format!("worker pipe: {e}"));
         let request = serde_json::json!({"method": method.name(), "width": frame.width, "height": frame.height, "max_keypoints": max_keypoints});
         writeln!(self.stdin, "{request}").map_err(died)?;
@@ -100,10 +109,15 @@ impl CvWorker {
             .as_array()
             .ok_or_else(|| bad("no keypoints in the reply".into()))?
             .iter()
-            .map(|k| Keypoint { x: k[0].as_f64().unwrap_or(0.0) as f32, y: k[1].as_f64().unwrap_or(0.0) as f32, score: k[2].as_f64().unwrap_or(0.0) as f32 })
+            .map(|k| Keypoint {
+                x: k[0].as_f64().unwrap_or(0.0) as f32,
+                y: k[1].as_f64().unwrap_or(0.0) as f32,
+                score: k[2].as_f64().unwrap_or(0.0) as f32,
+            })
             .collect();
         let hex = reply["descriptors"].as_str().unwrap_or("");
-        let bytes: Vec<u8> = (0..hex.len() / 2).filter_map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
+        let bytes: Vec<u8> =
+            (0..hex.len() / 2).filter_map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
         let n = keypoints.len();
         let descriptors = match method {
             Baseline::Orb => {
@@ -116,7 +130,8 @@ impl CvWorker {
                 if bytes.len() != 512 * n {
                     return Err(bad(format!("{} descriptor bytes for {n} SIFT keypoints", bytes.len())));
                 }
-                let v: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+                let v: Vec<f32> =
+                    bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
                 let mut d = Array2::from_shape_vec((n, 128), v).expect("n x 128");
                 for mut row in d.rows_mut() {
                     let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);

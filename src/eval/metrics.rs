@@ -56,7 +56,13 @@ pub fn reprojection_error(estimated: &Homography, pairs: &[((f64, f64), (f64, f6
 
 /// Share of `matches` whose frame-1 point lands within `eps_px` of its frame-2 point
 /// under the true homography.
-pub fn match_precision(kp1: &[Keypoint], kp2: &[Keypoint], matches: &[Match], truth: &Homography, eps_px: f64) -> Option<f64> {
+pub fn match_precision(
+    kp1: &[Keypoint],
+    kp2: &[Keypoint],
+    matches: &[Match],
+    truth: &Homography,
+    eps_px: f64,
+) -> Option<f64> {
     mean(matches.iter().map(|m| {
         let (p, q) = (kp1[m.i], kp2[m.j]);
         let ok = truth.apply(p.x as f64, p.y as f64).is_some_and(|t| dist(t, (q.x as f64, q.y as f64)) < eps_px);
@@ -73,7 +79,14 @@ pub fn corner_error(estimated: &Homography, truth: &Homography, width: f64, heig
 }
 
 /// Symmetric repeatability at `eps_px` between keypoints of frames of `width` × `height`.
-pub fn repeatability(kp1: &[Keypoint], kp2: &[Keypoint], truth: &Homography, width: f64, height: f64, eps_px: f64) -> Option<f64> {
+pub fn repeatability(
+    kp1: &[Keypoint],
+    kp2: &[Keypoint],
+    truth: &Homography,
+    width: f64,
+    height: f64,
+    eps_px: f64,
+) -> Option<f64> {
     let inv = truth.inverse()?;
     let inside = |p: (f64, f64)| p.0 >= 0.0 && p.1 >= 0.0 && p.0 <= width - 1.0 && p.1 <= height - 1.0;
     let one_way = |from: &[Keypoint], to: &[Keypoint], h: &Homography| -> (usize, usize) {

@@ -9,11 +9,13 @@
 
 use serde::Serialize;
 
-use super::metrics::{corner_error, match_precision, repeatability, reprojection_error, PairMetrics, SUCCESS_CORNER_ERROR_PX};
-use crate::encode::{tencode, Window};
 use super::baseline::{Baseline, BaselineError, CvWorker};
+use super::metrics::{
+    PairMetrics, SUCCESS_CORNER_ERROR_PX, corner_error, match_precision, repeatability, reprojection_error,
+};
 use crate::encode::GrayFrame;
-use crate::features::pair::{extract, match_pair, Features, PairParams};
+use crate::encode::{Window, tencode};
+use crate::features::pair::{Features, PairParams, extract, match_pair};
 use crate::infer::{Model, ModelError};
 use crate::sim::{Scene, SceneConfig, SimError};
 
@@ -110,7 +112,11 @@ fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 
 /// Runs the protocol with `method` on the same Tencode frames for every method; one
 /// summary per gap, in the protocol's order.
-pub fn evaluate(method: &mut Method, protocol: &PlanarProtocol, params: &PairParams) -> Result<Vec<GapSummary>, EvalError> {
+pub fn evaluate(
+    method: &mut Method,
+    protocol: &PlanarProtocol,
+    params: &PairParams,
+) -> Result<Vec<GapSummary>, EvalError> {
     let mut per_gap: Vec<Vec<PairMetrics>> = vec![Vec::new(); protocol.gaps_us.len()];
     let end_us = protocol.t1_us.iter().max().copied().unwrap_or(0)
         + protocol.gaps_us.iter().max().copied().unwrap_or(0)
@@ -136,7 +142,13 @@ pub fn evaluate(method: &mut Method, protocol: &PlanarProtocol, params: &PairPar
                 let pair = match_pair(&f1, &f2, params);
                 let (w, h) = (sensor.width as f64, sensor.height as f64);
                 let mut m = PairMetrics {
-                    match_precision: match_precision(&f1.keypoints, &f2.keypoints, &pair.matches, &truth, protocol.precision_px),
+                    match_precision: match_precision(
+                        &f1.keypoints,
+                        &f2.keypoints,
+                        &pair.matches,
+                        &truth,
+                        protocol.precision_px,
+                    ),
                     repeatability: repeatability(&f1.keypoints, &f2.keypoints, &truth, w, h, protocol.precision_px),
                     matches: pair.matches.len(),
                     ..PairMetrics::default()

@@ -18,8 +18,10 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
     let mut svg = format!(
         "<svg xmlns='http://www.w3.org/2000/svg' width='{W}' height='{H}' font-family='sans-serif' font-size='12'>\n<rect width='100%' height='100%' fill='white'/>\n"
     );
-    let panels: [(&str, fn(&GapSummary) -> Option<f64>); 2] =
-        [("homography success (corner error &lt; 5 px)", |g| Some(g.success_rate)), ("match precision at 3 px", |g| g.match_precision)];
+    let panels: [(&str, fn(&GapSummary) -> Option<f64>); 2] = [
+        ("homography success (corner error &lt; 5 px)", |g| Some(g.success_rate)),
+        ("match precision at 3 px", |g| g.match_precision),
+    ];
     for (p, (title, value)) in panels.iter().enumerate() {
         let (x0, y0, pw, ph) = (60.0 + p as f64 * 340.0, 40.0, 260.0, 200.0);
         svg += &format!("<text x='{}' y='20' text-anchor='middle'>{title}</text>\n", x0 + pw / 2.0);
@@ -27,7 +29,12 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
         for k in 0..=4 {
             let v = k as f64 / 4.0;
             let y = y0 + ph * (1.0 - v);
-            svg += &format!("<line x1='{x0}' x2='{}' y1='{y}' y2='{y}' stroke='#ddd'/><text x='{}' y='{}' text-anchor='end'>{v:.2}</text>\n", x0 + pw, x0 - 4.0, y + 4.0);
+            svg += &format!(
+                "<line x1='{x0}' x2='{}' y1='{y}' y2='{y}' stroke='#ddd'/><text x='{}' y='{}' text-anchor='end'>{v:.2}</text>\n",
+                x0 + pw,
+                x0 - 4.0,
+                y + 4.0
+            );
         }
         let x_of = |i: usize| x0 + pw * (i as f64 + 0.5) / gaps.len().max(1) as f64;
         for (i, g) in gaps.iter().enumerate() {
@@ -38,9 +45,12 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
             let points: Vec<String> = summaries
                 .iter()
                 .enumerate()
-                .filter_map(|(i, s)| value(s).map(|v| format!("{:.1},{:.1}", x_of(i), y0 + ph * (1.0 - v.clamp(0.0, 1.0)))))
+                .filter_map(|(i, s)| {
+                    value(s).map(|v| format!("{:.1},{:.1}", x_of(i), y0 + ph * (1.0 - v.clamp(0.0, 1.0))))
+                })
                 .collect();
-            svg += &format!("<polyline points='{}' fill='none' stroke='{colour}' stroke-width='2'/>\n", points.join(" "));
+            svg +=
+                &format!("<polyline points='{}' fill='none' stroke='{colour}' stroke-width='2'/>\n", points.join(" "));
             if p == 1 {
                 let ly = y0 + 14.0 + 16.0 * r as f64;
                 svg += &format!("<text x='{}' y='{ly}' fill='{colour}'>{}</text>\n", x0 + pw + 8.0, escape(name));

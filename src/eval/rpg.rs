@@ -9,10 +9,10 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::planar::{EvalError, Method};
-use crate::encode::{tencode, Window};
+use crate::encode::{Window, tencode};
 use crate::events::SensorSize;
-use crate::features::pair::{match_pair, PairParams};
-use crate::formats::{read_file, ReadError};
+use crate::features::pair::{PairParams, match_pair};
+use crate::formats::{ReadError, read_file};
 use crate::viz;
 
 /// The RPG dataset's camera.
@@ -58,7 +58,13 @@ pub enum RpgError {
 }
 
 /// Pictures of `method` on every slice under `root`, written as `<out>/<scene>_<tag>.png`.
-pub fn pictures(method: &mut Method, tag: &str, root: &Path, out: &Path, params: &PairParams) -> Result<Vec<SliceResult>, RpgError> {
+pub fn pictures(
+    method: &mut Method,
+    tag: &str,
+    root: &Path,
+    out: &Path,
+    params: &PairParams,
+) -> Result<Vec<SliceResult>, RpgError> {
     let mut scenes: Vec<PathBuf> = std::fs::read_dir(root)
         .map_err(|e| ReadError::Io { path: root.to_path_buf(), source: e })?
         .filter_map(|e| e.ok().map(|e| e.path()))

@@ -166,7 +166,9 @@ pub fn sample_descriptors(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpo
         taps.clear();
         match interpolation {
             Interpolation::Bilinear => {
-                for (dx, dy, w) in [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)] {
+                for (dx, dy, w) in
+                    [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)]
+                {
                     taps.push((clamp(y0 + dy, hc) * wc + clamp(x0 + dx, wc), w));
                 }
             }

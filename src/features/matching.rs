@@ -65,7 +65,10 @@ pub fn match_binary(a: &[[u8; 32]], b: &[[u8; 32]], params: &MatchParams) -> Vec
     let hamming = |x: &[u8; 32], y: &[u8; 32]| -> u32 {
         (0..4)
             .map(|k| {
-                let (u, v) = (u64::from_le_bytes(x[8 * k..8 * k + 8].try_into().expect("8")), u64::from_le_bytes(y[8 * k..8 * k + 8].try_into().expect("8")));
+                let (u, v) = (
+                    u64::from_le_bytes(x[8 * k..8 * k + 8].try_into().expect("8")),
+                    u64::from_le_bytes(y[8 * k..8 * k + 8].try_into().expect("8")),
+                );
                 (u ^ v).count_ones()
             })
             .sum()
@@ -142,9 +145,7 @@ pub fn match_descriptors(a: ArrayView2<f32>, b: ArrayView2<f32>, params: &MatchP
         .enumerate()
         .filter(|&(i, &(j, _, _))| col_arg[j] as usize == i)
         .filter(|&(_, &(_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
-        .filter(|&(_, &(_, s, s2))| {
-            params.ratio.is_none_or(|r| m < 2 || dist(s) < r * dist(s2))
-        })
+        .filter(|&(_, &(_, s, s2))| params.ratio.is_none_or(|r| m < 2 || dist(s) < r * dist(s2)))
         .map(|(i, &(j, s, _))| Match { i, j, similarity: s })
         .collect()
 }
@@ -163,7 +164,11 @@ mod tests {
         // a3's nearest is b2, whose nearest is a2: not mutual.
         assert_eq!(pairs(match_descriptors(a.view(), b.view(), &MatchParams::default())), vec![(0, 1), (1, 0), (2, 2)]);
         let ratio = MatchParams { ratio: Some(0.3), ..Default::default() };
-        assert_eq!(pairs(match_descriptors(a.view(), b.view(), &ratio)), vec![(1, 0), (2, 2)], "a0's two candidates are close");
+        assert_eq!(
+            pairs(match_descriptors(a.view(), b.view(), &ratio)),
+            vec![(1, 0), (2, 2)],
+            "a0's two candidates are close"
+        );
         let tight = MatchParams { min_similarity: Some(0.99), ..Default::default() };
         assert_eq!(pairs(match_descriptors(a.view(), b.view(), &tight)), vec![(1, 0)]);
         assert!(match_descriptors(a.view(), array![[1.0, 0.0, 0.0]].view(), &MatchParams::default()).is_empty());

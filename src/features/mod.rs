@@ -8,5 +8,5 @@ pub mod keypoints;
 pub mod matching;
 pub mod pair;
 
-pub use keypoints::{detect, heatmap, sample_descriptors, DetectorParams, Interpolation, Keypoint};
-pub use matching::{match_descriptors, Match, MatchParams};
+pub use keypoints::{DetectorParams, Interpolation, Keypoint, detect, heatmap, sample_descriptors};
+pub use matching::{Match, MatchParams, match_descriptors};

@@ -5,10 +5,10 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::matching::{match_any, Descriptors};
-use super::{detect, sample_descriptors, DetectorParams, Interpolation, Keypoint, Match, MatchParams};
+use super::matching::{Descriptors, match_any};
+use super::{DetectorParams, Interpolation, Keypoint, Match, MatchParams, detect, sample_descriptors};
 use crate::encode::GrayFrame;
-use crate::geometry::{estimate_homography, HomographyEstimate, NoHomography, RansacParams};
+use crate::geometry::{HomographyEstimate, NoHomography, RansacParams, estimate_homography};
 use crate::infer::{Model, ModelError};
 
 /// Keypoints and their descriptors (one each, in the same order).
@@ -43,16 +43,18 @@ pub struct PairParams {
 }
 
 /// Runs the model on a frame and post-processes its outputs.
-pub fn extract(model: &mut Model, frame: &GrayFrame, params: &PairParams) -> Result<(Features, ExtractTiming), ModelError> {
+pub fn extract(
+    model: &mut Model,
+    frame: &GrayFrame,
+    params: &PairParams,
+) -> Result<(Features, ExtractTiming), ModelError> {
     let t0 = Instant::now();
     let out = model.run(frame)?;
     let t1 = Instant::now();
     let keypoints = detect(out.semi.view(), &params.detector);
     let descriptors = sample_descriptors(out.desc.view(), &keypoints, params.interpolation);
-    let timing = ExtractTiming {
-        infer_ms: (t1 - t0).as_secs_f64() * 1e3,
-        postprocess_ms: t1.elapsed().as_secs_f64() * 1e3,
-    };
+    let timing =
+        ExtractTiming { infer_ms: (t1 - t0).as_secs_f64() * 1e3, postprocess_ms: t1.elapsed().as_secs_f64() * 1e3 };
     Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors) }, timing))
 }
 

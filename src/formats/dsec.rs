@@ -35,9 +35,14 @@ impl DsecDecoder {
         let columns = [dataset("events/x")?, dataset("events/y")?, dataset("events/t")?, dataset("events/p")?];
         let len = columns[0].size();
         if let Some(c) = columns.iter().find(|c| c.size() != len) {
-            return Err(bad(format!("DSEC columns differ in length: `{}` has {}, events/x has {len}", c.name(), c.size())));
+            return Err(bad(format!(
+                "DSEC columns differ in length: `{}` has {}, events/x has {len}",
+                c.name(),
+                c.size()
+            )));
         }
-        let t_offset_us = dataset("t_offset")?.read_scalar::<i64>().map_err(|e| bad(format!("DSEC `t_offset`: {e}")))?;
+        let t_offset_us =
+            dataset("t_offset")?.read_scalar::<i64>().map_err(|e| bad(format!("DSEC `t_offset`: {e}")))?;
         Ok(Self {
             path: path.to_path_buf(),
             columns,
@@ -77,7 +82,13 @@ impl Decoder for DsecDecoder {
                 return Err(ReadError::Corrupt {
                     path: path.clone(),
                     offset: 0,
-                    what: format!("event {} at ({}, {}) lies outside the {} sensor", range.start + i, x[i], y[i], self.sensor),
+                    what: format!(
+                        "event {} at ({}, {}) lies outside the {} sensor",
+                        range.start + i,
+                        x[i],
+                        y[i],
+                        self.sensor
+                    ),
                 });
             }
         }

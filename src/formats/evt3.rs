@@ -140,13 +140,7 @@ impl Evt3Decoder {
 
     /// Decodes the whole words of `bytes` (an odd trailing byte is ignored; the caller
     /// keeps it). `offset` is the file offset of `bytes[0]`, `path` names it in errors.
-    pub fn decode(
-        &mut self,
-        bytes: &[u8],
-        offset: u64,
-        path: &Path,
-        out: &mut EventBatch,
-    ) -> Result<(), ReadError> {
+    pub fn decode(&mut self, bytes: &[u8], offset: u64, path: &Path, out: &mut EventBatch) -> Result<(), ReadError> {
         let mut bytes = &bytes[..bytes.len() & !1];
         let mut offset = offset;
         if !self.have_time_high {
@@ -198,7 +192,7 @@ impl Evt3Decoder {
             // scale looked up by word type, and every word writes a candidate event at
             // slot n, which only an ADDR_X keeps.
             let (keep, scale) = TIME_RULE[kind];
-            time = (time & keep) | value * scale;
+            time = (time & keep) | (value * scale);
             tally += TALLY[kind];
             y = if kind == 0x0 { w & 0x7ff } else { y };
             let i = *n & SCRATCH_MASK;
@@ -391,14 +385,14 @@ pub struct Evt3Writer<W: Write> {
 impl<W: Write> Evt3Writer<W> {
     /// A writer on `out`; the header is written with the first events.
     pub fn new(out: W, path: &Path, sensor: Option<SensorSize>) -> Result<Self, WriteError> {
-        if let Some(s) = sensor {
-            if s.width > 2048 || s.height > 2048 {
-                return Err(WriteError::Unrepresentable {
-                    path: path.to_path_buf(),
-                    index: 0,
-                    what: format!("EVT3 addresses are 11 bits; sensor {s} is too large"),
-                });
-            }
+        if let Some(s) = sensor
+            && (s.width > 2048 || s.height > 2048)
+        {
+            return Err(WriteError::Unrepresentable {
+                path: path.to_path_buf(),
+                index: 0,
+                what: format!("EVT3 addresses are 11 bits; sensor {s} is too large"),
+            });
         }
         Ok(Self {
             out,
@@ -463,9 +457,9 @@ impl<W: Write> EventWriter for Evt3Writer<W> {
             let rel = t - base;
             let high = rel >> 12;
             if high < self.high {
-                return Err(self.bad(format!(
-                    "time {t} us steps back across a 4096 us boundary, which EVT3 cannot encode"
-                )));
+                return Err(
+                    self.bad(format!("time {t} us steps back across a 4096 us boundary, which EVT3 cannot encode"))
+                );
             }
             if high != self.high {
                 // Intermediate TIME_HIGH words keep every step under half the counter
@@ -507,7 +501,11 @@ impl<W: Write> EventWriter for Evt3Writer<W> {
 mod tests {
     use super::*;
 
-    fn decode(words: &[u16], sensor: Option<SensorSize>, policy: OutOfSensor) -> Result<(EventBatch, DecodeReport), ReadError> {
+    fn decode(
+        words: &[u16],
+        sensor: Option<SensorSize>,
+        policy: OutOfSensor,
+    ) -> Result<(EventBatch, DecodeReport), ReadError> {
         let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
         let mut d = Evt3Decoder::new(sensor, policy, 0);
         let mut out = EventBatch::default();
@@ -518,15 +516,15 @@ mod tests {
     #[test]
     fn vectors_time_and_rollover() {
         let words = [
-            0x2005, // ADDR_X before any TIME_HIGH: skipped
-            0x8fff, // TIME_HIGH 0xfff
-            0x6003, // TIME_LOW 3
-            0x0007, // y = 7
-            0x3800 | 10, // base x 10, ON
+            0x2005,                    // ADDR_X before any TIME_HIGH: skipped
+            0x8fff,                    // TIME_HIGH 0xfff
+            0x6003,                    // TIME_LOW 3
+            0x0007,                    // y = 7
+            0x3800 | 10,               // base x 10, ON
             0x4000 | 0b1000_0000_0101, // x 10, 12, 21
-            0x5000 | 0b1, // x 22
-            0x8001, // rollover: high 1, low reset
-            0x2000 | 4, // OFF at x 4
+            0x5000 | 0b1,              // x 22
+            0x8001,                    // rollover: high 1, low reset
+            0x2000 | 4,                // OFF at x 4
         ];
         let (ev, rep) = decode(&words, None, OutOfSensor::Error).unwrap();
         let t0 = (0xfff << 12) + 3;

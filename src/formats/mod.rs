@@ -287,11 +287,7 @@ impl EventReader {
     }
 
     /// Reads events from any byte stream; `path` is the name used in errors.
-    pub fn from_reader(
-        input: Box<dyn Read + Send>,
-        path: &Path,
-        options: &ReadOptions,
-    ) -> Result<Self, ReadError> {
+    pub fn from_reader(input: Box<dyn Read + Send>, path: &Path, options: &ReadOptions) -> Result<Self, ReadError> {
         let mut src = ByteSource::new(input, path.to_path_buf());
         let format = match options.format {
             Some(f) => f,
@@ -414,7 +410,11 @@ pub struct WindowsRead {
 
 /// Reads the events of each `[t0_us, t1_us)` window, stopping once the stream has passed
 /// the last window's end.
-pub fn read_windows(path: impl AsRef<Path>, options: &ReadOptions, windows: &[(i64, i64)]) -> Result<WindowsRead, ReadError> {
+pub fn read_windows(
+    path: impl AsRef<Path>,
+    options: &ReadOptions,
+    windows: &[(i64, i64)],
+) -> Result<WindowsRead, ReadError> {
     let mut reader = EventReader::open(path, options)?;
     let end = windows.iter().map(|w| w.1).max().unwrap_or(i64::MIN);
     let mut out = vec![EventBatch::default(); windows.len()];
@@ -561,7 +561,8 @@ pub mod fuzzing {
     /// errors are fine, panics are bugs.
     pub fn decode(data: &[u8], format: Option<Format>) -> [Result<usize, ReadError>; 2] {
         let plain = ReadOptions { format, batch_events: 97, ..ReadOptions::default() };
-        let small = ReadOptions { sensor: Some(SensorSize::new(64, 48)), out_of_sensor: OutOfSensor::Drop, ..plain.clone() };
+        let small =
+            ReadOptions { sensor: Some(SensorSize::new(64, 48)), out_of_sensor: OutOfSensor::Drop, ..plain.clone() };
         [plain, small].map(|options| {
             let input = Box::new(std::io::Cursor::new(data.to_vec()));
             let mut reader = EventReader::from_reader(input, Path::new("fuzz-input"), &options)?;

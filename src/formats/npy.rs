@@ -110,7 +110,8 @@ impl NpyDecoder {
         let header_at = src.offset();
         let header = src.take_vec(header_len, "NPY header")?;
         let header = String::from_utf8_lossy(&header).to_string();
-        let bad = |what: String| ReadError::corrupt(src.path(), header_at, format!("NPY header `{}`: {what}", header.trim()));
+        let bad =
+            |what: String| ReadError::corrupt(src.path(), header_at, format!("NPY header `{}`: {what}", header.trim()));
         let (layout, records) = parse_header(&header).map_err(bad)?;
         Ok(Self {
             src,
@@ -257,7 +258,12 @@ pub struct NpyWriter {
 impl NpyWriter {
     /// A writer on a newly created `file`.
     pub fn new(file: File, path: &Path) -> Result<Self, WriteError> {
-        let mut w = Self { out: std::io::BufWriter::with_capacity(1 << 20, file), path: path.to_path_buf(), count: 0, record: Vec::new() };
+        let mut w = Self {
+            out: std::io::BufWriter::with_capacity(1 << 20, file),
+            path: path.to_path_buf(),
+            count: 0,
+            record: Vec::new(),
+        };
         let header = w.header();
         w.out.write_all(&header).map_err(|e| w.io(e))?;
         Ok(w)

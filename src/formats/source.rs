@@ -102,11 +102,7 @@ impl ByteSource {
         let at = self.offset;
         let have = self.peek(N)?.len();
         if have < N {
-            return Err(ReadError::truncated(
-                &self.path,
-                at,
-                format!("{what}: needs {N} bytes, the file has {have}"),
-            ));
+            return Err(ReadError::truncated(&self.path, at, format!("{what}: needs {N} bytes, the file has {have}")));
         }
         let mut a = [0u8; N];
         a.copy_from_slice(&self.available()[..N]);

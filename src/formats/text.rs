@@ -153,9 +153,9 @@ impl LineRules {
         }
         .ok_or_else(|| bad(format!("timestamp `{}` is not a number", String::from_utf8_lossy(field(c.t)))))?;
         let coord = |i: usize, name: &str| {
-            parse_int(field(i)).and_then(|v| u16::try_from(v).ok()).ok_or_else(|| {
-                bad(format!("{name} `{}` is not a pixel coordinate", String::from_utf8_lossy(field(i))))
-            })
+            parse_int(field(i))
+                .and_then(|v| u16::try_from(v).ok())
+                .ok_or_else(|| bad(format!("{name} `{}` is not a pixel coordinate", String::from_utf8_lossy(field(i)))))
         };
         let x = coord(c.x, "x")?;
         let y = coord(c.y, "y")?;
@@ -231,7 +231,6 @@ impl Decoder for TextDecoder {
         r
     }
 }
-
 
 const POW10_U64: [u64; 20] = {
     let mut p = [1u64; 20];
@@ -345,10 +344,10 @@ fn fast_line(buf: &[u8], n: usize, c: &Columns, dialect: Dialect) -> Option<(i64
             return None;
         }
         let num = Number { negative, mantissa, frac_digits };
-        if let Some(&role) = c.roles.get(field) {
-            if (role as usize) < values.len() {
-                values[role as usize] = num;
-            }
+        if let Some(&role) = c.roles.get(field)
+            && (role as usize) < values.len()
+        {
+            values[role as usize] = num;
         }
         field += 1;
         if i < n {
@@ -407,9 +406,8 @@ fn parse_csv_header(header: &str) -> Result<Columns, String> {
     } else {
         return Err(format!("CSV header `{header}` has no time column (t, t_us, t_s or t_ns)"));
     };
-    let need = |cands: &[&str], what: &str| {
-        find(cands).ok_or_else(|| format!("CSV header `{header}` has no {what} column"))
-    };
+    let need =
+        |cands: &[&str], what: &str| find(cands).ok_or_else(|| format!("CSV header `{header}` has no {what} column"));
     let x = need(&["x"], "x")?;
     let y = need(&["y"], "y")?;
     let p = need(&["p", "polarity", "pol", "on"], "polarity (p)")?;
@@ -501,8 +499,7 @@ impl<W: Write> TextWriter<W> {
     /// A writer on `out`; CSV gets its header at once.
     pub fn new(mut out: W, path: &Path, dialect: Dialect) -> Result<Self, WriteError> {
         if dialect == Dialect::Csv {
-            out.write_all(b"t_us,x,y,p\n")
-                .map_err(|source| WriteError::Io { path: path.to_path_buf(), source })?;
+            out.write_all(b"t_us,x,y,p\n").map_err(|source| WriteError::Io { path: path.to_path_buf(), source })?;
         }
         Ok(Self { out, path: path.to_path_buf(), dialect, line: Vec::with_capacity(1 << 16) })
     }
@@ -569,7 +566,10 @@ mod tests {
             assert_eq!(digits_swar(text.as_bytes(), 0), (want, want_len), "{text}");
         }
         let line = b"49.012157999 12 7 1\n";
-        assert_eq!(fast_line(line, line.len() - 1, &Columns::new(0, 1, 2, 3, 4, TimeUnit::Seconds), Dialect::Rpg), Some((49_012_157, 12, 7, true)));
+        assert_eq!(
+            fast_line(line, line.len() - 1, &Columns::new(0, 1, 2, 3, 4, TimeUnit::Seconds), Dialect::Rpg),
+            Some((49_012_157, 12, 7, true))
+        );
     }
 
     #[test]

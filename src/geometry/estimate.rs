@@ -134,13 +134,13 @@ fn finish(
     let mut homography = h;
     let ia: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| a[i]).collect();
     let ib: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| b[i]).collect();
-    if ia.len() >= 4 {
-        if let Some(refit) = dlt(&ia, &ib) {
-            let refit_inliers = inliers_of(&refit);
-            if refit_inliers.iter().filter(|&&v| v).count() >= ia.len() {
-                homography = refit;
-                inliers = refit_inliers;
-            }
+    if ia.len() >= 4
+        && let Some(refit) = dlt(&ia, &ib)
+    {
+        let refit_inliers = inliers_of(&refit);
+        if refit_inliers.iter().filter(|&&v| v).count() >= ia.len() {
+            homography = refit;
+            inliers = refit_inliers;
         }
     }
     let inlier_count = inliers.iter().filter(|&&v| v).count();
@@ -271,7 +271,10 @@ fn smallest_eigenvector(mut m: [[f64; 9]; 9]) -> [f64; 9] {
         row[i] = 1.0;
     }
     for _sweep in 0..60 {
-        let off: f64 = (0..9).flat_map(|i| (0..9).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| m[i][j] * m[i][j]).sum();
+        let off: f64 = (0..9)
+            .flat_map(|i| (0..9).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| m[i][j] * m[i][j])
+            .sum();
         let diag: f64 = (0..9).map(|i| m[i][i] * m[i][i]).sum();
         if off <= 1e-30 * diag.max(1e-300) {
             break;
@@ -362,7 +365,10 @@ mod tests {
     #[test]
     fn too_few_degenerate_and_inconsistent_inputs_say_why() {
         let a = points(3, 3);
-        assert_eq!(estimate_homography(&a, &a, &RansacParams::default()), Err(NoHomography::TooFewMatches { count: 3, needed: 8 }));
+        assert_eq!(
+            estimate_homography(&a, &a, &RansacParams::default()),
+            Err(NoHomography::TooFewMatches { count: 3, needed: 8 })
+        );
         let line: Vec<[f64; 2]> = (0..20).map(|i| [i as f64, 2.0 * i as f64]).collect();
         assert_eq!(estimate_homography(&line, &line, &RansacParams::default()), Err(NoHomography::Degenerate));
         let same: Vec<[f64; 2]> = vec![[5.0, 5.0]; 20];

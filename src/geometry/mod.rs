@@ -3,5 +3,5 @@
 pub mod estimate;
 mod homography;
 
-pub use estimate::{estimate_homography, HomographyEstimate, NoHomography, RansacParams};
+pub use estimate::{HomographyEstimate, NoHomography, RansacParams, estimate_homography};
 pub use homography::Homography;

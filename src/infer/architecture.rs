@@ -91,7 +91,9 @@ impl Architecture {
         };
         let pool = vec![("kernel_shape", Attr::Ints(vec![2, 2])), ("strides", Attr::Ints(vec![2, 2]))];
         let mut x = "image".to_string();
-        for (block, names) in [["conv1a", "conv1b"], ["conv2a", "conv2b"], ["conv3a", "conv3b"], ["conv4a", "conv4b"]].iter().enumerate() {
+        for (block, names) in
+            [["conv1a", "conv1b"], ["conv2a", "conv2b"], ["conv3a", "conv3b"], ["conv4a", "conv4b"]].iter().enumerate()
+        {
             for n in names {
                 conv(&mut g, n, &x, &format!("{n}.pre"), 3);
                 g.node("Relu", &[&format!("{n}.pre")], &[n], vec![]);

@@ -173,7 +173,8 @@ impl Model {
             let bad = |what: String| ModelError::Contract { path: self.path.clone(), what };
             let value = outputs.get(name).ok_or_else(|| bad(format!("no output `{name}`")))?;
             let array = value.try_extract_array::<f32>().map_err(|e| bad(format!("output `{name}`: {e}")))?;
-            let array = array.into_dimensionality::<Ix4>().map_err(|e| bad(format!("output `{name}` is not 4-D: {e}")))?;
+            let array =
+                array.into_dimensionality::<Ix4>().map_err(|e| bad(format!("output `{name}` is not 4-D: {e}")))?;
             let (_, c, h, w) = array.dim();
             if (h, w) != (h8 / 8, w8 / 8) || channels.is_some_and(|k| k != c) {
                 return Err(bad(format!(
@@ -196,7 +197,9 @@ fn check_contract(session: &ort::session::Session, path: &Path) -> Result<ModelI
     let bad = |what: String| ModelError::Contract { path: path.into(), what };
     let shape_of = |outlet: &ort::value::Outlet| -> Option<Vec<i64>> {
         match outlet.dtype() {
-            ort::value::ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => Some(shape.to_vec()),
+            ort::value::ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => {
+                Some(shape.to_vec())
+            }
             _ => None,
         }
     };
@@ -236,10 +239,14 @@ fn check_contract(session: &ort::session::Session, path: &Path) -> Result<ModelI
         ),
     };
     if let Some(r) = representation.as_deref().filter(|r| *r != REPRESENTATION) {
-        return Err(bad(format!("the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint feeds `{REPRESENTATION}`")));
+        return Err(bad(format!(
+            "the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint feeds `{REPRESENTATION}`"
+        )));
     }
     if let Some(n) = input_normalization.as_deref().filter(|n| *n != NORMALIZATION) {
-        return Err(bad(format!("the model expects `{n}` input ({META_NORMALIZATION}); EventPoint feeds `{NORMALIZATION}`")));
+        return Err(bad(format!(
+            "the model expects `{n}` input ({META_NORMALIZATION}); EventPoint feeds `{NORMALIZATION}`"
+        )));
     }
     if representation.is_none() {
         tracing::warn!(model = %path.display(), "no EventPoint metadata; feeding {REPRESENTATION} frames in [0, 1]");

@@ -12,8 +12,7 @@ use std::sync::OnceLock;
 /// Oldest ONNX Runtime accepted (the `ort` API level the crate is built for).
 pub const MIN_VERSION: (u32, u32) = (1, 31);
 /// How to install it, for error messages.
-pub const INSTALL_HINT: &str =
-    "install it with `scripts/setup` (pip install onnxruntime==1.32.0) or set ORT_DYLIB_PATH to a libonnxruntime.so.1.3x file";
+pub const INSTALL_HINT: &str = "install it with `scripts/setup` (pip install onnxruntime==1.32.0) or set ORT_DYLIB_PATH to a libonnxruntime.so.1.3x file";
 
 /// Why ONNX Runtime could not be started.
 #[derive(Clone, Debug, thiserror::Error)]
@@ -48,7 +47,8 @@ static ENVIRONMENT: OnceLock<Result<(ort::environment::Environment, PathBuf), Ru
 pub fn environment() -> Result<&'static ort::environment::Environment, RuntimeError> {
     let started = ENVIRONMENT.get_or_init(|| {
         let path = find_library()?;
-        let start_error = |e: &dyn std::fmt::Display| RuntimeError::Start { path: path.clone(), message: e.to_string() };
+        let start_error =
+            |e: &dyn std::fmt::Display| RuntimeError::Start { path: path.clone(), message: e.to_string() };
         let builder = ort::init_from(&path).map_err(|e| start_error(&e))?;
         let env = builder.with_name("eventpoint").build().map_err(|e| start_error(&e))?;
         tracing::info!(library = %path.display(), "ONNX Runtime started");
@@ -135,6 +135,9 @@ mod tests {
     fn versions_come_from_file_names() {
         assert_eq!(version_of(Path::new("/x/libonnxruntime.so.1.32.0")), Some((1, 32, 0)));
         assert_eq!(version_of(Path::new("/x/libonnxruntime.so")), None);
-        assert!(matches!(check_version(PathBuf::from("/x/libonnxruntime.so.1.20.1")), Err(RuntimeError::TooOld { .. })));
+        assert!(matches!(
+            check_version(PathBuf::from("/x/libonnxruntime.so.1.20.1")),
+            Err(RuntimeError::TooOld { .. })
+        ));
     }
 }

@@ -10,10 +10,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::rng::Rng;
 use super::texture::Texture;
 use super::trajectory::Trajectory;
 use crate::events::{EventBatch, SensorSize};
+use crate::rng::Rng;
 
 /// The sensor's parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -116,9 +116,7 @@ impl EventCamera {
         let n = sensor.pixel_count();
         let mut thresholds = rng.fork(1);
         let mut draw = |mean: f64| -> Vec<f32> {
-            (0..n)
-                .map(|_| ((mean + config.threshold_sigma * thresholds.normal()) as f32).max(MIN_THRESHOLD))
-                .collect()
+            (0..n).map(|_| ((mean + config.threshold_sigma * thresholds.normal()) as f32).max(MIN_THRESHOLD)).collect()
         };
         let c_on = draw(config.contrast_on);
         let c_off = draw(config.contrast_off);

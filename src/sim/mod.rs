@@ -15,9 +15,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::rng::Rng;
 pub use camera::{CameraConfig, CameraStats, EventCamera};
 pub use procedural::Procedural;
-use crate::rng::Rng;
 use texture::Texture;
 pub use trajectory::{MotionConfig, Trajectory};
 
@@ -142,10 +142,12 @@ impl Scene {
         let (w, h) = Trajectory::texture_size_for(&config.motion, config.sensor);
         let (texture, image_scale) = match &config.texture {
             TextureSource::Procedural(kind) => (procedural::generate(*kind, w, h, &mut root.fork(1)), 1.0),
-            TextureSource::Image(path) => Texture::from_image(path, w, h)
-                .map_err(|source| SimError::Texture { path: path.clone(), source })?,
+            TextureSource::Image(path) => {
+                Texture::from_image(path, w, h).map_err(|source| SimError::Texture { path: path.clone(), source })?
+            }
         };
-        let trajectory = Trajectory::new(config.motion, config.sensor, (texture.width, texture.height), &mut root.fork(2));
+        let trajectory =
+            Trajectory::new(config.motion, config.sensor, (texture.width, texture.height), &mut root.fork(2));
         let log_texture = texture.map(|v| (v + camera::LOG_EPS).ln());
         Ok(Self { config, texture, log_texture, trajectory, image_scale })
     }

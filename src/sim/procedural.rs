@@ -4,8 +4,8 @@
 //! Shapes are drawn at pixel resolution and then blurred slightly (σ = 0.7 px) against
 //! aliasing; a corner's position is its polygon vertex, exact in texture coordinates.
 
-use crate::rng::Rng;
 use super::texture::Texture;
+use crate::rng::Rng;
 
 /// Which procedural texture.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -132,7 +132,9 @@ fn polygons(width: usize, height: usize, rng: &mut Rng) -> Texture {
 
 fn stripes(width: usize, height: usize, rng: &mut Rng) -> Texture {
     let layers: Vec<(f64, f64, f64, f64)> = (0..3)
-        .map(|_| (rng.range(0.0, std::f64::consts::PI), rng.range(8.0, 48.0), rng.range(0.0, 100.0), rng.range(0.3, 1.0)))
+        .map(|_| {
+            (rng.range(0.0, std::f64::consts::PI), rng.range(8.0, 48.0), rng.range(0.0, 100.0), rng.range(0.3, 1.0))
+        })
         .collect();
     let total: f64 = layers.iter().map(|l| l.3).sum();
     let mut t = Texture::constant(width, height, 0.0);
@@ -156,7 +158,7 @@ fn checkerboard(width: usize, height: usize, rng: &mut Rng) -> Texture {
     let mut t = Texture::constant(width, height, dark);
     for y in 0..height {
         for x in 0..width {
-            if (x / cell + y / cell) % 2 == 0 {
+            if (x / cell + y / cell).is_multiple_of(2) {
                 t.data[y * width + x] = light;
             }
         }
@@ -190,7 +192,12 @@ fn blobs(width: usize, height: usize, rng: &mut Rng) -> Texture {
     }
     let (lo, hi) = acc.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
     let span = (hi - lo).max(1e-9);
-    Texture { width, height, data: acc.iter().map(|v| (0.05 + 0.95 * (v - lo) / span) as f32).collect(), corners: vec![] }
+    Texture {
+        width,
+        height,
+        data: acc.iter().map(|v| (0.05 + 0.95 * (v - lo) / span) as f32).collect(),
+        corners: vec![],
+    }
 }
 
 fn shapes(width: usize, height: usize, rng: &mut Rng) -> Texture {
@@ -285,7 +292,9 @@ mod tests {
 
     #[test]
     fn every_kind_is_deterministic_for_a_seed() {
-        for kind in [Procedural::Polygons, Procedural::Stripes, Procedural::Checkerboard, Procedural::Blobs, Procedural::Shapes] {
+        for kind in
+            [Procedural::Polygons, Procedural::Stripes, Procedural::Checkerboard, Procedural::Blobs, Procedural::Shapes]
+        {
             let a = generate(kind, 96, 64, &mut Rng::new(9));
             let b = generate(kind, 96, 64, &mut Rng::new(9));
             assert_eq!(a.data, b.data, "{kind:?}");

@@ -8,9 +8,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::rng::Rng;
 use crate::events::SensorSize;
 use crate::geometry::Homography;
+use crate::rng::Rng;
 
 /// How the camera moves.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -84,7 +84,8 @@ impl Trajectory {
     pub fn texture_size_for(motion: &MotionConfig, sensor: SensorSize) -> (usize, usize) {
         let side = sensor.width.max(sensor.height) as f64;
         let diag = (sensor.width as f64).hypot(sensor.height as f64);
-        let reach = diag * (1.0 + motion.zoom) * (1.0 + 2.0 * motion.perspective) + 2.0 * motion.translation_amplitude * side;
+        let reach =
+            diag * (1.0 + motion.zoom) * (1.0 + 2.0 * motion.perspective) + 2.0 * motion.translation_amplitude * side;
         let n = (reach.ceil() as usize + 16).max(32);
         (n, n)
     }
