@@ -3,9 +3,11 @@
 //! The modules follow the data path: [`formats`] (file readers and writers) →
 //! [`buffer`] (the daemon's ring buffer) → [`encode`] (Tencode and other frames) →
 //! [`features`] (keypoints, descriptors, matching) → [`geometry`] (homographies), with
-//! [`sim`] (the event simulator that provides ground truth) beside them.
+//! [`sim`] (the event simulator that provides ground truth), [`dataset`] (training
+//! samples from it) and [`eval`] (protocols with ground truth) beside them.
 
 pub mod buffer;
+pub mod dataset;
 pub mod encode;
 pub mod eval;
 pub mod events;

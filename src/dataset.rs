@@ -1,0 +1,209 @@
+//! Training samples from the simulator, the teacher-free bootstrap of Stage 0: Tencode
+//! triplets (Sec. 3.2) of "synthetic shapes" scenes whose corners are known exactly,
+//! with 65-channel cell labels in the SuperPoint convention.
+//!
+//! Each sample is its own small scene (a sensor of the crop's size, a random motion and
+//! noise level drawn from the configured ranges), simulated just long enough for its
+//! windows. A frame's labels are the corners at its window's end, where Tencode's newest
+//! events are (the convention of the evaluation's ground truth too). Corner ids are the
+//! same across the three frames, which gives the descriptor stage its correspondences.
+
+use serde::{Deserialize, Serialize};
+
+use crate::encode::GrayFrame;
+use crate::encode::triplet::{self, TripletSpec};
+use crate::events::SensorSize;
+use crate::rng::Rng;
+use crate::sim::{CameraConfig, MotionConfig, Procedural, Scene, SceneConfig, SimError, TextureSource};
+
+/// The label of a cell without a keypoint (the dustbin channel).
+pub const DUSTBIN: u8 = 64;
+
+/// What samples look like; ranges are drawn uniformly per sample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SampleConfig {
+    /// Frame size (multiples of 8).
+    pub crop: SensorSize,
+    /// Δt_h range, microseconds (the paper: 35–50 ms).
+    pub dt_high_us: (i64, i64),
+    /// Δt_m range, microseconds (the paper: 20–35 ms).
+    pub dt_mid_us: (i64, i64),
+    /// Δt_l, microseconds (the paper: 20 ms).
+    pub dt_low_us: i64,
+    /// Peak image speed range, pixels per second.
+    pub speed_px_s: (f64, f64),
+    /// Rotation amplitude range, degrees.
+    pub rotation_deg: (f64, f64),
+    /// Zoom amplitude range.
+    pub zoom: (f64, f64),
+    /// Perspective amplitude range.
+    pub perspective: (f64, f64),
+    /// Background-activity noise range, events per pixel per second.
+    pub noise_rate_hz: (f64, f64),
+    /// Textures to draw from.
+    pub textures: Vec<Procedural>,
+}
+
+impl Default for SampleConfig {
+    /// The CPU preset of Stage 0: 160×120 crops of shapes scenes.
+    fn default() -> Self {
+        Self {
+            crop: SensorSize::new(160, 120),
+            dt_high_us: (35_000, 50_000),
+            dt_mid_us: (20_000, 35_000),
+            dt_low_us: 20_000,
+            speed_px_s: (50.0, 400.0),
+            rotation_deg: (0.0, 20.0),
+            zoom: (0.0, 0.2),
+            perspective: (0.0, 0.15),
+            noise_rate_hz: (0.0, 1.0),
+            textures: vec![Procedural::Shapes],
+        }
+    }
+}
+
+/// One training sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    /// F_h, F_m, F_l (Tencode gray).
+    pub frames: [GrayFrame; 3],
+    /// Per frame: corners at its window's end, as (corner id, x, y) inside the crop.
+    pub corners: [Vec<(usize, f32, f32)>; 3],
+    /// Per frame: one label per cell, row-major over (H/8, W/8): the corner's position in
+    /// its cell (0..63, row-major) or [`DUSTBIN`].
+    pub labels: [Vec<u8>; 3],
+    /// The triplet's base time, microseconds.
+    pub t_base_us: i64,
+    /// The window lengths used.
+    pub spec: TripletSpec,
+}
+
+impl SampleConfig {
+    /// Checks the settings, naming the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.crop.width % 8 != 0 || self.crop.height % 8 != 0 || self.crop.width < 16 || self.crop.height < 16 {
+            return Err(format!("crop {} must be at least 16x16 and a multiple of 8", self.crop));
+        }
+        let ordered = |(a, b): (f64, f64)| a.is_finite() && b.is_finite() && a <= b && a >= 0.0;
+        for (name, r) in [
+            ("speed_px_s", self.speed_px_s),
+            ("rotation_deg", self.rotation_deg),
+            ("zoom", self.zoom),
+            ("perspective", self.perspective),
+            ("noise_rate_hz", self.noise_rate_hz),
+        ] {
+            if !ordered(r) {
+                return Err(format!("{name} = {r:?} must be an ordered pair of non-negative numbers"));
+            }
+        }
+        let (h, m, l) = (self.dt_high_us, self.dt_mid_us, self.dt_low_us);
+        if !(l > 0 && m.0 <= m.1 && m.1 > l && h.0 <= h.1 && h.1 > m.1) {
+            return Err(format!(
+                "window ranges must allow high {h:?} > mid {m:?} > low {l} > 0 (ranges may touch, as the paper's do)"
+            ));
+        }
+        if self.textures.is_empty() {
+            return Err("textures must name at least one procedural texture".into());
+        }
+        Ok(())
+    }
+
+    /// The sample of `seed` (deterministic).
+    pub fn sample(&self, seed: u64) -> Result<Sample, SimError> {
+        self.validate().map_err(SimError::Config)?;
+        let mut rng = Rng::new(seed);
+        let mut draw = |(lo, hi): (f64, f64)| rng.range(lo, hi.max(lo + f64::EPSILON));
+        let motion = MotionConfig {
+            speed_px_s: draw(self.speed_px_s),
+            rotation_deg: draw(self.rotation_deg),
+            zoom: draw(self.zoom),
+            perspective: draw(self.perspective),
+            ..MotionConfig::default()
+        };
+        let camera = CameraConfig { noise_rate_hz: draw(self.noise_rate_hz), ..CameraConfig::default() };
+        let range = |(lo, hi): (i64, i64), rng: &mut Rng| lo + rng.below((hi - lo + 1) as u64) as i64;
+        // Touching ranges (the paper's 20–35 and 35–50 ms) are drawn so that the order is strict.
+        let mid_us = range((self.dt_mid_us.0.max(self.dt_low_us + 1), self.dt_mid_us.1), &mut rng);
+        let high_us = range((self.dt_high_us.0.max(mid_us + 1), self.dt_high_us.1), &mut rng);
+        let spec = TripletSpec { high_us, mid_us, low_us: self.dt_low_us };
+        let texture = self.textures[rng.below(self.textures.len() as u64) as usize];
+        let scene = Scene::new(SceneConfig {
+            sensor: self.crop,
+            texture: TextureSource::Procedural(texture),
+            motion,
+            camera,
+            seed: rng.next_u64(),
+            t_start_us: 0,
+        })?;
+        // Simulate some time before the longest window so pixels have settled.
+        let t_base_us = spec.high_us / 2 + 20_000 + rng.below(20_000) as i64;
+        let (events, _) = scene.simulate(t_base_us + spec.high_us / 2 + 1);
+        let frames = triplet::encode(&events, t_base_us, &spec, self.crop);
+        let windows = spec.windows(t_base_us);
+        let corners = windows.map(|w| {
+            scene.corners_at(w.t1_us).into_iter().map(|(id, x, y)| (id, x as f32, y as f32)).collect::<Vec<_>>()
+        });
+        let labels = std::array::from_fn(|k| cell_labels(&corners[k], self.crop, &mut rng.fork(k as u64)));
+        Ok(Sample { frames, corners, labels, t_base_us, spec })
+    }
+}
+
+/// Cell labels from points: each point is rounded to its pixel; a cell holding several
+/// keeps one chosen at random (as SuperPoint's labels do); empty cells get [`DUSTBIN`].
+pub fn cell_labels(points: &[(usize, f32, f32)], size: SensorSize, rng: &mut Rng) -> Vec<u8> {
+    let (wc, hc) = (size.width as usize / 8, size.height as usize / 8);
+    let mut labels = vec![DUSTBIN; wc * hc];
+    let mut seen = vec![0u32; wc * hc];
+    for &(_, x, y) in points {
+        let (px, py) = (x.round(), y.round());
+        if px < 0.0 || py < 0.0 || px >= (wc * 8) as f32 || py >= (hc * 8) as f32 {
+            continue;
+        }
+        let (px, py) = (px as usize, py as usize);
+        let cell = (py / 8) * wc + px / 8;
+        seen[cell] += 1;
+        // Reservoir sampling keeps each of a cell's points with equal probability.
+        if rng.below(seen[cell] as u64) == 0 {
+            labels[cell] = ((py % 8) * 8 + px % 8) as u8;
+        }
+    }
+    labels
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_place_points_in_their_cells() {
+        let size = SensorSize::new(32, 16);
+        let pts = [(0, 9.2, 3.6), (1, 31.4, 15.4), (2, -3.0, 4.0)];
+        let l = cell_labels(&pts, size, &mut Rng::new(1));
+        assert_eq!(l.len(), 8);
+        assert_eq!(l[1], (4 * 8 + 1) as u8, "(9, 4) is cell (0, 1), position (4, 1)");
+        assert_eq!(l[7], (7 * 8 + 7) as u8, "(31, 15) is the last cell's last pixel");
+        assert_eq!(l.iter().filter(|&&v| v == DUSTBIN).count(), 6);
+    }
+
+    #[test]
+    fn samples_are_deterministic_triplets_with_labelled_corners() {
+        let config = SampleConfig::default();
+        let a = config.sample(11).unwrap();
+        assert_eq!(a, config.sample(11).unwrap());
+        assert_ne!(a.frames, config.sample(12).unwrap().frames);
+        assert!(a.spec.high_us > a.spec.mid_us && a.spec.mid_us > a.spec.low_us);
+        for k in 0..3 {
+            assert_eq!((a.frames[k].width, a.frames[k].height), (160, 120));
+            assert!(a.frames[k].data.iter().filter(|&&v| v > 0.0).count() > 200, "frame {k} has events");
+            assert!(!a.corners[k].is_empty());
+            assert_eq!(a.labels[k].len(), 20 * 15);
+            assert!(a.labels[k].iter().any(|&l| l != DUSTBIN));
+        }
+        // The same corner id appears in every frame: correspondences across resolutions.
+        let ids = |k: usize| a.corners[k].iter().map(|c| c.0).collect::<std::collections::BTreeSet<_>>();
+        assert!(ids(0).intersection(&ids(2)).count() * 2 >= ids(2).len());
+        let bad = SampleConfig { dt_mid_us: (10_000, 15_000), ..SampleConfig::default() };
+        assert!(bad.validate().unwrap_err().contains("high"));
+    }
+}
