@@ -15,9 +15,12 @@ pub mod features;
 pub mod formats;
 pub mod geometry;
 pub mod infer;
+pub mod pipeline;
 pub mod rng;
 pub mod sim;
+pub mod slicer;
 pub mod stats;
+pub mod track;
 pub mod viz;
 
 pub use events::{Event, EventBatch, SensorSize};

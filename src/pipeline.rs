@@ -1,0 +1,123 @@
+//! The daemon's processing chain run over a file as fast as it can be read: ingest →
+//! ring buffer → slicer → Tencode → model → features → tracker. It is the same code the
+//! daemon's stages run, one after another on one thread, so its outputs are the
+//! reference the streaming daemon must reproduce.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::buffer::{EventRing, RingStats};
+use crate::encode::{GrayFrame, Window, tencode};
+use crate::events::EventBatch;
+use crate::features::Keypoint;
+use crate::features::pair::extract;
+use crate::formats::{EventReader, ReadError, ReadOptions};
+use crate::infer::{Model, ModelError};
+use crate::slicer::{Slicer, SlicerConfig, SlicerStats};
+use crate::track::{Tracker, TrackerParams, TrackerStats};
+
+/// Settings of a replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReplayConfig {
+    /// Which windows become frames.
+    pub slicer: SlicerConfig,
+    /// Matching, estimation and keyframes.
+    pub tracker: TrackerParams,
+    /// Ring-buffer capacity, events.
+    pub ring_events: usize,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self { slicer: SlicerConfig::default(), tracker: TrackerParams::default(), ring_events: 4 << 20 }
+    }
+}
+
+/// What one frame gave.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameResult {
+    /// The frame's window.
+    pub window: Window,
+    /// Events in it.
+    pub events: usize,
+    /// Keypoints, strongest first.
+    pub keypoints: Vec<Keypoint>,
+    /// Track id of each keypoint.
+    pub track_ids: Vec<u64>,
+    /// Homography from the previous frame's pixels to this frame's, if estimated.
+    pub homography_to_previous: Option<[[f64; 3]; 3]>,
+    /// Its inliers (0 without one).
+    pub inliers_to_previous: usize,
+    /// Homography from the keyframe's pixels to this frame's, if estimated.
+    pub homography_to_keyframe: Option<[[f64; 3]; 3]>,
+    /// The keyframe's window end.
+    pub keyframe_t_us: i64,
+}
+
+/// Counters of a replay.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ReplayStats {
+    /// The ring buffer's counters.
+    pub ring: RingStats,
+    /// The slicer's counters.
+    pub slicer: SlicerStats,
+    /// The tracker's counters.
+    pub tracker: TrackerStats,
+}
+
+/// Why a replay stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The model failed.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The file gives no sensor size.
+    #[error("{0}: no sensor size in the file; give one in the read options")]
+    NoSensor(std::path::PathBuf),
+}
+
+/// Replays `path` through the chain, handing each frame's result to `sink`.
+pub fn replay(
+    path: &Path,
+    read: &ReadOptions,
+    model: &mut Model,
+    config: &ReplayConfig,
+    mut sink: impl FnMut(FrameResult),
+) -> Result<ReplayStats, ReplayError> {
+    let mut reader = EventReader::open(path, read)?;
+    let sensor = reader.sensor().ok_or_else(|| ReplayError::NoSensor(path.to_path_buf()))?;
+    let ring = EventRing::new(config.ring_events);
+    let mut slicer = Slicer::new(config.slicer);
+    let mut tracker = Tracker::new(config.tracker);
+    let (mut batch, mut window_events) = (EventBatch::default(), EventBatch::default());
+    let mut gray = GrayFrame::zeros(sensor);
+    while reader.next_batch(&mut batch)? {
+        ring.append(&batch);
+        let newest = ring.newest_t_us().unwrap_or(i64::MIN);
+        while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
+            gray.data.fill(0.0);
+            tencode::gray_into(&window_events, 0..window_events.len(), window, &mut gray);
+            let (features, _) = extract(model, &gray, &config.tracker.pair)?;
+            let keypoints = features.keypoints.clone();
+            let update = tracker.update(window.t1_us, features);
+            let h = |p: &Option<crate::features::pair::PairResult>| {
+                p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
+            };
+            sink(FrameResult {
+                window,
+                events: window_events.len(),
+                keypoints,
+                track_ids: update.track_ids,
+                homography_to_previous: h(&update.to_previous).map(|x| x.0),
+                inliers_to_previous: h(&update.to_previous).map_or(0, |x| x.1),
+                homography_to_keyframe: h(&update.to_keyframe).map(|x| x.0),
+                keyframe_t_us: update.keyframe_t_us,
+            });
+        }
+    }
+    Ok(ReplayStats { ring: ring.stats(), slicer: slicer.stats(), tracker: tracker.stats() })
+}

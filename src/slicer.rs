@@ -1,0 +1,103 @@
+//! The slicer: which time windows become frames. On the event clock (replay) a window of
+//! `window_us` ends every `period_us`; a window with fewer than `min_events` events is
+//! skipped and counted rather than sent to the model.
+
+use serde::{Deserialize, Serialize};
+
+use crate::buffer::EventRing;
+use crate::encode::Window;
+use crate::events::EventBatch;
+
+/// Slicer settings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SlicerConfig {
+    /// Time between frame ends, microseconds (50 000 = 20 frames/s).
+    pub period_us: i64,
+    /// Window length Δt, microseconds.
+    pub window_us: i64,
+    /// Windows with fewer events are skipped.
+    pub min_events: usize,
+}
+
+impl Default for SlicerConfig {
+    fn default() -> Self {
+        Self { period_us: 50_000, window_us: 10_000, min_events: 100 }
+    }
+}
+
+/// Counters of a slicer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SlicerStats {
+    /// Windows handed on as frames.
+    pub frames: u64,
+    /// Windows skipped for having too few events.
+    pub skipped_sparse: u64,
+    /// Windows of which the ring had already dropped events.
+    pub truncated: u64,
+}
+
+/// Emits windows as event time advances.
+#[derive(Clone, Debug)]
+pub struct Slicer {
+    config: SlicerConfig,
+    next_end_us: Option<i64>,
+    stats: SlicerStats,
+}
+
+impl Slicer {
+    /// A slicer; the first window ends one window length after the first event.
+    pub fn new(config: SlicerConfig) -> Self {
+        Self { config, next_end_us: None, stats: SlicerStats::default() }
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> SlicerStats {
+        self.stats
+    }
+
+    /// The next due window whose end is at or before `newest_t_us`, with its events
+    /// copied from `ring` into `out`; `None` when no window is due. Sparse windows are
+    /// skipped (counted) and the next one is tried.
+    pub fn next_frame(&mut self, ring: &EventRing, newest_t_us: i64, out: &mut EventBatch) -> Option<Window> {
+        let c = self.config;
+        loop {
+            let end = *self.next_end_us.get_or_insert(ring.oldest_t_us()? + c.window_us);
+            if end > newest_t_us {
+                return None;
+            }
+            self.next_end_us = Some(end + c.period_us);
+            let window = Window { t0_us: end - c.window_us, t1_us: end };
+            let read = ring.read_window(window.t0_us, window.t1_us, out);
+            self.stats.truncated += read.truncated as u64;
+            if read.events < c.min_events {
+                self.stats.skipped_sparse += 1;
+                continue;
+            }
+            self.stats.frames += 1;
+            return Some(window);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::events::Event;
+
+    #[test]
+    fn windows_on_the_event_clock_and_sparse_ones_skipped() {
+        let ring = EventRing::new(10_000);
+        // Dense from 0 to 100 ms, nothing from 100 to 200 ms, dense again to 300 ms.
+        let times = (0..100_000).step_by(50).chain((200_000..300_000).step_by(50));
+        ring.append(&times.map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
+        let mut s = Slicer::new(SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100 });
+        let mut out = EventBatch::default();
+        let mut ends = Vec::new();
+        while let Some(w) = s.next_frame(&ring, 299_950, &mut out) {
+            assert_eq!(out.len(), 200);
+            ends.push(w.t1_us);
+        }
+        assert_eq!(ends, vec![10_000, 60_000, 210_000, 260_000]);
+        assert_eq!(s.stats(), SlicerStats { frames: 4, skipped_sparse: 2, truncated: 0 });
+    }
+}

@@ -1,0 +1,159 @@
+//! Frame-to-frame tracking, the daemon's geometry stage: each frame's features are
+//! matched to the previous frame and to a keyframe, homographies are estimated, and
+//! keypoints keep a track id while they are matched from frame to frame.
+//!
+//! A keypoint inherits the id of the previous-frame keypoint it matches (an inlier of
+//! the previous-frame homography when there is one, any mutual match otherwise); others
+//! start new tracks. The keyframe is replaced by the current frame when its homography
+//! fails or keeps fewer than `min_keyframe_inliers` inliers.
+
+use serde::Serialize;
+
+use crate::features::pair::{Features, PairParams, PairResult, match_pair};
+
+/// Tracker settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerParams {
+    /// Matching and estimation.
+    pub pair: PairParams,
+    /// Fewest keyframe inliers before the keyframe is replaced.
+    pub min_keyframe_inliers: usize,
+}
+
+impl Default for TrackerParams {
+    fn default() -> Self {
+        Self { pair: PairParams::default(), min_keyframe_inliers: 20 }
+    }
+}
+
+/// A frame as the tracker keeps it.
+#[derive(Clone, Debug)]
+struct TrackedFrame {
+    t_us: i64,
+    features: Features,
+    track_ids: Vec<u64>,
+}
+
+/// What one frame gave.
+#[derive(Clone, Debug)]
+pub struct TrackUpdate {
+    /// The frame's time (its window's end), microseconds.
+    pub t_us: i64,
+    /// Track id of each keypoint, in keypoint order.
+    pub track_ids: Vec<u64>,
+    /// Matches and homography to the previous frame (`None` for the first frame).
+    pub to_previous: Option<PairResult>,
+    /// Matches and homography to the keyframe (`None` when this frame is the first).
+    pub to_keyframe: Option<PairResult>,
+    /// Time of the keyframe used.
+    pub keyframe_t_us: i64,
+    /// Whether this frame became the new keyframe.
+    pub new_keyframe: bool,
+}
+
+/// Counters of a tracker.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct TrackerStats {
+    /// Frames seen.
+    pub frames: u64,
+    /// Tracks started.
+    pub tracks_started: u64,
+    /// Keyframe replacements.
+    pub keyframes: u64,
+}
+
+/// Tracks features across frames.
+#[derive(Default)]
+pub struct Tracker {
+    params: TrackerParams,
+    previous: Option<TrackedFrame>,
+    keyframe: Option<TrackedFrame>,
+    next_id: u64,
+    stats: TrackerStats,
+}
+
+impl Tracker {
+    /// A tracker with `params`.
+    pub fn new(params: TrackerParams) -> Self {
+        Self { params, ..Self::default() }
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> TrackerStats {
+        self.stats
+    }
+
+    /// Adds the frame of time `t_us`.
+    pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
+        self.stats.frames += 1;
+        let p = &self.params.pair;
+        let to_previous = self.previous.as_ref().map(|prev| match_pair(&prev.features, &features, p));
+        let to_keyframe = self.keyframe.as_ref().map(|key| match_pair(&key.features, &features, p));
+        let mut track_ids = vec![u64::MAX; features.keypoints.len()];
+        if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
+            for (k, m) in pair.matches.iter().enumerate() {
+                let kept = pair.homography.as_ref().map_or(true, |h| h.inliers[k]);
+                if kept {
+                    track_ids[m.j] = prev.track_ids[m.i];
+                }
+            }
+        }
+        for id in track_ids.iter_mut().filter(|id| **id == u64::MAX) {
+            *id = self.next_id;
+            self.next_id += 1;
+            self.stats.tracks_started += 1;
+        }
+        let keyframe_ok = to_keyframe.as_ref().is_some_and(|pair| {
+            pair.homography.as_ref().is_ok_and(|h| h.inlier_count >= self.params.min_keyframe_inliers)
+        });
+        let frame = TrackedFrame { t_us, features, track_ids: track_ids.clone() };
+        let new_keyframe = !keyframe_ok;
+        let keyframe_t_us = if new_keyframe { t_us } else { self.keyframe.as_ref().map_or(t_us, |k| k.t_us) };
+        if new_keyframe {
+            self.keyframe = Some(frame.clone());
+            self.stats.keyframes += 1;
+        }
+        self.previous = Some(frame);
+        TrackUpdate { t_us, track_ids, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::Keypoint;
+    use crate::features::matching::Descriptors;
+    use ndarray::Array2;
+
+    /// Features of 30 points with distinct descriptors, moved by `(dx, dy)`, of which
+    /// the first `drop` are missing.
+    fn frame(dx: f32, dy: f32, drop: usize) -> Features {
+        let pts: Vec<(f32, f32)> =
+            (0..30).map(|i| ((i * 37 % 200) as f32 + 10.0, (i * 53 % 150) as f32 + 10.0)).collect();
+        let keep: Vec<usize> = (drop..30).collect();
+        let keypoints = keep.iter().map(|&i| Keypoint { x: pts[i].0 + dx, y: pts[i].1 + dy, score: 1.0 }).collect();
+        let mut d = Array2::<f32>::zeros((keep.len(), 32));
+        for (r, &i) in keep.iter().enumerate() {
+            d[[r, i]] = 1.0;
+        }
+        Features { keypoints, descriptors: Descriptors::Float(d) }
+    }
+
+    #[test]
+    fn ids_follow_keypoints_and_keyframes_change_when_support_is_lost() {
+        let mut t = Tracker::new(TrackerParams::default());
+        let first = t.update(0, frame(0.0, 0.0, 0));
+        assert!(first.new_keyframe && first.to_previous.is_none());
+        let second = t.update(10_000, frame(3.0, 1.0, 5));
+        // The 25 remaining points keep the ids they had (ids 5..30).
+        assert_eq!(second.track_ids, (5..30).collect::<Vec<u64>>());
+        assert!(!second.new_keyframe, "25 inliers to the keyframe");
+        let h = second.to_previous.unwrap().homography.unwrap();
+        assert!((h.homography.0[0][2] - 3.0).abs() < 1e-6);
+        // Most points gone: the keyframe is replaced.
+        let third = t.update(20_000, frame(6.0, 2.0, 20));
+        assert!(third.new_keyframe);
+        assert_eq!(third.keyframe_t_us, 20_000);
+        assert_eq!(t.stats(), TrackerStats { frames: 3, tracks_started: 30, keyframes: 2 });
+    }
+}

@@ -1,0 +1,66 @@
+//! The processing chain over a recording: deterministic run after run, and frame by
+//! frame the same features as `eventpoint match` gives offline for the same windows.
+
+use std::path::Path;
+use std::process::Command;
+
+use eventpoint::SensorSize;
+use eventpoint::encode::Window;
+use eventpoint::infer::{Model, SessionOptions, probe};
+use eventpoint::pipeline::{FrameResult, ReplayConfig, replay};
+use eventpoint::sim::{Procedural, Scene, SceneConfig};
+use eventpoint::slicer::SlicerConfig;
+
+fn recording(dir: &Path) -> std::path::PathBuf {
+    let scene = Scene::new(SceneConfig::procedural(SensorSize::new(160, 120), Procedural::Shapes, 21)).unwrap();
+    let (events, _) = scene.simulate(300_000);
+    let path = dir.join("scene.raw");
+    eventpoint::formats::write_file(&path, eventpoint::formats::Format::Evt3, Some(SensorSize::new(160, 120)), &events)
+        .unwrap();
+    path
+}
+
+fn run(path: &Path, model: &mut Model) -> Vec<FrameResult> {
+    let config = ReplayConfig {
+        slicer: SlicerConfig { period_us: 40_000, window_us: 10_000, min_events: 50 },
+        ..Default::default()
+    };
+    let mut frames = Vec::new();
+    let stats = replay(path, &Default::default(), model, &config, |f| frames.push(f)).unwrap();
+    assert_eq!(stats.slicer.frames as usize, frames.len());
+    frames
+}
+
+#[test]
+fn replay_is_deterministic_and_equals_match_offline() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = recording(dir.path());
+    let model_path = dir.path().join("probe.onnx");
+    std::fs::write(&model_path, probe::corner_probe(16, 10_000)).unwrap();
+    let mut model = Model::load(&model_path, SessionOptions { intra_threads: 1 }).unwrap();
+    let a = run(&path, &mut model);
+    let b = run(&path, &mut model);
+    assert!(a.len() >= 6, "{} frames", a.len());
+    assert_eq!(a, b, "the same file and config give identical outputs");
+    assert!(a.iter().all(|f| !f.keypoints.is_empty() && f.track_ids.len() == f.keypoints.len() && f.events >= 50));
+    // Frame k and frame k+1 through `eventpoint match`: the same keypoints.
+    let Window { t0_us: t1, .. } = a[2].window;
+    let Window { t0_us: t2, .. } = a[3].window;
+    let out = Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["match", path.to_str().unwrap(), "--model", model_path.to_str().unwrap(), "--json", "--window", "0.01"])
+        .args(["--t1", &format!("{}", t1 as f64 * 1e-6), "--t2", &format!("{}", t2 as f64 * 1e-6)])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for (frame, key) in [(&a[2], "keypoints1"), (&a[3], "keypoints2")] {
+        let offline: Vec<(f32, f32)> = v[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| (k[0].as_f64().unwrap() as f32, k[1].as_f64().unwrap() as f32))
+            .collect();
+        let online: Vec<(f32, f32)> = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
+        assert_eq!(online, offline, "{key}");
+    }
+}
