@@ -137,6 +137,7 @@ fn sensor_sizes_come_from_headers_and_plugin_names() {
         ("prophesee/ncars_sample.dat", None),
         ("aedat4/davis346_static.aedat4", Some(SensorSize::new(346, 260))),
         ("aedat4/dvxplorer_head.aedat4", Some(SensorSize::new(320, 240))),
+        ("mcap/ros2_eventpacket_evt3.mcap", Some(SensorSize::new(1280, 720))),
     ];
     for (file, sensor) in expect {
         let reader = EventReader::open(dir.join(file), &ReadOptions::default()).unwrap();
@@ -164,6 +165,9 @@ fn what_was_skipped_is_reported() {
     let rep = r.report();
     assert_eq!(rep.skipped.get("frme_packets"), Some(&59), "{rep:?}");
     assert!(rep.skipped.contains_key("imus_packets"), "{rep:?}");
+    let mut r = EventReader::open(dir.join("mcap/ros2_eventpacket_evt3.mcap"), &ReadOptions::default()).unwrap();
+    r.read_all().unwrap();
+    assert_eq!(r.report().trigger_events, 2, "the README's two external-trigger words");
     let mut r = EventReader::open(dir.join("prophesee/imx636_sky_evt3.raw"), &ReadOptions::default()).unwrap();
     r.read_all().unwrap();
     assert_eq!(r.report().time_rollovers, 1, "the 24-bit counter wraps once in 11..22 s");

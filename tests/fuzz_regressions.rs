@@ -13,6 +13,7 @@ fn formats_of(target: &str) -> Vec<Option<Format>> {
         "aedat4" => vec![Some(Format::Aedat4)],
         "npy" => vec![Some(Format::Npy)],
         "text" => vec![Some(Format::Rpg), Some(Format::Csv)],
+        "mcap" => vec![Some(Format::Mcap)],
         "detect" => vec![None],
         other => panic!("fuzz/regressions/{other}: no such fuzz target"),
     }

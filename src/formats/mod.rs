@@ -11,6 +11,7 @@ pub mod dat;
 mod dsec;
 pub mod evt2;
 pub mod evt3;
+pub mod mcap_events;
 pub mod npy;
 mod prophesee_header;
 mod source;
@@ -52,12 +53,23 @@ pub enum Format {
     Npy,
     /// DSEC `events.h5` (HDF5, Blosc-Zstd); needs the `dsec` cargo feature.
     Dsec,
+    /// MCAP logs of ROS 2 `event_camera_msgs/msg/EventPacket` (encoding `evt3`).
+    Mcap,
 }
 
 impl Format {
     /// Every format, for listings.
-    pub const ALL: [Format; 8] =
-        [Format::Rpg, Format::Csv, Format::Evt2, Format::Evt3, Format::Dat, Format::Aedat4, Format::Npy, Format::Dsec];
+    pub const ALL: [Format; 9] = [
+        Format::Rpg,
+        Format::Csv,
+        Format::Evt2,
+        Format::Evt3,
+        Format::Dat,
+        Format::Aedat4,
+        Format::Npy,
+        Format::Dsec,
+        Format::Mcap,
+    ];
 
     /// Short lowercase name, as accepted by `--format`.
     pub fn name(self) -> &'static str {
@@ -70,6 +82,7 @@ impl Format {
             Format::Aedat4 => "aedat4",
             Format::Npy => "npy",
             Format::Dsec => "dsec",
+            Format::Mcap => "mcap",
         }
     }
 
@@ -90,6 +103,7 @@ impl Format {
             "evt3" => Format::Evt3,
             "evt2" => Format::Evt2,
             "h5" | "hdf5" => Format::Dsec,
+            "mcap" => Format::Mcap,
             _ => return None,
         })
     }
@@ -301,6 +315,7 @@ impl EventReader {
             Format::Dat => Box::new(dat::DatDecoder::new(src, options)?),
             Format::Aedat4 => Box::new(aedat4::Aedat4Decoder::new(src, options)?),
             Format::Npy => Box::new(npy::NpyDecoder::new(src, options)?),
+            Format::Mcap => Box::new(mcap_events::McapDecoder::new(src, options)?),
             Format::Dsec => {
                 return Err(ReadError::Unsupported {
                     path: path.to_path_buf(),
@@ -447,6 +462,9 @@ fn detect(src: &mut ByteSource) -> Result<Format, ReadError> {
     }
     if head.starts_with(npy::MAGIC) {
         return Ok(Format::Npy);
+    }
+    if head.starts_with(mcap_events::MAGIC) {
+        return Ok(Format::Mcap);
     }
     if head.first() == Some(&b'%') {
         let text = String::from_utf8_lossy(&head).to_ascii_lowercase();
