@@ -65,7 +65,7 @@ impl Architecture {
         self.onnx(&weights, window_us)
     }
 
-    /// The ONNX graph with `weights` (kernel [out, in, k, k] row-major, bias [out]) for
+    /// The ONNX graph with `weights` (kernel `[out, in, k, k]` row-major, bias `[out]`) for
     /// each of [`Architecture::layers`]. The descriptor output is L2-normalized per cell
     /// as x·x → sum → sqrt → + ε → div, which every ONNX Runtime build supports.
     pub fn onnx(&self, weights: &[(Vec<f32>, Vec<f32>)], window_us: i64) -> Vec<u8> {
