@@ -16,6 +16,7 @@ pub mod formats;
 pub mod geometry;
 pub mod infer;
 pub mod pipeline;
+pub mod publish;
 pub mod rng;
 pub mod sim;
 pub mod slicer;

@@ -75,18 +75,22 @@ pub enum ReplayError {
     /// The model failed.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// The sink failed.
+    #[error("{0}")]
+    Sink(String),
     /// The file gives no sensor size.
     #[error("{0}: no sensor size in the file; give one in the read options")]
     NoSensor(std::path::PathBuf),
 }
 
-/// Replays `path` through the chain, handing each frame's result to `sink`.
+/// Replays `path` through the chain, handing each frame's result (and its window's
+/// events) to `sink`; a sink error stops the replay and is returned.
 pub fn replay(
     path: &Path,
     read: &ReadOptions,
     model: &mut Model,
     config: &ReplayConfig,
-    mut sink: impl FnMut(FrameResult),
+    mut sink: impl FnMut(FrameResult, &EventBatch) -> Result<(), String>,
 ) -> Result<ReplayStats, ReplayError> {
     let mut reader = EventReader::open(path, read)?;
     let sensor = reader.sensor().ok_or_else(|| ReplayError::NoSensor(path.to_path_buf()))?;
@@ -107,7 +111,7 @@ pub fn replay(
             let h = |p: &Option<crate::features::pair::PairResult>| {
                 p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
             };
-            sink(FrameResult {
+            let result = FrameResult {
                 window,
                 events: window_events.len(),
                 keypoints,
@@ -116,7 +120,8 @@ pub fn replay(
                 inliers_to_previous: h(&update.to_previous).map_or(0, |x| x.1),
                 homography_to_keyframe: h(&update.to_keyframe).map(|x| x.0),
                 keyframe_t_us: update.keyframe_t_us,
-            });
+            };
+            sink(result, &window_events).map_err(ReplayError::Sink)?;
         }
     }
     Ok(ReplayStats { ring: ring.stats(), slicer: slicer.stats(), tracker: tracker.stats() })

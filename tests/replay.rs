@@ -26,7 +26,11 @@ fn run(path: &Path, model: &mut Model) -> Vec<FrameResult> {
         ..Default::default()
     };
     let mut frames = Vec::new();
-    let stats = replay(path, &Default::default(), model, &config, |f| frames.push(f)).unwrap();
+    let stats = replay(path, &Default::default(), model, &config, |f, _| {
+        frames.push(f);
+        Ok(())
+    })
+    .unwrap();
     assert_eq!(stats.slicer.frames as usize, frames.len());
     frames
 }
@@ -63,4 +67,43 @@ fn replay_is_deterministic_and_equals_match_offline() {
         let online: Vec<(f32, f32)> = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
         assert_eq!(online, offline, "{key}");
     }
+}
+
+#[test]
+fn replay_records_an_mcap_that_reads_back_with_every_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = recording(dir.path());
+    let model_path = dir.path().join("probe.onnx");
+    std::fs::write(&model_path, probe::corner_probe(16, 10_000)).unwrap();
+    let mcap_path = dir.path().join("out.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["replay", path.to_str().unwrap(), "--model", model_path.to_str().unwrap(), "--json"])
+        .args(["--record", mcap_path.to_str().unwrap(), "--period-ms", "40", "--min-events", "50", "--camera", "left"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let frames = String::from_utf8_lossy(&out.stdout).lines().count();
+    assert!(frames >= 6);
+    let file = std::fs::File::open(&mcap_path).unwrap();
+    let mut per_topic = std::collections::BTreeMap::<String, (usize, String)>::new();
+    for m in mcap::io::MessageReader::new(std::io::BufReader::new(file)) {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap().name.clone();
+        let entry = per_topic.entry(m.channel.topic.clone()).or_insert((0, schema));
+        entry.0 += 1;
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        if entry.1 == "eventpoint.Features" {
+            assert_eq!((v["version"].as_u64(), v["camera"].as_str()), (Some(1), Some("left")));
+        }
+    }
+    assert_eq!(
+        per_topic,
+        [
+            ("/eventpoint/left/annotations".to_string(), (frames, "foxglove.ImageAnnotations".to_string())),
+            ("/eventpoint/left/features".to_string(), (frames, "eventpoint.Features".to_string())),
+            ("/eventpoint/left/frame".to_string(), (frames, "foxglove.RawImage".to_string())),
+        ]
+        .into_iter()
+        .collect()
+    );
 }

@@ -6,6 +6,7 @@ mod encode;
 mod eval;
 mod info;
 mod pair;
+mod replay;
 mod simulate;
 
 use std::process::ExitCode;
@@ -38,6 +39,8 @@ enum Command {
     Match(pair::Args),
     /// Evaluate models on a protocol with ground truth.
     Eval(eval::Args),
+    /// Run a file through the processing chain (slicer, model, tracker); record MCAP.
+    Replay(replay::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -91,6 +94,7 @@ pub fn run() -> ExitCode {
         Command::Convert(a) => convert::run(a),
         Command::Match(a) => pair::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Replay(a) => replay::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,85 @@
+//! `eventpoint replay`: an event file (any format, MCAP event logs included) through the
+//! daemon's processing chain as fast as it reads, printing frame results and optionally
+//! recording them to MCAP for Foxglove.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use eventpoint::encode::tencode;
+use eventpoint::formats::EventReader;
+use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::pipeline::{ReplayConfig, replay};
+use eventpoint::publish::mcap_recorder::McapRecorder;
+use eventpoint::slicer::SlicerConfig;
+
+use super::InputArgs;
+
+/// Arguments of `eventpoint replay`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The event file.
+    events: PathBuf,
+    /// The ONNX model.
+    #[arg(long)]
+    model: PathBuf,
+    /// Record frames, keypoints and features to this MCAP file.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Camera name in topics and messages.
+    #[arg(long, default_value = "cam0")]
+    camera: String,
+    /// Time between frames, milliseconds (event clock).
+    #[arg(long, default_value_t = 50.0)]
+    period_ms: f64,
+    /// Window length Δt, milliseconds.
+    #[arg(long, default_value_t = 10.0)]
+    window_ms: f64,
+    /// Windows with fewer events are skipped (and counted).
+    #[arg(long, default_value_t = 100)]
+    min_events: usize,
+    /// Print one JSON object per frame instead of a line of text.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    input: InputArgs,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let options = args.input.options();
+    let sensor =
+        EventReader::open(&args.events, &options)?.sensor().context("the file gives no sensor size; give --sensor")?;
+    let options = eventpoint::formats::ReadOptions { sensor: Some(sensor), ..options };
+    let mut model = Model::load(&args.model, SessionOptions::default())?;
+    let config = ReplayConfig {
+        slicer: SlicerConfig {
+            period_us: (args.period_ms * 1e3).round() as i64,
+            window_us: (args.window_ms * 1e3).round() as i64,
+            min_events: args.min_events,
+        },
+        ..ReplayConfig::default()
+    };
+    let mut recorder = args.record.as_ref().map(|p| McapRecorder::create(p, &args.camera)).transpose()?;
+    let stats = replay(&args.events, &options, &mut model, &config, |result, events| {
+        if let Some(r) = recorder.as_mut() {
+            let frame = tencode::rgb(events, 0..events.len(), result.window, sensor);
+            r.record(&frame, &result).map_err(|e| e.to_string())?;
+        }
+        if args.json {
+            println!("{}", serde_json::to_string(&result).map_err(|e| e.to_string())?);
+        } else {
+            println!(
+                "t {:.6} s: {} events, {} keypoints, {} inliers to the previous frame",
+                result.window.t1_us as f64 * 1e-6,
+                result.events,
+                result.keypoints.len(),
+                result.inliers_to_previous
+            );
+        }
+        Ok(())
+    })?;
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    eprintln!("{}", serde_json::to_string(&stats)?);
+    Ok(())
+}

@@ -1,0 +1,113 @@
+//! An MCAP recorder of frame results, in JSON with JSON-schema schemas, under topics
+//! `/eventpoint/<camera>/{frame,annotations,features}`:
+//!
+//! - `frame`: the Tencode frame as `foxglove.RawImage` (`rgb8`, data in base64);
+//! - `annotations`: keypoints as `foxglove.ImageAnnotations` points, drawn over the frame;
+//! - `features`: `eventpoint.Features` — keypoints, track ids and homographies, with a
+//!   schema `version`.
+//!
+//! Log times are the frames' window ends (the event clock), in nanoseconds.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use base64::Engine;
+use serde_json::json;
+
+use crate::encode::RgbFrame;
+use crate::pipeline::FrameResult;
+
+/// Version of the `eventpoint.Features` schema.
+pub const FEATURES_VERSION: u32 = 1;
+
+const RAW_IMAGE_SCHEMA: &str = r#"{"title":"foxglove.RawImage","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"encoding":{"type":"string"},"step":{"type":"integer"},"data":{"type":"string","contentEncoding":"base64"}}}"#;
+const ANNOTATIONS_SCHEMA: &str = r#"{"title":"foxglove.ImageAnnotations","type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"type":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}}},"outline_color":{"type":"object"},"outline_colors":{"type":"array"},"fill_color":{"type":"object"},"thickness":{"type":"number"}}}},"texts":{"type":"array"}}}"#;
+const FEATURES_SCHEMA: &str = r#"{"title":"eventpoint.Features","type":"object","properties":{"version":{"type":"integer"},"camera":{"type":"string"},"t0_us":{"type":"integer"},"t1_us":{"type":"integer"},"events":{"type":"integer"},"keypoints":{"type":"array","items":{"type":"array","items":{"type":"number"}}},"track_ids":{"type":"array","items":{"type":"integer"}},"homography_to_previous":{"type":["array","null"]},"inliers_to_previous":{"type":"integer"},"homography_to_keyframe":{"type":["array","null"]},"keyframe_t_us":{"type":"integer"}}}"#;
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct RecordError {
+    /// The MCAP file.
+    pub path: PathBuf,
+    /// What failed.
+    pub message: String,
+}
+
+/// Writes frame results to an MCAP file; call [`McapRecorder::finish`] to close it.
+pub struct McapRecorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    camera: String,
+    channels: [u16; 3],
+    sequence: u32,
+}
+
+impl McapRecorder {
+    /// Creates `path` for the camera named `camera`.
+    pub fn create(path: &Path, camera: &str) -> Result<Self, RecordError> {
+        let err = |e: &dyn std::fmt::Display| RecordError { path: path.into(), message: e.to_string() };
+        let file = File::create(path).map_err(|e| err(&e))?;
+        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| err(&e))?;
+        let mut channel = |schema: &str, data: &str, topic: &str| -> Result<u16, RecordError> {
+            let id = writer.add_schema(schema, "jsonschema", data.as_bytes()).map_err(|e| err(&e))?;
+            writer
+                .add_channel(id, &format!("/eventpoint/{camera}/{topic}"), "json", &BTreeMap::new())
+                .map_err(|e| err(&e))
+        };
+        let channels = [
+            channel("foxglove.RawImage", RAW_IMAGE_SCHEMA, "frame")?,
+            channel("foxglove.ImageAnnotations", ANNOTATIONS_SCHEMA, "annotations")?,
+            channel("eventpoint.Features", FEATURES_SCHEMA, "features")?,
+        ];
+        Ok(Self { writer, path: path.into(), camera: camera.into(), channels, sequence: 0 })
+    }
+
+    /// Records one frame: its Tencode picture, its keypoints drawn, its features.
+    pub fn record(&mut self, frame: &RgbFrame, result: &FrameResult) -> Result<(), RecordError> {
+        let t_ns = (result.window.t1_us.max(0) as u64) * 1000;
+        let stamp = json!({"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000});
+        let image = json!({
+            "timestamp": stamp, "frame_id": self.camera, "width": frame.width, "height": frame.height,
+            "encoding": "rgb8", "step": 3 * frame.width,
+            "data": base64::engine::general_purpose::STANDARD.encode(&frame.data),
+        });
+        let points: Vec<_> = result.keypoints.iter().map(|k| json!({"x": k.x, "y": k.y})).collect();
+        let annotations = json!({
+            "circles": [], "texts": [],
+            "points": [{
+                "timestamp": stamp, "type": 1, "points": points,
+                "outline_color": {"r": 0.0, "g": 1.0, "b": 0.0, "a": 1.0}, "outline_colors": [],
+                "fill_color": {"r": 0.0, "g": 1.0, "b": 0.0, "a": 1.0}, "thickness": 3.0,
+            }],
+        });
+        let features = json!({
+            "version": FEATURES_VERSION, "camera": self.camera, "t0_us": result.window.t0_us, "t1_us": result.window.t1_us,
+            "events": result.events, "keypoints": result.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect::<Vec<_>>(),
+            "track_ids": result.track_ids, "homography_to_previous": result.homography_to_previous,
+            "inliers_to_previous": result.inliers_to_previous, "homography_to_keyframe": result.homography_to_keyframe,
+            "keyframe_t_us": result.keyframe_t_us,
+        });
+        for (channel, message) in self.channels.iter().zip([image, annotations, features]) {
+            let header = mcap::records::MessageHeader {
+                channel_id: *channel,
+                sequence: self.sequence,
+                log_time: t_ns,
+                publish_time: t_ns,
+            };
+            let bytes = serde_json::to_vec(&message).expect("JSON values serialize");
+            self.writer
+                .write_to_known_channel(&header, &bytes)
+                .map_err(|e| RecordError { path: self.path.clone(), message: e.to_string() })?;
+        }
+        self.sequence += 1;
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file, leaving a valid MCAP.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.writer.finish().map(|_| ()).map_err(|e| RecordError { path: self.path.clone(), message: e.to_string() })
+    }
+}
