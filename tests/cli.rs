@@ -164,23 +164,18 @@ fn dots_file(dir: &Path) -> std::path::PathBuf {
 #[test]
 fn match_json_follows_the_contract_on_a_model_with_known_response() {
     let dir = tempfile::tempdir().unwrap();
-    let model = dir.path().join("probe.onnx");
-    std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let model = common::probe_model(dir.path());
     let events = dots_file(dir.path());
     let png = dir.path().join("pair.png");
-    let args = [
-        "match",
-        events.to_str().unwrap(),
-        "--t1",
-        "0",
-        "--t2",
-        "0.05",
-        "--window",
-        "0.01",
-        "--model",
-        model.to_str().unwrap(),
-    ];
-    let out = ok(&[&args[..], &["--json", "--png", png.to_str().unwrap()]].concat());
+    let run = |t1: &str, t2: &str, model: &str, extra: &[&str]| {
+        let mut args =
+            vec!["match", events.to_str().unwrap(), "--t1", t1, "--t2", t2, "--window", "0.01", "--model", model];
+        args.extend_from_slice(extra);
+        eventpoint(&args)
+    };
+    let model = model.to_str().unwrap();
+    let (success, out, stderr) = run("0", "0.05", model, &["--json", "--png", png.to_str().unwrap()]);
+    assert!(success, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["keypoints1"].as_array().unwrap().len(), 12, "{v}");
     assert_eq!(v["keypoints2"].as_array().unwrap().len(), 12, "{v}");
@@ -198,56 +193,22 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (320, 120));
     // An empty window: an empty result that says why, not an error.
-    let v: serde_json::Value = serde_json::from_str(&ok(&[
-        "match",
-        events.to_str().unwrap(),
-        "--t1",
-        "0.02",
-        "--t2",
-        "0.05",
-        "--window",
-        "0.01",
-        "--model",
-        model.to_str().unwrap(),
-        "--json",
-    ]))
-    .unwrap();
+    let (success, out, _) = run("0.02", "0.05", model, &["--json"]);
+    assert!(success);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["homography"].is_null() && v["homography_reason"].as_str().unwrap().contains("too few matches"), "{v}");
     assert!(v["warnings"][0].as_str().unwrap().contains("no events"));
     // Times outside the file and a missing model are errors that say so.
-    let (success, _, stderr) = eventpoint(&[
-        "match",
-        events.to_str().unwrap(),
-        "--t1",
-        "5",
-        "--t2",
-        "0.05",
-        "--window",
-        "0.01",
-        "--model",
-        model.to_str().unwrap(),
-    ]);
+    let (success, _, stderr) = run("5", "0.05", model, &[]);
     assert!(!success && stderr.contains("outside the file's events"), "{stderr}");
-    let (success, _, stderr) = eventpoint(&[
-        "match",
-        events.to_str().unwrap(),
-        "--t1",
-        "0",
-        "--t2",
-        "0.05",
-        "--window",
-        "0.01",
-        "--model",
-        "/nope.onnx",
-    ]);
+    let (success, _, stderr) = run("0", "0.05", "/nope.onnx", &[]);
     assert!(!success && stderr.contains("/nope.onnx"), "{stderr}");
 }
 
 #[test]
 fn eval_planar_tabulates_every_gap() {
     let dir = tempfile::tempdir().unwrap();
-    let model = dir.path().join("probe.onnx");
-    std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let model = common::probe_model(dir.path());
     let out = dir.path().join("eval");
     let table = ok(&[
         "eval",
@@ -295,8 +256,7 @@ fn eval_rpg_draws_every_real_slice() {
     let dir = tempfile::tempdir().unwrap();
     let data = common::real_data().join("rpg_ecd");
     let out = dir.path().join("rpg");
-    let model = dir.path().join("probe.onnx");
-    std::fs::write(&model, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let model = common::probe_model(dir.path());
     let table = ok(&[
         "eval",
         "rpg",

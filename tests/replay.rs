@@ -1,12 +1,14 @@
 //! The processing chain over a recording: deterministic run after run, and frame by
 //! frame the same features as `eventpoint match` gives offline for the same windows.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
 use eventpoint::SensorSize;
 use eventpoint::encode::Window;
-use eventpoint::infer::{Model, SessionOptions, probe};
+use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::pipeline::{FrameResult, ReplayConfig, replay};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::slicer::SlicerConfig;
@@ -39,8 +41,7 @@ fn run(path: &Path, model: &mut Model) -> Vec<FrameResult> {
 fn replay_is_deterministic_and_equals_match_offline() {
     let dir = tempfile::tempdir().unwrap();
     let path = recording(dir.path());
-    let model_path = dir.path().join("probe.onnx");
-    std::fs::write(&model_path, probe::corner_probe(16, 10_000)).unwrap();
+    let model_path = common::probe_model(dir.path());
     let mut model = Model::load(&model_path, SessionOptions { intra_threads: 1 }).unwrap();
     let a = run(&path, &mut model);
     let b = run(&path, &mut model);
@@ -73,8 +74,7 @@ fn replay_is_deterministic_and_equals_match_offline() {
 fn replay_records_an_mcap_that_reads_back_with_every_message() {
     let dir = tempfile::tempdir().unwrap();
     let path = recording(dir.path());
-    let model_path = dir.path().join("probe.onnx");
-    std::fs::write(&model_path, probe::corner_probe(16, 10_000)).unwrap();
+    let model_path = common::probe_model(dir.path());
     let mcap_path = dir.path().join("out.mcap");
     let out = Command::new(env!("CARGO_BIN_EXE_eventpoint"))
         .args(["replay", path.to_str().unwrap(), "--model", model_path.to_str().unwrap(), "--json"])
