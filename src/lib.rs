@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod infer;
 pub mod pipeline;
 pub mod publish;
+pub mod queue;
 pub mod rng;
 pub mod sim;
 pub mod slicer;

@@ -1,0 +1,118 @@
+//! The bounded queue between the slicer and the inference workers: when inference falls
+//! behind, the oldest waiting frame is dropped (and counted) so that the newest is
+//! processed and memory stays bounded. Built on crossbeam-channel, several consumers
+//! may share it.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+
+/// The sending side; dropping it ends the stream once the queue is drained.
+pub struct Producer<T> {
+    tx: Sender<T>,
+    /// Used only to evict the oldest item when full.
+    evict: Receiver<T>,
+    dropped: Arc<AtomicU64>,
+}
+
+/// The receiving side; clone it for more workers.
+#[derive(Clone)]
+pub struct Consumer<T> {
+    rx: Receiver<T>,
+    dropped: Arc<AtomicU64>,
+}
+
+/// A queue of at most `capacity` items (at least 1) that drops the oldest when full.
+pub fn drop_oldest<T>(capacity: usize) -> (Producer<T>, Consumer<T>) {
+    let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+    let dropped = Arc::new(AtomicU64::new(0));
+    (Producer { tx, evict: rx.clone(), dropped: dropped.clone() }, Consumer { rx, dropped })
+}
+
+impl<T> Producer<T> {
+    /// Enqueues `item`, dropping the oldest waiting item if the queue is full. Returns
+    /// `false` when every consumer has gone (the item is dropped and counted).
+    pub fn push(&self, mut item: T) -> bool {
+        loop {
+            match self.tx.try_send(item) {
+                Ok(()) => return true,
+                Err(TrySendError::Full(back)) => {
+                    item = back;
+                    if self.evict.try_recv().is_ok() {
+                        self.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Err(TrySendError::Disconnected(_)) => {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                    return false;
+                }
+            }
+        }
+    }
+
+    /// Items dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+impl<T> Consumer<T> {
+    /// The next item, waiting for it; `None` once the producer is gone and the queue empty.
+    pub fn recv(&self) -> Option<T> {
+        self.rx.recv().ok()
+    }
+
+    /// The next item, waiting at most `timeout`; `Err(true)` once the stream has ended,
+    /// `Err(false)` on timeout.
+    pub fn recv_timeout(&self, timeout: Duration) -> Result<T, bool> {
+        self.rx.recv_timeout(timeout).map_err(|e| matches!(e, RecvTimeoutError::Disconnected))
+    }
+
+    /// Items dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_queue_drops_the_oldest_and_counts_it() {
+        let (p, c) = drop_oldest(3);
+        for i in 0..10 {
+            assert!(p.push(i));
+        }
+        assert_eq!(p.dropped(), 7);
+        drop(p);
+        let got: Vec<i32> = std::iter::from_fn(|| c.recv()).collect();
+        assert_eq!(got, vec![7, 8, 9], "the newest survive");
+        assert_eq!(c.recv_timeout(Duration::from_millis(1)), Err(true));
+    }
+
+    #[test]
+    fn a_slow_consumer_sees_bounded_memory_and_every_item_is_seen_or_counted() {
+        let (p, c) = drop_oldest::<Vec<u8>>(2);
+        let worker = std::thread::spawn(move || {
+            let mut seen = 0u64;
+            while let Some(frame) = c.recv() {
+                assert_eq!(frame.len(), 1 << 16);
+                std::thread::sleep(Duration::from_micros(200));
+                seen += 1;
+            }
+            seen
+        });
+        let total = 2000u64;
+        for _ in 0..total {
+            p.push(vec![0u8; 1 << 16]);
+        }
+        let dropped = p.dropped();
+        drop(p);
+        let seen = worker.join().unwrap();
+        assert!(dropped > 0, "the producer outran the consumer");
+        assert_eq!(seen + dropped, total, "nothing is lost silently");
+    }
+}
