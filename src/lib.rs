@@ -7,6 +7,7 @@
 //! samples from it) and [`eval`] (protocols with ground truth) beside them.
 
 pub mod buffer;
+pub mod daemon;
 pub mod dataset;
 pub mod encode;
 pub mod eval;

@@ -18,10 +18,15 @@ pub struct Producer<T> {
 }
 
 /// The receiving side; clone it for more workers.
-#[derive(Clone)]
 pub struct Consumer<T> {
     rx: Receiver<T>,
     dropped: Arc<AtomicU64>,
+}
+
+impl<T> Clone for Consumer<T> {
+    fn clone(&self) -> Self {
+        Self { rx: self.rx.clone(), dropped: self.dropped.clone() }
+    }
 }
 
 /// A queue of at most `capacity` items (at least 1) that drops the oldest when full.

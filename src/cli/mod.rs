@@ -7,6 +7,7 @@ mod eval;
 mod info;
 mod pair;
 mod replay;
+mod run;
 mod simulate;
 
 use std::process::ExitCode;
@@ -41,6 +42,8 @@ enum Command {
     Eval(eval::Args),
     /// Run a file through the processing chain (slicer, model, tracker); record MCAP.
     Replay(replay::Args),
+    /// The streaming daemon: source, ring buffer, slicer, inference, tracker, sinks.
+    Run(run::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -82,7 +85,10 @@ fn file_progress(path: &std::path::Path) -> indicatif::ProgressBar {
 /// Parses and runs the command line.
 pub fn run() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "warn,eventpoint::daemon=info,eventpoint::cli=info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -95,6 +101,7 @@ pub fn run() -> ExitCode {
         Command::Match(a) => pair::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Run(a) => run::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -34,7 +34,7 @@ const HDF5_MAGIC: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
 pub const DEFAULT_BATCH_EVENTS: usize = 1 << 17;
 
 /// A supported event file format.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
     /// Text, one event a line: `t[s] x y p` (RPG Event Camera Dataset), `p` in {0, 1}.

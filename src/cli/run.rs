@@ -1,0 +1,36 @@
+//! `eventpoint run`: the streaming daemon (see `eventpoint::daemon`).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result};
+use eventpoint::daemon::{self, DaemonConfig};
+
+/// Arguments of `eventpoint run`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The daemon's configuration (see config/default.toml).
+    #[arg(long, default_value = "config/default.toml")]
+    config: PathBuf,
+    /// Print every frame's result as a JSON line.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let config = DaemonConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
+    // SIGINT and SIGTERM stop the source; the pipeline drains and files are closed.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
+    }
+    tracing::info!(camera = %config.camera.name, source = %config.source.path.display(), "starting");
+    let stats = daemon::run(&config, stop, |result| {
+        if args.json {
+            println!("{}", serde_json::to_string(result).expect("results serialize"));
+        }
+    })?;
+    eprintln!("{}", serde_json::to_string(&stats)?);
+    Ok(())
+}

@@ -1,0 +1,232 @@
+//! The daemon's configuration (TOML, see `config/default.toml` for every key). Unknown
+//! keys are errors; `validate` names the key of any value out of range.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::formats::Format;
+
+/// Everything `eventpoint run` needs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// The camera.
+    pub camera: CameraSection,
+    /// Where events come from.
+    pub source: SourceSection,
+    /// The ring buffer.
+    pub ring: RingSection,
+    /// Which windows become frames.
+    pub slicer: SlicerSection,
+    /// The model and its queue.
+    pub inference: InferenceSection,
+    /// Tracking.
+    pub tracker: TrackerSection,
+    /// Recording.
+    pub record: RecordSection,
+    /// Periodic statistics.
+    pub stats: StatsSection,
+}
+
+/// `[camera]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSection {
+    /// Name used in topics and messages.
+    pub name: String,
+}
+
+impl Default for CameraSection {
+    fn default() -> Self {
+        Self { name: "cam0".into() }
+    }
+}
+
+/// Replay pace of a file source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Speed {
+    /// `"realtime"` or `"max"` (as fast as it reads).
+    Named(String),
+    /// A factor over real time, e.g. `2.0`.
+    Factor(f64),
+}
+
+impl Speed {
+    /// Wall seconds per event second; 0 for as fast as possible.
+    pub fn wall_per_event_s(&self) -> Result<f64, String> {
+        match self {
+            Speed::Named(n) if n == "realtime" => Ok(1.0),
+            Speed::Named(n) if n == "max" => Ok(0.0),
+            Speed::Named(n) => Err(format!("source.speed = \"{n}\": use \"realtime\", \"max\" or a factor like 2.0")),
+            Speed::Factor(f) if f.is_finite() && *f > 0.0 => Ok(1.0 / f),
+            Speed::Factor(f) => Err(format!("source.speed = {f} must be a positive factor")),
+        }
+    }
+}
+
+/// `[source]`: an event file replayed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SourceSection {
+    /// The event file (any supported format).
+    pub path: PathBuf,
+    /// Its format, instead of detecting it.
+    pub format: Option<Format>,
+    /// Its sensor size `WxH`, where the file has none.
+    pub sensor: Option<String>,
+    /// Pace.
+    pub speed: Speed,
+    /// Start again at the end (times continue, shifted by the file's span).
+    #[serde(rename = "loop")]
+    pub looped: bool,
+}
+
+impl Default for SourceSection {
+    fn default() -> Self {
+        Self { path: PathBuf::new(), format: None, sensor: None, speed: Speed::Named("realtime".into()), looped: false }
+    }
+}
+
+/// `[ring]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RingSection {
+    /// Capacity, events.
+    pub capacity_events: usize,
+}
+
+impl Default for RingSection {
+    fn default() -> Self {
+        Self { capacity_events: 4 << 20 }
+    }
+}
+
+/// `[slicer]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlicerSection {
+    /// Time between frames, milliseconds.
+    pub period_ms: f64,
+    /// Window length Δt, milliseconds.
+    pub window_ms: f64,
+    /// Windows with fewer events are skipped.
+    pub min_events: usize,
+}
+
+impl Default for SlicerSection {
+    fn default() -> Self {
+        Self { period_ms: 50.0, window_ms: 10.0, min_events: 100 }
+    }
+}
+
+/// What to do when frames arrive faster than inference.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Overload {
+    /// Drop the oldest waiting frame (counted): the live default.
+    DropOldest,
+    /// Make the source wait: every frame is processed (deterministic replays).
+    Block,
+}
+
+/// `[inference]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InferenceSection {
+    /// The ONNX model.
+    pub model: PathBuf,
+    /// ONNX Runtime intra-op threads (0: every core).
+    pub threads: usize,
+    /// Frames that may wait for inference.
+    pub queue_frames: usize,
+    /// Overload policy.
+    pub overload: Overload,
+}
+
+impl Default for InferenceSection {
+    fn default() -> Self {
+        Self { model: PathBuf::new(), threads: 0, queue_frames: 2, overload: Overload::DropOldest }
+    }
+}
+
+/// `[tracker]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerSection {
+    /// Fewest keyframe inliers before the keyframe is replaced.
+    pub min_keyframe_inliers: usize,
+}
+
+impl Default for TrackerSection {
+    fn default() -> Self {
+        Self { min_keyframe_inliers: 20 }
+    }
+}
+
+/// `[record]`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordSection {
+    /// Record frames, keypoints and features to this MCAP file.
+    pub mcap: Option<PathBuf>,
+}
+
+/// `[stats]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StatsSection {
+    /// Seconds between statistics log lines.
+    pub period_s: f64,
+}
+
+impl Default for StatsSection {
+    fn default() -> Self {
+        Self { period_s: 5.0 }
+    }
+}
+
+impl DaemonConfig {
+    /// Reads and validates a TOML file; errors name the file, the key and the line.
+    pub fn from_file(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let config: DaemonConfig = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        config.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(config)
+    }
+
+    /// Checks every value, naming the key of the first bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.source.path.as_os_str().is_empty() {
+            return Err("source.path is required".into());
+        }
+        if self.inference.model.as_os_str().is_empty() {
+            return Err("inference.model is required (no trained model ships yet)".into());
+        }
+        self.source.speed.wall_per_event_s()?;
+        if let Some(s) = &self.source.sensor {
+            s.parse::<crate::SensorSize>().map_err(|e| format!("source.sensor: {e}"))?;
+        }
+        let positive = [
+            ("slicer.period_ms", self.slicer.period_ms),
+            ("slicer.window_ms", self.slicer.window_ms),
+            ("stats.period_s", self.stats.period_s),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} = {v} must be positive"));
+            }
+        }
+        if self.ring.capacity_events == 0 {
+            return Err("ring.capacity_events must be at least 1".into());
+        }
+        if self.inference.queue_frames == 0 {
+            return Err("inference.queue_frames must be at least 1".into());
+        }
+        if self.camera.name.is_empty() || self.camera.name.contains(['/', '*', '?', '#', '$']) {
+            return Err(format!("camera.name = {:?} must be non-empty without / * ? # $", self.camera.name));
+        }
+        Ok(())
+    }
+}

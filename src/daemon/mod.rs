@@ -1,0 +1,284 @@
+//! `eventpoint run`: the streaming daemon. Its stages run on their own threads joined by
+//! bounded queues:
+//!
+//! ```text
+//! source (file replay, paced) → ring buffer → slicer ─[frame queue]→ inference worker
+//!     ─[features]→ tracker → sinks (MCAP recorder, result callback) + periodic stats
+//! ```
+//!
+//! The frame queue is where overload shows: with `overload = "drop-oldest"` the oldest
+//! waiting frame is dropped and counted ([`crate::queue`]); with `"block"` the source
+//! waits, and a replay gives exactly [`crate::pipeline::replay`]'s results. Stopping (the
+//! `stop` flag, set by SIGINT/SIGTERM in the CLI) ends the source; every stage then
+//! drains and the MCAP file is closed valid.
+
+pub mod config;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+pub use config::{DaemonConfig, Overload};
+
+use crate::buffer::{EventRing, RingStats};
+use crate::encode::{GrayFrame, Window, tencode};
+use crate::events::{EventBatch, SensorSize};
+use crate::features::pair::{Features, PairParams, extract};
+use crate::formats::{EventReader, ReadOptions};
+use crate::infer::{Model, SessionOptions};
+use crate::pipeline::FrameResult;
+use crate::publish::mcap_recorder::McapRecorder;
+use crate::queue::drop_oldest;
+use crate::slicer::{Slicer, SlicerConfig, SlicerStats};
+use crate::track::{Tracker, TrackerParams, TrackerStats};
+
+/// A frame on its way to inference.
+struct Frame {
+    window: Window,
+    events: EventBatch,
+    /// When the slicer emitted it (its window had ended).
+    emitted: Instant,
+}
+
+/// Counters and latencies of a run, as the periodic stats line and the final summary.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct DaemonStats {
+    /// Events read from the source.
+    pub events: u64,
+    /// Frames that reached the tracker.
+    pub frames: u64,
+    /// Frames dropped at the inference queue (overload).
+    pub dropped_overload: u64,
+    /// The ring buffer's counters (overwritten events, clamped times).
+    pub ring: RingStats,
+    /// The slicer's counters (sparse windows skipped).
+    pub slicer: SlicerStats,
+    /// The tracker's counters.
+    pub tracker: TrackerStats,
+    /// Latency from a window's end to its tracked result, median, ms.
+    pub latency_p50_ms: f64,
+    /// The same, 99th percentile, ms.
+    pub latency_p99_ms: f64,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+}
+
+/// Why the daemon could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// A bad configuration.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// The source failed.
+    #[error(transparent)]
+    Read(#[from] crate::formats::ReadError),
+    /// The model failed.
+    #[error(transparent)]
+    Model(#[from] crate::infer::ModelError),
+    /// A sink failed.
+    #[error(transparent)]
+    Record(#[from] crate::publish::mcap_recorder::RecordError),
+}
+
+/// Latencies kept for percentiles (the most recent ones).
+const LATENCY_SAMPLES: usize = 4096;
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Runs the daemon until the source ends or `stop` is set, handing every tracked frame
+/// to `on_result`.
+pub fn run(
+    config: &DaemonConfig,
+    stop: Arc<AtomicBool>,
+    mut on_result: impl FnMut(&FrameResult),
+) -> Result<DaemonStats, DaemonError> {
+    config.validate().map_err(DaemonError::Config)?;
+    let started = Instant::now();
+    let sensor_override = config.source.sensor.as_ref().map(|s| s.parse::<SensorSize>().expect("validated"));
+    let read = ReadOptions { format: config.source.format, sensor: sensor_override, ..ReadOptions::default() };
+    let probe = EventReader::open(&config.source.path, &read)?;
+    let sensor = probe
+        .sensor()
+        .ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
+    drop(probe);
+    let model = Model::load(&config.inference.model, SessionOptions { intra_threads: config.inference.threads })?;
+    let mut recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create(p, &config.camera.name)).transpose()?;
+    let slicer_config = SlicerConfig {
+        period_us: (config.slicer.period_ms * 1e3).round() as i64,
+        window_us: (config.slicer.window_ms * 1e3).round() as i64,
+        min_events: config.slicer.min_events,
+    };
+    let pair = PairParams::default();
+    let tracker_params = TrackerParams { pair, min_keyframe_inliers: config.tracker.min_keyframe_inliers };
+    let wall_per_event_s = config.source.speed.wall_per_event_s().map_err(DaemonError::Config)?;
+    let shared = Arc::new(Mutex::new(DaemonStats::default()));
+
+    // Frame queue: drop-oldest, or a plain bounded channel whose sender blocks.
+    let (drop_tx, drop_rx) = drop_oldest::<Frame>(config.inference.queue_frames);
+    let overload_counter = drop_rx.clone();
+    let (block_tx, block_rx) = crossbeam_channel::bounded::<Frame>(config.inference.queue_frames);
+    let overload = config.inference.overload;
+    let (feat_tx, feat_rx) = crossbeam_channel::bounded::<(Frame, Features)>(4);
+
+    std::thread::scope(|scope| -> Result<DaemonStats, DaemonError> {
+        // Source, ring and slicer.
+        let source = {
+            let (stats, stop) = (shared.clone(), stop.clone());
+            let read = read.clone();
+            let path = config.source.path.clone();
+            let looped = config.source.looped;
+            let ring_capacity = config.ring.capacity_events;
+            scope.spawn(move || -> Result<(), DaemonError> {
+                let ring = EventRing::new(ring_capacity);
+                let mut slicer = Slicer::new(slicer_config);
+                let (mut batch, mut window_events) = (EventBatch::default(), EventBatch::default());
+                let (wall0, mut t0) = (Instant::now(), None::<i64>);
+                let mut shift_us = 0i64;
+                'files: loop {
+                    let mut reader = EventReader::open(&path, &read)?;
+                    let mut last = None;
+                    while reader.next_batch(&mut batch)? {
+                        if stop.load(Ordering::SeqCst) {
+                            break 'files;
+                        }
+                        batch.shift_time(shift_us);
+                        let newest = *batch.t_us.last().expect("non-empty batch");
+                        let first = *t0.get_or_insert(batch.t_us[0]);
+                        last = Some(newest);
+                        if wall_per_event_s > 0.0 {
+                            // Pace on the event clock: this batch is due when its last event is.
+                            let due =
+                                Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * wall_per_event_s).max(0.0));
+                            if let Some(wait) = due.checked_sub(wall0.elapsed()) {
+                                std::thread::sleep(wait);
+                            }
+                        }
+                        ring.append(&batch);
+                        stats.lock().expect("stats lock").events += batch.len() as u64;
+                        while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
+                            let frame = Frame { window, events: window_events.clone(), emitted: Instant::now() };
+                            match overload {
+                                Overload::DropOldest => {
+                                    drop_tx.push(frame);
+                                }
+                                Overload::Block => {
+                                    if block_tx.send(frame).is_err() {
+                                        break 'files;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    match (looped, last, t0) {
+                        (true, Some(end), Some(start)) if !stop.load(Ordering::SeqCst) => shift_us += end - start + 1,
+                        _ => break,
+                    }
+                }
+                let mut s = stats.lock().expect("stats lock");
+                s.ring = ring.stats();
+                s.slicer = slicer.stats();
+                // Dropping the senders (on return) ends the worker's stream.
+                Ok(())
+            })
+        };
+
+        // Inference worker.
+        let worker = {
+            let mut model = model;
+            let (drop_rx, block_rx) = (drop_rx, block_rx);
+            scope.spawn(move || -> Result<(), DaemonError> {
+                let mut gray = GrayFrame::zeros(sensor);
+                loop {
+                    let frame = match overload {
+                        Overload::DropOldest => drop_rx.recv(),
+                        Overload::Block => block_rx.recv().ok(),
+                    };
+                    let Some(frame) = frame else { break };
+                    gray.data.fill(0.0);
+                    tencode::gray_into(&frame.events, 0..frame.events.len(), frame.window, &mut gray);
+                    let (features, _) = extract(&mut model, &gray, &pair)?;
+                    if feat_tx.send((frame, features)).is_err() {
+                        break;
+                    }
+                }
+                Ok(())
+            })
+        };
+
+        // Tracker and sinks, on this thread; stats every period.
+        let mut tracker = Tracker::new(tracker_params);
+        let mut latencies: Vec<f64> = Vec::new();
+        let mut last_stats = Instant::now();
+        let stats_period = Duration::from_secs_f64(config.stats.period_s);
+        let mut sink_error = None;
+        for (frame, features) in feat_rx.iter() {
+            let keypoints = features.keypoints.clone();
+            let update = tracker.update(frame.window.t1_us, features);
+            let h = |p: &Option<crate::features::pair::PairResult>| {
+                p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
+            };
+            let result = FrameResult {
+                window: frame.window,
+                events: frame.events.len(),
+                keypoints,
+                track_ids: update.track_ids,
+                homography_to_previous: h(&update.to_previous).map(|x| x.0),
+                inliers_to_previous: h(&update.to_previous).map_or(0, |x| x.1),
+                homography_to_keyframe: h(&update.to_keyframe).map(|x| x.0),
+                keyframe_t_us: update.keyframe_t_us,
+            };
+            if let Some(r) = recorder.as_mut() {
+                let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, sensor);
+                if let Err(e) = r.record(&rgb, &result) {
+                    sink_error = Some(e);
+                    stop.store(true, Ordering::SeqCst);
+                }
+            }
+            on_result(&result);
+            if latencies.len() == LATENCY_SAMPLES {
+                latencies.remove(0);
+            }
+            latencies.push(frame.emitted.elapsed().as_secs_f64() * 1e3);
+            shared.lock().expect("stats lock").frames += 1;
+            if last_stats.elapsed() >= stats_period {
+                last_stats = Instant::now();
+                let s = shared.lock().expect("stats lock").clone();
+                let mut sorted = latencies.clone();
+                sorted.sort_by(f64::total_cmp);
+                tracing::info!(
+                    events = s.events,
+                    frames = s.frames,
+                    dropped_overload = overload_counter.dropped(),
+                    latency_p50_ms = percentile(&sorted, 0.5),
+                    latency_p99_ms = percentile(&sorted, 0.99),
+                    "stats"
+                );
+            }
+        }
+        let source_result = source.join().expect("source thread");
+        let worker_result = worker.join().expect("worker thread");
+        source_result?;
+        worker_result?;
+        if let Some(e) = sink_error {
+            return Err(e.into());
+        }
+        if let Some(r) = recorder.take() {
+            r.finish()?;
+        }
+        let mut s = shared.lock().expect("stats lock").clone();
+        s.tracker = tracker.stats();
+        s.dropped_overload = overload_counter.dropped();
+        latencies.sort_by(f64::total_cmp);
+        s.latency_p50_ms = percentile(&latencies, 0.5);
+        s.latency_p99_ms = percentile(&latencies, 0.99);
+        s.wall_s = started.elapsed().as_secs_f64();
+        Ok(s)
+    })
+}

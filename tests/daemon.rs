@@ -1,0 +1,142 @@
+//! The streaming daemon: with back-pressure it reproduces the replay exactly; under
+//! overload it drops frames and says how many; SIGTERM leaves a valid MCAP; bad
+//! configurations name their key.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use eventpoint::SensorSize;
+use eventpoint::daemon::{self, DaemonConfig, Overload, config::Speed};
+use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::pipeline::{ReplayConfig, replay};
+use eventpoint::sim::{Procedural, Scene, SceneConfig};
+use eventpoint::slicer::SlicerConfig;
+
+fn recording(dir: &Path, duration_us: i64) -> PathBuf {
+    let sensor = SensorSize::new(160, 120);
+    let scene = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 8)).unwrap();
+    let (events, _) = scene.simulate(duration_us);
+    let path = dir.join("scene.raw");
+    eventpoint::formats::write_file(&path, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    path
+}
+
+fn config(source: &Path, model: &Path) -> DaemonConfig {
+    let mut c = DaemonConfig::default();
+    c.source.path = source.to_path_buf();
+    c.source.speed = Speed::Named("max".into());
+    c.inference.model = model.to_path_buf();
+    c.inference.threads = 1;
+    c.slicer.period_ms = 20.0;
+    c.slicer.min_events = 50;
+    c
+}
+
+#[test]
+fn with_back_pressure_the_daemon_gives_exactly_the_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let (source, model) = (recording(dir.path(), 400_000), common::probe_model(dir.path()));
+    let mut c = config(&source, &model);
+    c.inference.overload = Overload::Block;
+    let mut online = Vec::new();
+    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
+    assert_eq!(stats.dropped_overload, 0);
+    assert_eq!(stats.frames as usize, online.len());
+    let mut m = Model::load(&model, SessionOptions { intra_threads: 1 }).unwrap();
+    let rc = ReplayConfig {
+        slicer: SlicerConfig { period_us: 20_000, window_us: 10_000, min_events: 50 },
+        ..Default::default()
+    };
+    let mut offline = Vec::new();
+    replay(&source, &Default::default(), &mut m, &rc, |r, _| {
+        offline.push(r);
+        Ok(())
+    })
+    .unwrap();
+    assert!(online.len() >= 15, "{} frames", online.len());
+    assert_eq!(online, offline);
+}
+
+#[test]
+fn overload_drops_frames_and_counts_every_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = recording(dir.path(), 600_000);
+    // A network much slower than the probe makes inference the bottleneck.
+    let slow = dir.path().join("slow.onnx");
+    let arch = eventpoint::infer::architecture::Architecture { width: 0.5, descriptor_dim: 64 };
+    std::fs::write(&slow, arch.random_onnx(3, 10_000)).unwrap();
+    let mut c = config(&source, &slow);
+    c.slicer.period_ms = 5.0;
+    c.inference.queue_frames = 1;
+    let mut seen = 0u64;
+    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| seen += 1).unwrap();
+    assert!(stats.dropped_overload > 0, "{stats:?}");
+    assert_eq!(stats.frames, seen);
+    assert_eq!(
+        stats.slicer.frames,
+        stats.frames + stats.dropped_overload,
+        "every sliced frame is processed or counted"
+    );
+}
+
+#[test]
+fn sigterm_mid_stream_drains_and_leaves_a_valid_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let (source, model) = (recording(dir.path(), 3_000_000), common::probe_model(dir.path()));
+    let mcap_path = dir.path().join("run.mcap");
+    let toml = format!(
+        "[source]\npath = {:?}\nspeed = \"realtime\"\n[inference]\nmodel = {:?}\nthreads = 1\n[slicer]\nmin_events = 50\n[record]\nmcap = {:?}\n",
+        source, model, mcap_path
+    );
+    let config_path = dir.path().join("daemon.toml");
+    std::fs::write(&config_path, toml).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["run", "--config", config_path.to_str().unwrap()])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let status = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "the daemon exits cleanly on SIGTERM: {exit:?}");
+    let file = std::fs::File::open(&mcap_path).unwrap();
+    let frames = mcap::io::MessageReader::new(std::io::BufReader::new(file))
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/eventpoint/cam0/features")
+        .count();
+    assert!(frames >= 5 && frames < 55, "stopped mid-stream after some frames: {frames}");
+}
+
+#[test]
+fn bad_configurations_name_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let e = DaemonConfig::from_file(&write("a.toml", "[source]\npath = \"x\"\nsped = 1.0\n")).unwrap_err();
+    assert!(e.contains("sped") && e.contains("a.toml"), "{e}");
+    let e = DaemonConfig::from_file(&write(
+        "b.toml",
+        "[source]\npath = \"x\"\n[inference]\nmodel = \"m\"\n[slicer]\nperiod_ms = -5\n",
+    ))
+    .unwrap_err();
+    assert!(e.contains("slicer.period_ms"), "{e}");
+    let e = DaemonConfig::from_file(&write(
+        "c.toml",
+        "[source]\npath = \"x\"\nspeed = \"fast\"\n[inference]\nmodel = \"m\"\n",
+    ))
+    .unwrap_err();
+    assert!(e.contains("source.speed"), "{e}");
+    let shipped =
+        DaemonConfig::from_file(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"))).unwrap();
+    let mut defaults = DaemonConfig::default();
+    defaults.source.path = "out/demo/shapes.raw".into();
+    defaults.inference.model = "models/eventpoint.onnx".into();
+    assert_eq!(shipped, defaults, "config/default.toml documents the real defaults");
+}
