@@ -1,7 +1,7 @@
 //! Prophesee EVT 2.0: 32-bit little-endian words, the type in the top 4 bits.
 //!
 //! CD words carry the low 6 bits of the timestamp, `TIME_HIGH` words bits 33..6.
-//! As for EVT3 (OpenEB semantics): CD words before the first `TIME_HIGH` are skipped and
+//! As for EVT3 (OpenEB semantics): words before the first `TIME_HIGH` are skipped and
 //! counted; a `TIME_HIGH` that falls by more than half its range is a rollover of the
 //! 34-bit counter and is unwrapped. The files carry no geometry line: the sensor comes
 //! from the plugin name in the header, or from `--sensor`.
@@ -63,18 +63,23 @@ impl Decoder for Evt2Decoder {
         }
         let n = bytes.len().min(want) & !3;
         let (width, height) = self.sensor.map_or((u16::MAX, u16::MAX), |s| (s.width, s.height));
-        let base = self.epoch_us + ((self.time_high as i64) << 6);
-        let mut base = base;
-        out.reserve(n / 4);
-        let bytes = &self.src.available()[..n];
-        for (i, chunk) in bytes.chunks_exact(4).enumerate() {
+        let mut words = &self.src.available()[..n];
+        let mut word_offset = offset;
+        if !self.have_time_high {
+            // Words before the first TIME_HIGH have no time base (OpenEB skips them too).
+            let first = words.chunks_exact(4).position(|c| c[3] >> 4 == 0x8).unwrap_or(n / 4);
+            self.before_time_high += first as u64;
+            words = &words[4 * first..];
+            word_offset += 4 * first as u64;
+        }
+        let (mut epoch, mut high) = (self.epoch_us, self.time_high);
+        let mut base = epoch + ((high as i64) << 6);
+        let (mut triggers, mut others, mut continued, mut reserved, mut rollovers) = (0u64, 0u64, 0u64, 0u64, 0u64);
+        out.reserve(words.len() / 4);
+        for (i, chunk) in words.chunks_exact(4).enumerate() {
             let w = u32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
             match w >> 28 {
                 kind @ (0x0 | 0x1) => {
-                    if !self.have_time_high {
-                        self.before_time_high += 1;
-                        continue;
-                    }
                     let t = base + ((w >> 22) & 0x3f) as i64;
                     let x = ((w >> 11) & 0x7ff) as u16;
                     let y = (w & 0x7ff) as u16;
@@ -87,27 +92,33 @@ impl Decoder for Evt2Decoder {
                         let sensor = self.sensor.map(|s| s.to_string()).unwrap_or_default();
                         return Err(ReadError::corrupt(
                             &path,
-                            offset + 4 * i as u64,
+                            word_offset + 4 * i as u64,
                             format!("event at ({x}, {y}) lies outside the {sensor} sensor"),
                         ));
                     }
                 }
                 0x8 => {
-                    let high = w & 0x0fff_ffff;
-                    if self.have_time_high && high < self.time_high && self.time_high - high > HIGH_HALF_RANGE {
-                        self.epoch_us += ROLLOVER_US;
-                        self.report.time_rollovers += 1;
+                    let new_high = w & 0x0fff_ffff;
+                    if self.have_time_high && new_high < high && high - new_high > HIGH_HALF_RANGE {
+                        epoch += ROLLOVER_US;
+                        rollovers += 1;
                     }
                     self.have_time_high = true;
-                    self.time_high = high;
-                    base = self.epoch_us + ((high as i64) << 6);
+                    high = new_high;
+                    base = epoch + ((high as i64) << 6);
                 }
-                0xa => self.report.trigger_events += 1,
-                0xe => self.others += 1,
-                0xf => self.continued += 1,
-                _ => self.reserved += 1,
+                0xa => triggers += 1,
+                0xe => others += 1,
+                0xf => continued += 1,
+                _ => reserved += 1,
             }
         }
+        (self.epoch_us, self.time_high) = (epoch, high);
+        self.report.trigger_events += triggers;
+        self.report.time_rollovers += rollovers;
+        self.others += others;
+        self.continued += continued;
+        self.reserved += reserved;
         self.src.consume(n);
         Ok(true)
     }
