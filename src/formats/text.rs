@@ -203,7 +203,12 @@ impl Decoder for TextDecoder {
             for end in memchr::memchr_iter(b'\n', chunk) {
                 let text = &chunk[start..end];
                 self.line += 1;
-                match fast_line(&chunk[start..], text.len(), &self.rules.columns, self.rules.dialect) {
+                let parsed = match self.rules.dialect {
+                    Dialect::Rpg => fast_rpg_line(&chunk[start..], text.len()),
+                    Dialect::Csv => None,
+                }
+                .or_else(|| fast_line(&chunk[start..], text.len(), &self.rules.columns, self.rules.dialect));
+                match parsed {
                     Some((t, x, y, on)) if sensor.contains(x, y) => out.push_raw(t, x, y, on),
                     _ => self.rules.parse(path, self.line, text, &mut self.report, &mut self.comments, out)?,
                 }
@@ -309,6 +314,44 @@ impl Number {
 /// One well-formed line in one pass, numbers parsed while scanning, or `None` for
 /// anything unusual (comments, blank lines, long numbers, errors), which the general path
 /// then judges and reports precisely.
+/// The RPG layout `t x y p` read straight through, single spaces between fields (what
+/// the dataset and our writer produce); anything else returns `None` for [`fast_line`].
+#[inline]
+fn fast_rpg_line(buf: &[u8], n: usize) -> Option<(i64, u16, u16, bool)> {
+    let (int, int_len) = digits_swar(buf, 0);
+    let mut i = int_len;
+    let (mantissa, frac_digits) = if buf.get(i) == Some(&b'.') {
+        let (frac, frac_len) = digits_swar(buf, i + 1);
+        i += 1 + frac_len;
+        (int.wrapping_mul(POW10_U64[frac_len.min(19)]).wrapping_add(frac), frac_len)
+    } else {
+        (int, 0)
+    };
+    if int_len == 0 || int_len + frac_digits > 15 || buf.get(i) != Some(&b' ') {
+        return None;
+    }
+    let t = Number { negative: false, mantissa, frac_digits: Some(frac_digits) }.seconds_as_us()?;
+    let mut field = |i: &mut usize| -> Option<u64> {
+        let (v, len) = digits8(buf, *i + 1);
+        *i += 1 + len;
+        (len > 0 && len < 8).then_some(v)
+    };
+    let x = u16::try_from(field(&mut i)?).ok()?;
+    if buf.get(i) != Some(&b' ') {
+        return None;
+    }
+    let y = u16::try_from(field(&mut i)?).ok()?;
+    if buf.get(i) != Some(&b' ') {
+        return None;
+    }
+    let on = match buf.get(i + 1) {
+        Some(b'1') => true,
+        Some(b'0') => false,
+        _ => return None,
+    };
+    (i + 2 == n).then_some((t, x, y, on))
+}
+
 /// `buf` starts with the line, whose length is `n`; it may continue past the line (the
 /// digit reader looks up to 16 bytes ahead, and a newline stops it).
 #[inline]
@@ -566,6 +609,10 @@ mod tests {
             assert_eq!(digits_swar(text.as_bytes(), 0), (want, want_len), "{text}");
         }
         let line = b"49.012157999 12 7 1\n";
+        assert_eq!(fast_rpg_line(line, line.len() - 1), Some((49_012_157, 12, 7, true)));
+        assert_eq!(fast_rpg_line(b"1.5 3 4 0\n", 9), Some((1_500_000, 3, 4, false)));
+        assert_eq!(fast_rpg_line(b"1.5  3 4 0\n", 10), None, "double spaces take the general path");
+        assert_eq!(fast_rpg_line(b"1.5 3 4 0 9\n", 11), None);
         assert_eq!(
             fast_line(line, line.len() - 1, &Columns::new(0, 1, 2, 3, 4, TimeUnit::Seconds), Dialect::Rpg),
             Some((49_012_157, 12, 7, true))
