@@ -137,3 +137,18 @@ fn non_monotonic_timestamps_are_kept_and_counted() {
     assert_eq!(ev.t_us, vec![10, 8, 12, 11]);
     assert_eq!(r.report().time_backsteps, 2);
 }
+
+#[test]
+fn mcap_packets_with_events_outside_the_sensor_name_the_packet() {
+    let path = common::real_data().join("mcap/ros2_eventpacket_evt3.mcap");
+    let options = ReadOptions { sensor: Some(SensorSize::new(100, 100)), ..Default::default() };
+    let e = read(&path, &options).unwrap_err().to_string();
+    assert!(
+        e.contains("ros2_eventpacket_evt3.mcap") && e.contains("event packet") && e.contains("payload byte"),
+        "{e}"
+    );
+    let options = ReadOptions { out_of_sensor: OutOfSensor::Drop, ..options };
+    let mut r = EventReader::open(&path, &options).unwrap();
+    let kept = r.read_all().unwrap().len() as u64;
+    assert_eq!(kept + r.report().out_of_sensor_dropped, 82_469, "kept + dropped = all");
+}

@@ -184,8 +184,18 @@ impl Decoder for McapDecoder {
             }
             let sensor = self.sensor_override.or(Some(SensorSize::new(packet.width as u16, packet.height as u16)));
             let words = self.words.get_or_insert_with(|| Evt3Decoder::new(sensor, self.policy, 0));
-            let what = format!("event packet {} (log time {} ns)", self.packets, m.log_time);
-            words.decode(packet.events, 0, &self.path.join(&what), out)?;
+            let (packet_index, log_time) = (self.packets, m.log_time);
+            words.decode(packet.events, 0, &self.path, out).map_err(|e| match e {
+                // Offsets inside a packet's payload are not file offsets: say which packet.
+                ReadError::Corrupt { path, offset, what } => ReadError::Corrupt {
+                    path,
+                    offset: 0,
+                    what: format!(
+                        "event packet {packet_index} (log time {log_time} ns), payload byte {offset}: {what}"
+                    ),
+                },
+                other => other,
+            })?;
             self.packets += 1;
             any = true;
         }
