@@ -9,6 +9,8 @@ mod pair;
 mod replay;
 mod run;
 mod simulate;
+#[cfg(feature = "zenoh")]
+mod subscribe;
 
 use std::process::ExitCode;
 
@@ -44,6 +46,9 @@ enum Command {
     Replay(replay::Args),
     /// The streaming daemon: source, ring buffer, slicer, inference, tracker, sinks.
     Run(run::Args),
+    /// Print what is published under a zenoh key (feature `zenoh`).
+    #[cfg(feature = "zenoh")]
+    Subscribe(subscribe::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -102,6 +107,8 @@ pub fn run() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Run(a) => run::run(a),
+        #[cfg(feature = "zenoh")]
+        Command::Subscribe(a) => subscribe::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

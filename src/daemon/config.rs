@@ -27,6 +27,9 @@ pub struct DaemonConfig {
     pub record: RecordSection,
     /// Periodic statistics.
     pub stats: StatsSection,
+    /// Publishing over zenoh (cargo feature `zenoh`).
+    #[cfg(feature = "zenoh")]
+    pub zenoh: crate::publish::zenoh_publisher::ZenohSection,
 }
 
 /// `[camera]`.
@@ -223,6 +226,10 @@ impl DaemonConfig {
         }
         if self.inference.queue_frames == 0 {
             return Err("inference.queue_frames must be at least 1".into());
+        }
+        #[cfg(feature = "zenoh")]
+        if self.zenoh.enabled {
+            self.zenoh.zenoh_config()?;
         }
         if self.camera.name.is_empty() || self.camera.name.contains(['/', '*', '?', '#', '$']) {
             return Err(format!("camera.name = {:?} must be non-empty without / * ? # $", self.camera.name));

@@ -110,6 +110,13 @@ pub fn run(
     drop(probe);
     let model = Model::load(&config.inference.model, SessionOptions { intra_threads: config.inference.threads })?;
     let mut recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create(p, &config.camera.name)).transpose()?;
+    #[cfg(feature = "zenoh")]
+    let publisher = config
+        .zenoh
+        .enabled
+        .then(|| crate::publish::zenoh_publisher::ZenohPublisher::open(&config.zenoh, &config.camera.name))
+        .transpose()
+        .map_err(DaemonError::Config)?;
     let slicer_config = SlicerConfig {
         period_us: (config.slicer.period_ms * 1e3).round() as i64,
         window_us: (config.slicer.window_ms * 1e3).round() as i64,
@@ -241,6 +248,12 @@ pub fn run(
                     stop.store(true, Ordering::SeqCst);
                 }
             }
+            #[cfg(feature = "zenoh")]
+            if let Some(p) = &publisher {
+                if let Err(e) = p.frame(&result) {
+                    tracing::warn!(error = %e, "zenoh publish failed");
+                }
+            }
             on_result(&result);
             if latencies.len() == LATENCY_SAMPLES {
                 latencies.remove(0);
@@ -250,6 +263,10 @@ pub fn run(
             if last_stats.elapsed() >= stats_period {
                 last_stats = Instant::now();
                 let s = shared.lock().expect("stats lock").clone();
+                #[cfg(feature = "zenoh")]
+                if let Some(p) = &publisher {
+                    let _ = p.stats(&s);
+                }
                 let mut sorted = latencies.clone();
                 sorted.sort_by(f64::total_cmp);
                 tracing::info!(

@@ -331,7 +331,7 @@ fn fast_rpg_line(buf: &[u8], n: usize) -> Option<(i64, u16, u16, bool)> {
         return None;
     }
     let t = Number { negative: false, mantissa, frac_digits: Some(frac_digits) }.seconds_as_us()?;
-    let mut field = |i: &mut usize| -> Option<u64> {
+    let field = |i: &mut usize| -> Option<u64> {
         let (v, len) = digits8(buf, *i + 1);
         *i += 1 + len;
         (len > 0 && len < 8).then_some(v)

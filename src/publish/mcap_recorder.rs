@@ -19,8 +19,7 @@ use serde_json::json;
 use crate::encode::RgbFrame;
 use crate::pipeline::FrameResult;
 
-/// Version of the `eventpoint.Features` schema.
-pub const FEATURES_VERSION: u32 = 1;
+pub use super::FEATURES_VERSION;
 
 const RAW_IMAGE_SCHEMA: &str = r#"{"title":"foxglove.RawImage","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"encoding":{"type":"string"},"step":{"type":"integer"},"data":{"type":"string","contentEncoding":"base64"}}}"#;
 const ANNOTATIONS_SCHEMA: &str = r#"{"title":"foxglove.ImageAnnotations","type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"type":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}}},"outline_color":{"type":"object"},"outline_colors":{"type":"array"},"fill_color":{"type":"object"},"thickness":{"type":"number"}}}},"texts":{"type":"array"}}}"#;
@@ -83,13 +82,7 @@ impl McapRecorder {
                 "fill_color": {"r": 0.0, "g": 1.0, "b": 0.0, "a": 1.0}, "thickness": 3.0,
             }],
         });
-        let features = json!({
-            "version": FEATURES_VERSION, "camera": self.camera, "t0_us": result.window.t0_us, "t1_us": result.window.t1_us,
-            "events": result.events, "keypoints": result.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect::<Vec<_>>(),
-            "track_ids": result.track_ids, "homography_to_previous": result.homography_to_previous,
-            "inliers_to_previous": result.inliers_to_previous, "homography_to_keyframe": result.homography_to_keyframe,
-            "keyframe_t_us": result.keyframe_t_us,
-        });
+        let features = super::features_message(&self.camera, result);
         for (channel, message) in self.channels.iter().zip([image, annotations, features]) {
             let header = mcap::records::MessageHeader {
                 channel_id: *channel,

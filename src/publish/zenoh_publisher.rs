@@ -1,0 +1,96 @@
+//! Publishing results over zenoh: one session (peer mode by default, or client of a
+//! router), one publisher per key under `eventpoint/<camera>/`: `features`
+//! ([`super::features_message`]), `homography` ([`super::homography_message`]) and
+//! `stats` (the daemon's counters), each a JSON message with a `version`.
+
+use serde::Serialize;
+use zenoh::Wait;
+
+use super::{features_message, homography_message};
+use crate::pipeline::FrameResult;
+
+/// How to join zenoh (`[zenoh]` in the daemon's configuration).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ZenohSection {
+    /// Publish at all.
+    pub enabled: bool,
+    /// `"peer"` or `"client"` (through a router).
+    pub mode: String,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (peers or a router).
+    pub connect: Vec<String>,
+    /// Find peers by multicast scouting (off: only `connect`/`listen`).
+    pub multicast_scouting: bool,
+}
+
+impl Default for ZenohSection {
+    fn default() -> Self {
+        Self { enabled: false, mode: "peer".into(), listen: vec![], connect: vec![], multicast_scouting: true }
+    }
+}
+
+impl ZenohSection {
+    /// The zenoh configuration these settings give.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, String> {
+        let mut c = zenoh::Config::default();
+        let set = |c: &mut zenoh::Config, key: &str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| format!("zenoh.{key}: {e}"))
+        };
+        if self.mode != "peer" && self.mode != "client" {
+            return Err(format!("zenoh.mode = {:?} must be \"peer\" or \"client\"", self.mode));
+        }
+        set(&mut c, "mode", format!("{:?}", self.mode))?;
+        set(&mut c, "listen/endpoints", serde_json::to_string(&self.listen).expect("strings"))?;
+        set(&mut c, "connect/endpoints", serde_json::to_string(&self.connect).expect("strings"))?;
+        set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        Ok(c)
+    }
+}
+
+/// Publishes each frame's results and the periodic stats.
+pub struct ZenohPublisher {
+    camera: String,
+    features: zenoh::pubsub::Publisher<'static>,
+    homography: zenoh::pubsub::Publisher<'static>,
+    stats: zenoh::pubsub::Publisher<'static>,
+    _session: zenoh::Session,
+}
+
+impl ZenohPublisher {
+    /// Opens a session and declares the publishers of `camera`.
+    pub fn open(section: &ZenohSection, camera: &str) -> Result<Self, String> {
+        let session = zenoh::open(section.zenoh_config()?).wait().map_err(|e| format!("zenoh: {e}"))?;
+        let declare = |topic: &str| {
+            session
+                .declare_publisher(format!("eventpoint/{camera}/{topic}"))
+                .wait()
+                .map_err(|e| format!("zenoh publisher {topic}: {e}"))
+        };
+        Ok(Self {
+            camera: camera.into(),
+            features: declare("features")?,
+            homography: declare("homography")?,
+            stats: declare("stats")?,
+            _session: session,
+        })
+    }
+
+    /// Publishes one frame's features and homographies.
+    pub fn frame(&self, result: &FrameResult) -> Result<(), String> {
+        for (publisher, message) in [
+            (&self.features, features_message(&self.camera, result)),
+            (&self.homography, homography_message(&self.camera, result)),
+        ] {
+            publisher.put(serde_json::to_vec(&message).expect("JSON")).wait().map_err(|e| format!("zenoh put: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// Publishes the daemon's counters.
+    pub fn stats(&self, stats: &impl Serialize) -> Result<(), String> {
+        let message = serde_json::json!({"version": super::FEATURES_VERSION, "camera": self.camera, "stats": stats});
+        self.stats.put(serde_json::to_vec(&message).expect("JSON")).wait().map_err(|e| format!("zenoh put: {e}"))
+    }
+}

@@ -1,0 +1,78 @@
+//! A real zenoh session on loopback: the daemon publishes each frame's features and
+//! homographies; a subscriber receives them equal to the daemon's own (and so to
+//! `replay`'s, see tests/daemon.rs) results.
+#![cfg(feature = "zenoh")]
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use eventpoint::SensorSize;
+use eventpoint::daemon::{self, DaemonConfig, Overload, config::Speed};
+use eventpoint::publish::zenoh_publisher::ZenohSection;
+use eventpoint::sim::{Procedural, Scene, SceneConfig};
+use zenoh::Wait;
+
+#[test]
+fn a_subscriber_receives_what_the_daemon_computed() {
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(160, 120);
+    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 5)).unwrap().simulate(1_500_000);
+    let source = dir.path().join("scene.raw");
+    eventpoint::formats::write_file(&source, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    // The subscriber listens; the daemon connects to it (peer mode, no multicast).
+    let sub_config = ZenohSection {
+        enabled: true,
+        listen: vec![endpoint.clone()],
+        multicast_scouting: false,
+        ..ZenohSection::default()
+    };
+    let session = zenoh::open(sub_config.zenoh_config().unwrap()).wait().unwrap();
+    let subscriber = session.declare_subscriber("eventpoint/left/**").wait().unwrap();
+    let mut c = DaemonConfig::default();
+    c.camera.name = "left".into();
+    c.source.path = source;
+    c.source.speed = Speed::Factor(2.0);
+    c.inference.model = common::probe_model(dir.path());
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.min_events = 50;
+    c.zenoh =
+        ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
+    let mut computed = BTreeMap::new();
+    daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| {
+        computed.insert(r.window.t1_us, r.clone());
+    })
+    .unwrap();
+    let (mut features, mut homographies) = (0, 0);
+    while let Some(sample) = subscriber.recv_timeout(Duration::from_millis(500)).unwrap() {
+        let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        assert_eq!((v["version"].as_u64(), v["camera"].as_str()), (Some(1), Some("left")));
+        match sample.key_expr().as_str() {
+            "eventpoint/left/features" => {
+                let r = &computed[&v["t1_us"].as_i64().unwrap()];
+                let kps: Vec<[f32; 3]> = serde_json::from_value(v["keypoints"].clone()).unwrap();
+                assert_eq!(kps, r.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect::<Vec<_>>());
+                assert_eq!(serde_json::from_value::<Vec<u64>>(v["track_ids"].clone()).unwrap(), r.track_ids);
+                features += 1;
+            }
+            "eventpoint/left/homography" => {
+                let r = &computed[&v["t_us"].as_i64().unwrap()];
+                assert_eq!(
+                    serde_json::from_value::<Option<[[f64; 3]; 3]>>(v["to_previous"].clone()).unwrap(),
+                    r.homography_to_previous
+                );
+                homographies += 1;
+            }
+            other => assert!(other.ends_with("/stats"), "unexpected key {other}"),
+        }
+    }
+    assert!(computed.len() >= 20, "{} frames", computed.len());
+    assert!(features * 10 >= computed.len() * 9, "received {features} of {} frames", computed.len());
+    assert_eq!(features, homographies);
+}
