@@ -76,3 +76,66 @@ fn a_subscriber_receives_what_the_daemon_computed() {
     assert!(features * 10 >= computed.len() * 9, "received {features} of {} frames", computed.len());
     assert_eq!(features, homographies);
 }
+
+#[test]
+fn events_published_over_zenoh_give_the_same_results_as_the_file() {
+    use eventpoint::daemon::config::SourceKind;
+    use eventpoint::infer::{Model, SessionOptions};
+    use eventpoint::pipeline::{ReplayConfig, replay};
+    use eventpoint::slicer::SlicerConfig;
+
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(160, 120);
+    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 6)).unwrap().simulate(800_000);
+    let file = dir.path().join("scene.raw");
+    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let model = common::probe_model(dir.path());
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    // The daemon listens for event packets; `eventpoint publish` connects and sends the file.
+    let mut c = DaemonConfig::default();
+    c.camera.name = "z".into();
+    c.source.kind = SourceKind::Zenoh;
+    c.source.key = "eventpoint/z/events".into();
+    c.source.idle_timeout_s = 3.0;
+    c.inference.model = model.clone();
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.min_events = 50;
+    c.zenoh = ZenohSection { listen: vec![endpoint.clone()], multicast_scouting: false, ..ZenohSection::default() };
+    let daemon = std::thread::spawn(move || {
+        let mut results = Vec::new();
+        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| results.push(r.clone())).unwrap();
+        (results, stats)
+    });
+    std::thread::sleep(Duration::from_millis(800));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args([
+            "publish",
+            file.to_str().unwrap(),
+            "--key",
+            "eventpoint/z/events",
+            "--connect",
+            &endpoint,
+            "--speed",
+            "0",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (online, stats) = daemon.join().unwrap();
+    assert_eq!(stats.events as usize, events.len(), "every published event arrived");
+    let mut m = Model::load(&model, SessionOptions { intra_threads: 1 }).unwrap();
+    let rc = ReplayConfig {
+        slicer: SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 50 },
+        ..Default::default()
+    };
+    let mut offline = Vec::new();
+    replay(&file, &Default::default(), &mut m, &rc, |r, _| {
+        offline.push(r);
+        Ok(())
+    })
+    .unwrap();
+    assert!(offline.len() >= 10);
+    assert_eq!(online, offline, "the daemon fed over zenoh computes what the file replay computes");
+}

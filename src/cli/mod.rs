@@ -6,6 +6,8 @@ mod encode;
 mod eval;
 mod info;
 mod pair;
+#[cfg(feature = "zenoh")]
+mod publish;
 mod replay;
 mod run;
 mod simulate;
@@ -49,6 +51,9 @@ enum Command {
     /// Print what is published under a zenoh key (feature `zenoh`).
     #[cfg(feature = "zenoh")]
     Subscribe(subscribe::Args),
+    /// Send a file's events to a zenoh key (feature `zenoh`).
+    #[cfg(feature = "zenoh")]
+    Publish(publish::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -109,6 +114,8 @@ pub fn run() -> ExitCode {
         Command::Run(a) => run::run(a),
         #[cfg(feature = "zenoh")]
         Command::Subscribe(a) => subscribe::run(a),
+        #[cfg(feature = "zenoh")]
+        Command::Publish(a) => publish::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -69,10 +69,27 @@ impl Speed {
     }
 }
 
-/// `[source]`: an event file replayed.
+/// Where events come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceKind {
+    /// An event file, replayed.
+    #[default]
+    File,
+    /// Event packets on a zenoh key (`eventpoint publish`, see `publish::wire`).
+    Zenoh,
+}
+
+/// `[source]`: an event file replayed, or a zenoh key.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SourceSection {
+    /// `"file"` or `"zenoh"`.
+    pub kind: SourceKind,
+    /// The zenoh key of event packets (kind = "zenoh").
+    pub key: String,
+    /// Stop when no packet arrived for this long, seconds (kind = "zenoh"; 0 = never).
+    pub idle_timeout_s: f64,
     /// The event file (any supported format).
     pub path: PathBuf,
     /// Its format, instead of detecting it.
@@ -88,7 +105,16 @@ pub struct SourceSection {
 
 impl Default for SourceSection {
     fn default() -> Self {
-        Self { path: PathBuf::new(), format: None, sensor: None, speed: Speed::Named("realtime".into()), looped: false }
+        Self {
+            kind: SourceKind::File,
+            key: "eventpoint/cam0/events".into(),
+            idle_timeout_s: 0.0,
+            path: PathBuf::new(),
+            format: None,
+            sensor: None,
+            speed: Speed::Named("realtime".into()),
+            looped: false,
+        }
     }
 }
 
@@ -201,8 +227,18 @@ impl DaemonConfig {
 
     /// Checks every value, naming the key of the first bad one.
     pub fn validate(&self) -> Result<(), String> {
-        if self.source.path.as_os_str().is_empty() {
-            return Err("source.path is required".into());
+        match self.source.kind {
+            SourceKind::File if self.source.path.as_os_str().is_empty() => {
+                return Err("source.path is required for a file source".into());
+            }
+            SourceKind::Zenoh if !cfg!(feature = "zenoh") => {
+                return Err("source.kind = \"zenoh\" needs the `zenoh` cargo feature".into());
+            }
+            SourceKind::Zenoh if self.source.key.is_empty() => return Err("source.key is required".into()),
+            _ => {}
+        }
+        if !(self.source.idle_timeout_s.is_finite() && self.source.idle_timeout_s >= 0.0) {
+            return Err(format!("source.idle_timeout_s = {} must be 0 or more", self.source.idle_timeout_s));
         }
         if self.inference.model.as_os_str().is_empty() {
             return Err("inference.model is required (no trained model ships yet)".into());

@@ -13,6 +13,8 @@
 //! drains and the MCAP file is closed valid.
 
 pub mod config;
+#[cfg(feature = "zenoh")]
+mod zenoh_source;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -103,11 +105,20 @@ pub fn run(
     let started = Instant::now();
     let sensor_override = config.source.sensor.as_ref().map(|s| s.parse::<SensorSize>().expect("validated"));
     let read = ReadOptions { format: config.source.format, sensor: sensor_override, ..ReadOptions::default() };
-    let probe = EventReader::open(&config.source.path, &read)?;
-    let sensor = probe
-        .sensor()
-        .ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
-    drop(probe);
+    #[cfg(feature = "zenoh")]
+    let mut subscribed = match config.source.kind {
+        config::SourceKind::Zenoh => Some(zenoh_source::ZenohSource::open(config)?),
+        config::SourceKind::File => None,
+    };
+    let sensor = match config.source.kind {
+        config::SourceKind::File => EventReader::open(&config.source.path, &read)?.sensor().or(sensor_override),
+        #[cfg(feature = "zenoh")]
+        config::SourceKind::Zenoh => sensor_override.or(subscribed.as_mut().and_then(|z| z.sensor())),
+        #[cfg(not(feature = "zenoh"))]
+        config::SourceKind::Zenoh => None,
+    };
+    let sensor =
+        sensor.ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
     let model = Model::load(&config.inference.model, SessionOptions { intra_threads: config.inference.threads })?;
     let mut recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create(p, &config.camera.name)).transpose()?;
     #[cfg(feature = "zenoh")]
@@ -148,6 +159,46 @@ pub fn run(
                 let (mut batch, mut window_events) = (EventBatch::default(), EventBatch::default());
                 let (wall0, mut t0) = (Instant::now(), None::<i64>);
                 let mut shift_us = 0i64;
+                // Appends a batch, slices due windows and queues their frames; false once
+                // the consumer is gone.
+                let mut feed = |batch: &EventBatch, window_events: &mut EventBatch| -> bool {
+                    let newest = *batch.t_us.last().expect("non-empty batch");
+                    ring.append(batch);
+                    stats.lock().expect("stats lock").events += batch.len() as u64;
+                    while let Some(window) = slicer.next_frame(&ring, newest, window_events) {
+                        let frame = Frame { window, events: window_events.clone(), emitted: Instant::now() };
+                        match overload {
+                            Overload::DropOldest => {
+                                drop_tx.push(frame);
+                            }
+                            Overload::Block => {
+                                if block_tx.send(frame).is_err() {
+                                    return false;
+                                }
+                            }
+                        }
+                    }
+                    true
+                };
+                #[cfg(feature = "zenoh")]
+                if let Some(mut z) = subscribed.take() {
+                    while !stop.load(Ordering::SeqCst) {
+                        match z.next_batch(&mut batch)? {
+                            Some(true) => {
+                                if !feed(&batch, &mut window_events) {
+                                    break;
+                                }
+                            }
+                            Some(false) => continue,
+                            None => break,
+                        }
+                    }
+                    drop(feed);
+                    let mut s = stats.lock().expect("stats lock");
+                    s.ring = ring.stats();
+                    s.slicer = slicer.stats();
+                    return Ok(());
+                }
                 'files: loop {
                     let mut reader = EventReader::open(&path, &read)?;
                     let mut last = None;
@@ -167,20 +218,8 @@ pub fn run(
                                 std::thread::sleep(wait);
                             }
                         }
-                        ring.append(&batch);
-                        stats.lock().expect("stats lock").events += batch.len() as u64;
-                        while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
-                            let frame = Frame { window, events: window_events.clone(), emitted: Instant::now() };
-                            match overload {
-                                Overload::DropOldest => {
-                                    drop_tx.push(frame);
-                                }
-                                Overload::Block => {
-                                    if block_tx.send(frame).is_err() {
-                                        break 'files;
-                                    }
-                                }
-                            }
+                        if !feed(&batch, &mut window_events) {
+                            break 'files;
                         }
                     }
                     match (looped, last, t0) {
@@ -188,6 +227,7 @@ pub fn run(
                         _ => break,
                     }
                 }
+                drop(feed);
                 let mut s = stats.lock().expect("stats lock");
                 s.ring = ring.stats();
                 s.slicer = slicer.stats();

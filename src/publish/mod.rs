@@ -4,6 +4,7 @@
 //! JSON messages, made here.
 
 pub mod mcap_recorder;
+pub mod wire;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_publisher;
 

@@ -1,0 +1,100 @@
+//! The daemon's zenoh source: event packets ([`crate::publish::wire`]) from a key.
+
+use std::time::{Duration, Instant};
+
+use zenoh::Wait;
+
+use super::{DaemonConfig, DaemonError};
+use crate::events::{EventBatch, SensorSize};
+use crate::formats::OutOfSensor;
+use crate::formats::evt3::Evt3Decoder;
+use crate::publish::wire::{self, Packet};
+
+/// A subscriber on the events key, decoding packets into batches.
+pub(super) struct ZenohSource {
+    subscriber: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    _session: zenoh::Session,
+    idle: Option<Duration>,
+    last_packet: Instant,
+    evt3: Option<Evt3Decoder>,
+    /// The first packet, read on open to learn the sensor size.
+    first: Option<Packet>,
+    bad_packets: u64,
+}
+
+impl ZenohSource {
+    pub fn open(config: &DaemonConfig) -> Result<Self, DaemonError> {
+        let section = crate::publish::zenoh_publisher::ZenohSection { enabled: true, ..config.zenoh.clone() };
+        let session = zenoh::open(section.zenoh_config().map_err(DaemonError::Config)?)
+            .wait()
+            .map_err(|e| DaemonError::Config(format!("zenoh: {e}")))?;
+        let subscriber = session
+            .declare_subscriber(config.source.key.clone())
+            .wait()
+            .map_err(|e| DaemonError::Config(format!("zenoh subscriber {}: {e}", config.source.key)))?;
+        let idle = (config.source.idle_timeout_s > 0.0).then(|| Duration::from_secs_f64(config.source.idle_timeout_s));
+        Ok(Self {
+            subscriber,
+            _session: session,
+            idle,
+            last_packet: Instant::now(),
+            evt3: None,
+            first: None,
+            bad_packets: 0,
+        })
+    }
+
+    /// The sensor size of the first packet (waiting for it up to the idle timeout).
+    pub fn sensor(&mut self) -> Option<SensorSize> {
+        if self.first.is_none() {
+            self.first = self.receive()?;
+        }
+        match self.first.as_ref()? {
+            Packet::Columns(s, _) | Packet::Evt3(s, _) => Some(*s),
+        }
+    }
+
+    /// The next packet, `None` once idle for the timeout.
+    fn receive(&mut self) -> Option<Option<Packet>> {
+        loop {
+            let wait = self.idle.map_or(Duration::from_millis(200), |d| d.saturating_sub(self.last_packet.elapsed()));
+            match self.subscriber.recv_timeout(wait.max(Duration::from_millis(1))) {
+                Ok(Some(sample)) => {
+                    self.last_packet = Instant::now();
+                    match wire::decode(&sample.payload().to_bytes()) {
+                        Ok(p) => return Some(Some(p)),
+                        Err(e) => {
+                            self.bad_packets += 1;
+                            tracing::warn!(error = %e, dropped = self.bad_packets, "event packet dropped");
+                        }
+                    }
+                }
+                Ok(None) if self.idle.is_some_and(|d| self.last_packet.elapsed() >= d) => return None,
+                Ok(None) => return Some(None),
+                Err(_) => return None,
+            }
+        }
+    }
+
+    /// Fills `out` with the next packet's events: `Some(true)` with events, `Some(false)`
+    /// when nothing arrived yet, `None` at the end (idle timeout or session closed).
+    pub fn next_batch(&mut self, out: &mut EventBatch) -> Result<Option<bool>, DaemonError> {
+        let packet = match self.first.take() {
+            Some(p) => p,
+            None => match self.receive() {
+                None => return Ok(None),
+                Some(None) => return Ok(Some(false)),
+                Some(Some(p)) => p,
+            },
+        };
+        out.clear();
+        match packet {
+            Packet::Columns(_, events) => *out = events,
+            Packet::Evt3(sensor, words) => {
+                let decoder = self.evt3.get_or_insert_with(|| Evt3Decoder::new(Some(sensor), OutOfSensor::Drop, 0));
+                decoder.decode(&words, 0, std::path::Path::new("zenoh"), out)?;
+            }
+        }
+        Ok(Some(!out.is_empty()))
+    }
+}
