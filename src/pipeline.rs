@@ -55,6 +55,33 @@ pub struct FrameResult {
     pub keyframe_t_us: i64,
 }
 
+impl FrameResult {
+    /// Adds a frame's features to `tracker` and gathers what it gave.
+    pub fn track(
+        tracker: &mut Tracker,
+        window: Window,
+        events: usize,
+        features: crate::features::pair::Features,
+    ) -> Self {
+        let keypoints = features.keypoints.clone();
+        let update = tracker.update(window.t1_us, features);
+        let estimate = |p: &Option<crate::features::pair::PairResult>| {
+            p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
+        };
+        let (previous, keyframe) = (estimate(&update.to_previous), estimate(&update.to_keyframe));
+        Self {
+            window,
+            events,
+            keypoints,
+            track_ids: update.track_ids,
+            homography_to_previous: previous.map(|x| x.0),
+            inliers_to_previous: previous.map_or(0, |x| x.1),
+            homography_to_keyframe: keyframe.map(|x| x.0),
+            keyframe_t_us: update.keyframe_t_us,
+        }
+    }
+}
+
 /// Counters of a replay.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct ReplayStats {
@@ -106,21 +133,7 @@ pub fn replay(
             gray.data.fill(0.0);
             tencode::gray_into(&window_events, 0..window_events.len(), window, &mut gray);
             let (features, _) = extract(model, &gray, &config.tracker.pair)?;
-            let keypoints = features.keypoints.clone();
-            let update = tracker.update(window.t1_us, features);
-            let h = |p: &Option<crate::features::pair::PairResult>| {
-                p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
-            };
-            let result = FrameResult {
-                window,
-                events: window_events.len(),
-                keypoints,
-                track_ids: update.track_ids,
-                homography_to_previous: h(&update.to_previous).map(|x| x.0),
-                inliers_to_previous: h(&update.to_previous).map_or(0, |x| x.1),
-                homography_to_keyframe: h(&update.to_keyframe).map(|x| x.0),
-                keyframe_t_us: update.keyframe_t_us,
-            };
+            let result = FrameResult::track(&mut tracker, window, window_events.len(), features);
             sink(result, &window_events).map_err(ReplayError::Sink)?;
         }
     }

@@ -266,21 +266,7 @@ pub fn run(
         let stats_period = Duration::from_secs_f64(config.stats.period_s);
         let mut sink_error = None;
         for (frame, features) in feat_rx.iter() {
-            let keypoints = features.keypoints.clone();
-            let update = tracker.update(frame.window.t1_us, features);
-            let h = |p: &Option<crate::features::pair::PairResult>| {
-                p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
-            };
-            let result = FrameResult {
-                window: frame.window,
-                events: frame.events.len(),
-                keypoints,
-                track_ids: update.track_ids,
-                homography_to_previous: h(&update.to_previous).map(|x| x.0),
-                inliers_to_previous: h(&update.to_previous).map_or(0, |x| x.1),
-                homography_to_keyframe: h(&update.to_keyframe).map(|x| x.0),
-                keyframe_t_us: update.keyframe_t_us,
-            };
+            let result = FrameResult::track(&mut tracker, frame.window, frame.events.len(), features);
             if let Some(r) = recorder.as_mut() {
                 let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, sensor);
                 if let Err(e) = r.record(&rgb, &result) {
