@@ -11,10 +11,7 @@ use std::sync::atomic::AtomicBool;
 
 use eventpoint::SensorSize;
 use eventpoint::daemon::{self, DaemonConfig, Overload, config::Speed};
-use eventpoint::infer::{Model, SessionOptions};
-use eventpoint::pipeline::{ReplayConfig, replay};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
-use eventpoint::slicer::SlicerConfig;
 
 fn recording(dir: &Path, duration_us: i64) -> PathBuf {
     let sensor = SensorSize::new(160, 120);
@@ -46,17 +43,7 @@ fn with_back_pressure_the_daemon_gives_exactly_the_replay() {
     let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
     assert_eq!(stats.dropped_overload, 0);
     assert_eq!(stats.frames as usize, online.len());
-    let mut m = Model::load(&model, SessionOptions { intra_threads: 1 }).unwrap();
-    let rc = ReplayConfig {
-        slicer: SlicerConfig { period_us: 20_000, window_us: 10_000, min_events: 50 },
-        ..Default::default()
-    };
-    let mut offline = Vec::new();
-    replay(&source, &Default::default(), &mut m, &rc, |r, _| {
-        offline.push(r);
-        Ok(())
-    })
-    .unwrap();
+    let offline = common::replay_results(&source, &model, 20_000);
     assert!(online.len() >= 15, "{} frames", online.len());
     assert_eq!(online, offline);
 }

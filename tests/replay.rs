@@ -8,10 +8,7 @@ use std::process::Command;
 
 use eventpoint::SensorSize;
 use eventpoint::encode::Window;
-use eventpoint::infer::{Model, SessionOptions};
-use eventpoint::pipeline::{FrameResult, ReplayConfig, replay};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
-use eventpoint::slicer::SlicerConfig;
 
 fn recording(dir: &Path) -> std::path::PathBuf {
     let scene = Scene::new(SceneConfig::procedural(SensorSize::new(160, 120), Procedural::Shapes, 21)).unwrap();
@@ -22,29 +19,13 @@ fn recording(dir: &Path) -> std::path::PathBuf {
     path
 }
 
-fn run(path: &Path, model: &mut Model) -> Vec<FrameResult> {
-    let config = ReplayConfig {
-        slicer: SlicerConfig { period_us: 40_000, window_us: 10_000, min_events: 50 },
-        ..Default::default()
-    };
-    let mut frames = Vec::new();
-    let stats = replay(path, &Default::default(), model, &config, |f, _| {
-        frames.push(f);
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!(stats.slicer.frames as usize, frames.len());
-    frames
-}
-
 #[test]
 fn replay_is_deterministic_and_equals_match_offline() {
     let dir = tempfile::tempdir().unwrap();
     let path = recording(dir.path());
     let model_path = common::probe_model(dir.path());
-    let mut model = Model::load(&model_path, SessionOptions { intra_threads: 1 }).unwrap();
-    let a = run(&path, &mut model);
-    let b = run(&path, &mut model);
+    let a = common::replay_results(&path, &model_path, 40_000);
+    let b = common::replay_results(&path, &model_path, 40_000);
     assert!(a.len() >= 6, "{} frames", a.len());
     assert_eq!(a, b, "the same file and config give identical outputs");
     assert!(a.iter().all(|f| !f.keypoints.is_empty() && f.track_ids.len() == f.keypoints.len() && f.events >= 50));

@@ -80,9 +80,6 @@ fn a_subscriber_receives_what_the_daemon_computed() {
 #[test]
 fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     use eventpoint::daemon::config::SourceKind;
-    use eventpoint::infer::{Model, SessionOptions};
-    use eventpoint::pipeline::{ReplayConfig, replay};
-    use eventpoint::slicer::SlicerConfig;
 
     let dir = tempfile::tempdir().unwrap();
     let sensor = SensorSize::new(160, 120);
@@ -125,17 +122,7 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (online, stats) = daemon.join().unwrap();
     assert_eq!(stats.events as usize, events.len(), "every published event arrived");
-    let mut m = Model::load(&model, SessionOptions { intra_threads: 1 }).unwrap();
-    let rc = ReplayConfig {
-        slicer: SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 50 },
-        ..Default::default()
-    };
-    let mut offline = Vec::new();
-    replay(&file, &Default::default(), &mut m, &rc, |r, _| {
-        offline.push(r);
-        Ok(())
-    })
-    .unwrap();
+    let offline = common::replay_results(&file, &model, 50_000);
     assert!(offline.len() >= 10);
     assert_eq!(online, offline, "the daemon fed over zenoh computes what the file replay computes");
 }
