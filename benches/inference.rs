@@ -56,6 +56,13 @@ fn inference(c: &mut Criterion) {
             g.bench_function(format!("{name}/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
         }
     }
+    // The shipped model (the quarter-width architecture with trained weights).
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
+    let mut model = Model::load(&shipped, SessionOptions::default()).unwrap();
+    for (w, h) in [(640, 480), (320, 240)] {
+        let frame = test_frame(w, h);
+        g.bench_function(format!("shipped/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
+    }
     g.finish();
 }
 

@@ -7,12 +7,17 @@
 //! windows. A frame's labels are the corners at its window's end, where Tencode's newest
 //! events are (the convention of the evaluation's ground truth too). Corner ids are the
 //! same across the three frames, which gives the descriptor stage its correspondences.
+//!
+//! Beside the triplet, each sample holds a *partner* frame: a short window a random gap
+//! later, so the descriptor stage also learns to match across motion (the evaluation's
+//! task). Exact homographies tie every frame to F_l.
 
 use serde::{Deserialize, Serialize};
 
-use crate::encode::GrayFrame;
 use crate::encode::triplet::{self, TripletSpec};
+use crate::encode::{GrayFrame, Window, tencode};
 use crate::events::SensorSize;
+use crate::geometry::Homography;
 use crate::rng::Rng;
 use crate::sim::{CameraConfig, MotionConfig, Procedural, Scene, SceneConfig, SimError, TextureSource};
 
@@ -31,6 +36,11 @@ pub struct SampleConfig {
     pub dt_mid_us: (i64, i64),
     /// Δt_l, microseconds (the paper: 20 ms).
     pub dt_low_us: i64,
+    /// Range of the partner frame's delay after the triplet, microseconds.
+    pub partner_gap_us: (i64, i64),
+    /// Range of the partner frame's window, microseconds (shorter than Δt_l prepares the
+    /// net for the evaluation's 10 ms frames).
+    pub partner_window_us: (i64, i64),
     /// Peak image speed range, pixels per second.
     pub speed_px_s: (f64, f64),
     /// Rotation amplitude range, degrees.
@@ -53,6 +63,8 @@ impl Default for SampleConfig {
             dt_high_us: (35_000, 50_000),
             dt_mid_us: (20_000, 35_000),
             dt_low_us: 20_000,
+            partner_gap_us: (10_000, 100_000),
+            partner_window_us: (20_000, 20_000),
             speed_px_s: (50.0, 400.0),
             rotation_deg: (0.0, 20.0),
             zoom: (0.0, 0.2),
@@ -63,16 +75,27 @@ impl Default for SampleConfig {
     }
 }
 
+/// Frames of a [`Sample`], in order.
+pub const FRAMES: usize = 4;
+/// Index of F_l, the frame every other frame's homography maps to.
+pub const LOW: usize = 2;
+/// Index of the partner frame.
+pub const PARTNER: usize = 3;
+
 /// One training sample.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
-    /// F_h, F_m, F_l (Tencode gray).
-    pub frames: [GrayFrame; 3],
+    /// F_h, F_m, F_l (Tencode gray) and the partner frame (a window like F_l's, later).
+    pub frames: [GrayFrame; FRAMES],
     /// Per frame: corners at its window's end, as (corner id, x, y) inside the crop.
-    pub corners: [Vec<(usize, f32, f32)>; 3],
+    pub corners: [Vec<(usize, f32, f32)>; FRAMES],
     /// Per frame: one label per cell, row-major over (H/8, W/8): the corner's position in
     /// its cell (0..63, row-major) or [`DUSTBIN`].
-    pub labels: [Vec<u8>; 3],
+    pub labels: [Vec<u8>; FRAMES],
+    /// Per frame: the exact homography from its pixels to F_l's pixels.
+    pub to_low: [Homography; FRAMES],
+    /// The partner's delay after the triplet, microseconds.
+    pub partner_gap_us: i64,
     /// The triplet's base time, microseconds.
     pub t_base_us: i64,
     /// The window lengths used.
@@ -102,6 +125,12 @@ impl SampleConfig {
             return Err(format!(
                 "window ranges must allow high {h:?} > mid {m:?} > low {l} > 0 (ranges may touch, as the paper's do)"
             ));
+        }
+        if !(self.partner_gap_us.0 >= 0 && self.partner_gap_us.0 <= self.partner_gap_us.1) {
+            return Err(format!("partner_gap_us = {:?} must be an ordered pair >= 0", self.partner_gap_us));
+        }
+        if !(self.partner_window_us.0 > 0 && self.partner_window_us.0 <= self.partner_window_us.1) {
+            return Err(format!("partner_window_us = {:?} must be an ordered pair > 0", self.partner_window_us));
         }
         if self.textures.is_empty() {
             return Err("textures must name at least one procedural texture".into());
@@ -138,14 +167,20 @@ impl SampleConfig {
         })?;
         // Simulate some time before the longest window so pixels have settled.
         let t_base_us = spec.high_us / 2 + 20_000 + rng.below(20_000) as i64;
-        let (events, _) = scene.simulate(t_base_us + spec.high_us / 2 + 1);
-        let frames = triplet::encode(&events, t_base_us, &spec, self.crop);
-        let windows = spec.windows(t_base_us);
+        let partner_gap_us = range(self.partner_gap_us, &mut rng);
+        let [wh, wm, wl] = spec.windows(t_base_us);
+        let wp = Window::centred_on(t_base_us + partner_gap_us, range(self.partner_window_us, &mut rng));
+        let windows = [wh, wm, wl, wp];
+        let end_us = windows.iter().map(|w| w.t1_us).max().unwrap_or(0);
+        let (events, _) = scene.simulate(end_us + 1);
+        let [fh, fm, fl] = triplet::encode(&events, t_base_us, &spec, self.crop);
+        let fp = tencode::gray(&events, events.window(wp.t0_us, wp.t1_us), wp, self.crop);
         let corners = windows.map(|w| {
             scene.corners_at(w.t1_us).into_iter().map(|(id, x, y)| (id, x as f32, y as f32)).collect::<Vec<_>>()
         });
         let labels = std::array::from_fn(|k| cell_labels(&corners[k], self.crop, &mut rng.fork(k as u64)));
-        Ok(Sample { frames, corners, labels, t_base_us, spec })
+        let to_low = windows.map(|w| scene.sensor_homography(w.t1_us, wl.t1_us).unwrap_or(Homography::IDENTITY));
+        Ok(Sample { frames: [fh, fm, fl, fp], corners, labels, to_low, partner_gap_us, t_base_us, spec })
     }
 }
 
@@ -193,7 +228,7 @@ mod tests {
         assert_eq!(a, config.sample(11).unwrap());
         assert_ne!(a.frames, config.sample(12).unwrap().frames);
         assert!(a.spec.high_us > a.spec.mid_us && a.spec.mid_us > a.spec.low_us);
-        for k in 0..3 {
+        for k in 0..FRAMES {
             assert_eq!((a.frames[k].width, a.frames[k].height), (160, 120));
             assert!(a.frames[k].data.iter().filter(|&&v| v > 0.0).count() > 200, "frame {k} has events");
             assert!(!a.corners[k].is_empty());
@@ -203,6 +238,17 @@ mod tests {
         // The same corner id appears in every frame: correspondences across resolutions.
         let ids = |k: usize| a.corners[k].iter().map(|c| c.0).collect::<std::collections::BTreeSet<_>>();
         assert!(ids(0).intersection(&ids(2)).count() * 2 >= ids(2).len());
+        // The partner's corners map onto F_l's through its homography.
+        let low: std::collections::BTreeMap<_, _> = a.corners[LOW].iter().map(|c| (c.0, (c.1, c.2))).collect();
+        let mut checked = 0;
+        for &(id, x, y) in &a.corners[PARTNER] {
+            if let Some(&(lx, ly)) = low.get(&id) {
+                let (px, py) = a.to_low[PARTNER].apply(x as f64, y as f64).unwrap();
+                assert!((px - lx as f64).abs() < 1e-3 && (py - ly as f64).abs() < 1e-3);
+                checked += 1;
+            }
+        }
+        assert!(checked > 0);
         let bad = SampleConfig { dt_mid_us: (10_000, 15_000), ..SampleConfig::default() };
         assert!(bad.validate().unwrap_err().contains("high"));
     }

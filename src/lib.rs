@@ -24,6 +24,8 @@ pub mod sim;
 pub mod slicer;
 pub mod stats;
 pub mod track;
+#[cfg(feature = "train")]
+pub mod train;
 pub mod viz;
 
 pub use events::{Event, EventBatch, SensorSize};

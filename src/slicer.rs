@@ -1,6 +1,8 @@
 //! The slicer: which time windows become frames. On the event clock (replay) a window of
-//! `window_us` ends every `period_us`; a window with fewer than `min_events` events is
-//! skipped and counted rather than sent to the model.
+//! `window_us` ends every `period_us` of event time ([`Slicer::next_frame`]); on the wall
+//! clock (live) the caller's timer asks for the window ending at the newest event
+//! ([`Slicer::frame_ending_at`]). A window with fewer than `min_events` events is skipped
+//! and counted rather than sent to the model.
 
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +36,8 @@ pub struct SlicerStats {
     pub skipped_sparse: u64,
     /// Windows of which the ring had already dropped events.
     pub truncated: u64,
+    /// Wall-clock ticks with no event newer than the last frame's (nothing to show).
+    pub skipped_idle: u64,
 }
 
 /// Emits windows as event time advances.
@@ -41,13 +45,15 @@ pub struct SlicerStats {
 pub struct Slicer {
     config: SlicerConfig,
     next_end_us: Option<i64>,
+    /// End of the last wall-clock frame.
+    last_end_us: Option<i64>,
     stats: SlicerStats,
 }
 
 impl Slicer {
     /// A slicer; the first window ends one window length after the first event.
     pub fn new(config: SlicerConfig) -> Self {
-        Self { config, next_end_us: None, stats: SlicerStats::default() }
+        Self { config, next_end_us: None, last_end_us: None, stats: SlicerStats::default() }
     }
 
     /// Counters so far.
@@ -66,16 +72,36 @@ impl Slicer {
                 return None;
             }
             self.next_end_us = Some(end + c.period_us);
-            let window = Window { t0_us: end - c.window_us, t1_us: end };
-            let read = ring.read_window(window.t0_us, window.t1_us, out);
-            self.stats.truncated += read.truncated as u64;
-            if read.events < c.min_events {
-                self.stats.skipped_sparse += 1;
-                continue;
+            if let Some(window) = self.take(ring, end, out) {
+                return Some(window);
             }
-            self.stats.frames += 1;
-            return Some(window);
         }
+    }
+
+    /// The wall-clock tick's frame: the window ending just after `newest_t_us` (the newest
+    /// event received), or `None` when no newer event arrived since the last frame
+    /// (counted idle) or the window is sparse (counted).
+    pub fn frame_ending_at(&mut self, ring: &EventRing, newest_t_us: i64, out: &mut EventBatch) -> Option<Window> {
+        let end = newest_t_us + 1;
+        if self.last_end_us.is_some_and(|last| end <= last) {
+            self.stats.skipped_idle += 1;
+            return None;
+        }
+        self.last_end_us = Some(end);
+        self.take(ring, end, out)
+    }
+
+    /// The window ending at `end_us`, unless sparse.
+    fn take(&mut self, ring: &EventRing, end_us: i64, out: &mut EventBatch) -> Option<Window> {
+        let window = Window { t0_us: end_us - self.config.window_us, t1_us: end_us };
+        let read = ring.read_window(window.t0_us, window.t1_us, out);
+        self.stats.truncated += read.truncated as u64;
+        if read.events < self.config.min_events {
+            self.stats.skipped_sparse += 1;
+            return None;
+        }
+        self.stats.frames += 1;
+        Some(window)
     }
 }
 
@@ -98,6 +124,20 @@ mod tests {
             ends.push(w.t1_us);
         }
         assert_eq!(ends, vec![10_000, 60_000, 210_000, 260_000]);
-        assert_eq!(s.stats(), SlicerStats { frames: 4, skipped_sparse: 2, truncated: 0 });
+        assert_eq!(s.stats(), SlicerStats { frames: 4, skipped_sparse: 2, truncated: 0, skipped_idle: 0 });
+    }
+
+    #[test]
+    fn wall_clock_frames_show_the_newest_events_once() {
+        let ring = EventRing::new(10_000);
+        ring.append(&(0..20_000).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
+        let mut s = Slicer::new(SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100 });
+        let mut out = EventBatch::default();
+        let w = s.frame_ending_at(&ring, 19_980, &mut out).unwrap();
+        assert_eq!((w.t0_us, w.t1_us, out.len()), (9_981, 19_981, 500));
+        assert_eq!(s.frame_ending_at(&ring, 19_980, &mut out), None, "no new events: idle");
+        ring.append(&(20_000..20_100).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
+        assert!(s.frame_ending_at(&ring, 20_080, &mut out).is_some());
+        assert_eq!(s.stats(), SlicerStats { frames: 2, skipped_sparse: 0, truncated: 0, skipped_idle: 1 });
     }
 }

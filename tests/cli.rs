@@ -97,7 +97,7 @@ fn convert_then_encode_gives_pictures_of_the_sensor_size() {
 #[test]
 fn demo_runs_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
-    let out = ok(&["demo", "--out", dir.path().to_str().unwrap(), "--duration-ms", "200"]);
+    let out = ok(&["demo", "--out", dir.path().to_str().unwrap(), "--duration-ms", "500"]);
     assert!(out.contains("EventPoint demo"), "{out}");
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
@@ -105,6 +105,15 @@ fn demo_runs_end_to_end() {
     for f in summary["frames"].as_array().unwrap() {
         assert!(f["events"].as_u64().unwrap() > 0 && f["corners_visible"].as_u64().unwrap() > 0);
     }
+    // The shipped model tracks the scene: frame-to-frame homographies close to the truth.
+    let p = &summary["pipeline"];
+    assert!(p["frames"].as_u64().unwrap() >= 8, "{p}");
+    assert!(p["success_rate"].as_f64().unwrap() >= 0.75, "{p}");
+    assert!(p["median_corner_error_px"].as_f64().unwrap() < 5.0, "{p}");
+    let results: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("pipeline.json")).unwrap()).unwrap();
+    assert_eq!(results.as_array().unwrap().len() as u64, p["frames"].as_u64().unwrap());
+    assert!(dir.path().join("pipeline.mcap").is_file());
 }
 
 #[test]
@@ -219,14 +228,18 @@ fn eval_planar_tabulates_every_gap() {
         "orb,sift",
         "--sequences",
         "1",
+        "--texture",
+        "shapes",
+        "checkerboard",
         "--sensor",
         "160x120",
         "--out",
         out.to_str().unwrap(),
     ]);
+    // One sequence on each of two textures: 3 pairs each per gap.
     for method in ["probe", "orb", "sift"] {
         assert!(
-            table.contains(&format!("| {method} | 25 | 3 |")) && table.contains(&format!("| {method} | 100 | 3 |")),
+            table.contains(&format!("| {method} | 25 | 6 |")) && table.contains(&format!("| {method} | 100 | 6 |")),
             "{table}"
         );
     }

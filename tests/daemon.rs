@@ -49,6 +49,32 @@ fn with_back_pressure_the_daemon_gives_exactly_the_replay() {
 }
 
 #[test]
+fn the_wall_clock_slicer_keeps_its_frame_rate_whatever_the_replay_speed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (source, model) = (recording(dir.path(), 3_000_000), common::probe_model(dir.path()));
+    let mut c = config(&source, &model);
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Wall;
+    c.slicer.period_ms = 100.0;
+    // Three seconds of events in one second of wall time: 10 frames, not 30.
+    c.source.speed = Speed::Factor(3.0);
+    let mut windows = Vec::new();
+    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| windows.push(r.window)).unwrap();
+    // (The run's wall time also holds start-up: count on the replay's one second.)
+    assert!(
+        (7..=13).contains(&windows.len()),
+        "{} frames for one second of replay at 10 frames/s ({:.2} s in all)",
+        windows.len(),
+        stats.wall_s
+    );
+    // Each frame shows the newest 10 ms of events: ends ~300 ms of event time apart.
+    for w in windows.windows(2) {
+        assert_eq!(w[0].len_us(), 10_000);
+        let step_us = w[1].t1_us - w[0].t1_us;
+        assert!(step_us > 100_000 && step_us < 600_000, "frame ends {step_us} µs apart");
+    }
+}
+
+#[test]
 fn overload_drops_frames_and_counts_every_one() {
     let dir = tempfile::tempdir().unwrap();
     let source = recording(dir.path(), 600_000);

@@ -55,3 +55,69 @@ fn imx636_converted_to_evt3_equals_its_dat_twin() {
     let (dat, sensor) = read_file(dir.join("imx636_sky.dat")).unwrap();
     round_trip(&dat, sensor, Format::Evt3, "imx636_sky.dat");
 }
+
+/// A ROS 2 `event_camera_msgs/msg/EventPacket` in CDR (little-endian), encoding `mono`.
+fn mono_packet(sensor: SensorSize, seq: u64, events: &EventBatch, range: std::ops::Range<usize>) -> Vec<u8> {
+    let time_base_ns = events.t_us[range.start] as u64 * 1000;
+    let mut b = vec![0u8, 1, 0, 0]; // CDR_LE header; alignment counts from after it
+    let align = |b: &mut Vec<u8>, n: usize| {
+        while (b.len() - 4) % n != 0 {
+            b.push(0);
+        }
+    };
+    let string = |b: &mut Vec<u8>, s: &str| {
+        b.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+        b.extend_from_slice(s.as_bytes());
+        b.push(0);
+    };
+    b.extend_from_slice(&0u32.to_le_bytes()); // stamp.sec
+    b.extend_from_slice(&0u32.to_le_bytes()); // stamp.nanosec
+    string(&mut b, "camera");
+    align(&mut b, 4);
+    b.extend_from_slice(&(sensor.height as u32).to_le_bytes());
+    b.extend_from_slice(&(sensor.width as u32).to_le_bytes());
+    align(&mut b, 8);
+    b.extend_from_slice(&seq.to_le_bytes());
+    b.extend_from_slice(&time_base_ns.to_le_bytes());
+    string(&mut b, "mono");
+    b.push(0); // is_bigendian
+    align(&mut b, 4);
+    b.extend_from_slice(&(range.len() as u32 * 8).to_le_bytes());
+    for i in range {
+        let offset_ns = events.t_us[i] as u64 * 1000 - time_base_ns;
+        let word = offset_ns | (events.x[i] as u64) << 32 | (events.y[i] as u64) << 48 | (events.p[i] as u64) << 63;
+        b.extend_from_slice(&word.to_le_bytes());
+    }
+    b
+}
+
+#[test]
+fn ros2_mono_packets_decode_to_the_events_they_encode() {
+    let (events, sensor) = read_file(common::real_data().join("mcap/ros2_eventpacket_evt3.mcap")).unwrap();
+    let sensor = sensor.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("mono.mcap");
+    let mut writer = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&path).unwrap())).unwrap();
+    let schema = writer.add_schema(eventpoint::formats::mcap_events::EVENT_PACKET, "ros2msg", b"").unwrap();
+    let channel = writer.add_channel(schema, "/event_camera/events", "cdr", &Default::default()).unwrap();
+    let mut start = 0;
+    let mut seq = 0;
+    while start < events.len() {
+        let end = (start + 7919).min(events.len());
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: seq as u32,
+            log_time: events.t_us[start] as u64 * 1000,
+            publish_time: events.t_us[start] as u64 * 1000,
+        };
+        writer.write_to_known_channel(&header, &mono_packet(sensor, seq, &events, start..end)).unwrap();
+        start = end;
+        seq += 1;
+    }
+    writer.finish().unwrap();
+    drop(writer);
+    let (back, back_sensor) = read_file(&path).unwrap();
+    assert_eq!(back_sensor, Some(sensor));
+    assert_eq!(back.len(), events.len());
+    assert!(back == events, "mono packets give back the evt3 log's events");
+}

@@ -95,6 +95,8 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     c.source.kind = SourceKind::Zenoh;
     c.source.key = "eventpoint/z/events".into();
     c.source.idle_timeout_s = 3.0;
+    // The event clock (not the live default, the wall clock) makes the frames comparable.
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
     c.inference.model = model.clone();
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
@@ -125,4 +127,122 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     let offline = common::replay_results(&file, &model, 50_000);
     assert!(offline.len() >= 10);
     assert_eq!(online, offline, "the daemon fed over zenoh computes what the file replay computes");
+}
+
+/// A daemon of camera `name` replaying a simulated file (seed `seed`) at twice real time,
+/// publishing through `zenoh`.
+fn camera_daemon(
+    dir: &std::path::Path,
+    name: &str,
+    seed: u64,
+    duration_us: i64,
+    zenoh: ZenohSection,
+) -> std::thread::JoinHandle<usize> {
+    let sensor = SensorSize::new(160, 120);
+    let (events, _) =
+        Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, seed)).unwrap().simulate(duration_us);
+    let source = dir.join(format!("{name}.raw"));
+    eventpoint::formats::write_file(&source, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let mut c = DaemonConfig::default();
+    c.camera.name = name.into();
+    c.source.path = source;
+    c.source.speed = Speed::Factor(2.0);
+    c.inference.model = common::probe_model(dir);
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.min_events = 50;
+    c.zenoh = zenoh;
+    std::thread::spawn(move || {
+        let mut frames = 0;
+        daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| frames += 1).unwrap();
+        frames
+    })
+}
+
+fn free_endpoint() -> (String, u16) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    (format!("tcp/127.0.0.1:{port}"), port)
+}
+
+#[test]
+fn a_router_carries_two_cameras_to_one_subscriber() {
+    let dir = tempfile::tempdir().unwrap();
+    let (endpoint, port) = free_endpoint();
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/zenoh-router.json5");
+    let mut router = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["router", "--config", config.to_str().unwrap(), "--listen", &endpoint])
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(started.elapsed() < Duration::from_secs(20), "the router did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let client = ZenohSection {
+        enabled: true,
+        mode: "client".into(),
+        connect: vec![endpoint],
+        multicast_scouting: false,
+        ..ZenohSection::default()
+    };
+    let session = zenoh::open(client.zenoh_config().unwrap()).wait().unwrap();
+    let subscriber = session.declare_subscriber("eventpoint/*/features").wait().unwrap();
+    let left = camera_daemon(dir.path(), "left", 11, 1_200_000, client.clone());
+    let right = camera_daemon(dir.path(), "right", 12, 1_200_000, client.clone());
+    let frames = [left.join().unwrap(), right.join().unwrap()];
+    let mut received = BTreeMap::<String, usize>::new();
+    while let Some(sample) = subscriber.recv_timeout(Duration::from_millis(500)).unwrap() {
+        let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        let camera = v["camera"].as_str().unwrap().to_string();
+        assert_eq!(sample.key_expr().as_str(), format!("eventpoint/{camera}/features"));
+        *received.entry(camera).or_default() += 1;
+    }
+    for (name, n) in ["left", "right"].iter().zip(frames) {
+        let got = received.get(*name).copied().unwrap_or(0);
+        assert!(n >= 15 && got * 10 >= n * 9, "{name}: received {got} of {n} frames through the router");
+    }
+    std::process::Command::new("kill").arg(router.id().to_string()).status().unwrap();
+    assert!(router.wait().unwrap().success(), "SIGTERM stops the router cleanly");
+}
+
+#[test]
+fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
+    let dir = tempfile::tempdir().unwrap();
+    let (endpoint, _) = free_endpoint();
+    let listen = ZenohSection {
+        enabled: true,
+        listen: vec![endpoint.clone()],
+        multicast_scouting: false,
+        ..ZenohSection::default()
+    };
+    let first = zenoh::open(listen.zenoh_config().unwrap()).wait().unwrap();
+    let subscriber = first.declare_subscriber("eventpoint/cam/features").wait().unwrap();
+    // The daemon (peer) connects to the subscriber; 6 s of events at twice real time.
+    let daemon = camera_daemon(
+        dir.path(),
+        "cam",
+        13,
+        6_000_000,
+        ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() },
+    );
+    let t1 = |s: zenoh::sample::Sample| {
+        let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+        v["t1_us"].as_i64().unwrap()
+    };
+    let mut before = Vec::new();
+    while before.len() < 5 {
+        before.push(t1(subscriber.recv_timeout(Duration::from_secs(10)).unwrap().expect("features before leaving")));
+    }
+    drop(subscriber);
+    first.close().wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let second = zenoh::open(listen.zenoh_config().unwrap()).wait().unwrap();
+    let subscriber = second.declare_subscriber("eventpoint/cam/features").wait().unwrap();
+    let mut after = Vec::new();
+    while let Some(s) = subscriber.recv_timeout(Duration::from_secs(3)).unwrap() {
+        after.push(t1(s));
+    }
+    let frames = daemon.join().expect("the daemon survives the peer leaving");
+    assert!(after.len() >= 5, "received {} frames after rejoining ({} in all)", after.len(), frames);
+    assert!(after[0] > *before.last().unwrap(), "new frames, not a replay of old ones");
 }

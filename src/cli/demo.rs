@@ -1,8 +1,10 @@
 //! `eventpoint demo`: the main job on an embedded default scene, end to end.
 //!
 //! Simulates a "synthetic shapes" scene, writes it as EVT3, decodes it again into the
-//! daemon's ring buffer, builds Tencode frames and a triplet from window queries, and
-//! prints and saves a summary with the ground-truth corners.
+//! daemon's ring buffer, builds Tencode frames and a triplet from window queries, runs
+//! the processing chain (slicer, the shipped model, tracker, MCAP recorder) over the
+//! recording, scores each frame-to-frame homography against the simulator's ground
+//! truth, and prints and saves a summary.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -11,8 +13,15 @@ use anyhow::{Context, Result, ensure};
 use eventpoint::buffer::EventRing;
 use eventpoint::encode::triplet::TripletSpec;
 use eventpoint::encode::{Window, tencode};
+use eventpoint::eval::metrics::{SUCCESS_CORNER_ERROR_PX, corner_error};
+use eventpoint::features::pair::PairParams;
 use eventpoint::formats::{EventReader, Format, ReadOptions, open_writer};
+use eventpoint::geometry::Homography;
+use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::pipeline::{ReplayConfig, replay};
+use eventpoint::publish::mcap_recorder::McapRecorder;
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
+use eventpoint::track::TrackerParams;
 use eventpoint::{EventBatch, SensorSize};
 use serde::Serialize;
 
@@ -28,6 +37,27 @@ pub struct Args {
     /// Simulated duration, milliseconds.
     #[arg(long, default_value_t = 500)]
     duration_ms: i64,
+    /// Model to run (default: the shipped `models/eventpoint.onnx`, built into the binary).
+    #[arg(long)]
+    model: Option<PathBuf>,
+}
+
+/// The model shipped in `models/`, embedded so the demo runs from anywhere.
+const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/eventpoint.onnx");
+
+/// How the processing chain did on the recording.
+#[derive(Serialize)]
+struct PipelineSummary {
+    model: String,
+    frames: usize,
+    mean_keypoints: f64,
+    mean_inliers: f64,
+    homographies: usize,
+    median_corner_error_px: Option<f64>,
+    success_rate: f64,
+    wall_s: f64,
+    results: PathBuf,
+    recording: PathBuf,
 }
 
 /// One Tencode frame of the demo.
@@ -55,6 +85,7 @@ struct Summary {
     ground_truth: PathBuf,
     frames: Vec<FrameSummary>,
     triplet_pngs: Vec<PathBuf>,
+    pipeline: PipelineSummary,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -119,6 +150,9 @@ pub fn run(args: Args) -> Result<()> {
         triplet_pngs.push(p);
     }
 
+    // 4. The processing chain over the recording, scored against the ground truth.
+    let pipeline = run_pipeline(&args, &scene, &recording)?;
+
     let summary = Summary {
         sensor,
         duration_ms: duration_us / 1000,
@@ -131,6 +165,7 @@ pub fn run(args: Args) -> Result<()> {
         ground_truth,
         frames,
         triplet_pngs,
+        pipeline,
     };
     print_summary(&summary);
     let path = args.out.join("summary.json");
@@ -164,4 +199,78 @@ fn print_summary(s: &Summary) {
     for p in &s.triplet_pngs {
         println!("triplet frame {}", p.display());
     }
+    let p = &s.pipeline;
+    println!(
+        "pipeline ({}): {} frames, {:.0} keypoints and {:.0} inliers per frame, {} homographies, median corner error {}, success {:.0} % in {:.2} s",
+        p.model,
+        p.frames,
+        p.mean_keypoints,
+        p.mean_inliers,
+        p.homographies,
+        p.median_corner_error_px.map_or("-".into(), |e| format!("{e:.2} px")),
+        p.success_rate * 100.0,
+        p.wall_s
+    );
+    println!("frame results {}, recording {}", p.results.display(), p.recording.display());
+}
+
+/// Replays `recording` through slicer, model and tracker (as `eventpoint replay`),
+/// records MCAP and scores each frame-to-previous homography against the scene's truth.
+fn run_pipeline(args: &Args, scene: &Scene, recording: &std::path::Path) -> Result<PipelineSummary> {
+    let options = SessionOptions::default();
+    let (mut model, name) = match &args.model {
+        Some(path) => (Model::load(path, options)?, path.display().to_string()),
+        None => (
+            Model::from_bytes(SHIPPED_MODEL, std::path::Path::new("models/eventpoint.onnx"), options)?,
+            "models/eventpoint.onnx (built in)".to_string(),
+        ),
+    };
+    let config = ReplayConfig {
+        tracker: TrackerParams { pair: PairParams::for_model(model.info()), ..TrackerParams::default() },
+        ..ReplayConfig::default()
+    };
+    let mcap = args.out.join("pipeline.mcap");
+    let mut recorder = McapRecorder::create(&mcap, "demo")?;
+    let sensor = scene.config.sensor;
+    let started = Instant::now();
+    let mut results = Vec::new();
+    let mut previous_end = None::<i64>;
+    let mut errors = Vec::new();
+    replay(recording, &ReadOptions::default(), &mut model, &config, |result, events| {
+        let frame = tencode::rgb(events, 0..events.len(), result.window, sensor);
+        recorder.record(&frame, &result).map_err(|e| e.to_string())?;
+        if let Some(t_prev) = previous_end {
+            let truth = scene.sensor_homography(t_prev, result.window.t1_us);
+            let error = match (result.homography_to_previous, truth) {
+                (Some(h), Some(truth)) => {
+                    corner_error(&Homography(h), &truth, sensor.width as f64, sensor.height as f64)
+                }
+                _ => None,
+            };
+            errors.push(error);
+        }
+        previous_end = Some(result.window.t1_us);
+        results.push(result);
+        Ok(())
+    })?;
+    recorder.finish()?;
+    let wall_s = started.elapsed().as_secs_f64();
+    let path = args.out.join("pipeline.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&results)?)?;
+    let n = results.len().max(1) as f64;
+    let mut found: Vec<f64> = errors.iter().flatten().copied().collect();
+    found.sort_by(f64::total_cmp);
+    let successes = found.iter().filter(|&&e| e < SUCCESS_CORNER_ERROR_PX).count();
+    Ok(PipelineSummary {
+        model: name,
+        frames: results.len(),
+        mean_keypoints: results.iter().map(|r| r.keypoints.len()).sum::<usize>() as f64 / n,
+        mean_inliers: results.iter().map(|r| r.inliers_to_previous).sum::<usize>() as f64 / n,
+        homographies: found.len(),
+        median_corner_error_px: (!found.is_empty()).then(|| found[found.len() / 2]),
+        success_rate: successes as f64 / errors.len().max(1) as f64,
+        wall_s,
+        results: path,
+        recording: mcap,
+    })
 }

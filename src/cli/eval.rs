@@ -55,13 +55,17 @@ struct PlanarArgs {
     /// Scene file (TOML, as for `simulate --config`); default: 320x240 shapes.
     #[arg(long)]
     scene: Option<PathBuf>,
-    /// Texture instead of the scene file's: a procedural kind or an image file.
+    /// Textures instead of the scene file's: procedural kinds or image files; the
+    /// sequences run on each in turn and the table averages over all.
+    #[arg(long, num_args = 1..)]
+    texture: Vec<String>,
+    /// Detector threshold τ for every model (default: each model's own, else 0.015).
     #[arg(long)]
-    texture: Option<String>,
+    threshold: Option<f32>,
     /// Sensor size instead of the scene file's.
     #[arg(long)]
     sensor: Option<SensorSize>,
-    /// Number of sequences (seeds scene.seed, scene.seed + 1, ...).
+    /// Number of sequences per texture (seeds scene.seed, scene.seed + 1, ...).
     #[arg(long, default_value_t = 3)]
     sequences: usize,
     /// Folder for `planar.md`, `planar.json` and the chart `planar.svg`.
@@ -81,16 +85,18 @@ fn planar(args: PlanarArgs) -> Result<()> {
         Some(p) => SceneConfig::from_toml_file(p)?,
         None => SceneConfig::default(),
     };
-    if let Some(t) = &args.texture {
-        scene.texture = match clap::ValueEnum::from_str(t, true) {
-            Ok(kind) => TextureSource::Procedural(kind),
-            Err(_) => TextureSource::Image(PathBuf::from(t)),
-        };
-    }
     if let Some(s) = args.sensor {
         scene.sensor = s;
     }
-    let protocol = PlanarProtocol::paper(scene, args.sequences);
+    let mut protocol = PlanarProtocol::paper(scene, args.sequences);
+    protocol.textures = args
+        .texture
+        .iter()
+        .map(|t| match clap::ValueEnum::from_str(t, true) {
+            Ok(kind) => TextureSource::Procedural(kind),
+            Err(_) => TextureSource::Image(PathBuf::from(t)),
+        })
+        .collect();
     let params = PairParams::default();
     if args.model.is_empty() && args.baselines.is_empty() {
         anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
@@ -99,6 +105,10 @@ fn planar(args: PlanarArgs) -> Result<()> {
     for path in &args.model {
         let mut model = Model::load(path, SessionOptions::default())?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+        let mut params = PairParams::for_model(model.info());
+        if let Some(t) = args.threshold {
+            params.detector.threshold = t;
+        }
         rows.push((name, evaluate(&mut Method::Model(&mut model), &protocol, &params)?));
     }
     if !args.baselines.is_empty() {
@@ -128,7 +138,8 @@ fn rpg(args: RpgArgs) -> Result<()> {
     for path in &args.model {
         let mut model = Model::load(path, SessionOptions::default())?;
         let tag = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
-        all.push((tag.clone(), pictures(&mut Method::Model(&mut model), &tag, &args.data, &args.out, &params)?));
+        let own = PairParams::for_model(model.info());
+        all.push((tag.clone(), pictures(&mut Method::Model(&mut model), &tag, &args.data, &args.out, &own)?));
     }
     if !args.baselines.is_empty() {
         let mut worker = CvWorker::start()?;

@@ -9,10 +9,14 @@ mod pair;
 #[cfg(feature = "zenoh")]
 mod publish;
 mod replay;
+#[cfg(feature = "zenoh")]
+mod router;
 mod run;
 mod simulate;
 #[cfg(feature = "zenoh")]
 mod subscribe;
+#[cfg(feature = "train")]
+mod train;
 
 use std::process::ExitCode;
 
@@ -54,6 +58,12 @@ enum Command {
     /// Send a file's events to a zenoh key (feature `zenoh`).
     #[cfg(feature = "zenoh")]
     Publish(publish::Args),
+    /// A zenoh router for daemons and subscribers across hosts (feature `zenoh`).
+    #[cfg(feature = "zenoh")]
+    Router(router::Args),
+    /// Train an EventPoint model from simulated events (feature `train`).
+    #[cfg(feature = "train")]
+    Train(train::Args),
 }
 
 /// Options every command that reads an event file takes.
@@ -116,6 +126,10 @@ pub fn run() -> ExitCode {
         Command::Subscribe(a) => subscribe::run(a),
         #[cfg(feature = "zenoh")]
         Command::Publish(a) => publish::run(a),
+        #[cfg(feature = "zenoh")]
+        Command::Router(a) => router::run(a),
+        #[cfg(feature = "train")]
+        Command::Train(a) => train::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

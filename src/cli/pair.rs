@@ -30,7 +30,7 @@ pub struct Args {
     /// Window length, seconds: frames are made from the events in [T, T + DT).
     #[arg(long)]
     window: f64,
-    /// The ONNX model (no trained model ships yet, so this is required).
+    /// The ONNX model, e.g. the shipped `models/eventpoint.onnx`.
     #[arg(long)]
     model: PathBuf,
     /// Print one JSON object (the documented contract) instead of text.
@@ -39,9 +39,10 @@ pub struct Args {
     /// Draw both frames with keypoints and inlier matches into this PNG.
     #[arg(long)]
     png: Option<PathBuf>,
-    /// Detector threshold τ.
-    #[arg(long, default_value_t = DetectorParams::default().threshold)]
-    threshold: f32,
+    /// Detector threshold τ (default: the model's `eventpoint.detection_threshold`, else
+    /// the paper's 0.015).
+    #[arg(long)]
+    threshold: Option<f32>,
     /// Non-maximum suppression radius, pixels.
     #[arg(long, default_value_t = DetectorParams::default().nms_radius)]
     nms_radius: usize,
@@ -153,7 +154,10 @@ pub fn run(args: Args) -> Result<()> {
     timing.encode = t.elapsed().as_secs_f64() * 1e3;
     let params = PairParams {
         detector: DetectorParams {
-            threshold: args.threshold,
+            threshold: args
+                .threshold
+                .or(model.info().detection_threshold)
+                .unwrap_or(DetectorParams::default().threshold),
             nms_radius: args.nms_radius,
             top_k: args.top_k,
             ..DetectorParams::default()

@@ -56,6 +56,10 @@ pub fn run(args: Args) -> Result<()> {
             window_us: (args.window_ms * 1e3).round() as i64,
             min_events: args.min_events,
         },
+        tracker: eventpoint::track::TrackerParams {
+            pair: eventpoint::features::pair::PairParams::for_model(model.info()),
+            ..Default::default()
+        },
         ..ReplayConfig::default()
     };
     let mut recorder = args.record.as_ref().map(|p| McapRecorder::create(p, &args.camera)).transpose()?;

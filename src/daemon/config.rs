@@ -142,11 +142,38 @@ pub struct SlicerSection {
     pub window_ms: f64,
     /// Windows with fewer events are skipped.
     pub min_events: usize,
+    /// Which clock paces frames.
+    pub clock: SlicerClock,
 }
 
 impl Default for SlicerSection {
     fn default() -> Self {
-        Self { period_ms: 50.0, window_ms: 10.0, min_events: 100 }
+        Self { period_ms: 50.0, window_ms: 10.0, min_events: 100, clock: SlicerClock::Auto }
+    }
+}
+
+/// The clock frames are emitted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SlicerClock {
+    /// `event` for file sources, `wall` for live (zenoh) sources.
+    Auto,
+    /// A window ends every period of event time: replays give the same frames at any
+    /// speed (deterministic).
+    Event,
+    /// A frame every period of wall time, of the newest Δt of events received: live
+    /// sources keep their frame rate whatever the events' timestamps do.
+    Wall,
+}
+
+impl SlicerSection {
+    /// Whether frames follow the wall clock for a source of `kind`.
+    pub fn wall_clock(&self, kind: SourceKind) -> bool {
+        match self.clock {
+            SlicerClock::Auto => kind == SourceKind::Zenoh,
+            SlicerClock::Event => false,
+            SlicerClock::Wall => true,
+        }
     }
 }
 

@@ -94,6 +94,9 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
+/// Events per read batch when the source is paced (real time or a factor).
+const PACED_BATCH_EVENTS: usize = 8192;
+
 /// Runs the daemon until the source ends or `stop` is set, handing every tracked frame
 /// to `on_result`.
 pub fn run(
@@ -104,7 +107,14 @@ pub fn run(
     config.validate().map_err(DaemonError::Config)?;
     let started = Instant::now();
     let sensor_override = config.source.sensor.as_ref().map(|s| s.parse::<SensorSize>().expect("validated"));
-    let read = ReadOptions { format: config.source.format, sensor: sensor_override, ..ReadOptions::default() };
+    // Paced replays read in small batches, so events arrive smoothly rather than in bursts.
+    let paced = config.source.speed.wall_per_event_s().is_ok_and(|w| w > 0.0);
+    let read = ReadOptions {
+        format: config.source.format,
+        sensor: sensor_override,
+        batch_events: if paced { PACED_BATCH_EVENTS } else { ReadOptions::default().batch_events },
+        ..ReadOptions::default()
+    };
     #[cfg(feature = "zenoh")]
     let mut subscribed = match config.source.kind {
         config::SourceKind::Zenoh => Some(zenoh_source::ZenohSource::open(config)?),
@@ -133,9 +143,11 @@ pub fn run(
         window_us: (config.slicer.window_ms * 1e3).round() as i64,
         min_events: config.slicer.min_events,
     };
-    let pair = PairParams::default();
+    let pair = PairParams::for_model(model.info());
     let tracker_params = TrackerParams { pair, min_keyframe_inliers: config.tracker.min_keyframe_inliers };
     let wall_per_event_s = config.source.speed.wall_per_event_s().map_err(DaemonError::Config)?;
+    let wall_clock = config.slicer.wall_clock(config.source.kind);
+    let tick_period = Duration::from_secs_f64(config.slicer.period_ms * 1e-3);
     let shared = Arc::new(Mutex::new(DaemonStats::default()));
 
     // Frame queue: drop-oldest, or a plain bounded channel whose sender blocks.
@@ -159,23 +171,40 @@ pub fn run(
                 let (mut batch, mut window_events) = (EventBatch::default(), EventBatch::default());
                 let (wall0, mut t0) = (Instant::now(), None::<i64>);
                 let mut shift_us = 0i64;
-                // Appends a batch, slices due windows and queues their frames; false once
-                // the consumer is gone.
-                let mut feed = |batch: &EventBatch, window_events: &mut EventBatch| -> bool {
-                    let newest = *batch.t_us.last().expect("non-empty batch");
-                    ring.append(batch);
-                    stats.lock().expect("stats lock").events += batch.len() as u64;
+                // Shared by `feed` and the zenoh loop's wait (a Cell: both hold it).
+                let next_tick = std::cell::Cell::new(Instant::now() + tick_period);
+                let mut newest_seen = None::<i64>;
+                // Appends a batch (if any), slices due windows and queues their frames;
+                // false once the consumer is gone.
+                let mut feed = |batch: Option<&EventBatch>, window_events: &mut EventBatch| -> bool {
+                    if let Some(batch) = batch {
+                        ring.append(batch);
+                        stats.lock().expect("stats lock").events += batch.len() as u64;
+                        newest_seen = batch.t_us.last().copied().or(newest_seen);
+                    }
+                    let Some(newest) = newest_seen else { return true };
+                    let queue = |frame: Frame| match overload {
+                        Overload::DropOldest => {
+                            drop_tx.push(frame);
+                            true
+                        }
+                        Overload::Block => block_tx.send(frame).is_ok(),
+                    };
+                    if wall_clock {
+                        let now = Instant::now();
+                        if now >= next_tick.get() {
+                            // Ticks missed while busy are not made up: one frame, then on.
+                            next_tick.set((next_tick.get() + tick_period).max(now));
+                            if let Some(window) = slicer.frame_ending_at(&ring, newest, window_events) {
+                                let frame = Frame { window, events: window_events.clone(), emitted: now };
+                                return queue(frame);
+                            }
+                        }
+                        return true;
+                    }
                     while let Some(window) = slicer.next_frame(&ring, newest, window_events) {
-                        let frame = Frame { window, events: window_events.clone(), emitted: Instant::now() };
-                        match overload {
-                            Overload::DropOldest => {
-                                drop_tx.push(frame);
-                            }
-                            Overload::Block => {
-                                if block_tx.send(frame).is_err() {
-                                    return false;
-                                }
-                            }
+                        if !queue(Frame { window, events: window_events.clone(), emitted: Instant::now() }) {
+                            return false;
                         }
                     }
                     true
@@ -183,14 +212,18 @@ pub fn run(
                 #[cfg(feature = "zenoh")]
                 if let Some(mut z) = subscribed.take() {
                     while !stop.load(Ordering::SeqCst) {
-                        match z.next_batch(&mut batch)? {
-                            Some(true) => {
-                                if !feed(&batch, &mut window_events) {
-                                    break;
-                                }
-                            }
-                            Some(false) => continue,
+                        let max_wait = if wall_clock {
+                            next_tick.get().saturating_duration_since(Instant::now()).max(Duration::from_millis(1))
+                        } else {
+                            Duration::from_millis(200)
+                        };
+                        let fed = match z.next_batch(&mut batch, max_wait)? {
+                            Some(true) => feed(Some(&batch), &mut window_events),
+                            Some(false) => feed(None, &mut window_events),
                             None => break,
+                        };
+                        if !fed {
+                            break;
                         }
                     }
                     drop(feed);
@@ -218,7 +251,7 @@ pub fn run(
                                 std::thread::sleep(wait);
                             }
                         }
-                        if !feed(&batch, &mut window_events) {
+                        if !feed(Some(&batch), &mut window_events) {
                             break 'files;
                         }
                     }

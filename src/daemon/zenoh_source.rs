@@ -47,17 +47,23 @@ impl ZenohSource {
     /// The sensor size of the first packet (waiting for it up to the idle timeout).
     pub fn sensor(&mut self) -> Option<SensorSize> {
         if self.first.is_none() {
-            self.first = self.receive()?;
+            self.first = loop {
+                match self.receive(Duration::from_millis(200))? {
+                    Some(p) => break Some(p),
+                    None => continue,
+                }
+            };
         }
         match self.first.as_ref()? {
             Packet::Columns(s, _) | Packet::Evt3(s, _) => Some(*s),
         }
     }
 
-    /// The next packet, `None` once idle for the timeout.
-    fn receive(&mut self) -> Option<Option<Packet>> {
+    /// The next packet: `Some(None)` when none came within `max_wait`, `None` once idle
+    /// for the timeout.
+    fn receive(&mut self, max_wait: Duration) -> Option<Option<Packet>> {
         loop {
-            let wait = self.idle.map_or(Duration::from_millis(200), |d| d.saturating_sub(self.last_packet.elapsed()));
+            let wait = self.idle.map_or(max_wait, |d| d.saturating_sub(self.last_packet.elapsed()).min(max_wait));
             match self.subscriber.recv_timeout(wait.max(Duration::from_millis(1))) {
                 Ok(Some(sample)) => {
                     self.last_packet = Instant::now();
@@ -77,11 +83,12 @@ impl ZenohSource {
     }
 
     /// Fills `out` with the next packet's events: `Some(true)` with events, `Some(false)`
-    /// when nothing arrived yet, `None` at the end (idle timeout or session closed).
-    pub fn next_batch(&mut self, out: &mut EventBatch) -> Result<Option<bool>, DaemonError> {
+    /// when nothing arrived within `max_wait`, `None` at the end (idle timeout or session
+    /// closed).
+    pub fn next_batch(&mut self, out: &mut EventBatch, max_wait: Duration) -> Result<Option<bool>, DaemonError> {
         let packet = match self.first.take() {
             Some(p) => p,
-            None => match self.receive() {
+            None => match self.receive(max_wait) {
                 None => return Ok(None),
                 Some(None) => return Ok(Some(false)),
                 Some(Some(p)) => p,

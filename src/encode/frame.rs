@@ -24,6 +24,11 @@ pub struct GrayFrame {
 }
 
 impl GrayFrame {
+    /// The frame's size.
+    pub fn size(&self) -> SensorSize {
+        SensorSize::new(self.width as u16, self.height as u16)
+    }
+
     /// A frame of zeros the size of `sensor`.
     pub fn zeros(sensor: SensorSize) -> Self {
         Self::filled(sensor, 0.0)

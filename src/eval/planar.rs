@@ -17,14 +17,16 @@ use crate::encode::GrayFrame;
 use crate::encode::{Window, tencode};
 use crate::features::pair::{Features, PairParams, extract, match_pair};
 use crate::infer::{Model, ModelError};
-use crate::sim::{Scene, SceneConfig, SimError};
+use crate::sim::{Scene, SceneConfig, SimError, TextureSource};
 
 /// What to evaluate on.
 #[derive(Clone, Debug)]
 pub struct PlanarProtocol {
     /// Scene of the first evaluation sequence; sequence k uses seed `scene.seed + k`.
     pub scene: SceneConfig,
-    /// Number of sequences.
+    /// Textures to run the sequences on, each in turn (empty: the scene's own).
+    pub textures: Vec<TextureSource>,
+    /// Number of sequences (per texture).
     pub sequences: usize,
     /// Frame-pair starts per sequence, microseconds after the sequence start.
     pub t1_us: Vec<i64>,
@@ -41,6 +43,7 @@ impl PlanarProtocol {
     pub fn paper(scene: SceneConfig, sequences: usize) -> Self {
         Self {
             scene,
+            textures: Vec::new(),
             sequences,
             t1_us: vec![100_000, 250_000, 400_000],
             gaps_us: vec![25_000, 50_000, 100_000],
@@ -121,8 +124,12 @@ pub fn evaluate(
     let end_us = protocol.t1_us.iter().max().copied().unwrap_or(0)
         + protocol.gaps_us.iter().max().copied().unwrap_or(0)
         + protocol.window_us;
-    for k in 0..protocol.sequences {
+    let textures =
+        if protocol.textures.is_empty() { vec![protocol.scene.texture.clone()] } else { protocol.textures.clone() };
+    let runs = textures.iter().flat_map(|t| (0..protocol.sequences).map(move |k| (t, k)));
+    for (texture, k) in runs {
         let mut config = protocol.scene.clone();
+        config.texture = texture.clone();
         config.seed += k as u64;
         let sensor = config.sensor;
         let scene = Scene::new(config)?;

@@ -42,6 +42,18 @@ pub struct PairParams {
     pub ransac: RansacParams,
 }
 
+impl PairParams {
+    /// The defaults, with the detector threshold the model says it is calibrated for
+    /// ([`crate::infer::model::META_DETECTION_THRESHOLD`]).
+    pub fn for_model(info: &crate::infer::ModelInfo) -> Self {
+        let mut params = Self::default();
+        if let Some(t) = info.detection_threshold {
+            params.detector.threshold = t;
+        }
+        params
+    }
+}
+
 /// Runs the model on a frame and post-processes its outputs.
 pub fn extract(
     model: &mut Model,

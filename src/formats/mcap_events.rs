@@ -2,8 +2,10 @@
 //! ROS 2 event-camera drivers record them. Packets of the first topic carrying them are
 //! decoded as one continuous stream (the payload of consecutive packets continues the
 //! sensor's word stream), so timestamps are the sensor clock, as event_camera_codecs
-//! gives them. Encoding `evt3` is supported; other encodings, other topics and other
-//! messages are skipped and counted. MCAP gives no byte offsets of message payloads, so
+//! gives them. Encodings `evt3` and `mono` are supported (`mono`: one little-endian u64
+//! per event — bits 0–31 nanoseconds after the packet's `time_base`, 32–47 x, 48–62 y,
+//! 63 polarity — read as `(time_base + offset) / 1000` µs, truncating); other encodings,
+//! other topics and other messages are skipped and counted. MCAP gives no byte offsets of message payloads, so
 //! errors inside a packet name the packet's index and log time.
 
 use std::io::Read;
@@ -27,6 +29,10 @@ pub struct EventPacket<'a> {
     pub height: u32,
     /// Payload encoding (`evt3`, `mono`, ...).
     pub encoding: String,
+    /// Time base of the packet, nanoseconds (`mono` offsets count from it).
+    pub time_base_ns: u64,
+    /// Whether the payload's words are big-endian.
+    pub big_endian: bool,
     /// Encoded events.
     pub events: &'a [u8],
 }
@@ -47,6 +53,11 @@ impl<'a> Cdr<'a> {
             .ok_or_else(|| format!("truncated at byte {} of the message", self.pos + 4))?;
         self.pos += n;
         Ok(s)
+    }
+
+    fn u64(&mut self) -> Result<u64, String> {
+        let b: [u8; 8] = self.bytes(8, 8)?.try_into().expect("8 bytes");
+        Ok(if self.little { u64::from_le_bytes(b) } else { u64::from_be_bytes(b) })
     }
 
     fn u32(&mut self) -> Result<u32, String> {
@@ -76,11 +87,47 @@ pub fn parse_event_packet(data: &[u8]) -> Result<EventPacket<'_>, String> {
     let height = cdr.u32()?;
     let width = cdr.u32()?;
     cdr.bytes(8, 8)?; // seq
-    cdr.bytes(8, 8)?; // time_base
+    let time_base_ns = cdr.u64()?;
     let encoding = String::from_utf8_lossy(cdr.sequence()?).trim_end_matches('\0').to_string();
-    cdr.bytes(1, 1)?; // is_bigendian
+    let big_endian = cdr.bytes(1, 1)?[0] != 0;
     let events = cdr.sequence()?;
-    Ok(EventPacket { width, height, encoding, events })
+    Ok(EventPacket { width, height, encoding, time_base_ns, big_endian, events })
+}
+
+/// Decodes a `mono` payload into `out`; events outside `sensor` follow `policy` (dropped
+/// ones are counted in `report`). Errors name the payload byte.
+fn decode_mono(
+    packet: &EventPacket,
+    sensor: Option<SensorSize>,
+    policy: OutOfSensor,
+    report: &mut DecodeReport,
+    out: &mut EventBatch,
+) -> Result<(), (usize, String)> {
+    if packet.events.len() % 8 != 0 {
+        return Err((
+            packet.events.len() / 8 * 8,
+            format!("{} bytes is not a whole number of 8-byte events", packet.events.len()),
+        ));
+    }
+    for (k, word) in packet.events.chunks_exact(8).enumerate() {
+        let word: [u8; 8] = word.try_into().expect("8 bytes");
+        let p = if packet.big_endian { u64::from_be_bytes(word) } else { u64::from_le_bytes(word) };
+        let t_ns = packet.time_base_ns.saturating_add(p & 0xFFFF_FFFF);
+        let (x, y, on) = ((p >> 32) as u16, ((p >> 48) & 0x7FFF) as u16, p >> 63 == 1);
+        if let Some(s) = sensor
+            && !s.contains(x, y)
+        {
+            match policy {
+                OutOfSensor::Error => return Err((k * 8, format!("event at ({x}, {y}) outside the {s} sensor"))),
+                OutOfSensor::Drop => {
+                    report.out_of_sensor_dropped += 1;
+                    continue;
+                }
+            }
+        }
+        out.push_raw((t_ns / 1000) as i64, x, y, on);
+    }
+    Ok(())
 }
 
 /// Largest MCAP record (or chunk, compressed or not) accepted: a corrupt length must not
@@ -177,6 +224,14 @@ impl Decoder for McapDecoder {
                 continue;
             }
             let packet = parse_event_packet(&m.data).map_err(|e| self.bad(&m, e))?;
+            if packet.encoding == "mono" {
+                let sensor = self.sensor_override.or(Some(SensorSize::new(packet.width as u16, packet.height as u16)));
+                decode_mono(&packet, sensor, self.policy, &mut self.report, out)
+                    .map_err(|(byte, what)| self.bad(&m, format!("payload byte {byte}: {what}")))?;
+                self.packets += 1;
+                any = true;
+                continue;
+            }
             if packet.encoding != "evt3" {
                 self.report.skip(&format!("packets encoded {}", packet.encoding), 1);
                 self.packets += 1;

@@ -7,6 +7,9 @@ use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORM
 use super::onnx::{Attr, Dim, OnnxGraph};
 use crate::rng::Rng;
 
+/// Added to a descriptor's squared norm before the root (see [`Architecture::onnx`]).
+pub const DESCRIPTOR_EPS: f32 = 1e-12;
+
 /// Shape of the network.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Architecture {
@@ -52,23 +55,38 @@ impl Architecture {
     /// The ONNX graph with He-initialized weights from `seed` (for benchmarks and tests;
     /// random weights are not a model).
     pub fn random_onnx(&self, seed: u64, window_us: i64) -> Vec<u8> {
+        self.onnx(&self.he_weights(seed), window_us)
+    }
+
+    /// He-normal kernels and zero biases for every layer, drawn from `seed` (the initial
+    /// weights of training, and the weights of [`Architecture::random_onnx`]).
+    pub fn he_weights(&self, seed: u64) -> Vec<(Vec<f32>, Vec<f32>)> {
         let mut rng = Rng::new(seed);
-        let weights = self
-            .layers()
+        self.layers()
             .iter()
             .map(|(_, i, o, k)| {
                 let std = (2.0 / (i * k * k) as f64).sqrt();
                 let w: Vec<f32> = (0..i * o * k * k).map(|_| (std * rng.normal()) as f32).collect();
                 (w, vec![0f32; *o])
             })
-            .collect::<Vec<_>>();
-        self.onnx(&weights, window_us)
+            .collect()
+    }
+
+    /// As [`Architecture::onnx_with_metadata`] with the contract's metadata only.
+    pub fn onnx(&self, weights: &[(Vec<f32>, Vec<f32>)], window_us: i64) -> Vec<u8> {
+        self.onnx_with_metadata(weights, window_us, &[])
     }
 
     /// The ONNX graph with `weights` (kernel `[out, in, k, k]` row-major, bias `[out]`) for
-    /// each of [`Architecture::layers`]. The descriptor output is L2-normalized per cell
-    /// as x·x → sum → sqrt → + ε → div, which every ONNX Runtime build supports.
-    pub fn onnx(&self, weights: &[(Vec<f32>, Vec<f32>)], window_us: i64) -> Vec<u8> {
+    /// each of [`Architecture::layers`], the contract's metadata and `extra` entries. The descriptor output is L2-normalized per cell
+    /// as x·x → sum → + ε → sqrt → div, which every ONNX Runtime build supports (ε inside
+    /// the root keeps the training gradient finite where a cell's raw descriptor is 0).
+    pub fn onnx_with_metadata(
+        &self,
+        weights: &[(Vec<f32>, Vec<f32>)],
+        window_us: i64,
+        extra: &[(&str, String)],
+    ) -> Vec<u8> {
         let layers = self.layers();
         assert_eq!(weights.len(), layers.len(), "one (kernel, bias) per layer");
         let dynamic = |n: &str| Dim::Dynamic(n.into());
@@ -112,15 +130,18 @@ impl Architecture {
         g.node("Relu", &["convDa.pre"], &["convDa"], vec![]);
         conv(&mut g, "convDb", "convDa", "desc.raw", 1);
         g.initializer_i64("axes", &[1], vec![1]);
-        g.initializer("eps", &[1], vec![1e-6]);
+        g.initializer("eps", &[1], vec![DESCRIPTOR_EPS]);
         g.node("Mul", &["desc.raw", "desc.raw"], &["desc.sq"], vec![])
             .node("ReduceSum", &["desc.sq", "axes"], &["desc.sum"], vec![("keepdims", Attr::Int(1))])
-            .node("Sqrt", &["desc.sum"], &["desc.norm0"], vec![])
-            .node("Add", &["desc.norm0", "eps"], &["desc.norm"], vec![])
+            .node("Add", &["desc.sum", "eps"], &["desc.sum_eps"], vec![])
+            .node("Sqrt", &["desc.sum_eps"], &["desc.norm"], vec![])
             .node("Div", &["desc.raw", "desc.norm"], &["desc"], vec![])
             .metadata(META_REPRESENTATION, REPRESENTATION)
             .metadata(META_NORMALIZATION, NORMALIZATION)
             .metadata(META_WINDOW_US, &window_us.to_string());
+        for (key, value) in extra {
+            g.metadata(key, value);
+        }
         g.to_bytes()
     }
 }

@@ -28,6 +28,9 @@ pub const META_REPRESENTATION: &str = "eventpoint.representation";
 pub const META_NORMALIZATION: &str = "eventpoint.input_normalization";
 /// Metadata key of the window length.
 pub const META_WINDOW_US: &str = "eventpoint.window_us";
+/// Metadata key of the detector threshold τ the model is calibrated for (optional; the
+/// paper's 0.015 otherwise).
+pub const META_DETECTION_THRESHOLD: &str = "eventpoint.detection_threshold";
 /// The representation our frames are in.
 pub const REPRESENTATION: &str = "tencode-gray";
 /// The normalization our frames have.
@@ -41,7 +44,7 @@ pub struct SessionOptions {
 }
 
 /// What a model says about itself.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ModelInfo {
     /// `eventpoint.representation`, if present.
     pub representation: Option<String>,
@@ -51,6 +54,8 @@ pub struct ModelInfo {
     pub window_us: Option<i64>,
     /// Descriptor length D, if the graph fixes it.
     pub descriptor_dim: Option<usize>,
+    /// `eventpoint.detection_threshold`, if present.
+    pub detection_threshold: Option<f32>,
 }
 
 /// Why a model cannot be used.
@@ -238,6 +243,12 @@ fn check_contract(session: &ort::session::Session, path: &Path) -> Result<ModelI
                 .ok_or_else(|| bad(format!("metadata {META_WINDOW_US} = `{v}` is not a positive integer")))?,
         ),
     };
+    let detection_threshold = match meta.custom(META_DETECTION_THRESHOLD) {
+        None => None,
+        Some(v) => Some(v.trim().parse::<f32>().ok().filter(|&t| t > 0.0 && t < 1.0).ok_or_else(|| {
+            bad(format!("metadata {META_DETECTION_THRESHOLD} = `{v}` is not a probability in (0, 1)"))
+        })?),
+    };
     if let Some(r) = representation.as_deref().filter(|r| *r != REPRESENTATION) {
         return Err(bad(format!(
             "the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint feeds `{REPRESENTATION}`"
@@ -251,5 +262,5 @@ fn check_contract(session: &ort::session::Session, path: &Path) -> Result<ModelI
     if representation.is_none() {
         tracing::warn!(model = %path.display(), "no EventPoint metadata; feeding {REPRESENTATION} frames in [0, 1]");
     }
-    Ok(ModelInfo { representation, input_normalization, window_us, descriptor_dim })
+    Ok(ModelInfo { representation, input_normalization, window_us, descriptor_dim, detection_threshold })
 }

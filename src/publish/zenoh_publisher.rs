@@ -15,7 +15,7 @@ use crate::pipeline::FrameResult;
 pub struct ZenohSection {
     /// Publish at all.
     pub enabled: bool,
-    /// `"peer"` or `"client"` (through a router).
+    /// `"peer"`, `"client"` (through a router) or `"router"`.
     pub mode: String,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
     pub listen: Vec<String>,
@@ -38,13 +38,20 @@ impl ZenohSection {
         let set = |c: &mut zenoh::Config, key: &str, value: String| {
             c.insert_json5(key, &value).map_err(|e| format!("zenoh.{key}: {e}"))
         };
-        if self.mode != "peer" && self.mode != "client" {
-            return Err(format!("zenoh.mode = {:?} must be \"peer\" or \"client\"", self.mode));
+        if !["peer", "client", "router"].contains(&self.mode.as_str()) {
+            return Err(format!("zenoh.mode = {:?} must be \"peer\", \"client\" or \"router\"", self.mode));
         }
         set(&mut c, "mode", format!("{:?}", self.mode))?;
         set(&mut c, "listen/endpoints", serde_json::to_string(&self.listen).expect("strings"))?;
         set(&mut c, "connect/endpoints", serde_json::to_string(&self.connect).expect("strings"))?;
         set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        // A peer or router that went away is tried again every second at most (zenoh's
+        // default backs off to 4 s), so a restarted subscriber or router is found quickly.
+        set(
+            &mut c,
+            "connect/retry",
+            r#"{"period_init_ms": 500, "period_max_ms": 1000, "period_increase_factor": 2}"#.into(),
+        )?;
         Ok(c)
     }
 }

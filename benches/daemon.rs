@@ -1,0 +1,101 @@
+//! The daemon under sustained load (issue 5's targets): a simulated 640×480 recording
+//! replayed faster and faster (looped), frames at 20 per second of wall time (the live
+//! slicer), the shipped model, drop-oldest overload. For each speed it reports the events
+//! ingested per second, frames per second, frames dropped, latency from window end to
+//! tracked result (p50/p99) and peak resident memory. The baseline in the same run is
+//! the same source with the model's work removed (`max` speed, no inference): the rate
+//! the ingest path alone sustains.
+//!
+//! `cargo bench --bench daemon` (about 2 minutes); `EVENTPOINT_BENCH_SECONDS=600` makes
+//! each run 10 minutes, the memory-stability check.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use eventpoint::SensorSize;
+use eventpoint::buffer::EventRing;
+use eventpoint::daemon::config::{SlicerClock, Speed};
+use eventpoint::daemon::{self, DaemonConfig, Overload};
+use eventpoint::formats::{EventReader, Format, ReadOptions, write_file};
+use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
+
+/// Peak resident set size of this process, MiB (Linux `VmHWM`).
+fn peak_rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+fn main() {
+    let seconds: f64 = std::env::var("EVENTPOINT_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(15.0);
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(640, 480);
+    let mut scene = SceneConfig::procedural(sensor, Procedural::Polygons, 3);
+    scene.motion = MotionConfig { speed_px_s: 400.0, ..MotionConfig::default() };
+    let (events, _) = Scene::new(scene).unwrap().simulate(1_000_000);
+    let file = dir.path().join("dense.raw");
+    write_file(&file, Format::Evt3, Some(sensor), &events).unwrap();
+    let rate_mev_s = events.len() as f64 / 1e6;
+    println!(
+        "recording: 640x480 polygons, 1 s, {:.2} M events ({rate_mev_s:.2} Mev/s at real time), looped",
+        rate_mev_s
+    );
+
+    // Baseline: the ingest path alone (decode + ring buffer), as fast as it goes.
+    let ring = EventRing::new(4 << 20);
+    let started = Instant::now();
+    let mut n = 0u64;
+    let mut batch = eventpoint::EventBatch::default();
+    while started.elapsed().as_secs_f64() < 3.0 {
+        let mut reader = EventReader::open(&file, &ReadOptions::default()).unwrap();
+        while reader.next_batch(&mut batch).unwrap() {
+            ring.append(&batch);
+            n += batch.len() as u64;
+        }
+    }
+    let baseline = n as f64 / started.elapsed().as_secs_f64() / 1e6;
+    println!("baseline, ingest alone (decode + ring): {baseline:.1} Mev/s\n");
+
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
+    println!(
+        "| speed | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | peak RSS MiB |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for factor in [1.0, 5.0, 10.0, 20.0] {
+        let mut c = DaemonConfig::default();
+        c.camera.name = "bench".into();
+        c.source.path = file.clone();
+        c.source.speed = Speed::Factor(factor);
+        c.source.looped = true;
+        c.slicer.clock = SlicerClock::Wall;
+        c.inference.model = model.clone();
+        c.inference.threads = 0;
+        c.inference.overload = Overload::DropOldest;
+        c.stats.period_s = 3600.0;
+        let stop = Arc::new(AtomicBool::new(false));
+        let timer = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_secs_f64(seconds));
+                stop.store(true, Ordering::SeqCst);
+            })
+        };
+        let s = daemon::run(&c, stop, |_| {}).unwrap();
+        timer.join().unwrap();
+        let ingested = s.events as f64 / s.wall_s / 1e6;
+        println!(
+            "| ×{factor} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.0} |",
+            rate_mev_s * factor,
+            ingested / baseline,
+            s.frames as f64 / s.wall_s,
+            s.dropped_overload,
+            s.latency_p50_ms,
+            s.latency_p99_ms,
+            peak_rss_mib()
+        );
+    }
+}

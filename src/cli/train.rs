@@ -1,0 +1,64 @@
+//! `eventpoint train`: self-supervised training from simulated events (feature `train`).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use eventpoint::train::{TrainConfig, TrainOptions, train};
+
+/// Arguments of `eventpoint train`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The training configuration (see `config/train.toml`).
+    #[arg(long, default_value = "config/train.toml")]
+    pub config: PathBuf,
+    /// The run's directory: checkpoints, loss log and curve, exported model.
+    #[arg(long, default_value = "runs/train")]
+    pub out: PathBuf,
+    /// Continue the run in `--out` from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many steps (saving a checkpoint), e.g. to fit a time slot.
+    #[arg(long)]
+    pub max_steps: Option<usize>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Only write `model.onnx` again from the run's checkpoint, with this configuration's
+    /// export settings (window, detector threshold).
+    #[arg(long)]
+    pub export: bool,
+}
+
+/// Runs `eventpoint train`.
+pub fn run(args: Args) -> Result<()> {
+    let config = TrainConfig::from_file(&args.config)?;
+    if args.export {
+        let path = eventpoint::train::export_checkpoint(&config, &args.out)?;
+        println!("exported {}", path.display());
+        return Ok(());
+    }
+    let options = TrainOptions {
+        out_dir: args.out.clone(),
+        resume: args.resume,
+        max_steps: args.max_steps,
+        progress: !args.json,
+    };
+    let summary = train(&config, &options)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "step {}/{}: recent loss {:.4}{}, {:.0} s training; model {}",
+            summary.step,
+            summary.total_steps,
+            summary.recent_loss,
+            summary
+                .validation
+                .map(|(d, s)| format!(", validation detector {d:.4} descriptor {s:.4}"))
+                .unwrap_or_default(),
+            summary.wall_s,
+            summary.onnx.display()
+        );
+    }
+    Ok(())
+}

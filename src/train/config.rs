@@ -1,0 +1,223 @@
+//! `config/train*.toml`: everything a training run depends on, validated before it starts
+//! with errors that name the key.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::batch::AdaptationParams;
+use super::loss::{FocalParams, HingeParams};
+use crate::dataset::SampleConfig;
+use crate::infer::architecture::Architecture;
+
+/// A whole training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of the initial weights, the samples and the pseudo-labels.
+    pub seed: u64,
+    /// Network shape.
+    pub model: Architecture,
+    /// Optimizer.
+    pub optimizer: OptimizerConfig,
+    /// Samples (triplet + partner) per step; each gives 4 frames.
+    pub batch_size: usize,
+    /// How samples look (crop, window ranges, motion, noise, textures).
+    pub data: SampleConfig,
+    /// Loss settings.
+    pub loss: LossConfig,
+    /// The stages, run in order.
+    pub stages: Vec<StageConfig>,
+    /// Steps between checkpoints (model, optimizer, ONNX export).
+    pub checkpoint_every: usize,
+    /// Validation: samples drawn from seeds no training step uses.
+    pub validation: ValidationConfig,
+    /// Window Δt written into the exported model's metadata, microseconds: the frames it
+    /// is meant to be run on (the evaluation's 10 ms).
+    pub export_window_us: i64,
+    /// Detector threshold τ written into the exported model's metadata, which every tool
+    /// applies by default: a net trained from scratch with the focal loss gives lower
+    /// probabilities than SuperPoint's, so the paper's test τ = 0.015 keeps too few points.
+    /// (Optional for checkpoints written before the key existed: the paper's 0.015.)
+    #[serde(default = "paper_test_threshold")]
+    pub export_detection_threshold: f32,
+}
+
+/// The optimizer of every stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimizerConfig {
+    /// `sgd` (the paper: plain SGD, lr 1e-3) or `adamw`.
+    pub kind: OptimizerKind,
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// Decoupled weight decay (AdamW) or L2 penalty (SGD); 0 for none.
+    pub weight_decay: f64,
+}
+
+/// Which optimizer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OptimizerKind {
+    /// Stochastic gradient descent without momentum (the paper's "default parameters").
+    Sgd,
+    /// AdamW, β = (0.9, 0.999).
+    Adamw,
+}
+
+/// Loss settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossConfig {
+    /// Focal loss of the detector.
+    pub focal: FocalParams,
+    /// Detector-loss weights w_h, w_m, w_l (the paper: 0.5, 0.5, 1.0); the partner frame
+    /// is an F_l and takes w_l.
+    pub frame_weights: [f64; 3],
+    /// Hinge loss of the descriptor.
+    pub hinge: HingeParams,
+}
+
+/// Where a stage's detector targets come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Labels {
+    /// The simulator's exact corners (Stage 0, synthetic shapes).
+    Exact,
+    /// Homographic adaptation with the current detector (Stage 1).
+    Homographic,
+}
+
+/// One stage of the schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageConfig {
+    /// Name (in logs and the loss CSV).
+    pub name: String,
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Detector targets.
+    pub labels: Labels,
+    /// Settings of homographic adaptation (with `labels = "homographic"`).
+    #[serde(default)]
+    pub adaptation: AdaptationParams,
+    /// Weight of the detector loss.
+    pub detector_weight: f64,
+    /// Weight of the descriptor loss.
+    pub descriptor_weight: f64,
+    /// Textures of this stage's scenes (default: `data.textures`).
+    #[serde(default)]
+    pub textures: Option<Vec<crate::sim::Procedural>>,
+}
+
+/// Validation settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ValidationConfig {
+    /// Samples in the validation split.
+    pub samples: usize,
+    /// Steps between validation passes.
+    pub every: usize,
+}
+
+/// The paper's test-time detector threshold.
+fn paper_test_threshold() -> f32 {
+    0.015
+}
+
+impl TrainConfig {
+    /// Reads and validates a TOML file.
+    pub fn from_file(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let config: TrainConfig = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        config.validate().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Ok(config)
+    }
+
+    /// Total optimizer steps over all stages.
+    pub fn total_steps(&self) -> usize {
+        self.stages.iter().map(|s| s.steps).sum()
+    }
+
+    /// The stage that step `step` (0-based) belongs to, and the step within it.
+    pub fn stage_at(&self, step: usize) -> Option<(usize, usize)> {
+        let mut start = 0;
+        for (k, s) in self.stages.iter().enumerate() {
+            if step < start + s.steps {
+                return Some((k, step - start));
+            }
+            start += s.steps;
+        }
+        None
+    }
+
+    /// Checks every value, naming the key of the first bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        let m = &self.model;
+        if !(m.width.is_finite() && m.width > 0.0 && m.width <= 4.0) {
+            return Err(format!("model.width = {} must be in (0, 4]", m.width));
+        }
+        if m.descriptor_dim == 0 || m.descriptor_dim > 1024 {
+            return Err(format!("model.descriptor_dim = {} must be in 1..=1024", m.descriptor_dim));
+        }
+        let o = &self.optimizer;
+        if !(o.learning_rate.is_finite() && o.learning_rate > 0.0 && o.learning_rate < 1.0) {
+            return Err(format!("optimizer.learning_rate = {} must be in (0, 1)", o.learning_rate));
+        }
+        if !(o.weight_decay.is_finite() && o.weight_decay >= 0.0) {
+            return Err(format!("optimizer.weight_decay = {} must be >= 0", o.weight_decay));
+        }
+        if self.batch_size == 0 || self.batch_size > 256 {
+            return Err(format!("batch_size = {} must be in 1..=256", self.batch_size));
+        }
+        self.data.validate().map_err(|e| format!("data: {e}"))?;
+        let f = &self.loss.focal;
+        if !(f.alpha > 0.0 && f.alpha < 1.0 && f.gamma >= 0.0 && f.gamma.is_finite()) {
+            return Err(format!("loss.focal = {f:?}: alpha must be in (0, 1) and gamma >= 0"));
+        }
+        if self.loss.frame_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(format!("loss.frame_weights = {:?} must be >= 0", self.loss.frame_weights));
+        }
+        let h = &self.loss.hinge;
+        if !(h.positive_margin.is_finite() && h.negative_margin.is_finite() && h.negative_margin < h.positive_margin) {
+            return Err(format!("loss.hinge: negative_margin must be below positive_margin ({h:?})"));
+        }
+        if !(h.epsilon_px > 0.0 && h.epsilon_px.is_finite()) || h.lambda.is_some_and(|l| !(l > 0.0 && l.is_finite())) {
+            return Err(format!("loss.hinge: epsilon_px and lambda must be > 0 ({h:?})"));
+        }
+        if self.stages.is_empty() {
+            return Err("stages: at least one [[stages]] is needed".into());
+        }
+        for (k, s) in self.stages.iter().enumerate() {
+            let key = format!("stages[{k}] ({})", s.name);
+            if s.steps == 0 {
+                return Err(format!("{key}.steps must be > 0"));
+            }
+            if !(s.detector_weight >= 0.0 && s.descriptor_weight >= 0.0)
+                || s.detector_weight + s.descriptor_weight <= 0.0
+            {
+                return Err(format!("{key}: detector_weight and descriptor_weight must be >= 0, not both 0"));
+            }
+            if s.textures.as_ref().is_some_and(|t| t.is_empty()) {
+                return Err(format!("{key}.textures must not be empty"));
+            }
+            let a = &s.adaptation;
+            if s.labels == Labels::Homographic && !(a.threshold > 0.0 && a.threshold < 1.0) {
+                return Err(format!("{key}.adaptation.threshold = {} must be in (0, 1)", a.threshold));
+            }
+        }
+        if self.checkpoint_every == 0 {
+            return Err("checkpoint_every must be > 0".into());
+        }
+        if self.validation.samples == 0 || self.validation.every == 0 {
+            return Err("validation.samples and validation.every must be > 0".into());
+        }
+        if !(self.export_detection_threshold > 0.0 && self.export_detection_threshold < 1.0) {
+            return Err(format!("export_detection_threshold = {} must be in (0, 1)", self.export_detection_threshold));
+        }
+        if self.export_window_us <= 0 {
+            return Err(format!("export_window_us = {} must be > 0", self.export_window_us));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,19 @@
+//! Self-supervised training of EventPoint with burn on the CPU (`flex` backend), behind
+//! the cargo feature `train`: the net ([`net`]), the paper's losses ([`loss`]), batches and
+//! pseudo-labels from the simulator ([`batch`]), the configuration ([`config`]), the loop
+//! with checkpoints and resume ([`trainer`]), the loss curve ([`plot`]) and the ONNX
+//! export ([`export`]).
+
+pub mod batch;
+pub mod config;
+pub mod export;
+pub mod loss;
+pub mod net;
+pub mod plot;
+pub mod trainer;
+
+/// burn itself, for callers that hold its tensors and modules.
+pub use burn;
+pub use config::TrainConfig;
+pub use net::EventPointNet;
+pub use trainer::{TrainOptions, TrainSummary, export_checkpoint, train};

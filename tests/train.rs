@@ -1,0 +1,192 @@
+//! Training (feature `train`): the exported ONNX model computes what burn computes, a
+//! resumed or interrupted run continues exactly where it left off, and bad
+//! configurations and checkpoints are refused with the reason.
+#![cfg(feature = "train")]
+
+use std::path::Path;
+use std::process::Command;
+
+use eventpoint::encode::GrayFrame;
+use eventpoint::infer::architecture::Architecture;
+use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::rng::Rng;
+use eventpoint::train::burn::tensor::{Device, Tensor, TensorData};
+use eventpoint::train::{EventPointNet, TrainConfig, TrainOptions, train};
+
+/// A configuration small enough for a test: 48×32 crops, a narrow net, 3 stages.
+fn tiny_config(steps: [usize; 3]) -> TrainConfig {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.toml")).unwrap();
+    let mut config: TrainConfig = toml::from_str(&text).unwrap();
+    config.model = Architecture { width: 0.125, descriptor_dim: 16 };
+    config.batch_size = 2;
+    config.data.crop = eventpoint::SensorSize::new(48, 32);
+    config.validation.samples = 2;
+    config.validation.every = 2;
+    config.checkpoint_every = 2;
+    for (stage, n) in config.stages.iter_mut().zip(steps) {
+        stage.steps = n;
+        stage.adaptation.homographies = 2;
+    }
+    config.validate().unwrap();
+    config
+}
+
+fn options(dir: &Path, resume: bool, max_steps: Option<usize>) -> TrainOptions {
+    TrainOptions { out_dir: dir.to_path_buf(), resume, max_steps, progress: false }
+}
+
+/// The weights of the checkpoint in `dir`.
+fn checkpoint_weights(dir: &Path, arch: &Architecture) -> Vec<(Vec<f32>, Vec<f32>)> {
+    use eventpoint::train::burn::module::Module;
+    EventPointNet::init(arch, 0, &Device::flex()).try_load_file(dir.join("checkpoint/model.bpk")).unwrap().weights()
+}
+
+#[test]
+fn the_shipped_configurations_are_valid() {
+    for name in ["config/train.toml", "config/train-paper.toml"] {
+        let config = TrainConfig::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join(name)).unwrap();
+        assert_eq!(
+            config.stages.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
+            ["bootstrap", "adaptation", "refine"]
+        );
+    }
+}
+
+#[test]
+fn onnx_export_matches_burn_on_random_frames() {
+    let arch = Architecture { width: 0.25, descriptor_dim: 32 };
+    let device = Device::flex();
+    let net = EventPointNet::init(&arch, 7, &device);
+    let mut config = tiny_config([1, 1, 1]);
+    config.model = arch;
+    let bytes = eventpoint::train::export::onnx_bytes(&net, &config, 0);
+    let mut model = Model::from_bytes(&bytes, Path::new("exported.onnx"), SessionOptions { intra_threads: 1 }).unwrap();
+    assert_eq!(model.info().window_us, Some(config.export_window_us));
+    assert_eq!(model.info().detection_threshold, Some(config.export_detection_threshold));
+    let mut rng = Rng::new(3);
+    for (w, h) in [(64, 48), (40, 24)] {
+        let frame = GrayFrame { width: w, height: h, data: (0..w * h).map(|_| rng.unit() as f32).collect() };
+        let ort = model.run(&frame).unwrap();
+        let input = Tensor::<4>::from_data(TensorData::new(frame.data.clone(), [1, 1, h, w]), &device);
+        let out = net.forward(input);
+        for (name, burn_out, ort_out) in [("semi", out.semi, &ort.semi), ("desc", out.desc, &ort.desc)] {
+            let burn_values = burn_out.into_data().try_to_vec::<f32>().unwrap();
+            assert_eq!(burn_values.len(), ort_out.len(), "{name} size");
+            let max_diff = burn_values.iter().zip(ort_out.iter()).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+            assert!(max_diff <= 1e-4, "{name} at {w}x{h}: ORT and burn differ by {max_diff}");
+        }
+    }
+}
+
+#[test]
+fn a_resumed_run_equals_an_uninterrupted_one() {
+    let config = tiny_config([2, 2, 1]);
+    let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let all = train(&config, &options(straight.path(), false, None)).unwrap();
+    assert_eq!((all.step, all.total_steps), (5, 5));
+    let first = train(&config, &options(split.path(), false, Some(3))).unwrap();
+    assert_eq!(first.step, 3);
+    let rest = train(&config, &options(split.path(), true, None)).unwrap();
+    assert_eq!(rest.step, 5);
+    assert_eq!(
+        checkpoint_weights(straight.path(), &config.model),
+        checkpoint_weights(split.path(), &config.model),
+        "3 steps + resume must give the weights of 5 steps in one go"
+    );
+    let log = std::fs::read_to_string(split.path().join("loss.csv")).unwrap();
+    let steps: Vec<&str> =
+        log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(steps, ["1", "2", "3", "4", "5"]);
+    // The same losses step for step (all but the wall-clock column).
+    let losses = |log: &str| -> Vec<String> {
+        log.lines().map(|l| l.rsplit_once(',').map_or(l, |(head, _)| head).to_string()).collect()
+    };
+    assert_eq!(losses(&log), losses(&std::fs::read_to_string(straight.path().join("loss.csv")).unwrap()));
+    for file in ["model.onnx", "loss.png", "checkpoint/optimizer.bpk", "checkpoint/state.json"] {
+        assert!(split.path().join(file).is_file(), "{file} written");
+    }
+    // The exported model runs and its outputs have the contract's shapes.
+    let mut model = Model::load(&split.path().join("model.onnx"), SessionOptions { intra_threads: 1 }).unwrap();
+    let out = model.run(&GrayFrame::zeros(eventpoint::SensorSize::new(48, 32))).unwrap();
+    assert_eq!(out.semi.dim(), (65, 4, 6));
+    assert_eq!(out.desc.dim(), (16, 4, 6));
+}
+
+#[test]
+fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
+    let mut config = tiny_config([1, 1, 1]);
+    config.optimizer.learning_rate = 3.0;
+    assert!(config.validate().unwrap_err().contains("optimizer.learning_rate"));
+    let mut config = tiny_config([1, 1, 1]);
+    config.stages[1].steps = 0;
+    assert!(config.validate().unwrap_err().contains("stages[1] (adaptation).steps"));
+    let mut config = tiny_config([1, 1, 1]);
+    config.data.crop = eventpoint::SensorSize::new(50, 32);
+    assert!(config.validate().unwrap_err().contains("crop"));
+    let bad_key = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(bad_key.path(), "seed = 1\nlearning_rat = 0.1\n").unwrap();
+    let err = TrainConfig::from_file(bad_key.path()).unwrap_err().to_string();
+    assert!(err.contains("learning_rat"), "{err}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config([1, 1, 1]);
+    let err = train(&config, &options(dir.path(), true, None)).unwrap_err().to_string();
+    assert!(err.contains("no checkpoint to resume"), "{err}");
+    train(&config, &options(dir.path(), false, Some(1))).unwrap();
+    let err = train(&config, &options(dir.path(), false, None)).unwrap_err().to_string();
+    assert!(err.contains("--resume"), "{err}");
+    let mut wider = config.clone();
+    wider.model.width = 0.25;
+    let err = train(&wider, &options(dir.path(), true, None)).unwrap_err().to_string();
+    assert!(err.contains("architecture"), "{err}");
+    // A checkpoint file of another shape (copied over by hand) is refused, not loaded.
+    let other = tempfile::tempdir().unwrap();
+    train(&wider, &options(other.path(), false, Some(1))).unwrap();
+    std::fs::copy(other.path().join("checkpoint/model.bpk"), dir.path().join("checkpoint/model.bpk")).unwrap();
+    let err = train(&config, &options(dir.path(), true, None)).unwrap_err().to_string();
+    assert!(err.contains("model.bpk"), "{err}");
+}
+
+#[test]
+fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let config_path = dir.path().join("train.toml");
+    std::fs::write(&config_path, toml::to_string(&tiny_config([300, 2, 2])).unwrap()).unwrap();
+    let out = dir.path().join("run");
+    let train_cmd = |resume: bool| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_eventpoint"));
+        cmd.args(["train", "--json", "--config"]).arg(&config_path).arg("--out").arg(&out);
+        if resume {
+            cmd.arg("--resume");
+        }
+        cmd
+    };
+    for signal in ["-KILL", "-TERM"] {
+        let mut child = train_cmd(signal == "-TERM").spawn().unwrap();
+        // Wait for a checkpoint past the last one (SIGKILL) or a few steps (SIGTERM).
+        let state = out.join("checkpoint/state.json");
+        let started = std::time::Instant::now();
+        let before = std::fs::read_to_string(&state).ok();
+        while std::fs::read_to_string(&state).ok() == before {
+            assert!(started.elapsed().as_secs() < 120, "no checkpoint written");
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        Command::new("kill").arg(signal).arg(child.id().to_string()).status().unwrap();
+        let status = child.wait().unwrap();
+        let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+        assert!(saved["step"].as_u64().unwrap() < 304, "{signal} came mid-run");
+        if signal == "-TERM" {
+            assert!(status.success(), "SIGTERM saves a checkpoint and exits cleanly");
+            let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
+            let last = log.lines().filter(|l| l.contains(",train,")).count();
+            assert_eq!(saved["step"].as_u64().unwrap() as usize, last, "the checkpoint is the last logged step");
+        }
+    }
+    let finished = train_cmd(true).output().unwrap();
+    assert!(finished.status.success(), "{}", String::from_utf8_lossy(&finished.stderr));
+    let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
+    let steps: Vec<usize> =
+        log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(steps, (1..=304).collect::<Vec<_>>(), "every step once, in order");
+}
