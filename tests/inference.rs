@@ -20,7 +20,9 @@ fn frame_with(sensor: SensorSize, lit: &[(usize, usize)]) -> GrayFrame {
 #[test]
 fn the_probe_finds_its_pixels_and_descriptors_match_across_a_shift() {
     let bytes = probe::corner_probe(16, 10_000);
-    let mut model = Model::from_bytes(&bytes, Path::new("probe.onnx"), SessionOptions { intra_threads: 1 }).unwrap();
+    let mut model =
+        Model::from_bytes(&bytes, Path::new("probe.onnx"), SessionOptions { intra_threads: 1, ..Default::default() })
+            .unwrap();
     assert_eq!(model.info().window_us, Some(10_000));
     assert_eq!(model.info().descriptor_dim, Some(16));
     let lit = [(13, 21), (60, 29), (100, 62), (33, 50)];
@@ -49,7 +51,7 @@ fn the_probe_finds_its_pixels_and_descriptors_match_across_a_shift() {
 
 #[test]
 fn models_that_break_the_contract_are_refused_with_the_reason() {
-    let opts = SessionOptions { intra_threads: 1 };
+    let opts = SessionOptions { intra_threads: 1, ..Default::default() };
     let dynamic = |n: &str| Dim::Dynamic(n.into());
     // An identity graph whose input is misnamed.
     let mut g = OnnxGraph::new();

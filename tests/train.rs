@@ -60,7 +60,12 @@ fn onnx_export_matches_burn_on_random_frames() {
     let mut config = tiny_config([1, 1, 1]);
     config.model = arch;
     let bytes = eventpoint::train::export::onnx_bytes(&net, &config, 0);
-    let mut model = Model::from_bytes(&bytes, Path::new("exported.onnx"), SessionOptions { intra_threads: 1 }).unwrap();
+    let mut model = Model::from_bytes(
+        &bytes,
+        Path::new("exported.onnx"),
+        SessionOptions { intra_threads: 1, ..Default::default() },
+    )
+    .unwrap();
     assert_eq!(model.info().window_us, Some(config.export_window_us));
     assert_eq!(model.info().detection_threshold, Some(config.export_detection_threshold));
     let mut rng = Rng::new(3);
@@ -106,7 +111,9 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
         assert!(split.path().join(file).is_file(), "{file} written");
     }
     // The exported model runs and its outputs have the contract's shapes.
-    let mut model = Model::load(&split.path().join("model.onnx"), SessionOptions { intra_threads: 1 }).unwrap();
+    let mut model =
+        Model::load(&split.path().join("model.onnx"), SessionOptions { intra_threads: 1, ..Default::default() })
+            .unwrap();
     let out = model.run(&GrayFrame::zeros(eventpoint::SensorSize::new(48, 32))).unwrap();
     assert_eq!(out.semi.dim(), (65, 4, 6));
     assert_eq!(out.desc.dim(), (16, 4, 6));

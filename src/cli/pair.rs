@@ -109,7 +109,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     let dt = us(args.window);
     let windows = [Window::starting_at(us(args.t1), dt), Window::starting_at(us(args.t2), dt)];
-    let mut model = Model::load(&args.model, SessionOptions { intra_threads: args.threads })?;
+    let mut model =
+        Model::load(&args.model, SessionOptions { intra_threads: args.threads, ..SessionOptions::default() })?;
     let mut timing = Timing::default();
     let t = Instant::now();
     let read = read_windows(&args.events, &args.input.options(), &windows.map(|w| (w.t0_us, w.t1_us)))?;

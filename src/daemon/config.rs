@@ -213,11 +213,14 @@ impl Default for InferenceSection {
 pub struct TrackerSection {
     /// Fewest keyframe inliers before the keyframe is replaced.
     pub min_keyframe_inliers: usize,
+    /// Keypoints kept per frame, strongest first (0: all): matching cost grows with
+    /// the square of the count.
+    pub max_keypoints: usize,
 }
 
 impl Default for TrackerSection {
     fn default() -> Self {
-        Self { min_keyframe_inliers: 20 }
+        Self { min_keyframe_inliers: 20, max_keypoints: 1000 }
     }
 }
 

@@ -129,7 +129,10 @@ pub fn run(
     };
     let sensor =
         sensor.ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
-    let model = Model::load(&config.inference.model, SessionOptions { intra_threads: config.inference.threads })?;
+    let model = Model::load(
+        &config.inference.model,
+        SessionOptions { intra_threads: config.inference.threads, spinning: false },
+    )?;
     let mut recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create(p, &config.camera.name)).transpose()?;
     #[cfg(feature = "zenoh")]
     let publisher = config
@@ -143,7 +146,8 @@ pub fn run(
         window_us: (config.slicer.window_ms * 1e3).round() as i64,
         min_events: config.slicer.min_events,
     };
-    let pair = PairParams::for_model(model.info());
+    let mut pair = PairParams::for_model(model.info());
+    pair.detector.top_k = (config.tracker.max_keypoints > 0).then_some(config.tracker.max_keypoints);
     let tracker_params = TrackerParams { pair, min_keyframe_inliers: config.tracker.min_keyframe_inliers };
     let wall_per_event_s = config.source.speed.wall_per_event_s().map_err(DaemonError::Config)?;
     let wall_clock = config.slicer.wall_clock(config.source.kind);

@@ -37,10 +37,19 @@ pub const REPRESENTATION: &str = "tencode-gray";
 pub const NORMALIZATION: &str = "unit";
 
 /// Session settings.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SessionOptions {
     /// Threads inside one operator; 0 means every core.
     pub intra_threads: usize,
+    /// Let idle operator threads spin (ONNX Runtime's default: lowest latency when the
+    /// model is all that runs; off in the daemon, whose other stages need the cores).
+    pub spinning: bool,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self { intra_threads: 0, spinning: true }
+    }
 }
 
 /// What a model says about itself.
@@ -140,6 +149,8 @@ impl Model {
             .with_optimization_level(ort::session::builder::GraphOptimizationLevel::All)
             .map_err(|e| load(&e))?
             .with_intra_threads(threads)
+            .map_err(|e| load(&e))?
+            .with_intra_op_spinning(options.spinning)
             .map_err(|e| load(&e))?;
         let session = builder.commit_from_memory(bytes).map_err(|e| load(&e))?;
         let info = check_contract(&session, path)?;

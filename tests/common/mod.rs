@@ -34,8 +34,11 @@ pub fn replay_results(
     model: &std::path::Path,
     period_us: i64,
 ) -> Vec<eventpoint::pipeline::FrameResult> {
-    let mut model =
-        eventpoint::infer::Model::load(model, eventpoint::infer::SessionOptions { intra_threads: 1 }).unwrap();
+    let mut model = eventpoint::infer::Model::load(
+        model,
+        eventpoint::infer::SessionOptions { intra_threads: 1, ..Default::default() },
+    )
+    .unwrap();
     let config = eventpoint::pipeline::ReplayConfig {
         slicer: eventpoint::slicer::SlicerConfig { period_us, window_us: 10_000, min_events: 50 },
         ..Default::default()
