@@ -271,7 +271,7 @@ impl DaemonConfig {
             return Err(format!("source.idle_timeout_s = {} must be 0 or more", self.source.idle_timeout_s));
         }
         if self.inference.model.as_os_str().is_empty() {
-            return Err("inference.model is required (no trained model ships yet)".into());
+            return Err("inference.model is required (e.g. models/eventpoint.onnx, the shipped model)".into());
         }
         self.source.speed.wall_per_event_s()?;
         if let Some(s) = &self.source.sensor {
