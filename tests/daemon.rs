@@ -75,6 +75,28 @@ fn the_wall_clock_slicer_keeps_its_frame_rate_whatever_the_replay_speed() {
 }
 
 #[test]
+fn a_looped_file_continues_its_clock_without_gaps() {
+    let dir = tempfile::tempdir().unwrap();
+    let (source, model) = (recording(dir.path(), 200_000), common::probe_model(dir.path()));
+    let mut c = config(&source, &model);
+    c.source.looped = true;
+    c.inference.overload = Overload::Block;
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut ends = Vec::new();
+    let stopper = stop.clone();
+    daemon::run(&c, stop, |r| {
+        ends.push(r.window.t1_us);
+        if ends.len() == 40 {
+            stopper.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    })
+    .unwrap();
+    assert!(*ends.last().unwrap() > 700_000, "four passes of the 200 ms file: {ends:?}");
+    // Frames every 20 ms of event time, pass after pass (a window may be skipped as sparse).
+    assert!(ends.windows(2).all(|w| w[1] - w[0] <= 60_000), "a gap between passes: {ends:?}");
+}
+
+#[test]
 fn overload_drops_frames_and_counts_every_one() {
     let dir = tempfile::tempdir().unwrap();
     let source = recording(dir.path(), 600_000);

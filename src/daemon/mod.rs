@@ -260,7 +260,8 @@ pub fn run(
                         }
                     }
                     match (looped, last, t0) {
-                        (true, Some(end), Some(start)) if !stop.load(Ordering::SeqCst) => shift_us += end - start + 1,
+                        // `end` is already shifted: the next pass starts right after it.
+                        (true, Some(end), Some(start)) if !stop.load(Ordering::SeqCst) => shift_us = end - start + 1,
                         _ => break,
                     }
                 }

@@ -99,7 +99,7 @@ pub fn estimate_homography(
         if degenerate(&sa) || degenerate(&sb) {
             continue;
         }
-        let Some(h) = dlt(&sa, &sb) else { continue };
+        let Some(h) = four_point(&sa, &sb) else { continue };
         fits += 1;
         let count = (0..n).filter(|&i| error2(&h, a[i], b[i]) < t2).count();
         if best.as_ref().is_none_or(|(_, c)| count > *c) {
@@ -264,6 +264,39 @@ fn dlt(a: &[[f64; 2]], b: &[[f64; 2]]) -> Option<Homography> {
     h.0.iter().flatten().all(|v| v.is_finite()).then_some(h)
 }
 
+/// The homography through exactly four correspondences (RANSAC's minimal sample): the
+/// 8×8 linear system with h33 = 1 on normalized points, solved by Gaussian elimination —
+/// the same map the DLT gives for four points, at a fraction of its eigen-solve.
+fn four_point(a: &[[f64; 2]], b: &[[f64; 2]]) -> Option<Homography> {
+    let (ta, tb) = (normalization(a)?, normalization(b)?);
+    let mut m = [[0.0f64; 9]; 8];
+    for (k, (p, q)) in a.iter().zip(b).enumerate().take(4) {
+        let (x, y) = ta.apply_projective(p[0], p[1])?;
+        let (u, v) = tb.apply_projective(q[0], q[1])?;
+        m[2 * k] = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, u];
+        m[2 * k + 1] = [0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y, v];
+    }
+    for col in 0..8 {
+        let pivot = (col..8).max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))?;
+        if m[pivot][col].abs() < 1e-12 {
+            return None;
+        }
+        m.swap(col, pivot);
+        for row in 0..8 {
+            if row != col {
+                let f = m[row][col] / m[col][col];
+                for k in col..9 {
+                    m[row][k] -= f * m[col][k];
+                }
+            }
+        }
+    }
+    let h: Vec<f64> = (0..8).map(|i| m[i][8] / m[i][i]).collect();
+    let hn = Homography([[h[0], h[1], h[2]], [h[3], h[4], h[5]], [h[6], h[7], 1.0]]);
+    let h = tb.inverse()?.compose(&hn).compose(&ta).normalized();
+    h.0.iter().flatten().all(|v| v.is_finite()).then_some(h)
+}
+
 /// Eigenvector of the smallest eigenvalue of a symmetric 9×9 matrix (cyclic Jacobi).
 fn smallest_eigenvector(mut m: [[f64; 9]; 9]) -> [f64; 9] {
     let mut v = [[0.0f64; 9]; 9];
@@ -314,6 +347,21 @@ fn smallest_eigenvector(mut m: [[f64; 9]; 9]) -> [f64; 9] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_four_point_solver_agrees_with_the_dlt() {
+        let truth = Homography([[0.9, -0.1, 12.0], [0.08, 1.05, -7.0], [1e-4, -2e-4, 1.0]]);
+        let a = [[10.0, 20.0], [300.0, 15.0], [280.0, 220.0], [25.0, 230.0]];
+        let b: Vec<[f64; 2]> = a.iter().map(|p| truth.apply(p[0], p[1]).map(|(u, v)| [u, v]).unwrap()).collect();
+        for h in [four_point(&a, &b).unwrap(), dlt(&a, &b).unwrap()] {
+            for (p, q) in a.iter().zip(&b) {
+                let (u, v) = h.apply(p[0], p[1]).unwrap();
+                assert!((u - q[0]).abs() < 1e-6 && (v - q[1]).abs() < 1e-6);
+            }
+        }
+        let collinear = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]];
+        assert!(four_point(&collinear, &collinear).is_none());
+    }
 
     fn truth() -> Homography {
         Homography([[1.05, 0.08, 12.0], [-0.06, 0.97, -7.0], [2e-4, -1e-4, 1.0]])
