@@ -32,7 +32,7 @@ fn tiny_config(steps: [usize; 3]) -> TrainConfig {
 }
 
 fn options(dir: &Path, resume: bool, max_steps: Option<usize>) -> TrainOptions {
-    TrainOptions { out_dir: dir.to_path_buf(), resume, max_steps, progress: false }
+    TrainOptions { out_dir: dir.to_path_buf(), resume, max_steps, progress: false, stop: None }
 }
 
 /// The weights of the checkpoint in `dir`.

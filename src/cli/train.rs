@@ -2,7 +2,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result};
 use eventpoint::train::{TrainConfig, TrainOptions, train};
 
 /// Arguments of `eventpoint train`.
@@ -37,11 +40,17 @@ pub fn run(args: Args) -> Result<()> {
         println!("exported {}", path.display());
         return Ok(());
     }
+    // SIGINT/SIGTERM end the run after the current step, with a checkpoint.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing the signal handler")?;
+    }
     let options = TrainOptions {
         out_dir: args.out.clone(),
         resume: args.resume,
         max_steps: args.max_steps,
         progress: !args.json,
+        stop: Some(stop),
     };
     let summary = train(&config, &options)?;
     if args.json {

@@ -45,6 +45,8 @@ pub struct TrainOptions {
     pub max_steps: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
+    /// Set (e.g. by a signal handler) to stop after the current step with a checkpoint.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// What a run did.
@@ -129,10 +131,7 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
     let total = config.total_steps();
     let end = options.max_steps.map_or(total, |m| (step + m).min(total));
     let validation = validation_samples(config)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing the signal handler")?;
-    }
+    let stop = options.stop.clone().unwrap_or_default();
     let samples = spawn_sampler(config.clone(), step, end);
     let bar = options.progress.then(|| {
         let bar = indicatif::ProgressBar::new(total as u64).with_position(step as u64);
