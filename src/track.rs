@@ -88,7 +88,11 @@ impl Tracker {
         self.stats.frames += 1;
         let p = &self.params.pair;
         let to_previous = self.previous.as_ref().map(|prev| match_pair(&prev.features, &features, p));
-        let to_keyframe = self.keyframe.as_ref().map(|key| match_pair(&key.features, &features, p));
+        // Right after a keyframe change the keyframe is the previous frame: match once.
+        let to_keyframe = match (&self.keyframe, &self.previous) {
+            (Some(key), Some(prev)) if key.t_us == prev.t_us => to_previous.clone(),
+            (key, _) => key.as_ref().map(|key| match_pair(&key.features, &features, p)),
+        };
         let mut track_ids = vec![u64::MAX; features.keypoints.len()];
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
             for (k, m) in pair.matches.iter().enumerate() {

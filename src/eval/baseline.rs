@@ -73,6 +73,9 @@ impl CvWorker {
         }
         let mut child = Command::new("python3")
             .args(["-c", WORKER])
+            // One thread: BLAS workers spinning beside the timed methods would skew them.
+            .env("OPENBLAS_NUM_THREADS", "1")
+            .env("OMP_NUM_THREADS", "1")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())

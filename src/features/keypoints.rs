@@ -13,6 +13,8 @@
 use ndarray::{Array2, ArrayView3};
 use serde::Serialize;
 
+use super::simd::multiversion;
+
 /// A detected interest point.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Keypoint {
@@ -76,41 +78,93 @@ pub fn heatmap(semi: ArrayView3<f32>) -> Array2<f32> {
     heat
 }
 
-/// Keypoints from `semi` [65, H/8, W/8], strongest first.
-pub fn detect(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> {
+/// `e^x` for `x ≤ 0` (larger `x` is not asked for here), to 2e-7 relative, in plain
+/// arithmetic the compiler vectorizes: a softmax over a whole row of cells costs as much
+/// as a few hundred library `exp` calls. Inputs below −87 give `e^−87`, NaN gives
+/// `e^−87` too (a NaN logit never becomes a keypoint).
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5 · 2^23: adding and subtracting it rounds to the nearest integer.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.max(-87.0);
+    let shifted = x * std::f32::consts::LOG2_E + ROUND;
+    let n = shifted - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let poly = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    // `shifted`'s low bits hold n (its bits are those of ROUND plus n), so 2^n is built
+    // in integer lanes, without a float-to-int conversion the compiler cannot vectorize.
+    poly * f32::from_bits(shifted.to_bits().wrapping_sub(ROUND.to_bits() - 127) << 23)
+}
+
+/// Per cell of one row of cells (`planes[k]` is channel `k` of the row): the best of
+/// the 64 position logits, the maximum with the dustbin, and the softmax denominator
+/// relative to that maximum. Vectorized across the row.
+#[inline(always)]
+fn cell_row_softmax(planes: &[&[f32]; 65], best: &mut [f32], max: &mut [f32], sum: &mut [f32]) {
+    best.fill(f32::NEG_INFINITY);
+    for plane in &planes[..64] {
+        best.iter_mut().zip(*plane).for_each(|(b, &l)| *b = b.max(l));
+    }
+    max.iter_mut().zip(best.iter()).zip(planes[64]).for_each(|((m, &b), &d)| *m = b.max(d));
+    sum.fill(0.0);
+    for plane in planes {
+        sum.iter_mut().zip(max.iter()).zip(*plane).for_each(|((s, &m), &l)| *s += exp_nonpositive(l - m));
+    }
+}
+
+multiversion! {
+    /// Keypoints from `semi` [65, H/8, W/8], strongest first.
+    pub fn detect(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> = detect_impl;
+}
+
+#[inline(always)]
+fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> {
     let (c, hc, wc) = semi.dim();
     assert_eq!(c, 65, "semi must have 65 channels");
     let (h, w) = (hc * 8, wc * 8);
-    let mut candidates: Vec<(f32, usize, usize)> = Vec::new();
-    let mut logits = [0f32; 65];
+    let semi = semi.as_standard_layout();
+    let semi = semi.as_slice().expect("standard layout");
+    let cells = hc * wc;
+    // A cell's best pixel has probability at most 1 / (1 + e^(dustbin − best)), below the
+    // threshold exactly when dustbin − best > ln(1/τ − 1): such cells are skipped.
+    let skip_above = (1.0 / params.threshold - 1.0).ln();
+    let ln_threshold = params.threshold.ln();
+    // Candidates as sort keys: score bits inverted (strongest first), then the raster
+    // index (ties in raster order, so results never depend on sort internals).
+    let mut candidates: Vec<u64> = Vec::new();
+    let (mut best, mut max, mut sum) = (vec![0f32; wc], vec![0f32; wc], vec![0f32; wc]);
+    let mut min_logit = vec![0f32; wc];
     for i in 0..hc {
-        for j in 0..wc {
-            for (k, l) in logits.iter_mut().enumerate() {
-                *l = semi[[k, i, j]];
-            }
-            // A cell's best pixel has probability at most 1 / (1 + e^(dustbin − best)):
-            // cells that cannot reach the threshold skip the softmax (an exact bound).
-            let best = logits[..64].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            if 1.0 / (1.0 + (logits[64] - best).exp()) < params.threshold {
-                continue;
-            }
-            let max = best.max(logits[64]);
-            let sum: f32 = logits.iter().map(|l| (l - max).exp()).sum();
-            for k in 0..64 {
-                let p = (logits[k] - max).exp() / sum;
-                if p >= params.threshold && p.is_finite() {
-                    candidates.push((p, i * 8 + k / 8, j * 8 + k % 8));
+        let planes: [&[f32]; 65] = std::array::from_fn(|k| &semi[k * cells + i * wc..k * cells + (i + 1) * wc]);
+        cell_row_softmax(&planes, &mut best, &mut max, &mut sum);
+        // p ≥ τ ⇔ logit ≥ max + ln(τ · sum): positions are tested on their logits, row
+        // by row of the planes, and only those that pass pay for an exp.
+        for (j, min) in min_logit.iter_mut().enumerate() {
+            *min =
+                if planes[64][j] - best[j] > skip_above { f32::INFINITY } else { max[j] + ln_threshold + sum[j].ln() };
+        }
+        for (k, plane) in planes[..64].iter().enumerate() {
+            for (j, (&l, &min)) in plane.iter().zip(&min_logit).enumerate() {
+                if l >= min {
+                    let p = exp_nonpositive(l - max[j]) / sum[j];
+                    if p >= params.threshold && p.is_finite() {
+                        let (y, x) = (i * 8 + k / 8, j * 8 + k % 8);
+                        candidates.push(((!p.to_bits() as u64) << 32) | (y * w + x) as u64);
+                    }
                 }
             }
         }
     }
-    // Strongest first; ties in raster order, so results never depend on sort internals.
-    candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    candidates.sort_unstable();
     let r = params.nms_radius;
     let mut suppressed = vec![false; h * w];
     let mut out = Vec::new();
-    for (p, y, x) in candidates {
-        if suppressed[y * w + x] {
+    for key in candidates {
+        let index = (key & 0xffff_ffff) as usize;
+        let (y, x) = (index / w, index % w);
+        if suppressed[index] {
             continue;
         }
         for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
@@ -120,7 +174,8 @@ pub fn detect(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> {
         if x < b || y < b || x + b >= w || y + b >= h {
             continue;
         }
-        out.push(Keypoint { x: x as f32, y: y as f32, score: p });
+        let score = f32::from_bits(!((key >> 32) as u32));
+        out.push(Keypoint { x: x as f32, y: y as f32, score });
         if params.top_k.is_some_and(|k| out.len() >= k) {
             break;
         }
@@ -144,54 +199,181 @@ fn cubic_weights(t: f32) -> [f32; 4] {
     [w(1.0 + t), w(t), w(1.0 - t), w(2.0 - t)]
 }
 
-/// Descriptors at `keypoints` from `desc` [D, H/8, W/8]: one L2-normalized row each.
-pub fn sample_descriptors(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpolation: Interpolation) -> Array2<f32> {
+/// `planes` [D, cells] transposed to [cells, D] (here: per-channel sums to per-keypoint rows).
+fn channels_last(planes: &[f32], d: usize, cells: usize) -> Vec<f32> {
+    let mut out = vec![0f32; cells * d];
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F.
+        done = unsafe { channels_last_avx512(planes, d, cells, &mut out) };
+    }
+    // The channels the vector version did not take (all of them without AVX-512).
+    for k in done..d {
+        for (cell, &v) in planes[k * cells..(k + 1) * cells].iter().enumerate() {
+            out[cell * d + k] = v;
+        }
+    }
+    out
+}
+
+/// Channels `0..16·⌊D/16⌋` of [`channels_last`]: per cell, one gather picks its 16
+/// values from 16 channel rows that are each read in order (16 streams the cache
+/// follows) and one store writes them. Returns the number of channels done.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn channels_last_avx512(planes: &[f32], d: usize, cells: usize, out: &mut [f32]) -> usize {
+    use std::arch::x86_64::*;
+    assert!(planes.len() >= d * cells && out.len() >= d * cells && d * cells <= i32::MAX as usize);
+    let rows: [i32; 16] = std::array::from_fn(|kk| (kk * cells) as i32);
+    // SAFETY: `rows` has 16 lanes.
+    let offsets = unsafe { _mm512_loadu_si512(rows.as_ptr() as *const __m512i) };
+    let groups = d / 16;
+    for g in 0..groups {
+        let base = planes[g * 16 * cells..].as_ptr();
+        for cell in 0..cells {
+            // SAFETY: lane kk reads planes[(16g + kk) · cells + cell], inside `planes`
+            // (asserted above); the store writes out[cell · d + 16g ..][..16], inside
+            // `out` since 16g + 16 ≤ d.
+            unsafe {
+                let v = _mm512_i32gather_ps::<4>(offsets, base.add(cell) as *const f32);
+                _mm512_storeu_ps(out.as_mut_ptr().add(cell * d + g * 16), v);
+            }
+        }
+    }
+    groups * 16
+}
+
+multiversion! {
+    /// Descriptors at `keypoints` from `desc` [D, H/8, W/8]: one L2-normalized row each.
+    pub fn sample_descriptors(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpolation: Interpolation) -> Array2<f32> = sample_impl;
+}
+
+#[inline(always)]
+fn sample_impl(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpolation: Interpolation) -> Array2<f32> {
     let (d, hc, wc) = desc.dim();
-    let mut out = Array2::<f32>::zeros((keypoints.len(), d));
-    if hc == 0 || wc == 0 || keypoints.is_empty() {
+    let n = keypoints.len();
+    let mut out = Array2::<f32>::zeros((n, d));
+    if hc == 0 || wc == 0 || n == 0 {
         return out;
     }
-    // Channel-last copy: each grid cell's descriptor becomes one contiguous run, so a
-    // tap is a contiguous multiply-add instead of D strided reads.
-    let cells = desc.permuted_axes([1, 2, 0]).as_standard_layout().into_owned();
-    let cells = cells.as_slice().expect("standard layout");
-    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-    let mut taps: Vec<(usize, f32)> = Vec::with_capacity(16);
-    for (mut row, kp) in out.rows_mut().into_iter().zip(keypoints) {
-        let gx = (kp.x - 3.5) / 8.0;
-        let gy = (kp.y - 3.5) / 8.0;
-        let (x0, y0) = (gx.floor(), gy.floor());
-        let (tx, ty) = (gx - x0, gy - y0);
-        let (x0, y0) = (x0 as isize, y0 as isize);
-        taps.clear();
-        match interpolation {
-            Interpolation::Bilinear => {
-                for (dx, dy, w) in
-                    [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)]
-                {
-                    taps.push((clamp(y0 + dy, hc) * wc + clamp(x0 + dx, wc), w));
-                }
-            }
-            Interpolation::Bicubic => {
-                let (wx, wy) = (cubic_weights(tx), cubic_weights(ty));
-                for (j, wyj) in wy.iter().enumerate() {
-                    for (i, wxi) in wx.iter().enumerate() {
-                        taps.push((clamp(y0 - 1 + j as isize, hc) * wc + clamp(x0 - 1 + i as isize, wc), wxi * wyj));
-                    }
-                }
-            }
-        }
+    // Channel by channel: each channel's plane (W/8 · H/8 floats) stays in the first-level
+    // cache while every keypoint's taps read it, so the map is read once and nothing
+    // its size is written (a channel-last copy of it cost more than the sampling).
+    let desc = desc.as_standard_layout();
+    let planes = desc.as_slice().expect("standard layout");
+    let taps = Taps::new(keypoints, hc, wc, interpolation);
+    let mut by_channel = vec![0f32; d * taps.lanes];
+    accumulate_taps(planes, hc * wc, &taps, &mut by_channel);
+    let rows = channels_last(&by_channel, d, taps.lanes);
+    for (mut row, values) in out.rows_mut().into_iter().zip(rows.chunks_exact(d)) {
         let row = row.as_slice_mut().expect("rows of a standard array are contiguous");
-        for &(cell, w) in &taps {
-            let src = &cells[cell * d..(cell + 1) * d];
-            row.iter_mut().zip(src).for_each(|(o, s)| *o += w * s);
+        row.copy_from_slice(values);
+        // Sixteen partial sums (a fixed order, so every build gives the same bits) let
+        // the squares vectorize; a single running sum would not.
+        let mut partial = [0f32; 16];
+        for chunk in row.chunks(16) {
+            partial.iter_mut().zip(chunk).for_each(|(p, v)| *p += v * v);
         }
-        let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+        let norm = partial.iter().sum::<f32>().sqrt();
         if norm > 1e-12 {
             row.iter_mut().for_each(|v| *v /= norm);
         }
     }
     out
+}
+
+/// Interpolation taps of every keypoint, tap-major: `cell[t · lanes + k]` and
+/// `weight[t · lanes + k]` for tap `t` of keypoint `k`, keypoints padded with
+/// zero-weight taps to a multiple of 16 (`lanes`).
+struct Taps {
+    count: usize,
+    lanes: usize,
+    cell: Vec<i32>,
+    weight: Vec<f32>,
+}
+
+impl Taps {
+    fn new(keypoints: &[Keypoint], hc: usize, wc: usize, interpolation: Interpolation) -> Self {
+        let count = match interpolation {
+            Interpolation::Bilinear => 4,
+            Interpolation::Bicubic => 16,
+        };
+        let lanes = keypoints.len().div_ceil(16) * 16;
+        let (mut cell, mut weight) = (vec![0i32; count * lanes], vec![0f32; count * lanes]);
+        let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+        for (k, kp) in keypoints.iter().enumerate() {
+            let gx = (kp.x - 3.5) / 8.0;
+            let gy = (kp.y - 3.5) / 8.0;
+            let (x0, y0) = (gx.floor(), gy.floor());
+            let (tx, ty) = (gx - x0, gy - y0);
+            let (x0, y0) = (x0 as isize, y0 as isize);
+            let mut put = |t: usize, dx: isize, dy: isize, w: f32| {
+                cell[t * lanes + k] = (clamp(y0 + dy, hc) * wc + clamp(x0 + dx, wc)) as i32;
+                weight[t * lanes + k] = w;
+            };
+            match interpolation {
+                Interpolation::Bilinear => {
+                    put(0, 0, 0, (1.0 - tx) * (1.0 - ty));
+                    put(1, 1, 0, tx * (1.0 - ty));
+                    put(2, 0, 1, (1.0 - tx) * ty);
+                    put(3, 1, 1, tx * ty);
+                }
+                Interpolation::Bicubic => {
+                    let (wx, wy) = (cubic_weights(tx), cubic_weights(ty));
+                    for (j, wyj) in wy.iter().enumerate() {
+                        for (i, wxi) in wx.iter().enumerate() {
+                            put(4 * j + i, i as isize - 1, j as isize - 1, wxi * wyj);
+                        }
+                    }
+                }
+            }
+        }
+        Self { count, lanes, cell, weight }
+    }
+}
+
+/// `by_channel[c · lanes + k] = Σ_t weight · planes[c][cell]` over keypoint `k`'s taps,
+/// in tap order (the same sum, bit for bit, with and without AVX-512).
+#[inline(always)]
+fn accumulate_taps(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F.
+        return unsafe { accumulate_taps_avx512(planes, cells, taps, by_channel) };
+    }
+    let lanes = taps.lanes;
+    for (plane, out) in planes.chunks_exact(cells).zip(by_channel.chunks_exact_mut(lanes)) {
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = (0..taps.count)
+                .fold(0.0, |acc, t| acc + taps.weight[t * lanes + k] * plane[taps.cell[t * lanes + k] as usize]);
+        }
+    }
+}
+
+/// [`accumulate_taps`] with one gather per tap and 16 keypoints.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn accumulate_taps_avx512(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let lanes = taps.lanes;
+    assert!(taps.cell.iter().all(|&c| (c as usize) < cells) && by_channel.len() * cells == planes.len() * lanes);
+    for (plane, out) in planes.chunks_exact(cells).zip(by_channel.chunks_exact_mut(lanes)) {
+        for g in (0..lanes).step_by(16) {
+            // SAFETY: every cell index is below `cells` (asserted), so each gather reads
+            // inside `plane`; tap arrays hold `count · lanes` entries and g + 16 ≤ lanes.
+            unsafe {
+                let mut acc = _mm512_setzero_ps();
+                for t in 0..taps.count {
+                    let cell = _mm512_loadu_si512(taps.cell.as_ptr().add(t * lanes + g) as *const __m512i);
+                    let weight = _mm512_loadu_ps(taps.weight.as_ptr().add(t * lanes + g));
+                    let value = _mm512_i32gather_ps::<4>(cell, plane.as_ptr());
+                    acc = _mm512_add_ps(acc, _mm512_mul_ps(weight, value));
+                }
+                _mm512_storeu_ps(out.as_mut_ptr().add(g), acc);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -211,6 +393,17 @@ mod tests {
             s[[(y % 8) * 8 + x % 8, y / 8, x / 8]] = logit;
         }
         s
+    }
+
+    #[test]
+    fn fast_exp_is_accurate_over_its_range() {
+        for i in 0..=100_000 {
+            let x = -90.0 * i as f32 / 100_000.0;
+            let (got, want) = (exp_nonpositive(x), (x.max(-87.0) as f64).exp());
+            assert!(((got as f64 - want) / want).abs() < 3e-7, "e^{x}: {got} vs {want}");
+        }
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(f32::NAN) < 1e-37);
     }
 
     #[test]

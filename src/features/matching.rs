@@ -1,9 +1,12 @@
-//! Descriptor matching: mutual nearest neighbours on cosine similarity, computed as one
-//! matrix product, with an optional ratio test and minimum similarity; and mutual
-//! nearest neighbours on Hamming distance for binary descriptors (ORB baselines).
+//! Descriptor matching: mutual nearest neighbours on cosine similarity (8-bit
+//! similarities), with an optional ratio test and minimum
+//! similarity; and mutual nearest neighbours on Hamming distance for binary descriptors
+//! (ORB baselines).
 
 use ndarray::ArrayView2;
 use serde::Serialize;
+
+use super::int8::{self, QuantizedDescriptors};
 
 /// A correspondence between row `i` of the first set and row `j` of the second.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -105,48 +108,27 @@ pub fn match_binary(a: &[[u8; 32]], b: &[[u8; 32]], params: &MatchParams) -> Vec
 }
 
 /// Mutual nearest neighbours between unit descriptors `a` [N, D] and `b` [M, D].
+///
+/// Nearest neighbours are found on 8-bit similarities ([`super::int8`]), ties going to
+/// the lower index; the ratio test compares those too. The similarity reported, and the
+/// one `min_similarity` tests, is the exact f32 cosine of the matched pair.
 pub fn match_descriptors(a: ArrayView2<f32>, b: ArrayView2<f32>, params: &MatchParams) -> Vec<Match> {
     if a.nrows() == 0 || b.nrows() == 0 || a.ncols() != b.ncols() {
         return Vec::new();
     }
-    let sim = a.dot(&b.t());
-    let (n, m) = sim.dim();
-    let sim = sim.as_standard_layout();
-    let sim = sim.as_slice().expect("standard layout");
-    // Best and second best per row; best per column in a second, branch-light pass.
-    let row_best: Vec<(usize, f32, f32)> = sim
-        .chunks_exact(m)
-        .map(|row| {
-            let (mut j_best, mut best, mut second) = (0usize, f32::NEG_INFINITY, f32::NEG_INFINITY);
-            for (j, &s) in row.iter().enumerate() {
-                if s > best {
-                    (j_best, second, best) = (j, best, s);
-                } else if s > second {
-                    second = s;
-                }
-            }
-            (j_best, best, second)
-        })
-        .collect();
-    let mut col_max = vec![f32::NEG_INFINITY; m];
-    let mut col_arg = vec![0u32; m];
-    for (i, row) in sim.chunks_exact(m).enumerate() {
-        for ((best, arg), &s) in col_max.iter_mut().zip(col_arg.iter_mut()).zip(row) {
-            let better = s > *best;
-            *best = if better { s } else { *best };
-            *arg = if better { i as u32 } else { *arg };
-        }
-    }
-    debug_assert_eq!(row_best.len(), n);
+    let (qa, qb) = (QuantizedDescriptors::new(a), QuantizedDescriptors::new(b));
+    let nearest = int8::nearest(&qa, &qb);
+    let m = qb.rows();
     // Distances between unit vectors: d² = 2 − 2s.
-    let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();
-    row_best
+    let dist = |s: i32| (2.0 - 2.0 * s as f32 / (int8::SCALE * int8::SCALE)).max(0.0).sqrt();
+    nearest
+        .rows
         .iter()
         .enumerate()
-        .filter(|&(i, &(j, _, _))| col_arg[j] as usize == i)
-        .filter(|&(_, &(_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
-        .filter(|&(_, &(_, s, s2))| params.ratio.is_none_or(|r| m < 2 || dist(s) < r * dist(s2)))
-        .map(|(i, &(j, s, _))| Match { i, j, similarity: s })
+        .filter(|&(i, row)| nearest.cols[row.j] == i)
+        .filter(|&(_, row)| params.ratio.is_none_or(|r| m < 2 || dist(row.best) < r * dist(row.second)))
+        .map(|(i, row)| Match { i, j: row.j, similarity: a.row(i).dot(&b.row(row.j)) })
+        .filter(|m| params.min_similarity.is_none_or(|t| m.similarity >= t))
         .collect()
 }
 
