@@ -7,7 +7,8 @@
 //! the ingest path alone sustains.
 //!
 //! `cargo bench --bench daemon` (about 2 minutes); `EVENTPOINT_BENCH_SECONDS=600` makes
-//! each run 10 minutes, the memory-stability check.
+//! each run 10 minutes, the memory-stability check (`EVENTPOINT_BENCH_SPEED=20` runs
+//! only that speed).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,6 +19,7 @@ use eventpoint::buffer::EventRing;
 use eventpoint::daemon::config::{SlicerClock, Speed};
 use eventpoint::daemon::{self, DaemonConfig, Overload};
 use eventpoint::formats::{EventReader, Format, ReadOptions, write_file};
+use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
 
 /// Peak resident set size of this process, MiB (Linux `VmHWM`).
@@ -61,11 +63,42 @@ fn main() {
     println!("baseline, ingest alone (decode + ring): {baseline:.1} Mev/s\n");
 
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
+    // The latency goal's yardstick: the model's own frame time, idle, same session options.
+    let frame_ms = {
+        let options = SessionOptions { intra_threads: 0, spinning: false };
+        let mut m = Model::load(&model, options).unwrap();
+        let gray = eventpoint::encode::GrayFrame::zeros(sensor);
+        m.run(&gray).unwrap();
+        let mut times: Vec<f64> = (0..30)
+            .map(|_| {
+                let t = Instant::now();
+                m.run(&gray).unwrap();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        times[times.len() / 2]
+    };
+    println!("model frame time, idle: {frame_ms:.1} ms (latency goal: p99 <= {:.1} ms)\n", 1.5 * frame_ms);
     println!(
-        "| speed | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | peak RSS MiB |"
+        "| speed | workers × threads | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
-    for factor in [1.0, 5.0, 10.0, 20.0] {
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    // (speed, workers, threads per worker, ONNX Runtime spinning)
+    let runs = [
+        (1.0, 1, 0, false),
+        (1.0, 1, 0, true),
+        (5.0, 1, 0, false),
+        (10.0, 1, 0, false),
+        (20.0, 1, 0, false),
+        (20.0, 2, 1, false),
+    ];
+    let only_one = std::env::var("EVENTPOINT_BENCH_SPEED").ok().and_then(|s| s.parse::<f64>().ok());
+    let mut stage_lines = Vec::new();
+    for (factor, workers, threads, spinning) in runs {
+        if only_one.is_some_and(|f| f != factor || workers != 1) {
+            continue;
+        }
         let mut c = DaemonConfig::default();
         c.camera.name = "bench".into();
         c.source.path = file.clone();
@@ -73,7 +106,9 @@ fn main() {
         c.source.looped = true;
         c.slicer.clock = SlicerClock::Wall;
         c.inference.model = model.clone();
-        c.inference.threads = 0;
+        c.inference.threads = threads;
+        c.inference.workers = workers;
+        c.inference.spinning = spinning;
         c.inference.overload = Overload::DropOldest;
         c.stats.period_s = 3600.0;
         let stop = Arc::new(AtomicBool::new(false));
@@ -87,15 +122,24 @@ fn main() {
         let s = daemon::run(&c, stop, |_| {}).unwrap();
         timer.join().unwrap();
         let ingested = s.events as f64 / s.wall_s / 1e6;
+        let threads = if threads == 0 { "all".to_string() } else { threads.to_string() }
+            + if spinning { ", spinning" } else { "" };
         println!(
-            "| ×{factor} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.0} |",
+            "| ×{factor} | {workers} × {threads} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
             rate_mev_s * factor,
             ingested / baseline,
             s.frames as f64 / s.wall_s,
             s.dropped_overload,
             s.latency_p50_ms,
             s.latency_p99_ms,
+            s.stages.infer_ms[0],
+            s.stages.infer_ms[1],
+            s.stages.track_ms[0],
+            s.stages.track_ms[1],
             peak_rss_mib()
         );
+        stage_lines.push(format!("×{factor}, {workers} × {threads}: {}", serde_json::to_string(&s.stages).unwrap()));
     }
+    println!("\nstage times [p50, p99] ms:");
+    stage_lines.iter().for_each(|l| println!("  {l}"));
 }

@@ -96,9 +96,36 @@ fn postprocess_and_match(c: &mut Criterion) {
     g.finish();
 }
 
+/// The same on the shipped model's real outputs: a simulated 640×480 polygons scene,
+/// one 10 ms Tencode frame, the strongest 1000 keypoints at the model's threshold.
+fn postprocess_shipped_model(c: &mut Criterion) {
+    use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
+    let sensor = SensorSize::new(640, 480);
+    let mut scene = SceneConfig::procedural(sensor, Procedural::Polygons, 3);
+    scene.motion = MotionConfig { speed_px_s: 400.0, ..MotionConfig::default() };
+    let (events, _) = Scene::new(scene).unwrap().simulate(60_000);
+    let window = eventpoint::encode::Window::starting_at(40_000, 10_000);
+    let frame = eventpoint::encode::tencode::gray(&events, 0..events.len(), window, sensor);
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
+    let mut model = Model::load(&shipped, SessionOptions::default()).unwrap();
+    let mut params = eventpoint::features::pair::PairParams::for_model(model.info());
+    params.detector.top_k = Some(1000);
+    let out = model.run(&frame).unwrap();
+    let kps = detect(out.semi.view(), &params.detector);
+    println!("shipped model, 640x480 polygons frame: {} keypoints", kps.len());
+    let mut g = c.benchmark_group("postprocess_shipped_640x480");
+    g.bench_function("detect", |b| b.iter(|| detect(out.semi.view(), &params.detector)));
+    g.bench_function("sample_bicubic", |b| {
+        b.iter(|| sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic))
+    });
+    let d = sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic);
+    g.bench_function("match", |b| b.iter(|| match_descriptors(d.view(), d.view(), &MatchParams::default())));
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10);
-    targets = inference, orb, postprocess_and_match
+    targets = inference, orb, postprocess_and_match, postprocess_shipped_model
 }
 criterion_main!(benches);

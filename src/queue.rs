@@ -39,14 +39,21 @@ pub fn drop_oldest<T>(capacity: usize) -> (Producer<T>, Consumer<T>) {
 impl<T> Producer<T> {
     /// Enqueues `item`, dropping the oldest waiting item if the queue is full. Returns
     /// `false` when every consumer has gone (the item is dropped and counted).
-    pub fn push(&self, mut item: T) -> bool {
+    pub fn push(&self, item: T) -> bool {
+        self.push_with(item, drop)
+    }
+
+    /// [`push`](Self::push), handing each dropped item to `dropped` (to account for
+    /// what it carried).
+    pub fn push_with(&self, mut item: T, mut dropped: impl FnMut(T)) -> bool {
         loop {
             match self.tx.try_send(item) {
                 Ok(()) => return true,
                 Err(TrySendError::Full(back)) => {
                     item = back;
-                    if self.evict.try_recv().is_ok() {
+                    if let Ok(oldest) = self.evict.try_recv() {
                         self.dropped.fetch_add(1, Ordering::Relaxed);
+                        dropped(oldest);
                     }
                 }
                 Err(TrySendError::Disconnected(_)) => {

@@ -87,11 +87,21 @@ impl Tracker {
     pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
         self.stats.frames += 1;
         let p = &self.params.pair;
-        let to_previous = self.previous.as_ref().map(|prev| match_pair(&prev.features, &features, p));
-        // Right after a keyframe change the keyframe is the previous frame: match once.
-        let to_keyframe = match (&self.keyframe, &self.previous) {
-            (Some(key), Some(prev)) if key.t_us == prev.t_us => to_previous.clone(),
-            (key, _) => key.as_ref().map(|key| match_pair(&key.features, &features, p)),
+        let current = &features;
+        let (to_previous, to_keyframe) = match (&self.previous, &self.keyframe) {
+            (None, _) => (None, None),
+            // Right after a keyframe change the keyframe is the previous frame: match once.
+            (Some(prev), Some(key)) if key.t_us == prev.t_us => {
+                let pair = match_pair(&prev.features, current, p);
+                (Some(pair.clone()), Some(pair))
+            }
+            // Two independent pairs: the keyframe's on a second thread, so the frame's
+            // latency is the slower of the two rather than their sum.
+            (Some(prev), key) => std::thread::scope(|scope| {
+                let keyed = key.as_ref().map(|key| scope.spawn(move || match_pair(&key.features, current, p)));
+                let to_previous = match_pair(&prev.features, current, p);
+                (Some(to_previous), keyed.map(|h| h.join().expect("keyframe matching thread")))
+            }),
         };
         let mut track_ids = vec![u64::MAX; features.keypoints.len()];
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {

@@ -37,15 +37,19 @@ fn config(source: &Path, model: &Path) -> DaemonConfig {
 fn with_back_pressure_the_daemon_gives_exactly_the_replay() {
     let dir = tempfile::tempdir().unwrap();
     let (source, model) = (recording(dir.path(), 400_000), common::probe_model(dir.path()));
-    let mut c = config(&source, &model);
-    c.inference.overload = Overload::Block;
-    let mut online = Vec::new();
-    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
-    assert_eq!(stats.dropped_overload, 0);
-    assert_eq!(stats.frames as usize, online.len());
     let offline = common::replay_results(&source, &model, 20_000);
-    assert!(online.len() >= 15, "{} frames", online.len());
-    assert_eq!(online, offline);
+    assert!(offline.len() >= 15, "{} frames", offline.len());
+    // One worker, and three whose results finish out of order but are tracked in order.
+    for workers in [1, 3] {
+        let mut c = config(&source, &model);
+        c.inference.overload = Overload::Block;
+        c.inference.workers = workers;
+        let mut online = Vec::new();
+        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
+        assert_eq!(stats.dropped_overload, 0);
+        assert_eq!(stats.frames as usize, online.len());
+        assert_eq!(online, offline, "{workers} workers");
+    }
 }
 
 #[test]
@@ -104,18 +108,23 @@ fn overload_drops_frames_and_counts_every_one() {
     let slow = dir.path().join("slow.onnx");
     let arch = eventpoint::infer::architecture::Architecture { width: 0.5, descriptor_dim: 64 };
     std::fs::write(&slow, arch.random_onnx(3, 10_000)).unwrap();
-    let mut c = config(&source, &slow);
-    c.slicer.period_ms = 5.0;
-    c.inference.queue_frames = 1;
-    let mut seen = 0u64;
-    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| seen += 1).unwrap();
-    assert!(stats.dropped_overload > 0, "{stats:?}");
-    assert_eq!(stats.frames, seen);
-    assert_eq!(
-        stats.slicer.frames,
-        stats.frames + stats.dropped_overload,
-        "every sliced frame is processed or counted"
-    );
+    for workers in [1, 2] {
+        let mut c = config(&source, &slow);
+        c.slicer.period_ms = 5.0;
+        c.inference.queue_frames = 1;
+        c.inference.workers = workers;
+        let mut ends = Vec::new();
+        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| ends.push(r.window.t1_us)).unwrap();
+        assert!(stats.dropped_overload > 0, "{workers} workers: {stats:?}");
+        assert_eq!(stats.frames, ends.len() as u64);
+        assert_eq!(
+            stats.slicer.frames,
+            stats.frames + stats.dropped_overload,
+            "{workers} workers: every sliced frame is processed or counted"
+        );
+        assert!(ends.windows(2).all(|w| w[0] < w[1]), "{workers} workers: frames tracked out of order");
+        assert!(stats.stages.infer_ms[0] > 0.0 && stats.latency_p99_ms >= stats.latency_p50_ms, "{stats:?}");
+    }
 }
 
 #[test]

@@ -42,9 +42,6 @@ pub struct Args {
     model: Option<PathBuf>,
 }
 
-/// The model shipped in `models/`, embedded so the demo runs from anywhere.
-const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/eventpoint.onnx");
-
 /// How the processing chain did on the recording.
 #[derive(Serialize)]
 struct PipelineSummary {
@@ -218,13 +215,7 @@ fn print_summary(s: &Summary) {
 /// records MCAP and scores each frame-to-previous homography against the scene's truth.
 fn run_pipeline(args: &Args, scene: &Scene, recording: &std::path::Path) -> Result<PipelineSummary> {
     let options = SessionOptions::default();
-    let (mut model, name) = match &args.model {
-        Some(path) => (Model::load(path, options)?, path.display().to_string()),
-        None => (
-            Model::from_bytes(SHIPPED_MODEL, std::path::Path::new("models/eventpoint.onnx"), options)?,
-            "models/eventpoint.onnx (built in)".to_string(),
-        ),
-    };
+    let (mut model, name) = Model::load_or_shipped(args.model.as_deref(), options)?;
     let config = ReplayConfig {
         tracker: TrackerParams { pair: PairParams::for_model(model.info()), ..TrackerParams::default() },
         ..ReplayConfig::default()

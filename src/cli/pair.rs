@@ -30,9 +30,9 @@ pub struct Args {
     /// Window length, seconds: frames are made from the events in [T, T + DT).
     #[arg(long)]
     window: f64,
-    /// The ONNX model, e.g. the shipped `models/eventpoint.onnx`.
+    /// The ONNX model (default: the shipped `models/eventpoint.onnx`, built into the binary).
     #[arg(long)]
-    model: PathBuf,
+    model: Option<PathBuf>,
     /// Print one JSON object (the documented contract) instead of text.
     #[arg(long)]
     json: bool,
@@ -109,8 +109,10 @@ pub fn run(args: Args) -> Result<()> {
     }
     let dt = us(args.window);
     let windows = [Window::starting_at(us(args.t1), dt), Window::starting_at(us(args.t2), dt)];
-    let mut model =
-        Model::load(&args.model, SessionOptions { intra_threads: args.threads, ..SessionOptions::default() })?;
+    let (mut model, _) = Model::load_or_shipped(
+        args.model.as_deref(),
+        SessionOptions { intra_threads: args.threads, ..SessionOptions::default() },
+    )?;
     let mut timing = Timing::default();
     let t = Instant::now();
     let read = read_windows(&args.events, &args.input.options(), &windows.map(|w| (w.t0_us, w.t1_us)))?;

@@ -193,8 +193,14 @@ pub enum Overload {
 pub struct InferenceSection {
     /// The ONNX model.
     pub model: PathBuf,
-    /// ONNX Runtime intra-op threads (0: every core).
+    /// ONNX Runtime intra-op threads of each worker (0: every core).
     pub threads: usize,
+    /// Inference workers, each with its own session; results reach the tracker in frame
+    /// order whatever order they finish in.
+    pub workers: usize,
+    /// Let ONNX Runtime's threads spin between operators and frames: lower and steadier
+    /// inference latency, for CPU time the other stages could have used.
+    pub spinning: bool,
     /// Frames that may wait for inference.
     pub queue_frames: usize,
     /// Overload policy.
@@ -203,7 +209,14 @@ pub struct InferenceSection {
 
 impl Default for InferenceSection {
     fn default() -> Self {
-        Self { model: PathBuf::new(), threads: 0, queue_frames: 2, overload: Overload::DropOldest }
+        Self {
+            model: PathBuf::new(),
+            threads: 0,
+            workers: 1,
+            spinning: false,
+            queue_frames: 2,
+            overload: Overload::DropOldest,
+        }
     }
 }
 
@@ -292,6 +305,9 @@ impl DaemonConfig {
         }
         if self.inference.queue_frames == 0 {
             return Err("inference.queue_frames must be at least 1".into());
+        }
+        if self.inference.workers == 0 {
+            return Err("inference.workers must be at least 1".into());
         }
         #[cfg(feature = "zenoh")]
         if self.zenoh.enabled {

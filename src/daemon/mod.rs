@@ -2,8 +2,9 @@
 //! bounded queues:
 //!
 //! ```text
-//! source (file replay, paced) → ring buffer → slicer ─[frame queue]→ inference worker
-//!     ─[features]→ tracker → sinks (MCAP recorder, result callback) + periodic stats
+//! source (file replay, paced) → ring buffer → slicer ─[frame queue]→ inference workers
+//!     ─[features]→ reorder by frame → tracker → sinks (MCAP recorder, zenoh, callback)
+//!     + periodic stats
 //! ```
 //!
 //! The frame queue is where overload shows: with `overload = "drop-oldest"` the oldest
@@ -38,10 +39,82 @@ use crate::track::{Tracker, TrackerParams, TrackerStats};
 
 /// A frame on its way to inference.
 struct Frame {
+    /// Position in the slicer's output: the tracker takes results in this order.
+    seq: u64,
     window: Window,
     events: EventBatch,
     /// When the slicer emitted it (its window had ended).
     emitted: Instant,
+}
+
+/// A worker's result for one frame.
+struct Inferred {
+    frame: Frame,
+    features: Features,
+    timing: StageTiming,
+}
+
+/// Where one frame's time went, ms.
+#[derive(Clone, Copy, Debug, Default)]
+struct StageTiming {
+    queue_wait_ms: f64,
+    encode_ms: f64,
+    infer_ms: f64,
+    postprocess_ms: f64,
+    track_ms: f64,
+}
+
+/// Median and 99th percentile of each stage's time over the recent frames, ms: what the
+/// end-to-end latency is made of.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageLatencies {
+    /// Waiting in the frame queue for a worker, [p50, p99].
+    pub queue_wait_ms: [f64; 2],
+    /// Tencode frame from the window's events.
+    pub encode_ms: [f64; 2],
+    /// ONNX Runtime.
+    pub infer_ms: [f64; 2],
+    /// Keypoints and descriptors from the network outputs.
+    pub postprocess_ms: [f64; 2],
+    /// Matching, homographies and the sinks.
+    pub track_ms: [f64; 2],
+}
+
+/// The most recent frames' latencies (a bounded window, so percentiles follow the
+/// present and memory stays flat).
+#[derive(Default)]
+struct RecentLatencies {
+    total_ms: std::collections::VecDeque<f64>,
+    stages: std::collections::VecDeque<StageTiming>,
+}
+
+impl RecentLatencies {
+    fn push(&mut self, total_ms: f64, stages: StageTiming) {
+        if self.total_ms.len() == LATENCY_SAMPLES {
+            self.total_ms.pop_front();
+            self.stages.pop_front();
+        }
+        self.total_ms.push_back(total_ms);
+        self.stages.push_back(stages);
+    }
+
+    /// End-to-end [p50, p99] and the per-stage figures.
+    fn summary(&self) -> ([f64; 2], StageLatencies) {
+        let quantiles = |values: Vec<f64>| {
+            let mut v = values;
+            v.sort_by(f64::total_cmp);
+            [percentile(&v, 0.5), percentile(&v, 0.99)]
+        };
+        let stage = |f: fn(&StageTiming) -> f64| quantiles(self.stages.iter().map(f).collect());
+        let stages = StageLatencies {
+            queue_wait_ms: stage(|s| s.queue_wait_ms),
+            encode_ms: stage(|s| s.encode_ms),
+            infer_ms: stage(|s| s.infer_ms),
+            postprocess_ms: stage(|s| s.postprocess_ms),
+            track_ms: stage(|s| s.track_ms),
+        };
+        (quantiles(self.total_ms.iter().copied().collect()), stages)
+    }
 }
 
 /// Counters and latencies of a run, as the periodic stats line and the final summary.
@@ -63,6 +136,8 @@ pub struct DaemonStats {
     pub latency_p50_ms: f64,
     /// The same, 99th percentile, ms.
     pub latency_p99_ms: f64,
+    /// What the latency is made of, stage by stage.
+    pub stages: StageLatencies,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
 }
@@ -129,10 +204,14 @@ pub fn run(
     };
     let sensor =
         sensor.ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
-    let model = Model::load(
-        &config.inference.model,
-        SessionOptions { intra_threads: config.inference.threads, spinning: false },
-    )?;
+    let models = (0..config.inference.workers)
+        .map(|_| {
+            Model::load(
+                &config.inference.model,
+                SessionOptions { intra_threads: config.inference.threads, spinning: config.inference.spinning },
+            )
+        })
+        .collect::<Result<Vec<Model>, _>>()?;
     let mut recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create(p, &config.camera.name)).transpose()?;
     #[cfg(feature = "zenoh")]
     let publisher = config
@@ -146,7 +225,7 @@ pub fn run(
         window_us: (config.slicer.window_ms * 1e3).round() as i64,
         min_events: config.slicer.min_events,
     };
-    let mut pair = PairParams::for_model(model.info());
+    let mut pair = PairParams::for_model(models[0].info());
     pair.detector.top_k = (config.tracker.max_keypoints > 0).then_some(config.tracker.max_keypoints);
     let tracker_params = TrackerParams { pair, min_keyframe_inliers: config.tracker.min_keyframe_inliers };
     let wall_per_event_s = config.source.speed.wall_per_event_s().map_err(DaemonError::Config)?;
@@ -159,7 +238,9 @@ pub fn run(
     let overload_counter = drop_rx.clone();
     let (block_tx, block_rx) = crossbeam_channel::bounded::<Frame>(config.inference.queue_frames);
     let overload = config.inference.overload;
-    let (feat_tx, feat_rx) = crossbeam_channel::bounded::<(Frame, Features)>(4);
+    let (feat_tx, feat_rx) = crossbeam_channel::bounded::<Inferred>(4);
+    // Frames the drop-oldest queue dropped, so that the tracker does not wait for them.
+    let dropped_frames = Mutex::new(std::collections::BTreeSet::<u64>::new());
 
     std::thread::scope(|scope| -> Result<DaemonStats, DaemonError> {
         // Source, ring and slicer.
@@ -169,6 +250,7 @@ pub fn run(
             let path = config.source.path.clone();
             let looped = config.source.looped;
             let ring_capacity = config.ring.capacity_events;
+            let dropped_frames = &dropped_frames;
             scope.spawn(move || -> Result<(), DaemonError> {
                 let ring = EventRing::new(ring_capacity);
                 let mut slicer = Slicer::new(slicer_config);
@@ -178,6 +260,7 @@ pub fn run(
                 // Shared by `feed` and the zenoh loop's wait (a Cell: both hold it).
                 let next_tick = std::cell::Cell::new(Instant::now() + tick_period);
                 let mut newest_seen = None::<i64>;
+                let mut next_seq = 0u64;
                 // Appends a batch (if any), slices due windows and queues their frames;
                 // false once the consumer is gone.
                 let mut feed = |batch: Option<&EventBatch>, window_events: &mut EventBatch| -> bool {
@@ -187,12 +270,18 @@ pub fn run(
                         newest_seen = batch.t_us.last().copied().or(newest_seen);
                     }
                     let Some(newest) = newest_seen else { return true };
-                    let queue = |frame: Frame| match overload {
-                        Overload::DropOldest => {
-                            drop_tx.push(frame);
-                            true
+                    let mut queue = |window: Window, events: EventBatch| {
+                        let frame = Frame { seq: next_seq, window, events, emitted: Instant::now() };
+                        next_seq += 1;
+                        match overload {
+                            Overload::DropOldest => {
+                                drop_tx.push_with(frame, |f| {
+                                    dropped_frames.lock().expect("dropped frames lock").insert(f.seq);
+                                });
+                                true
+                            }
+                            Overload::Block => block_tx.send(frame).is_ok(),
                         }
-                        Overload::Block => block_tx.send(frame).is_ok(),
                     };
                     if wall_clock {
                         let now = Instant::now();
@@ -200,14 +289,13 @@ pub fn run(
                             // Ticks missed while busy are not made up: one frame, then on.
                             next_tick.set((next_tick.get() + tick_period).max(now));
                             if let Some(window) = slicer.frame_ending_at(&ring, newest, window_events) {
-                                let frame = Frame { window, events: window_events.clone(), emitted: now };
-                                return queue(frame);
+                                return queue(window, window_events.clone());
                             }
                         }
                         return true;
                     }
                     while let Some(window) = slicer.next_frame(&ring, newest, window_events) {
-                        if !queue(Frame { window, events: window_events.clone(), emitted: Instant::now() }) {
+                        if !queue(window, window_events.clone()) {
                             return false;
                         }
                     }
@@ -274,36 +362,59 @@ pub fn run(
             })
         };
 
-        // Inference worker.
-        let worker = {
-            let mut model = model;
-            let (drop_rx, block_rx) = (drop_rx, block_rx);
-            scope.spawn(move || -> Result<(), DaemonError> {
-                let mut gray = GrayFrame::zeros(sensor);
-                loop {
-                    let frame = match overload {
-                        Overload::DropOldest => drop_rx.recv(),
-                        Overload::Block => block_rx.recv().ok(),
-                    };
-                    let Some(frame) = frame else { break };
-                    gray.data.fill(0.0);
-                    tencode::gray_into(&frame.events, 0..frame.events.len(), frame.window, &mut gray);
-                    let (features, _) = extract(&mut model, &gray, &pair)?;
-                    if feat_tx.send((frame, features)).is_err() {
-                        break;
+        // Inference workers, each with its own session.
+        let workers: Vec<_> = models
+            .into_iter()
+            .map(|mut model| {
+                let (drop_rx, block_rx, feat_tx, stop) =
+                    (drop_rx.clone(), block_rx.clone(), feat_tx.clone(), stop.clone());
+                scope.spawn(move || -> Result<(), DaemonError> {
+                    let mut gray = GrayFrame::zeros(sensor);
+                    loop {
+                        let frame = match overload {
+                            Overload::DropOldest => drop_rx.recv(),
+                            Overload::Block => block_rx.recv().ok(),
+                        };
+                        let Some(frame) = frame else { break };
+                        let started = Instant::now();
+                        gray.data.fill(0.0);
+                        tencode::gray_into(&frame.events, 0..frame.events.len(), frame.window, &mut gray);
+                        let encoded = Instant::now();
+                        let (features, extract_timing) = match extract(&mut model, &gray, &pair) {
+                            Ok(out) => out,
+                            Err(e) => {
+                                // One failing worker stops the daemon rather than leave a gap.
+                                stop.store(true, Ordering::SeqCst);
+                                return Err(e.into());
+                            }
+                        };
+                        let timing = StageTiming {
+                            queue_wait_ms: (started - frame.emitted).as_secs_f64() * 1e3,
+                            encode_ms: (encoded - started).as_secs_f64() * 1e3,
+                            infer_ms: extract_timing.infer_ms,
+                            postprocess_ms: extract_timing.postprocess_ms,
+                            track_ms: 0.0,
+                        };
+                        if feat_tx.send(Inferred { frame, features, timing }).is_err() {
+                            break;
+                        }
                     }
-                }
-                Ok(())
+                    Ok(())
+                })
             })
-        };
+            .collect();
+        // The tracker's end of the stream comes when every worker has gone.
+        drop((feat_tx, drop_rx, block_rx));
 
         // Tracker and sinks, on this thread; stats every period.
         let mut tracker = Tracker::new(tracker_params);
-        let mut latencies: Vec<f64> = Vec::new();
+        let mut recent = RecentLatencies::default();
         let mut last_stats = Instant::now();
         let stats_period = Duration::from_secs_f64(config.stats.period_s);
         let mut sink_error = None;
-        for (frame, features) in feat_rx.iter() {
+        let mut track = |inferred: Inferred| {
+            let Inferred { frame, features, mut timing } = inferred;
+            let started = Instant::now();
             let result = FrameResult::track(&mut tracker, frame.window, frame.events.len(), features);
             if let Some(r) = recorder.as_mut() {
                 let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, sensor);
@@ -319,34 +430,61 @@ pub fn run(
                 }
             }
             on_result(&result);
-            if latencies.len() == LATENCY_SAMPLES {
-                latencies.remove(0);
-            }
-            latencies.push(frame.emitted.elapsed().as_secs_f64() * 1e3);
+            timing.track_ms = started.elapsed().as_secs_f64() * 1e3;
+            recent.push(frame.emitted.elapsed().as_secs_f64() * 1e3, timing);
             shared.lock().expect("stats lock").frames += 1;
             if last_stats.elapsed() >= stats_period {
                 last_stats = Instant::now();
-                let s = shared.lock().expect("stats lock").clone();
+                let mut s = shared.lock().expect("stats lock").clone();
+                ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
+                s.dropped_overload = overload_counter.dropped();
                 #[cfg(feature = "zenoh")]
                 if let Some(p) = &publisher {
                     let _ = p.stats(&s);
                 }
-                let mut sorted = latencies.clone();
-                sorted.sort_by(f64::total_cmp);
                 tracing::info!(
                     events = s.events,
                     frames = s.frames,
-                    dropped_overload = overload_counter.dropped(),
-                    latency_p50_ms = percentile(&sorted, 0.5),
-                    latency_p99_ms = percentile(&sorted, 0.99),
+                    dropped_overload = s.dropped_overload,
+                    latency_p50_ms = s.latency_p50_ms,
+                    latency_p99_ms = s.latency_p99_ms,
+                    infer_p50_ms = s.stages.infer_ms[0],
                     "stats"
                 );
             }
+        };
+        // Results in frame order: a finished frame waits for those before it, unless the
+        // queue dropped them.
+        let mut pending = std::collections::BTreeMap::<u64, Inferred>::new();
+        let mut next_seq = 0u64;
+        loop {
+            let ended = match feat_rx.recv_timeout(Duration::from_millis(100)) {
+                Ok(inferred) => {
+                    pending.insert(inferred.frame.seq, inferred);
+                    false
+                }
+                Err(crossbeam_channel::RecvTimeoutError::Timeout) => false,
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => true,
+            };
+            loop {
+                if let Some(inferred) = pending.remove(&next_seq) {
+                    track(inferred);
+                } else if !dropped_frames.lock().expect("dropped frames lock").remove(&next_seq) {
+                    break;
+                }
+                next_seq += 1;
+            }
+            if ended {
+                // Whatever still waits (behind a frame a failed worker never finished).
+                pending.into_values().for_each(&mut track);
+                break;
+            }
         }
+        drop(track);
         let source_result = source.join().expect("source thread");
-        let worker_result = worker.join().expect("worker thread");
+        let worker_results: Vec<_> = workers.into_iter().map(|w| w.join().expect("worker thread")).collect();
         source_result?;
-        worker_result?;
+        worker_results.into_iter().collect::<Result<(), _>>()?;
         if let Some(e) = sink_error {
             return Err(e.into());
         }
@@ -356,9 +494,7 @@ pub fn run(
         let mut s = shared.lock().expect("stats lock").clone();
         s.tracker = tracker.stats();
         s.dropped_overload = overload_counter.dropped();
-        latencies.sort_by(f64::total_cmp);
-        s.latency_p50_ms = percentile(&latencies, 0.5);
-        s.latency_p99_ms = percentile(&latencies, 0.99);
+        ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
         s.wall_s = started.elapsed().as_secs_f64();
         Ok(s)
     })

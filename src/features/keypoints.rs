@@ -13,7 +13,7 @@
 use ndarray::{Array2, ArrayView3};
 use serde::Serialize;
 
-use super::simd::multiversion;
+use crate::simd::multiversion;
 
 /// A detected interest point.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -130,23 +130,29 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
     // A cell's best pixel has probability at most 1 / (1 + e^(dustbin − best)), below the
     // threshold exactly when dustbin − best > ln(1/τ − 1): such cells are skipped.
     let skip_above = (1.0 / params.threshold - 1.0).ln();
-    let ln_threshold = params.threshold.ln();
     // Candidates as sort keys: score bits inverted (strongest first), then the raster
     // index (ties in raster order, so results never depend on sort internals).
     let mut candidates: Vec<u64> = Vec::new();
-    let (mut best, mut max, mut sum) = (vec![0f32; wc], vec![0f32; wc], vec![0f32; wc]);
+    // Per cell: best position logit, maximum with the dustbin, softmax denominator.
+    let (mut best, mut max, mut sum) = (vec![0f32; cells], vec![0f32; cells], vec![0f32; cells]);
+    let plane_row = |k: usize, i: usize| &semi[k * cells + i * wc..k * cells + (i + 1) * wc];
+    for i in 0..hc {
+        let planes: [&[f32]; 65] = std::array::from_fn(|k| plane_row(k, i));
+        let row = i * wc..(i + 1) * wc;
+        cell_row_softmax(&planes, &mut best[row.clone()], &mut max[row.clone()], &mut sum[row]);
+    }
+    let ln_threshold = params.threshold.ln();
     let mut min_logit = vec![0f32; wc];
     for i in 0..hc {
-        let planes: [&[f32]; 65] = std::array::from_fn(|k| &semi[k * cells + i * wc..k * cells + (i + 1) * wc]);
-        cell_row_softmax(&planes, &mut best, &mut max, &mut sum);
+        let (best, max, sum) = (&best[i * wc..(i + 1) * wc], &max[i * wc..(i + 1) * wc], &sum[i * wc..(i + 1) * wc]);
+        let dustbin = plane_row(64, i);
         // p ≥ τ ⇔ logit ≥ max + ln(τ · sum): positions are tested on their logits, row
         // by row of the planes, and only those that pass pay for an exp.
         for (j, min) in min_logit.iter_mut().enumerate() {
-            *min =
-                if planes[64][j] - best[j] > skip_above { f32::INFINITY } else { max[j] + ln_threshold + sum[j].ln() };
+            *min = if dustbin[j] - best[j] > skip_above { f32::INFINITY } else { max[j] + ln_threshold + sum[j].ln() };
         }
-        for (k, plane) in planes[..64].iter().enumerate() {
-            for (j, (&l, &min)) in plane.iter().zip(&min_logit).enumerate() {
+        for k in 0..64 {
+            for (j, (&l, &min)) in plane_row(k, i).iter().zip(&min_logit).enumerate() {
                 if l >= min {
                     let p = exp_nonpositive(l - max[j]) / sum[j];
                     if p >= params.threshold && p.is_finite() {
@@ -157,28 +163,45 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
             }
         }
     }
-    candidates.sort_unstable();
     let r = params.nms_radius;
     let mut suppressed = vec![false; h * w];
     let mut out = Vec::new();
-    for key in candidates {
+    // Greedy NMS in key order; true once `top_k` keypoints are kept.
+    let mut visit = |key: u64| -> bool {
         let index = (key & 0xffff_ffff) as usize;
         let (y, x) = (index / w, index % w);
         if suppressed[index] {
-            continue;
+            return false;
         }
         for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
             suppressed[yy * w + x.saturating_sub(r)..yy * w + (x + r + 1).min(w)].fill(true);
         }
         let b = params.border;
         if x < b || y < b || x + b >= w || y + b >= h {
-            continue;
+            return false;
         }
         let score = f32::from_bits(!((key >> 32) as u32));
         out.push(Keypoint { x: x as f32, y: y as f32, score });
-        if params.top_k.is_some_and(|k| out.len() >= k) {
+        params.top_k.is_some_and(|k| out.len() >= k)
+    };
+    // With a `top_k`, the strongest few·k candidates usually suffice: they are selected
+    // (linear time) and sorted, and more (four times as many each round) only while NMS
+    // needs them. Every key of a round precedes every key left, so the order visited is
+    // that of a full sort.
+    let mut rest = &mut candidates[..];
+    let mut round = params.top_k.map_or(usize::MAX, |k| 4 * k.max(1));
+    while !rest.is_empty() {
+        let take = round.min(rest.len());
+        if take < rest.len() {
+            rest.select_nth_unstable(take);
+        }
+        let (head, tail) = rest.split_at_mut(take);
+        head.sort_unstable();
+        if head.iter().any(|&key| visit(key)) {
             break;
         }
+        rest = tail;
+        round = round.saturating_mul(4);
     }
     out
 }
@@ -393,6 +416,24 @@ mod tests {
             s[[(y % 8) * 8 + x % 8, y / 8, x / 8]] = logit;
         }
         s
+    }
+
+    #[test]
+    fn top_k_gives_the_strongest_of_the_full_list() {
+        // Many candidates (a low threshold over random logits): the selected head is not
+        // always enough after NMS, so both paths run.
+        // Also at 640×480, where the rounds of selection matter most.
+        let mut rng = crate::rng::Rng::new(8);
+        for (hc, wc, ks) in [(12, 16, vec![1, 10, 60]), (60, 80, vec![1000, 2500])] {
+            let semi = Array3::from_shape_fn((65, hc, wc), |(k, _, _)| if k == 64 { 2.0 } else { rng.normal() as f32 });
+            let params = DetectorParams { threshold: 0.001, ..Default::default() };
+            let all = detect(semi.view(), &params);
+            assert!(all.len() > 3 * ks[0], "{} keypoints", all.len());
+            for k in ks.into_iter().chain([all.len(), all.len() + 5]) {
+                let top = detect(semi.view(), &DetectorParams { top_k: Some(k), ..params });
+                assert_eq!(top, all[..k.min(all.len())], "top {k} of {hc}x{wc} cells");
+            }
+        }
     }
 
     #[test]

@@ -8,7 +8,6 @@ pub mod int8;
 pub mod keypoints;
 pub mod matching;
 pub mod pair;
-mod simd;
 
 pub use keypoints::{DetectorParams, Interpolation, Keypoint, detect, heatmap, sample_descriptors};
 pub use matching::{Match, MatchParams, match_descriptors};

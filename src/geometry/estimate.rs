@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use super::Homography;
 use crate::rng::Rng;
+use crate::simd::multiversion;
 
 /// RANSAC settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -87,6 +88,9 @@ pub fn estimate_homography(
     }
     let mut rng = Rng::new(params.seed);
     let t2 = params.threshold_px * params.threshold_px;
+    // Coordinates as columns, so that scoring a hypothesis vectorizes.
+    let column = |p: &[[f64; 2]], k: usize| -> Vec<f64> { p[..n].iter().map(|q| q[k]).collect() };
+    let points = Columns { ax: column(a, 0), ay: column(a, 1), bx: column(b, 0), by: column(b, 1) };
     let mut best: Option<(Homography, usize)> = None;
     let mut iterations = 0;
     let mut needed_iterations = params.max_iterations;
@@ -101,7 +105,7 @@ pub fn estimate_homography(
         }
         let Some(h) = four_point(&sa, &sb) else { continue };
         fits += 1;
-        let count = (0..n).filter(|&i| error2(&h, a[i], b[i]) < t2).count();
+        let count = count_inliers(&h, &points, t2);
         if best.as_ref().is_none_or(|(_, c)| count > *c) {
             best = Some((h, count));
             let w = count as f64 / n as f64;
@@ -210,6 +214,38 @@ fn degenerate(p: &[[f64; 2]]) -> bool {
         }
     }
     false
+}
+
+/// Matched points, one column per coordinate.
+struct Columns {
+    ax: Vec<f64>,
+    ay: Vec<f64>,
+    bx: Vec<f64>,
+    by: Vec<f64>,
+}
+
+multiversion! {
+    /// How many matches `h` maps within `√t2` pixels: [`error2`]`< t2`, computed the same
+    /// way (the same operations in the same order) across whole columns.
+    fn count_inliers(h: &Homography, points: &Columns, t2: f64) -> usize = count_inliers_impl;
+}
+
+#[inline(always)]
+fn count_inliers_impl(h: &Homography, points: &Columns, t2: f64) -> usize {
+    let m = &h.0;
+    let Columns { ax, ay, bx, by } = points;
+    ax.iter()
+        .zip(ay)
+        .zip(bx.iter().zip(by))
+        .map(|((&x, &y), (&u, &v))| {
+            let w = m[2][0] * x + m[2][1] * y + m[2][2];
+            let px = (m[0][0] * x + m[0][1] * y + m[0][2]) / w;
+            let py = (m[1][0] * x + m[1][1] * y + m[1][2]) / w;
+            let e2 = (px - u).powi(2) + (py - v).powi(2);
+            // At infinity (|w| tiny) the error is infinite: never an inlier.
+            (w.abs() > 1e-12 && e2 < t2) as usize
+        })
+        .sum()
 }
 
 /// Squared forward reprojection error; infinite where the point maps to infinity.
@@ -347,6 +383,29 @@ fn smallest_eigenvector(mut m: [[f64; 9]; 9]) -> [f64; 9] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn column_scoring_counts_what_the_pointwise_error_counts() {
+        let mut r = Rng::new(4);
+        // The last homography sends the line x + y = 300 to infinity.
+        for h in [
+            Homography([[0.9, -0.1, 12.0], [0.08, 1.05, -7.0], [1e-4, -2e-4, 1.0]]),
+            Homography([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0 / 300.0, 1.0 / 300.0, -1.0]]),
+        ] {
+            let a: Vec<[f64; 2]> = (0..500).map(|_| [r.unit() * 320.0, r.unit() * 240.0]).collect();
+            let mut b: Vec<[f64; 2]> =
+                a.iter().map(|p| h.apply_projective(p[0], p[1]).map_or([0.0, 0.0], |(x, y)| [x, y])).collect();
+            b.iter_mut().for_each(|p| *p = [p[0] + r.normal() * 4.0, p[1] + r.normal() * 4.0]);
+            b.push([1e9, 0.0]);
+            let mut a = a;
+            a.push([150.0, 150.0]); // exactly on the line at infinity
+            let column = |p: &[[f64; 2]], k: usize| -> Vec<f64> { p.iter().map(|q| q[k]).collect() };
+            let points = Columns { ax: column(&a, 0), ay: column(&a, 1), bx: column(&b, 0), by: column(&b, 1) };
+            let pointwise = (0..a.len()).filter(|&i| error2(&h, a[i], b[i]) < 9.0).count();
+            assert!(pointwise > 100 && pointwise < 500);
+            assert_eq!(count_inliers(&h, &points, 9.0), pointwise);
+        }
+    }
 
     #[test]
     fn the_four_point_solver_agrees_with_the_dlt() {

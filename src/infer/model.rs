@@ -46,6 +46,10 @@ pub struct SessionOptions {
     pub spinning: bool,
 }
 
+/// The shipped model (`models/eventpoint.onnx`, see `models/README.md`), built into the
+/// binary so that the commands run without a model file.
+pub const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/eventpoint.onnx");
+
 impl Default for SessionOptions {
     fn default() -> Self {
         Self { intra_threads: 0, spinning: true }
@@ -133,6 +137,18 @@ impl Model {
         }
         let bytes = std::fs::read(path).map_err(|e| ModelError::Load { path: path.into(), message: e.to_string() })?;
         Self::from_bytes(&bytes, path, options)
+    }
+
+    /// The model at `path`, or the shipped one ([`SHIPPED_MODEL`]) when there is none;
+    /// with the name to show for it.
+    pub fn load_or_shipped(path: Option<&Path>, options: SessionOptions) -> Result<(Self, String), ModelError> {
+        match path {
+            Some(path) => Ok((Self::load(path, options)?, path.display().to_string())),
+            None => Ok((
+                Self::from_bytes(SHIPPED_MODEL, Path::new("models/eventpoint.onnx"), options)?,
+                "models/eventpoint.onnx (built in)".to_string(),
+            )),
+        }
     }
 
     /// Loads and checks a model held in memory; `path` names it in errors.

@@ -1,4 +1,4 @@
-//! Runtime choice of the vector width for the float loops of post-processing.
+//! Runtime choice of the vector width for float loops (post-processing, RANSAC scoring).
 //!
 //! [`multiversion!`] compiles one plain Rust function three times: for AVX-512, for
 //! AVX2 and for the x86-64 baseline, and calls the widest the CPU has. Rust never fuses
