@@ -7,7 +7,7 @@
 //! the ingest path alone sustains.
 //!
 //! `cargo bench --bench daemon` (about 2 minutes); `EVENTPOINT_BENCH_SECONDS=600` makes
-//! each run 10 minutes, the memory-stability check (`EVENTPOINT_BENCH_SPEED=20` runs
+//! each run 10 minutes, the memory-stability check (`EVENTPOINT_BENCH_SPEED=12` runs
 //! only that speed).
 
 use std::sync::Arc;
@@ -22,14 +22,20 @@ use eventpoint::formats::{EventReader, Format, ReadOptions, write_file};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
 
-/// Peak resident set size of this process, MiB (Linux `VmHWM`).
-fn peak_rss_mib() -> f64 {
+/// A memory figure of this process from `/proc/self/status` (`VmHWM`: peak, `VmRSS`:
+/// now), MiB.
+fn status_mib(key: &str) -> f64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     status
         .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .find_map(|l| l.strip_prefix(key))
+        .and_then(|v| v.trim_start_matches(':').trim().trim_end_matches("kB").trim().parse::<f64>().ok())
         .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// Peak resident set size of this process, MiB.
+fn peak_rss_mib() -> f64 {
+    status_mib("VmHWM")
 }
 
 fn main() {
@@ -93,12 +99,14 @@ fn main() {
         (20.0, 1, 0, false),
         (20.0, 2, 1, false),
     ];
-    let only_one = std::env::var("EVENTPOINT_BENCH_SPEED").ok().and_then(|s| s.parse::<f64>().ok());
-    let mut stage_lines = Vec::new();
+    // EVENTPOINT_BENCH_SPEED=F runs only speed ×F (one worker), e.g. for a long memory run.
+    let only = std::env::var("EVENTPOINT_BENCH_SPEED").ok().and_then(|s| s.parse::<f64>().ok());
+    let runs = match only {
+        Some(factor) => vec![(factor, 1, 0, false)],
+        None => runs.to_vec(),
+    };
+    let (mut stage_lines, mut rss_lines) = (Vec::new(), Vec::new());
     for (factor, workers, threads, spinning) in runs {
-        if only_one.is_some_and(|f| f != factor || workers != 1) {
-            continue;
-        }
         let mut c = DaemonConfig::default();
         c.camera.name = "bench".into();
         c.source.path = file.clone();
@@ -112,15 +120,22 @@ fn main() {
         c.inference.overload = Overload::DropOldest;
         c.stats.period_s = 3600.0;
         let stop = Arc::new(AtomicBool::new(false));
+        // Stops the run after `seconds`, sampling the resident set ten times on the way.
         let timer = {
             let stop = stop.clone();
             std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_secs_f64(seconds));
+                let rss: Vec<f64> = (0..10)
+                    .map(|_| {
+                        std::thread::sleep(Duration::from_secs_f64(seconds / 10.0));
+                        status_mib("VmRSS")
+                    })
+                    .collect();
                 stop.store(true, Ordering::SeqCst);
+                rss
             })
         };
         let s = daemon::run(&c, stop, |_| {}).unwrap();
-        timer.join().unwrap();
+        let rss = timer.join().unwrap();
         let ingested = s.events as f64 / s.wall_s / 1e6;
         let threads = if threads == 0 { "all".to_string() } else { threads.to_string() }
             + if spinning { ", spinning" } else { "" };
@@ -139,7 +154,11 @@ fn main() {
             peak_rss_mib()
         );
         stage_lines.push(format!("×{factor}, {workers} × {threads}: {}", serde_json::to_string(&s.stages).unwrap()));
+        let rss: Vec<String> = rss.iter().map(|m| format!("{m:.0}")).collect();
+        rss_lines.push(format!("×{factor}, {workers} × {threads}: {}", rss.join(" ")));
     }
     println!("\nstage times [p50, p99] ms:");
     stage_lines.iter().for_each(|l| println!("  {l}"));
+    println!("\nresident set, MiB, at each tenth of the run:");
+    rss_lines.iter().for_each(|l| println!("  {l}"));
 }

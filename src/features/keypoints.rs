@@ -130,8 +130,8 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
     // A cell's best pixel has probability at most 1 / (1 + e^(dustbin − best)), below the
     // threshold exactly when dustbin − best > ln(1/τ − 1): such cells are skipped.
     let skip_above = (1.0 / params.threshold - 1.0).ln();
-    // Candidates as sort keys: score bits inverted (strongest first), then the raster
-    // index (ties in raster order, so results never depend on sort internals).
+    // Candidates as sort keys: −log p (strongest first), then the raster index (ties in
+    // raster order, so results never depend on sort internals).
     let mut candidates: Vec<u64> = Vec::new();
     // Per cell: best position logit, maximum with the dustbin, softmax denominator.
     let (mut best, mut max, mut sum) = (vec![0f32; cells], vec![0f32; cells], vec![0f32; cells]);
@@ -141,26 +141,31 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
         let row = i * wc..(i + 1) * wc;
         cell_row_softmax(&planes, &mut best[row.clone()], &mut max[row.clone()], &mut sum[row]);
     }
+    // Scores in the log domain, log p = logit − (max + ln sum): ordering and the
+    // threshold need no exp, and only the keypoints kept get one.
     let ln_threshold = params.threshold.ln();
-    let mut min_logit = vec![0f32; wc];
+    let mut offset = vec![0f32; wc];
+    let mut keys = vec![0u64; wc];
     for i in 0..hc {
-        let (best, max, sum) = (&best[i * wc..(i + 1) * wc], &max[i * wc..(i + 1) * wc], &sum[i * wc..(i + 1) * wc]);
+        let row = i * wc..(i + 1) * wc;
         let dustbin = plane_row(64, i);
-        // p ≥ τ ⇔ logit ≥ max + ln(τ · sum): positions are tested on their logits, row
-        // by row of the planes, and only those that pass pay for an exp.
-        for (j, min) in min_logit.iter_mut().enumerate() {
-            *min = if dustbin[j] - best[j] > skip_above { f32::INFINITY } else { max[j] + ln_threshold + sum[j].ln() };
+        for (j, o) in offset.iter_mut().enumerate() {
+            let c = row.start + j;
+            *o = if dustbin[j] - best[c] > skip_above { f32::INFINITY } else { max[c] + sum[c].ln() };
         }
         for k in 0..64 {
-            for (j, (&l, &min)) in plane_row(k, i).iter().zip(&min_logit).enumerate() {
-                if l >= min {
-                    let p = exp_nonpositive(l - max[j]) / sum[j];
-                    if p >= params.threshold && p.is_finite() {
-                        let (y, x) = (i * 8 + k / 8, j * 8 + k % 8);
-                        candidates.push(((!p.to_bits() as u64) << 32) | (y * w + x) as u64);
-                    }
-                }
+            // Branch-free compaction: every position writes its key at the next free
+            // slot, and only candidates advance it (a quarter pass on a flat heatmap,
+            // too irregularly for a predicted branch).
+            let mut n = 0;
+            for (j, (&l, &o)) in plane_row(k, i).iter().zip(&offset).enumerate() {
+                let log_p = l - o;
+                let (y, x) = (i * 8 + k / 8, j * 8 + k % 8);
+                // −log p ≥ +0 (never −0: 0 − x), whose bits grow with it.
+                keys[n] = (((0.0 - log_p).to_bits() as u64) << 32) | (y * w + x) as u64;
+                n += (log_p >= ln_threshold) as usize;
             }
+            candidates.extend_from_slice(&keys[..n]);
         }
     }
     let r = params.nms_radius;
@@ -180,16 +185,16 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
         if x < b || y < b || x + b >= w || y + b >= h {
             return false;
         }
-        let score = f32::from_bits(!((key >> 32) as u32));
+        let score = exp_nonpositive(-f32::from_bits((key >> 32) as u32));
         out.push(Keypoint { x: x as f32, y: y as f32, score });
         params.top_k.is_some_and(|k| out.len() >= k)
     };
-    // With a `top_k`, the strongest few·k candidates usually suffice: they are selected
-    // (linear time) and sorted, and more (four times as many each round) only while NMS
+    // With a `top_k`, the strongest 8·k candidates usually suffice: they are selected
+    // (linear time) and sorted, and more (twice as many each round) only while NMS
     // needs them. Every key of a round precedes every key left, so the order visited is
     // that of a full sort.
     let mut rest = &mut candidates[..];
-    let mut round = params.top_k.map_or(usize::MAX, |k| 4 * k.max(1));
+    let mut round = params.top_k.map_or(usize::MAX, |k| 8 * k.max(1));
     while !rest.is_empty() {
         let take = round.min(rest.len());
         if take < rest.len() {
@@ -201,7 +206,7 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
             break;
         }
         rest = tail;
-        round = round.saturating_mul(4);
+        round = round.saturating_mul(2);
     }
     out
 }
