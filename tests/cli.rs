@@ -212,6 +212,12 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     assert!(!success && stderr.contains("outside the file's events"), "{stderr}");
     let (success, _, stderr) = run("0", "0.05", "/nope.onnx", &[]);
     assert!(!success && stderr.contains("/nope.onnx"), "{stderr}");
+    // Without `--model`: the shipped model, built into the binary.
+    let (success, out, stderr) =
+        eventpoint(&["match", events.to_str().unwrap(), "--t1", "0", "--t2", "0.05", "--window", "0.01", "--json"]);
+    assert!(success, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["keypoints1"].is_array() && v["matches"].is_array() && v["timing_ms"]["infer"].is_number(), "{v}");
 }
 
 #[test]

@@ -1,42 +1,53 @@
 //! 8-bit descriptor similarities for matching.
 //!
-//! Unit descriptors are quantized to `round(127 · v)` and compared with exact integer
-//! dot products. The integers are the same on every CPU; the AVX-512 VNNI kernel (one
-//! `vpdpbusd` multiplies 64 byte pairs) only computes them faster than the portable
-//! loop. Quantization moves a cosine similarity by about 1e-3 at most, far below the
-//! gap between a true match and its runner-up, and it makes the 1000 × 1000 product
-//! about eight times cheaper than f32 here.
+//! Each descriptor is quantized to `round(v · 127 / max|v|)` (its own scale, so the
+//! bytes use their whole range) and pairs are compared by exact integer dot products,
+//! rescaled to a cosine as `(dot · 1/s_b) · 1/s_a` in f32. The integers, and so the
+//! similarities, are the same on every CPU; the AMX and AVX-512 VNNI kernels only
+//! compute them faster than the portable loop. Quantization moves a cosine by a few
+//! 1e-4, and it makes the 1000 × 1000 product several times cheaper than f32 here.
 
 use ndarray::ArrayView2;
 
-/// Scale between a unit descriptor component and its 8-bit code.
-pub const SCALE: f32 = 127.0;
+/// The largest code: a descriptor's largest component maps to ±127.
+const CODE_MAX: f32 = 127.0;
 
 /// Descriptors quantized to signed bytes, rows padded with zeros to a multiple of 64.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct QuantizedDescriptors {
     codes: Vec<i8>,
+    /// Per row, `max|v| / 127`: a code times this is the component.
+    inverse_scale: Vec<f32>,
     rows: usize,
     stride: usize,
 }
 
 impl QuantizedDescriptors {
-    /// Quantizes the rows of `descriptors` (unit length; larger components saturate;
-    /// halves round to even).
+    /// Quantizes the rows of `descriptors` (halves round to even; an all-zero row
+    /// stays zero).
     pub fn new(descriptors: ArrayView2<f32>) -> Self {
         let (rows, dim) = descriptors.dim();
         let stride = dim.div_ceil(64) * 64;
         let mut codes = vec![0i8; rows * stride];
+        let mut inverse_scale = vec![0f32; rows];
         // 1.5 · 2^23: adding it rounds to an integer (ties to even) held in the low
         // bits, read off without a float-to-int conversion (which would not vectorize).
         const ROUND: f32 = 12_582_912.0;
-        for (row, out) in descriptors.rows().into_iter().zip(codes.chunks_exact_mut(stride.max(1))) {
+        for ((row, out), inverse) in
+            descriptors.rows().into_iter().zip(codes.chunks_exact_mut(stride.max(1))).zip(&mut inverse_scale)
+        {
+            let largest = row.iter().fold(0f32, |m, v| m.max(v.abs()));
+            if !(largest > 0.0 && largest.is_finite()) {
+                continue;
+            }
+            let scale = CODE_MAX / largest;
+            *inverse = largest / CODE_MAX;
             for (o, &v) in out.iter_mut().zip(row.iter()) {
-                let shifted = (v * SCALE).clamp(-SCALE, SCALE) + ROUND;
+                let shifted = (v * scale).clamp(-CODE_MAX, CODE_MAX) + ROUND;
                 *o = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i8;
             }
         }
-        Self { codes, rows, stride }
+        Self { codes, inverse_scale, rows, stride }
     }
 
     /// Number of descriptors.
@@ -50,18 +61,18 @@ impl QuantizedDescriptors {
 }
 
 /// The nearest neighbours of a row of `a` among the rows of `b`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RowNearest {
     /// Index of the most similar row of `b` (the lowest index among equals).
     pub j: usize,
-    /// Its integer similarity (`SCALE²` · cosine).
-    pub best: i32,
-    /// The best similarity among the other rows of `b` (`i32::MIN` when there are none).
-    pub second: i32,
+    /// Its similarity (the cosine, to quantization accuracy).
+    pub best: f32,
+    /// The best similarity among the other rows of `b` (−∞ when there are none).
+    pub second: f32,
 }
 
 /// Row and column nearest neighbours of `a` × `bᵀ`.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Nearest {
     /// Per row of `a`.
     pub rows: Vec<RowNearest>,
@@ -86,13 +97,14 @@ pub fn nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
 
 /// The reference: plain integer dot products, one pair at a time.
 fn portable_nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
-    let mut col_best = vec![(i32::MIN, 0usize); b.rows];
+    let mut col_best = vec![(f32::NEG_INFINITY, 0usize); b.rows];
     let mut rows = Vec::with_capacity(a.rows);
     for i in 0..a.rows {
         let x = a.row(i);
-        let mut row = RowNearest { j: 0, best: i32::MIN, second: i32::MIN };
+        let mut row = RowNearest { j: 0, best: f32::NEG_INFINITY, second: f32::NEG_INFINITY };
         for (j, col) in col_best.iter_mut().enumerate() {
-            let s: i32 = x.iter().zip(b.row(j)).map(|(&p, &q)| p as i32 * q as i32).sum();
+            let dot: i32 = x.iter().zip(b.row(j)).map(|(&p, &q)| p as i32 * q as i32).sum();
+            let s = (dot as f32 * b.inverse_scale[j]) * a.inverse_scale[i];
             if s > row.best {
                 (row.second, row.best, row.j) = (row.best, s, j);
             } else if s > row.second {
@@ -158,6 +170,8 @@ mod x86 {
     struct Panels {
         bytes: Vec<i8>,
         offsets: Vec<i32>,
+        /// `1/s` per row (0 for the padding).
+        inverse_scale: Vec<f32>,
         count: usize,
     }
 
@@ -167,6 +181,8 @@ mod x86 {
             let count = b.rows.div_ceil(2 * PANEL) * 2;
             let mut bytes = vec![0i8; count * PANEL * stride];
             let mut offsets = vec![0i32; count * PANEL];
+            let mut inverse_scale = vec![0f32; count * PANEL];
+            inverse_scale[..b.rows].copy_from_slice(&b.inverse_scale);
             for j in 0..b.rows {
                 let (panel, lane) = (j / PANEL, j % PANEL);
                 let row = b.row(j);
@@ -176,84 +192,93 @@ mod x86 {
                 }
                 offsets[j] = 128 * row.iter().map(|&q| q as i32).sum::<i32>();
             }
-            Self { bytes, offsets, count }
+            Self { bytes, offsets, inverse_scale, count }
         }
     }
 
     /// Neighbour state of one block of rows, 16 lanes each.
     struct RowLanes {
-        best: Vec<__m512i>,
-        second: Vec<__m512i>,
+        best: Vec<__m512>,
+        second: Vec<__m512>,
         arg: Vec<__m512i>,
     }
 
     impl RowLanes {
         #[target_feature(enable = "avx512f")]
         fn new(rows: usize) -> Self {
-            let min = _mm512_set1_epi32(i32::MIN);
+            let min = _mm512_set1_ps(f32::NEG_INFINITY);
             Self { best: vec![min; rows], second: vec![min; rows], arg: vec![_mm512_setzero_si512(); rows] }
         }
     }
 
-    /// Folds the sums `s` of row `r` (global index `i`) with panel columns `columns`
-    /// (lanes past the end of `b` masked off by `valid`) into the row and column state.
+    /// Rescales the integer sums `dot` of row `i` with one panel (`1/s` of its rows in
+    /// `inverse_b`) to similarities, as the portable loop does: `(dot · 1/s_b) · 1/s_a`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn similarities(dot: __m512i, inverse_b: __m512, inverse_a: f32) -> __m512 {
+        _mm512_mul_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(dot), inverse_b), _mm512_set1_ps(inverse_a))
+    }
+
+    /// Folds the similarities `s` of row `r` (global index `i`) with panel columns
+    /// `columns` (lanes past the end of `b` masked off by `valid`) into the row and
+    /// column state.
     #[target_feature(enable = "avx512f")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn fold(
-        s: __m512i,
+        s: __m512,
         valid: __mmask16,
         columns: __m512i,
         lanes: &mut RowLanes,
         r: usize,
         i: i32,
-        cmax: &mut __m512i,
+        cmax: &mut __m512,
         carg: &mut __m512i,
     ) {
-        // Columns past the end read as the smallest value: never chosen.
-        let s = _mm512_mask_mov_epi32(_mm512_set1_epi32(i32::MIN), valid, s);
-        let better = _mm512_cmpgt_epi32_mask(s, lanes.best[r]);
-        lanes.second[r] = _mm512_mask_blend_epi32(better, _mm512_max_epi32(lanes.second[r], s), lanes.best[r]);
-        lanes.best[r] = _mm512_mask_blend_epi32(better, lanes.best[r], s);
+        // Columns past the end read as −∞: never chosen.
+        let s = _mm512_mask_mov_ps(_mm512_set1_ps(f32::NEG_INFINITY), valid, s);
+        let better = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(s, lanes.best[r]);
+        lanes.second[r] = _mm512_mask_blend_ps(better, _mm512_max_ps(lanes.second[r], s), lanes.best[r]);
+        lanes.best[r] = _mm512_mask_blend_ps(better, lanes.best[r], s);
         lanes.arg[r] = _mm512_mask_blend_epi32(better, lanes.arg[r], columns);
-        let col_better = _mm512_mask_cmpgt_epi32_mask(valid, s, *cmax);
-        *cmax = _mm512_mask_blend_epi32(col_better, *cmax, s);
+        let col_better = _mm512_mask_cmp_ps_mask::<_CMP_GT_OQ>(valid, s, *cmax);
+        *cmax = _mm512_mask_blend_ps(col_better, *cmax, s);
         *carg = _mm512_mask_blend_epi32(col_better, *carg, _mm512_set1_epi32(i));
     }
 
     /// A row's neighbours from its 16 lanes.
     #[target_feature(enable = "avx512f")]
-    fn combine_lanes(best: __m512i, second: __m512i, arg: __m512i) -> RowNearest {
-        let (mut b, mut s, mut a) = ([0i32; PANEL], [0i32; PANEL], [0i32; PANEL]);
+    fn combine_lanes(best: __m512, second: __m512, arg: __m512i) -> RowNearest {
+        let (mut b, mut s, mut a) = ([0f32; PANEL], [0f32; PANEL], [0i32; PANEL]);
         // SAFETY: each store writes one register into a 16-lane array.
         unsafe {
-            _mm512_storeu_si512(b.as_mut_ptr() as *mut __m512i, best);
-            _mm512_storeu_si512(s.as_mut_ptr() as *mut __m512i, second);
+            _mm512_storeu_ps(b.as_mut_ptr(), best);
+            _mm512_storeu_ps(s.as_mut_ptr(), second);
             _mm512_storeu_si512(a.as_mut_ptr() as *mut __m512i, arg);
         }
-        let top = *b.iter().max().expect("16 lanes");
-        let lane = (0..PANEL).filter(|&l| b[l] == top).min_by_key(|&l| a[l]).expect("the maximum is in a lane");
-        let others = (0..PANEL).filter(|&l| l != lane).map(|l| b[l]).max().expect("15 lanes");
+        let top = b.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let lane = (0..PANEL).filter(|&l| b[l] == top).min_by_key(|&l| a[l]).unwrap_or(0);
+        let others = (0..PANEL).filter(|&l| l != lane).map(|l| b[l]).fold(f32::NEG_INFINITY, f32::max);
         RowNearest { j: a[lane] as usize, best: top, second: others.max(s[lane]) }
     }
 
     /// Column state: best sum and its row per column of `b` (padded to the panels).
     struct Columns {
-        max: Vec<i32>,
+        max: Vec<f32>,
         arg: Vec<i32>,
     }
 
     impl Columns {
         /// Loads panel `p`'s state into registers, runs `f` on them, stores them back.
         #[target_feature(enable = "avx512f")]
-        fn with_panel(&mut self, p: usize, f: impl FnOnce(&mut __m512i, &mut __m512i)) {
+        fn with_panel(&mut self, p: usize, f: impl FnOnce(&mut __m512, &mut __m512i)) {
             let range = p * PANEL..(p + 1) * PANEL;
             // SAFETY: the ranges hold 16 lanes each (the state is padded to the panels).
             unsafe {
-                let mut cmax = _mm512_loadu_si512(self.max[range.clone()].as_ptr() as *const __m512i);
+                let mut cmax = _mm512_loadu_ps(self.max[range.clone()].as_ptr());
                 let mut carg = _mm512_loadu_si512(self.arg[range.clone()].as_ptr() as *const __m512i);
                 f(&mut cmax, &mut carg);
-                _mm512_storeu_si512(self.max[range.clone()].as_mut_ptr() as *mut __m512i, cmax);
+                _mm512_storeu_ps(self.max[range.clone()].as_mut_ptr(), cmax);
                 _mm512_storeu_si512(self.arg[range].as_mut_ptr() as *mut __m512i, carg);
             }
         }
@@ -263,7 +288,8 @@ mod x86 {
     #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
     pub(super) unsafe fn nearest(kernel: Kernel, a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
         let panels = Panels::new(b);
-        let mut columns = Columns { max: vec![i32::MIN; panels.count * PANEL], arg: vec![0; panels.count * PANEL] };
+        let mut columns =
+            Columns { max: vec![f32::NEG_INFINITY; panels.count * PANEL], arg: vec![0; panels.count * PANEL] };
         let rows = match kernel {
             Kernel::Vnni => vnni(a, b.rows, &panels, &mut columns),
             // SAFETY: AMX was enabled by `Kernel::available`.
@@ -301,7 +327,7 @@ mod x86 {
                 let mut acc = [_mm512_setzero_si512(); ROWS];
                 // SAFETY: reads stay inside the panel (groups × 64 bytes), the `stride`
                 // bytes of each row of `a_unsigned` and the panel's 16 offsets.
-                let offset = unsafe {
+                let (offset, inverse_b) = unsafe {
                     let b_ptr = panels.bytes.as_ptr().add(p * PANEL * stride);
                     for g in 0..groups {
                         let bv = _mm512_loadu_si512(b_ptr.add(g * 64) as *const __m512i);
@@ -310,11 +336,14 @@ mod x86 {
                             *sum = _mm512_dpbusd_epi32(*sum, _mm512_set1_epi32(quad), bv);
                         }
                     }
-                    _mm512_loadu_si512(panels.offsets.as_ptr().add(p * PANEL) as *const __m512i)
+                    (
+                        _mm512_loadu_si512(panels.offsets.as_ptr().add(p * PANEL) as *const __m512i),
+                        _mm512_loadu_ps(panels.inverse_scale.as_ptr().add(p * PANEL)),
+                    )
                 };
                 columns.with_panel(p, |cmax, carg| {
                     for (r, sum) in acc.iter().enumerate().take(block_rows) {
-                        let s = _mm512_sub_epi32(*sum, offset);
+                        let s = similarities(_mm512_sub_epi32(*sum, offset), inverse_b, a.inverse_scale[i0 + r]);
                         fold(s, valid, col_index, &mut lanes, r, (i0 + r) as i32, cmax, carg);
                     }
                 });
@@ -330,7 +359,7 @@ mod x86 {
         use std::arch::asm;
         use std::arch::x86_64::*;
 
-        use super::{Columns, PANEL, Panels, RowLanes, combine_lanes, fold, valid_lanes};
+        use super::{Columns, PANEL, Panels, RowLanes, combine_lanes, fold, similarities, valid_lanes};
         use crate::features::int8::{QuantizedDescriptors, RowNearest};
 
         /// Rows of `a` per block: two tiles.
@@ -468,11 +497,14 @@ mod x86 {
                             continue;
                         }
                         let col_index = _mm512_add_epi32(_mm512_set1_epi32((p * PANEL) as i32), lane_index);
+                        // SAFETY: the panel's 16 scales (padded to whole panels).
+                        let inverse_b = unsafe { _mm512_loadu_ps(panels.inverse_scale.as_ptr().add(p * PANEL)) };
                         columns.with_panel(p, |cmax, carg| {
                             for r in 0..block_rows {
                                 // SAFETY: 16 lanes of row r of the block.
-                                let s =
+                                let dot =
                                     unsafe { _mm512_loadu_si512(block.0[r][half * 16..].as_ptr() as *const __m512i) };
+                                let s = similarities(dot, inverse_b, a.inverse_scale[i0 + r]);
                                 fold(s, valid, col_index, &mut lanes, r, (i0 + r) as i32, cmax, carg);
                             }
                         });
@@ -527,7 +559,7 @@ mod tests {
             // And the integers are the cosines to quantization accuracy.
             for (i, row) in fast.rows.iter().enumerate() {
                 let cos = a.row(i).dot(&b.row(row.j));
-                assert!((row.best as f32 / (SCALE * SCALE) - cos).abs() < 0.02);
+                assert!((row.best - cos).abs() < 0.01, "{} vs {cos}", row.best);
             }
         }
     }

@@ -120,7 +120,7 @@ pub fn match_descriptors(a: ArrayView2<f32>, b: ArrayView2<f32>, params: &MatchP
     let nearest = int8::nearest(&qa, &qb);
     let m = qb.rows();
     // Distances between unit vectors: d² = 2 − 2s.
-    let dist = |s: i32| (2.0 - 2.0 * s as f32 / (int8::SCALE * int8::SCALE)).max(0.0).sqrt();
+    let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();
     nearest
         .rows
         .iter()
@@ -145,7 +145,9 @@ mod tests {
         let pairs = |m: Vec<Match>| m.iter().map(|m| (m.i, m.j)).collect::<Vec<_>>();
         // a3's nearest is b2, whose nearest is a2: not mutual.
         assert_eq!(pairs(match_descriptors(a.view(), b.view(), &MatchParams::default())), vec![(0, 1), (1, 0), (2, 2)]);
-        let ratio = MatchParams { ratio: Some(0.3), ..Default::default() };
+        // Ratios 0.316 (a0) and 0.286 (a2) exactly; 8-bit similarities move these 2-D ones
+        // by about 0.015 (0.315 and 0.301), both still on their side of 0.305.
+        let ratio = MatchParams { ratio: Some(0.305), ..Default::default() };
         assert_eq!(
             pairs(match_descriptors(a.view(), b.view(), &ratio)),
             vec![(1, 0), (2, 2)],
