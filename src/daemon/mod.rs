@@ -480,7 +480,6 @@ pub fn run(
                 break;
             }
         }
-        drop(track);
         let source_result = source.join().expect("source thread");
         let worker_results: Vec<_> = workers.into_iter().map(|w| w.join().expect("worker thread")).collect();
         source_result?;

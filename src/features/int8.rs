@@ -183,14 +183,14 @@ mod x86 {
             let mut offsets = vec![0i32; count * PANEL];
             let mut inverse_scale = vec![0f32; count * PANEL];
             inverse_scale[..b.rows].copy_from_slice(&b.inverse_scale);
-            for j in 0..b.rows {
+            for (j, offset) in offsets.iter_mut().enumerate().take(b.rows) {
                 let (panel, lane) = (j / PANEL, j % PANEL);
                 let row = b.row(j);
                 for (g, quad) in row.chunks_exact(4).enumerate() {
                     let at = panel * PANEL * stride + g * PANEL * 4 + lane * 4;
                     bytes[at..at + 4].copy_from_slice(quad);
                 }
-                offsets[j] = 128 * row.iter().map(|&q| q as i32).sum::<i32>();
+                *offset = 128 * row.iter().map(|&q| q as i32).sum::<i32>();
             }
             Self { bytes, offsets, inverse_scale, count }
         }

@@ -264,7 +264,7 @@ fn channels_last_avx512(planes: &[f32], d: usize, cells: usize, out: &mut [f32])
             // (asserted above); the store writes out[cell · d + 16g ..][..16], inside
             // `out` since 16g + 16 ≤ d.
             unsafe {
-                let v = _mm512_i32gather_ps::<4>(offsets, base.add(cell) as *const f32);
+                let v = _mm512_i32gather_ps::<4>(offsets, base.add(cell));
                 _mm512_storeu_ps(out.as_mut_ptr().add(cell * d + g * 16), v);
             }
         }
