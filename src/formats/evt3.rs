@@ -184,9 +184,10 @@ impl Evt3Decoder {
         let mut step = |w: u32, n: &mut usize| {
             let kind = (w >> 12) as usize;
             let value = (w & 0xfff) as i64;
-            if kind == 0x8 && (time >> 12) - value > TIME_HIGH_HALF_RANGE as i64 {
-                epoch += ROLLOVER_US; // rare: a predictable branch
-            }
+            // A TIME_HIGH far below the last one is a rollover (rare); computed without a
+            // branch on the word type, which alternates too irregularly to predict.
+            let rolled = (kind == 0x8) & ((time >> 12) - value > TIME_HIGH_HALF_RANGE as i64);
+            epoch += rolled as i64 * ROLLOVER_US;
             // Branch-free for the frequent words, which alternate too irregularly for a
             // branch predictor: `time = (time & keep) | value * scale` with keep and
             // scale looked up by word type, and every word writes a candidate event at
