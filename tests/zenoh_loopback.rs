@@ -23,16 +23,9 @@ fn a_subscriber_receives_what_the_daemon_computed() {
     let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 5)).unwrap().simulate(1_500_000);
     let source = dir.path().join("scene.raw");
     eventpoint::formats::write_file(&source, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (endpoint, _) = free_endpoint();
     // The subscriber listens; the daemon connects to it (peer mode, no multicast).
-    let sub_config = ZenohSection {
-        enabled: true,
-        listen: vec![endpoint.clone()],
-        multicast_scouting: false,
-        ..ZenohSection::default()
-    };
-    let session = zenoh::open(sub_config.zenoh_config().unwrap()).wait().unwrap();
+    let session = zenoh::open(listening_on(&endpoint).zenoh_config().unwrap()).wait().unwrap();
     let subscriber = session.declare_subscriber("eventpoint/left/**").wait().unwrap();
     let mut c = DaemonConfig::default();
     c.camera.name = "left".into();
@@ -164,6 +157,16 @@ fn free_endpoint() -> (String, u16) {
     (format!("tcp/127.0.0.1:{port}"), port)
 }
 
+/// A peer that listens on `endpoint` and does not scout (the subscriber side).
+fn listening_on(endpoint: &str) -> ZenohSection {
+    ZenohSection {
+        enabled: true,
+        listen: vec![endpoint.to_string()],
+        multicast_scouting: false,
+        ..ZenohSection::default()
+    }
+}
+
 #[test]
 fn a_router_carries_two_cameras_to_one_subscriber() {
     let dir = tempfile::tempdir().unwrap();
@@ -209,12 +212,7 @@ fn a_router_carries_two_cameras_to_one_subscriber() {
 fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, _) = free_endpoint();
-    let listen = ZenohSection {
-        enabled: true,
-        listen: vec![endpoint.clone()],
-        multicast_scouting: false,
-        ..ZenohSection::default()
-    };
+    let listen = listening_on(&endpoint);
     let first = zenoh::open(listen.zenoh_config().unwrap()).wait().unwrap();
     let subscriber = first.declare_subscriber("eventpoint/cam/features").wait().unwrap();
     // The daemon (peer) connects to the subscriber; 6 s of events at twice real time.
