@@ -27,7 +27,8 @@ fn read_all(bytes: &[u8], format: Format, sensor: Option<SensorSize>) -> usize {
 }
 
 /// EVT3 on a dense scene (vector words, 1.4 words an event) and a sparse one (3.8 words
-/// an event, mostly time words), against the `evt3` crate and a copy of the input.
+/// an event, mostly time words), against the `evt3` crate and a copy of the input; our
+/// decoder also without its AVX-512 chunk decoder.
 fn evt3(c: &mut Criterion) {
     let sensor = Some(SensorSize::new(1280, 720));
     for (name, file) in
@@ -35,16 +36,18 @@ fn evt3(c: &mut Criterion) {
     {
         let body = common::raw_body(file);
         let mut out = EventBatch::with_capacity(1 << 21);
-        let decode = |out: &mut EventBatch| {
+        let decode = |out: &mut EventBatch, word_loop_only: bool| {
             out.clear();
-            let mut d = Evt3Decoder::new(sensor, OutOfSensor::Error, 0);
+            let d = Evt3Decoder::new(sensor, OutOfSensor::Error, 0);
+            let mut d = if word_loop_only { d.word_loop_only() } else { d };
             d.decode(&body, 0, Path::new("bench"), out).unwrap();
         };
-        decode(&mut out);
+        decode(&mut out, false);
         let count = out.len();
         let mut g = c.benchmark_group(format!("evt3_decode_{name}"));
         g.throughput(Throughput::Elements(count as u64));
-        g.bench_function("eventpoint", |b| b.iter(|| decode(&mut out)));
+        g.bench_function("eventpoint", |b| b.iter(|| decode(&mut out, false)));
+        g.bench_function("eventpoint_word_loop_only", |b| b.iter(|| decode(&mut out, true)));
         let mut sink = evt3::ColumnarEventSink::with_cd_capacity(1 << 21);
         g.bench_function("evt3_crate", |b| {
             b.iter(|| {

@@ -157,6 +157,35 @@ fn evt3_and_dat_of_the_same_recording_agree_up_to_a_time_offset() {
     assert_eq!(evt3, shifted, "same events, same order, constant offset {offset} us");
 }
 
+/// The AVX-512 chunk decoder (used where the CPU has it) and the word loop give the
+/// same events and report on both real EVT3 recordings, sparse and dense.
+#[test]
+fn evt3_chunk_decoder_and_word_loop_agree_on_real_recordings() {
+    use eventpoint::EventBatch;
+    use eventpoint::formats::OutOfSensor;
+    use eventpoint::formats::evt3::Evt3Decoder;
+    for file in ["imx636_sky_evt3.raw", "gen41_street_evt3.raw"] {
+        let bytes = std::fs::read(common::real_data().join("prophesee").join(file)).unwrap();
+        let mut at = 0;
+        while bytes.get(at) == Some(&b'%') {
+            at += bytes[at..].iter().position(|&b| b == b'\n').unwrap() + 1;
+        }
+        let decode = |mut decoder: Evt3Decoder| {
+            let mut out = EventBatch::default();
+            for (k, piece) in bytes[at..].chunks(1 << 16).enumerate() {
+                decoder.decode(piece, (at + (k << 16)) as u64, std::path::Path::new(file), &mut out).unwrap();
+            }
+            (out, decoder.report())
+        };
+        let sensor = Some(SensorSize::new(1280, 720));
+        let chunked = decode(Evt3Decoder::new(sensor, OutOfSensor::Error, 0));
+        let words = decode(Evt3Decoder::new(sensor, OutOfSensor::Error, 0).word_loop_only());
+        assert!(chunked.0.len() > 100_000, "{file}");
+        assert_eq!(chunked.1, words.1, "{file}");
+        assert!(chunked.0 == words.0, "{file}: events differ");
+    }
+}
+
 #[test]
 fn what_was_skipped_is_reported() {
     let dir = common::real_data();

@@ -29,6 +29,9 @@ const TIME_BASE_KEY: &str = "eventpoint_time_base_us";
 const SKIPPED_KIND: [&str; 16] =
     ["", "reserved", "", "", "", "", "", "", "", "", "", "", "", "", "others", "continued"];
 
+/// Longest word-loop run after declined chunks, in 32-word chunks: dense data offers
+/// one chunk in 256 to the chunk decoder.
+const MAX_WORD_RUN_CHUNKS: usize = 256;
 /// Words decoded per inner block; the scratch columns hold the most events a block can
 /// give (12 per word, all vector words).
 const BLOCK_WORDS: usize = 1024;
@@ -93,6 +96,8 @@ pub struct Evt3Decoder {
     before_time_high: u64,
     skipped_by_type: [u64; 16],
     scratch: Box<Scratch>,
+    /// When the AVX-512 chunk decoder is used; `None` where the CPU lacks it.
+    chunk_offers: Option<ChunkOffers>,
 }
 
 impl Evt3Decoder {
@@ -121,7 +126,15 @@ impl Evt3Decoder {
             before_time_high: 0,
             skipped_by_type: [0; 16],
             scratch,
+            chunk_offers: ChunkOffers::for_this_cpu(),
         }
+    }
+
+    /// The same decoder without the AVX-512 chunk decoder: every word through the word
+    /// loop (identical results; for benchmarks and cross-checks).
+    pub fn word_loop_only(mut self) -> Self {
+        self.chunk_offers = None;
+        self
     }
 
     /// Counters so far.
@@ -172,65 +185,16 @@ impl Evt3Decoder {
 
     /// Decodes one block into the scratch columns; returns the number of events.
     fn decode_block(&mut self, block: &[u8], offset: u64, path: &Path) -> Result<usize, ReadError> {
-        // Time register: TIME_HIGH in bits 23..12, TIME_LOW in bits 11..0.
-        let mut time = ((self.time_high as i64) << 12) | self.time_low as i64;
         let epoch_at_start = self.time_base_us + self.epoch_us;
-        let mut epoch = epoch_at_start;
-        let (mut y, mut base_x, mut on) = (self.y as u32, self.base_x, self.on as u32);
-        let y_at_start = self.y;
-        let mut n = 0usize;
-        let mut tally = 0u64;
-        let s = &mut *self.scratch;
-        let mut step = |w: u32, n: &mut usize| {
-            let kind = (w >> 12) as usize;
-            let value = (w & 0xfff) as i64;
-            // A TIME_HIGH far below the last one is a rollover (rare); computed without a
-            // branch on the word type, which alternates too irregularly to predict.
-            let rolled = (kind == 0x8) & ((time >> 12) - value > TIME_HIGH_HALF_RANGE as i64);
-            epoch += rolled as i64 * ROLLOVER_US;
-            // Branch-free for the frequent words, which alternate too irregularly for a
-            // branch predictor: `time = (time & keep) | value * scale` with keep and
-            // scale looked up by word type, and every word writes a candidate event at
-            // slot n, which only an ADDR_X keeps.
-            let (keep, scale) = TIME_RULE[kind];
-            time = (time & keep) | (value * scale);
-            tally += TALLY[kind];
-            y = if kind == 0x0 { w & 0x7ff } else { y };
-            let i = *n & SCRATCH_MASK;
-            s.t_us[i] = epoch + time;
-            s.xyp[i] = (w & 0xfff) | y << 12;
-            *n += (kind == 0x2) as usize;
-            if (kind as u32).wrapping_sub(3) < 3 {
-                // VECT_BASE_X, VECT_12, VECT_8: ordinary branches.
-                if kind == 0x3 {
-                    base_x = (w & 0x7ff) as u16;
-                    on = w >> 11 & 1;
-                } else {
-                    let (mut mask, span) = if kind == 0x4 { (w & 0xfff, 12) } else { (w & 0xff, 8) };
-                    let (t, yp) = (epoch + time, y << 12 | on << 11);
-                    while mask != 0 {
-                        let i = *n & SCRATCH_MASK;
-                        s.t_us[i] = t;
-                        s.xyp[i] = yp | base_x.wrapping_add(mask.trailing_zeros() as u16) as u32 & 0x7ff;
-                        *n += 1;
-                        mask &= mask - 1;
-                    }
-                    base_x = base_x.wrapping_add(span);
-                }
-            }
+        let mut r = Registers {
+            time: ((self.time_high as i64) << 12) | self.time_low as i64,
+            epoch: epoch_at_start,
+            y: self.y as u32,
+            base_x: self.base_x,
+            on: self.on as u32,
         };
-        // Four words per load.
-        let mut quads = block.chunks_exact(8);
-        for q in &mut quads {
-            let v = u64::from_le_bytes(q.try_into().expect("8 bytes"));
-            step(v as u32 & 0xffff, &mut n);
-            step((v >> 16) as u32 & 0xffff, &mut n);
-            step((v >> 32) as u32 & 0xffff, &mut n);
-            step((v >> 48) as u32, &mut n);
-        }
-        for pair in quads.remainder().chunks_exact(2) {
-            step(u16::from_le_bytes([pair[0], pair[1]]) as u32, &mut n);
-        }
+        let y_at_start = self.y;
+        let (n, tally) = decode_words(&mut r, &mut self.scratch, block, self.chunk_offers.as_mut());
         let s = &mut *self.scratch;
         // Unpack addresses and polarity (a vectorizable pass).
         for i in 0..n {
@@ -239,15 +203,15 @@ impl Evt3Decoder {
             s.y[i] = (v >> 12 & 0x7ff) as u16;
             s.p[i] = (v >> 11 & 1) as u8;
         }
-        self.report.time_rollovers += ((epoch - epoch_at_start) / ROLLOVER_US) as u64;
+        self.report.time_rollovers += ((r.epoch - epoch_at_start) / ROLLOVER_US) as u64;
         self.report.trigger_events += tally & 0xffff;
         self.skipped_by_type[0xe] += tally >> 16 & 0xffff;
         self.skipped_by_type[0xf] += tally >> 32 & 0xffff;
         self.skipped_by_type[0x1] += tally >> 48;
-        (self.y, self.base_x, self.on) = (y as u16, base_x, on != 0);
-        self.time_high = (time >> 12) as u16;
-        self.time_low = (time & 0xfff) as u16;
-        self.epoch_us = epoch - self.time_base_us;
+        (self.y, self.base_x, self.on) = (r.y as u16, r.base_x, r.on != 0);
+        self.time_high = (r.time >> 12) as u16;
+        self.time_low = (r.time & 0xfff) as u16;
+        self.epoch_us = r.epoch - self.time_base_us;
         if let Some(sensor) = self.sensor {
             // Bounds are checked over the decoded columns (vectorized), not per word.
             let s = &self.scratch;
@@ -316,6 +280,394 @@ impl Evt3Decoder {
         }
         self.report.out_of_sensor_dropped += (n - kept) as u64;
         Ok(kept)
+    }
+}
+
+/// The decoder state a word reads and changes.
+#[derive(Clone, Copy, Debug)]
+struct Registers {
+    /// TIME_HIGH in bits 23..12, TIME_LOW in bits 11..0.
+    time: i64,
+    /// Time of counter value zero: the time base plus the rollovers so far.
+    epoch: i64,
+    y: u32,
+    base_x: u16,
+    on: u32,
+}
+
+/// When the AVX-512 chunk decoder gets the next 32-word chunk. Where it declines one
+/// (vector words: on dense data nearly every chunk), the word loop takes that chunk and
+/// the next ones, a run that doubles with each decline in a row (up to
+/// [`MAX_WORD_RUN_CHUNKS`]): dense streams pay for few offers, and sparse ones come back
+/// to the chunk decoder after one chunk.
+#[derive(Clone, Copy, Debug)]
+struct ChunkOffers {
+    /// Chunks the word loop decodes before the next offer.
+    skip_chunks: usize,
+    /// Length of the word-loop run after the next decline.
+    next_run_chunks: usize,
+}
+
+impl ChunkOffers {
+    /// Offers for this CPU, or `None` without AVX-512.
+    fn for_this_cpu() -> Option<Self> {
+        #[cfg(target_arch = "x86_64")]
+        if x86::available() {
+            return Some(Self { skip_chunks: 0, next_run_chunks: 1 });
+        }
+        None
+    }
+}
+
+/// Decodes the words of `block` into the scratch columns from slot 0; returns the
+/// number of events and the packed tally of words without CD events ([`TALLY`]).
+fn decode_words(r: &mut Registers, s: &mut Scratch, block: &[u8], offers: Option<&mut ChunkOffers>) -> (usize, u64) {
+    let (mut n, mut tally) = (0usize, 0u64);
+    #[cfg(target_arch = "x86_64")]
+    if let Some(offers) = offers {
+        let chunks = block.len() / 64;
+        if offers.skip_chunks < chunks {
+            // SAFETY: offers exist only where `x86::available()` found AVX-512BW.
+            return unsafe { x86::decode_words_avx512(r, s, block, offers) };
+        }
+        // A whole block for the word loop: no entry into the AVX-512 build at all.
+        offers.skip_chunks -= chunks;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = offers;
+    decode_word_run(r, s, block, &mut n, &mut tally);
+    (n, tally)
+}
+
+/// Decodes the whole words of `bytes` one by one, four per load, from slot `n`.
+///
+/// Not inlined, and with the registers in plain locals: built apart from the AVX-512
+/// caller, this loop keeps its state in machine registers and runs ~10 % faster.
+#[inline(never)]
+fn decode_word_run(r: &mut Registers, s: &mut Scratch, bytes: &[u8], n: &mut usize, tally: &mut u64) {
+    let Registers { mut time, mut epoch, mut y, mut base_x, mut on } = *r;
+    let (mut slot, mut counts) = (*n, *tally);
+    // A macro rather than a closure: the compiler would not inline a closure used at
+    // five call sites, and the call costs a third of the loop.
+    macro_rules! step {
+        ($w:expr) => {{
+            let w: u32 = $w;
+            let kind = (w >> 12) as usize;
+            let value = (w & 0xfff) as i64;
+            // A TIME_HIGH far below the last one is a rollover (rare); computed without a
+            // branch on the word type, which alternates too irregularly to predict.
+            let rolled = (kind == 0x8) & ((time >> 12) - value > TIME_HIGH_HALF_RANGE as i64);
+            epoch += rolled as i64 * ROLLOVER_US;
+            // Branch-free for the frequent words: `time = (time & keep) | value * scale`
+            // with keep and scale looked up by word type, and every word writes a candidate
+            // event at the next slot, which only an ADDR_X keeps.
+            let (keep, scale) = TIME_RULE[kind];
+            time = (time & keep) | (value * scale);
+            counts += TALLY[kind];
+            y = if kind == 0x0 { w & 0x7ff } else { y };
+            let i = slot & SCRATCH_MASK;
+            s.t_us[i] = epoch + time;
+            s.xyp[i] = (w & 0xfff) | y << 12;
+            slot += (kind == 0x2) as usize;
+            if (kind as u32).wrapping_sub(3) < 3 {
+                // VECT_BASE_X, VECT_12, VECT_8: ordinary branches.
+                if kind == 0x3 {
+                    base_x = (w & 0x7ff) as u16;
+                    on = w >> 11 & 1;
+                } else {
+                    let (mut mask, span) = if kind == 0x4 { (w & 0xfff, 12) } else { (w & 0xff, 8) };
+                    let (t, yp) = (epoch + time, y << 12 | on << 11);
+                    while mask != 0 {
+                        let i = slot & SCRATCH_MASK;
+                        s.t_us[i] = t;
+                        s.xyp[i] = yp | base_x.wrapping_add(mask.trailing_zeros() as u16) as u32 & 0x7ff;
+                        slot += 1;
+                        mask &= mask - 1;
+                    }
+                    base_x = base_x.wrapping_add(span);
+                }
+            }
+        }};
+    }
+    let mut quads = bytes.chunks_exact(8);
+    for q in &mut quads {
+        let v = u64::from_le_bytes(q.try_into().expect("8 bytes"));
+        step!(v as u32 & 0xffff);
+        step!((v >> 16) as u32 & 0xffff);
+        step!((v >> 32) as u32 & 0xffff);
+        step!((v >> 48) as u32);
+    }
+    for pair in quads.remainder().chunks_exact(2) {
+        step!(u16::from_le_bytes([pair[0], pair[1]]) as u32);
+    }
+    *r = Registers { time, epoch, y, base_x, on };
+    (*n, *tally) = (slot, counts);
+}
+
+/// AVX-512 decoding of 32 words at once.
+///
+/// Each register is forward-filled across the chunk: a prefix maximum over lane
+/// numbers finds, for every lane, the last word at or before it that set the register,
+/// and a permute fetches that word's value. The x base of vector words is the last
+/// VECT_BASE_X plus a prefix sum of the spans since. Each lane then holds up to two
+/// events, which are compressed into the scratch columns. Chunks with a vector word of
+/// three or more events (rare: 1 % of them on a dense recording) or with a TIME_HIGH
+/// that could be a rollover are left to the word loop.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::{ChunkOffers, MAX_WORD_RUN_CHUNKS, Registers, Scratch, TIME_HIGH_HALF_RANGE, decode_word_run};
+
+    /// Whether the CPU has what [`chunk`] uses.
+    pub(super) fn available() -> bool {
+        std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512bw")
+            && std::is_x86_feature_detected!("avx512bitalg")
+            && std::is_x86_feature_detected!("bmi2")
+    }
+
+    /// The words of `block`, each chunk offered to [`chunk`] as `offers` says, the
+    /// others decoded by the word loop.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bitalg,bmi2")]
+    pub(super) fn decode_words_avx512(
+        registers: &mut Registers,
+        s: &mut Scratch,
+        block: &[u8],
+        offers: &mut ChunkOffers,
+    ) -> (usize, u64) {
+        // A local copy, which the compiler keeps in machine registers.
+        let mut r = *registers;
+        let (mut n, mut tally) = (0usize, 0u64);
+        let mut at = 0;
+        while at + 64 <= block.len() {
+            if offers.skip_chunks == 0 {
+                if chunk(block[at..at + 64].try_into().expect("64 bytes"), &mut r, s, &mut n, &mut tally) {
+                    at += 64;
+                    offers.next_run_chunks = 1;
+                    continue;
+                }
+                offers.skip_chunks = offers.next_run_chunks;
+                offers.next_run_chunks = (2 * offers.next_run_chunks).min(MAX_WORD_RUN_CHUNKS);
+            }
+            let run = offers.skip_chunks.min((block.len() - at) / 64);
+            decode_word_run(&mut r, s, &block[at..at + 64 * run], &mut n, &mut tally);
+            at += 64 * run;
+            offers.skip_chunks -= run;
+        }
+        decode_word_run(&mut r, s, &block[at..], &mut n, &mut tally);
+        *registers = r;
+        (n, tally)
+    }
+
+    /// Lane numbers 0..32 of a register of 16-bit lanes.
+    const LANES: [u16; 32] = {
+        let mut l = [0u16; 32];
+        let mut i = 0;
+        while i < 32 {
+            l[i] = i as u16;
+            i += 1;
+        }
+        l
+    };
+
+    /// Lane i: the maximum of lanes 0..=i (a log-step scan over 16-bit lanes). With
+    /// 8-bit values in both bytes of a lane, it scans the two bytes separately.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[inline]
+    fn prefix_max_bytes(mut v: __m512i, lanes: __m512i) -> __m512i {
+        for shift in [1u32, 2, 4, 8, 16] {
+            let from = _mm512_sub_epi16(lanes, _mm512_set1_epi16(shift as i16));
+            let shifted = _mm512_maskz_permutexvar_epi16(!0u32 << shift, from, v);
+            v = _mm512_max_epu8(v, shifted);
+        }
+        v
+    }
+
+    /// 16-bit lane 31 of `v`.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[inline]
+    fn last_lane(v: __m512i) -> u32 {
+        _mm_extract_epi16::<7>(_mm512_extracti32x4_epi32::<3>(v)) as u32
+    }
+
+    /// Lane i: the sum of lanes 0..=i (16-bit lanes, wrapping).
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[inline]
+    fn prefix_sum(mut v: __m512i, lanes: __m512i) -> __m512i {
+        for shift in [1u32, 2, 4, 8, 16] {
+            let from = _mm512_sub_epi16(lanes, _mm512_set1_epi16(shift as i16));
+            v = _mm512_add_epi16(v, _mm512_maskz_permutexvar_epi16(!0u32 << shift, from, v));
+        }
+        v
+    }
+
+    /// Trailing zeros of each 16-bit lane (16 for a zero lane).
+    #[target_feature(enable = "avx512f,avx512bw,avx512bitalg")]
+    #[inline]
+    fn trailing_zeros(v: __m512i) -> __m512i {
+        let lowest = _mm512_and_si512(v, _mm512_sub_epi16(_mm512_setzero_si512(), v));
+        _mm512_popcnt_epi16(_mm512_sub_epi16(lowest, _mm512_set1_epi16(1)))
+    }
+
+    /// `permutex2var` indices that interleave two registers of 16 u32 lanes, a and b:
+    /// a0 b0 a1 b1 … a7 b7, and a8 b8 … a15 b15.
+    const PAIRS_LOW: [u32; 16] = [0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23];
+    const PAIRS_HIGH: [u32; 16] = [8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31];
+
+    /// Decodes one chunk of 32 words into the scratch columns at slot `n` and returns
+    /// true, or returns false (changing nothing) when the word loop must decode it: a
+    /// vector word with more than two events, or a TIME_HIGH that could be a rollover.
+    ///
+    /// Each lane gives at most two events (an ADDR_X one, a vector word up to two), in
+    /// word order and, within a vector word, in bit order.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bitalg,bmi2")]
+    #[inline]
+    pub(super) fn chunk(bytes: &[u8; 64], r: &mut Registers, s: &mut Scratch, n: &mut usize, tally: &mut u64) -> bool {
+        // SAFETY: `bytes` holds 64 readable bytes; the load has no alignment requirement.
+        let w = unsafe { _mm512_loadu_si512(bytes.as_ptr().cast()) };
+        let kind = _mm512_srli_epi16::<12>(w);
+        let is = |k: i16| _mm512_cmpeq_epi16_mask(kind, _mm512_set1_epi16(k));
+        let splat = _mm512_set1_epi16;
+        let value = _mm512_and_si512(w, splat(0xfff));
+        let (addr_y, addr_x, time_low, time_high) = (is(0x0), is(0x2), is(0x6), is(0x8));
+        let (base_set, vect_12, vect_8) = (is(0x3), is(0x4), is(0x5));
+        let vector = vect_12 | vect_8;
+        // No rollover is possible when every TIME_HIGH lies in [high, high + half range):
+        // then no step between two of them goes back by more than half the range.
+        let high_now = (r.time >> 12) as i16;
+        let ahead = _mm512_sub_epi16(value, splat(high_now));
+        if _mm512_mask_cmpge_epu16_mask(time_high, ahead, splat(TIME_HIGH_HALF_RANGE as i16)) != 0 {
+            return false;
+        }
+        // SAFETY: LANES holds 32 u16.
+        let lanes = unsafe { _mm512_loadu_si512(LANES.as_ptr().cast()) };
+        let numbers = _mm512_add_epi16(lanes, splat(1));
+        // Lane numbers + 1 of the words that set each register, two registers a scan
+        // (one per byte): y and the low time bits (TIME_LOW sets them, TIME_HIGH clears
+        // them); the high time bits and the x base (VECT_BASE_X).
+        let pack = |low: __mmask32, high: __mmask32| {
+            _mm512_or_si512(
+                _mm512_maskz_mov_epi16(low, numbers),
+                _mm512_slli_epi16::<8>(_mm512_maskz_mov_epi16(high, numbers)),
+            )
+        };
+        let last = prefix_max_bytes(pack(addr_y, time_low | time_high), lanes);
+        let last_2 = prefix_max_bytes(pack(time_high, base_set), lanes);
+        let low_byte = |v: __m512i| _mm512_and_si512(v, splat(0xff));
+        let (last_y, last_time) = (low_byte(last), _mm512_srli_epi16::<8>(last));
+        let (last_high, last_base) = (low_byte(last_2), _mm512_srli_epi16::<8>(last_2));
+        // The value of the last setter at or before each lane, or the carried register.
+        let fill = |carried: i16, last: __m512i, values: __m512i| {
+            let zero = _mm512_setzero_si512();
+            let from = _mm512_sub_epi16(last, splat(1));
+            _mm512_mask_permutexvar_epi16(splat(carried), _mm512_cmpneq_epi16_mask(last, zero), from, values)
+        };
+        let y = fill(r.y as i16, last_y, _mm512_and_si512(w, splat(0x7ff)));
+        let low = fill((r.time & 0xfff) as i16, last_time, _mm512_maskz_mov_epi16(time_low, value));
+        let high = fill(high_now, last_high, value);
+        // Each lane's first and second event address, x | p << 11, and which are kept.
+        let (first, second, keep_first, keep_second, base_x, on) = if base_set | vector == 0 {
+            // Only ADDR_X events (sparse data, most chunks): x and p are in the word.
+            (value, value, addr_x, 0, r.base_x, r.on)
+        } else {
+            // The event bits of the vector words: 12 of a VECT_12, 8 of a VECT_8.
+            let bits =
+                _mm512_mask_mov_epi16(_mm512_maskz_mov_epi16(vect_12, value), vect_8, _mm512_and_si512(w, splat(0xff)));
+            let counts = _mm512_popcnt_epi16(bits);
+            if _mm512_cmpgt_epu16_mask(counts, splat(2)) != 0 {
+                return false;
+            }
+            // The x base before each lane: the last VECT_BASE_X value plus the spans
+            // (12, 8) of the vector words since, from a prefix sum of spans.
+            let span = _mm512_mask_mov_epi16(_mm512_maskz_mov_epi16(vect_12, splat(12)), vect_8, splat(8));
+            let spans_through = prefix_sum(span, lanes);
+            let spans_before = _mm512_sub_epi16(spans_through, span);
+            let x_bits = _mm512_and_si512(w, splat(0x7ff));
+            let base_less_spans = fill(r.base_x as i16, last_base, _mm512_sub_epi16(x_bits, spans_before));
+            let base = _mm512_add_epi16(base_less_spans, spans_before);
+            let on = fill(r.on as i16, last_base, _mm512_and_si512(_mm512_srli_epi16::<11>(w), splat(1)));
+            let at_bit = |bit: __m512i| {
+                _mm512_or_si512(
+                    _mm512_and_si512(_mm512_add_epi16(base, bit), splat(0x7ff)),
+                    _mm512_slli_epi16::<11>(on),
+                )
+            };
+            let rest = _mm512_and_si512(bits, _mm512_sub_epi16(bits, splat(1)));
+            (
+                _mm512_mask_mov_epi16(value, vector, at_bit(trailing_zeros(bits))),
+                at_bit(trailing_zeros(rest)),
+                addr_x | _mm512_mask_cmpneq_epi16_mask(vector, counts, _mm512_setzero_si512()),
+                _mm512_mask_cmpeq_epi16_mask(vector, counts, splat(2)),
+                last_lane(_mm512_add_epi16(base_less_spans, spans_through)) as u16,
+                last_lane(on),
+            )
+        };
+
+        let epoch = _mm512_set1_epi64(r.epoch);
+        // Stores the `keep` lanes of 16 events (addresses and 32-bit times) at slot n.
+        let mut emit = |keep: u16, xyp: __m512i, t: __m512i| {
+            if keep == 0 {
+                return;
+            }
+            let xyp = _mm512_maskz_compress_epi32(keep, xyp);
+            let t = _mm512_maskz_compress_epi32(keep, t);
+            let t_first = _mm512_add_epi64(_mm512_cvtepu32_epi64(_mm512_castsi512_si256(t)), epoch);
+            let t_second = _mm512_add_epi64(_mm512_cvtepu32_epi64(_mm512_extracti64x4_epi64::<1>(t)), epoch);
+            let at = *n;
+            // Whole registers are stored; slots past the kept events are overwritten later.
+            let xyp_out = &mut s.xyp[at..at + 16];
+            let t_out = &mut s.t_us[at..at + 16];
+            // SAFETY: both slices hold 16 elements (64 and 128 bytes); unaligned stores.
+            unsafe {
+                _mm512_storeu_si512(xyp_out.as_mut_ptr().cast(), xyp);
+                _mm512_storeu_si512(t_out.as_mut_ptr().cast(), t_first);
+                _mm512_storeu_si512(t_out[8..].as_mut_ptr().cast(), t_second);
+            }
+            *n = at + keep.count_ones() as usize;
+        };
+        // SAFETY: both tables hold 16 u32.
+        let (pairs_low, pairs_high) =
+            unsafe { (_mm512_loadu_si512(PAIRS_LOW.as_ptr().cast()), _mm512_loadu_si512(PAIRS_HIGH.as_ptr().cast())) };
+        for half in 0..2 {
+            let widen = |v: __m512i| {
+                let part = if half == 0 { _mm512_castsi512_si256(v) } else { _mm512_extracti64x4_epi64::<1>(v) };
+                _mm512_cvtepu16_epi32(part)
+            };
+            let y_bits = _mm512_slli_epi32::<12>(widen(y));
+            let t = _mm512_or_si512(_mm512_slli_epi32::<12>(widen(high)), widen(low));
+            let xyp_first = _mm512_or_si512(widen(first), y_bits);
+            let (keep_a, keep_b) = ((keep_first >> (16 * half)) as u16, (keep_second >> (16 * half)) as u16);
+            if keep_b == 0 {
+                emit(keep_a, xyp_first, t);
+                continue;
+            }
+            // Second events: slots interleaved with the first ones, lane by lane.
+            let xyp_second = _mm512_or_si512(widen(second), y_bits);
+            let keep = _pdep_u32(keep_a as u32, 0x5555_5555) | _pdep_u32(keep_b as u32, 0xaaaa_aaaa);
+            emit(
+                keep as u16,
+                _mm512_permutex2var_epi32(xyp_first, pairs_low, xyp_second),
+                _mm512_permutex2var_epi32(t, pairs_low, t),
+            );
+            emit(
+                (keep >> 16) as u16,
+                _mm512_permutex2var_epi32(xyp_first, pairs_high, xyp_second),
+                _mm512_permutex2var_epi32(t, pairs_high, t),
+            );
+        }
+        r.y = last_lane(y);
+        r.time = (last_lane(high) as i64) << 12 | last_lane(low) as i64;
+        (r.base_x, r.on) = (base_x, on);
+        // The tally of words without events, as the word loop keeps it.
+        let (trigger, others, continued) = (is(0xa), is(0xe), is(0x7) | is(0xf));
+        let known = addr_y | addr_x | time_low | time_high | base_set | vector | trigger | others | continued;
+        let reserved = 32 - known.count_ones() as u64;
+        *tally += trigger.count_ones() as u64
+            | (others.count_ones() as u64) << 16
+            | (continued.count_ones() as u64) << 32
+            | reserved << 48;
+        true
     }
 }
 
@@ -537,6 +889,63 @@ mod tests {
         assert_eq!(ev.p, vec![1, 1, 1, 1, 0]);
         assert_eq!(rep.time_rollovers, 1);
         assert_eq!(rep.skipped["before_first_time_high"], 1);
+    }
+
+    /// Random word streams: the AVX-512 chunk decoder gives exactly what the word loop
+    /// gives (events and report), for sparse and dense mixes, with TIME_HIGH steps
+    /// forward, small steps back and rollovers, and every word type.
+    #[test]
+    fn chunk_decoder_matches_the_word_loop() {
+        let mut rng = crate::rng::Rng::new(7);
+        for (case, vector_share) in [0.0, 0.0005, 0.02, 0.15, 0.4].into_iter().enumerate() {
+            let mut high = 0xf00u16;
+            let words: Vec<u16> = (0..200_000)
+                .map(|_| {
+                    let u = rng.unit();
+                    let v = rng.below(1 << 12) as u16;
+                    if u < vector_share {
+                        // Vector words mostly with 0–2 events (as recorded), some with more.
+                        let few = (1u16 << rng.below(13)) & 0xfff | (1u16 << rng.below(13)) & 0xfff;
+                        let bits = if rng.below(8) == 0 { v } else { few };
+                        match rng.below(4) {
+                            0 => 0x3000 | v,
+                            1 => 0x5000 | bits & 0xff,
+                            _ => 0x4000 | bits,
+                        }
+                    } else if u < 0.15 {
+                        high = match rng.below(100) {
+                            0 => high.wrapping_sub(rng.below(40) as u16),
+                            1..=3 => high.wrapping_add(rng.below(3000) as u16),
+                            _ => high.wrapping_add(rng.below(2) as u16),
+                        } & 0xfff;
+                        0x8000 | high
+                    } else if u < 0.4 {
+                        0x6000 | v
+                    } else if u < 0.6 {
+                        v & 0x7ff
+                    } else if u < 0.9 {
+                        0x2000 | v
+                    } else {
+                        (rng.below(16) as u16) << 12 | v
+                    }
+                })
+                .collect();
+            let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+            let decode = |simd: bool| {
+                let d = Evt3Decoder::new(None, OutOfSensor::Error, 1_000);
+                let mut d = if simd { d } else { d.word_loop_only() };
+                let mut out = EventBatch::default();
+                // Odd split points, so chunks straddle the calls.
+                for part in bytes.chunks(2 * 4_099) {
+                    d.decode(part, 0, Path::new("w"), &mut out).unwrap();
+                }
+                (out, d.report())
+            };
+            let (chunked, words_only) = (decode(true), decode(false));
+            assert!(words_only.0.len() > 10_000, "case {case}");
+            assert_eq!(chunked.1, words_only.1, "case {case}");
+            assert!(chunked.0 == words_only.0, "case {case}: events differ");
+        }
     }
 
     #[test]

@@ -589,4 +589,28 @@ pub mod fuzzing {
             Ok(events.len())
         })
     }
+
+    /// Decodes `data` as EVT 3.0 words (no header) with and without the AVX-512 chunk
+    /// decoder, in odd-sized pieces, and panics if events or reports differ.
+    pub fn evt3_decoders_agree(data: &[u8]) {
+        let decode = |decoder: evt3::Evt3Decoder| {
+            let mut decoder = decoder;
+            let mut out = EventBatch::default();
+            let mut at = 0;
+            for piece in data.chunks(2 * 1_531) {
+                let result = decoder.decode(piece, at, Path::new("fuzz-input"), &mut out);
+                at += piece.len() as u64;
+                if result.is_err() {
+                    return (out, decoder.report(), result.is_err());
+                }
+            }
+            (out, decoder.report(), false)
+        };
+        let sensor = Some(SensorSize::new(640, 480));
+        for policy in [OutOfSensor::Drop, OutOfSensor::Error] {
+            let chunked = decode(evt3::Evt3Decoder::new(sensor, policy, 0));
+            let words = decode(evt3::Evt3Decoder::new(sensor, policy, 0).word_loop_only());
+            assert!(chunked == words, "the chunk decoder and the word loop disagree ({policy:?})");
+        }
+    }
 }
