@@ -145,7 +145,7 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
     // threshold need no exp, and only the keypoints kept get one.
     let ln_threshold = params.threshold.ln();
     let mut offset = vec![0f32; wc];
-    let mut keys = vec![0u64; wc];
+    let mut keys = vec![0u64; wc + 16];
     for i in 0..hc {
         let row = i * wc..(i + 1) * wc;
         let dustbin = plane_row(64, i);
@@ -154,18 +154,8 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
             *o = if dustbin[j] - best[c] > skip_above { f32::INFINITY } else { max[c] + sum[c].ln() };
         }
         for k in 0..64 {
-            // Branch-free compaction: every position writes its key at the next free
-            // slot, and only candidates advance it (a quarter pass on a flat heatmap,
-            // too irregularly for a predicted branch).
-            let mut n = 0;
-            for (j, (&l, &o)) in plane_row(k, i).iter().zip(&offset).enumerate() {
-                let log_p = l - o;
-                let (y, x) = (i * 8 + k / 8, j * 8 + k % 8);
-                // −log p ≥ +0 (never −0: 0 − x), whose bits grow with it.
-                keys[n] = (((0.0 - log_p).to_bits() as u64) << 32) | (y * w + x) as u64;
-                n += (log_p >= ln_threshold) as usize;
-            }
-            candidates.extend_from_slice(&keys[..n]);
+            let first_index = (i * 8 + k / 8) * w + k % 8;
+            compact_candidates(plane_row(k, i), &offset, ln_threshold, first_index, &mut keys, &mut candidates);
         }
     }
     let r = params.nms_radius;
@@ -209,6 +199,104 @@ fn detect_impl(semi: ArrayView3<f32>, params: &DetectorParams) -> Vec<Keypoint> 
         round = round.saturating_mul(2);
     }
     out
+}
+
+/// Appends to `candidates` the sort keys of the positions of one plane row (position j
+/// at pixel index `first_index + 8j`) whose log-probability `logits[j] − offset[j]` is
+/// at least `ln_threshold`: `(−log p bits) << 32 | pixel index`, in position order.
+/// `keys` is scratch of at least `logits.len() + 16` entries.
+#[inline(always)]
+fn compact_candidates(
+    logits: &[f32],
+    offset: &[f32],
+    ln_threshold: f32,
+    first_index: usize,
+    keys: &mut [u64],
+    candidates: &mut Vec<u64>,
+) {
+    assert!(offset.len() >= logits.len() && keys.len() >= logits.len() + 16);
+    assert!(first_index + 8 * logits.len() <= u32::MAX as usize);
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F.
+        let n = unsafe { compact_candidates_avx512(logits, offset, ln_threshold, first_index as u32, keys) };
+        candidates.extend_from_slice(&keys[..n]);
+        return;
+    }
+    let n = compact_candidates_portable(logits, offset, ln_threshold, first_index, keys);
+    candidates.extend_from_slice(&keys[..n]);
+}
+
+/// [`compact_candidates`] in plain code, into `keys`; returns how many. Branch-free:
+/// every position writes its key at the next free slot, and only candidates advance it
+/// (a quarter pass on a flat heatmap, too irregularly for a predicted branch).
+#[inline(always)]
+fn compact_candidates_portable(
+    logits: &[f32],
+    offset: &[f32],
+    ln_threshold: f32,
+    first_index: usize,
+    keys: &mut [u64],
+) -> usize {
+    let mut n = 0;
+    for (j, (&l, &o)) in logits.iter().zip(offset).enumerate() {
+        let log_p = l - o;
+        // −log p ≥ +0 (never −0: 0 − x), whose bits grow with it.
+        keys[n] = (((0.0 - log_p).to_bits() as u64) << 32) | (first_index + 8 * j) as u64;
+        n += (log_p >= ln_threshold) as usize;
+    }
+    n
+}
+
+/// [`compact_candidates`] 16 positions at a time: the passing lanes' keys, built as
+/// (index, bits) pairs, are compressed into `keys`; returns how many.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn compact_candidates_avx512(
+    logits: &[f32],
+    offset: &[f32],
+    ln_threshold: f32,
+    first_index: u32,
+    keys: &mut [u64],
+) -> usize {
+    use std::arch::x86_64::*;
+    const PAIRS_LOW: [u32; 16] = [0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23];
+    const PAIRS_HIGH: [u32; 16] = [8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31];
+    const EIGHTS: [u32; 16] = [0, 8, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120];
+    // SAFETY: each table holds 16 u32.
+    let (pairs_low, pairs_high, eights) = unsafe {
+        (
+            _mm512_loadu_si512(PAIRS_LOW.as_ptr().cast()),
+            _mm512_loadu_si512(PAIRS_HIGH.as_ptr().cast()),
+            _mm512_loadu_si512(EIGHTS.as_ptr().cast()),
+        )
+    };
+    let threshold = _mm512_set1_ps(ln_threshold);
+    let mut index = _mm512_add_epi32(_mm512_set1_epi32(first_index as i32), eights);
+    let mut n = 0;
+    for start in (0..logits.len()).step_by(16) {
+        let lanes = (logits.len() - start).min(16);
+        let in_row: __mmask16 = if lanes == 16 { !0 } else { (1u16 << lanes) - 1 };
+        // SAFETY: the masked loads read only lanes below `lanes`, inside both slices
+        // (offset is at least as long as logits, asserted by the caller); the stores
+        // write keys[n..n + 8] twice with n + 16 ≤ start + 16 ≤ keys.len().
+        unsafe {
+            let l = _mm512_maskz_loadu_ps(in_row, logits.as_ptr().add(start));
+            let o = _mm512_maskz_loadu_ps(in_row, offset.as_ptr().add(start));
+            let log_p = _mm512_sub_ps(l, o);
+            let pass = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(in_row, log_p, threshold);
+            let bits = _mm512_castps_si512(_mm512_sub_ps(_mm512_setzero_ps(), log_p));
+            let low = _mm512_permutex2var_epi32(index, pairs_low, bits);
+            let high = _mm512_permutex2var_epi32(index, pairs_high, bits);
+            let (pass_low, pass_high) = (pass as u8, (pass >> 8) as u8);
+            _mm512_storeu_si512(keys.as_mut_ptr().add(n).cast(), _mm512_maskz_compress_epi64(pass_low, low));
+            n += pass_low.count_ones() as usize;
+            _mm512_storeu_si512(keys.as_mut_ptr().add(n).cast(), _mm512_maskz_compress_epi64(pass_high, high));
+            n += pass_high.count_ones() as usize;
+        }
+        index = _mm512_add_epi32(index, _mm512_set1_epi32(128));
+    }
+    n
 }
 
 /// Keys' cubic convolution weights (a = −0.5) for offset `t` in [0, 1).
@@ -314,20 +402,33 @@ fn sample_impl(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpolation: Int
 /// Interpolation taps of every keypoint, tap-major: `cell[t · lanes + k]` and
 /// `weight[t · lanes + k]` for tap `t` of keypoint `k`, keypoints padded with
 /// zero-weight taps to a multiple of 16 (`lanes`).
+///
+/// Taps come in pairs (2m, 2m + 1) on one row of cells. Where the grid is wide enough
+/// (4 cells for bi-cubic, 2 for bilinear) the columns of a row are made contiguous: a
+/// keypoint near the edge, whose clamped columns repeat, gets the span that fits inside
+/// the grid, with the weights of repeated columns added up (the same interpolation).
+/// Then each pair is two adjacent cells, which one 64-bit gather lane reads.
 struct Taps {
     count: usize,
     lanes: usize,
     cell: Vec<i32>,
     weight: Vec<f32>,
+    /// Whether taps 2m and 2m + 1 are adjacent cells, for every keypoint.
+    adjacent_pairs: bool,
+    /// Per pair m, the two weights of each keypoint side by side:
+    /// `pair_weight[m · 2 · lanes + 2k + {0, 1}]`.
+    pair_weight: Vec<f32>,
 }
 
 impl Taps {
     fn new(keypoints: &[Keypoint], hc: usize, wc: usize, interpolation: Interpolation) -> Self {
-        let count = match interpolation {
-            Interpolation::Bilinear => 4,
-            Interpolation::Bicubic => 16,
+        let side = match interpolation {
+            Interpolation::Bilinear => 2,
+            Interpolation::Bicubic => 4,
         };
+        let count = side * side;
         let lanes = keypoints.len().div_ceil(16) * 16;
+        let adjacent_pairs = wc >= side;
         let (mut cell, mut weight) = (vec![0i32; count * lanes], vec![0f32; count * lanes]);
         let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
         for (k, kp) in keypoints.iter().enumerate() {
@@ -335,70 +436,115 @@ impl Taps {
             let gy = (kp.y - 3.5) / 8.0;
             let (x0, y0) = (gx.floor(), gy.floor());
             let (tx, ty) = (gx - x0, gy - y0);
-            let (x0, y0) = (x0 as isize, y0 as isize);
-            let mut put = |t: usize, dx: isize, dy: isize, w: f32| {
-                cell[t * lanes + k] = (clamp(y0 + dy, hc) * wc + clamp(x0 + dx, wc)) as i32;
-                weight[t * lanes + k] = w;
+            // The first tap's offset from the cell at or before the keypoint.
+            let before = side as isize / 2 - 1;
+            let (first_x, first_y) = (x0 as isize - before, y0 as isize - before);
+            let (wx, wy) = match interpolation {
+                Interpolation::Bilinear => ([1.0 - tx, tx, 0.0, 0.0], [1.0 - ty, ty, 0.0, 0.0]),
+                Interpolation::Bicubic => (cubic_weights(tx), cubic_weights(ty)),
             };
-            match interpolation {
-                Interpolation::Bilinear => {
-                    put(0, 0, 0, (1.0 - tx) * (1.0 - ty));
-                    put(1, 1, 0, tx * (1.0 - ty));
-                    put(2, 0, 1, (1.0 - tx) * ty);
-                    put(3, 1, 1, tx * ty);
+            // Columns: contiguous from `start` where the grid allows, weights moved onto
+            // the clamped columns.
+            let mut columns = [0usize; 4];
+            let mut column_weight = [0f32; 4];
+            let start = if adjacent_pairs { first_x.clamp(0, (wc - side) as isize) as usize } else { 0 };
+            for i in 0..side {
+                let c = clamp(first_x + i as isize, wc);
+                if adjacent_pairs {
+                    columns[i] = start + i;
+                    column_weight[c - start] += wx[i];
+                } else {
+                    columns[i] = c;
+                    column_weight[i] = wx[i];
                 }
-                Interpolation::Bicubic => {
-                    let (wx, wy) = (cubic_weights(tx), cubic_weights(ty));
-                    for (j, wyj) in wy.iter().enumerate() {
-                        for (i, wxi) in wx.iter().enumerate() {
-                            put(4 * j + i, i as isize - 1, j as isize - 1, wxi * wyj);
-                        }
-                    }
+            }
+            for j in 0..side {
+                let row = clamp(first_y + j as isize, hc);
+                for i in 0..side {
+                    let t = side * j + i;
+                    cell[t * lanes + k] = (row * wc + columns[i]) as i32;
+                    weight[t * lanes + k] = column_weight[i] * wy[j];
                 }
             }
         }
-        Self { count, lanes, cell, weight }
+        let mut pair_weight = vec![0f32; count * lanes];
+        for m in 0..count / 2 {
+            for k in 0..lanes {
+                pair_weight[m * 2 * lanes + 2 * k] = weight[2 * m * lanes + k];
+                pair_weight[m * 2 * lanes + 2 * k + 1] = weight[(2 * m + 1) * lanes + k];
+            }
+        }
+        Self { count, lanes, cell, weight, adjacent_pairs, pair_weight }
     }
 }
 
 /// `by_channel[c · lanes + k] = Σ_t weight · planes[c][cell]` over keypoint `k`'s taps,
-/// in tap order (the same sum, bit for bit, with and without AVX-512).
+/// summed as (Σ even taps) + (Σ odd taps), each in tap order: the same bits with and
+/// without AVX-512.
 #[inline(always)]
 fn accumulate_taps(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
+    if taps.adjacent_pairs && std::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F.
         return unsafe { accumulate_taps_avx512(planes, cells, taps, by_channel) };
     }
+    accumulate_taps_portable(planes, cells, taps, by_channel);
+}
+
+/// [`accumulate_taps`] in plain code.
+#[inline(always)]
+fn accumulate_taps_portable(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
     let lanes = taps.lanes;
     for (plane, out) in planes.chunks_exact(cells).zip(by_channel.chunks_exact_mut(lanes)) {
         for (k, o) in out.iter_mut().enumerate() {
-            *o = (0..taps.count)
-                .fold(0.0, |acc, t| acc + taps.weight[t * lanes + k] * plane[taps.cell[t * lanes + k] as usize]);
+            let tap = |t: usize| taps.weight[t * lanes + k] * plane[taps.cell[t * lanes + k] as usize];
+            let even = (0..taps.count).step_by(2).fold(0.0, |acc, t| acc + tap(t));
+            let odd = (1..taps.count).step_by(2).fold(0.0, |acc, t| acc + tap(t));
+            *o = even + odd;
         }
     }
 }
 
-/// [`accumulate_taps`] with one gather per tap and 16 keypoints.
+/// [`accumulate_taps`] for taps in adjacent pairs: one 64-bit gather reads both cells of
+/// a pair for 8 keypoints, so 16 keypoints' bi-cubic taps take 16 gathers of 8 lanes
+/// (rather than 16 of 16 lanes, one per tap).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn accumulate_taps_avx512(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
     use std::arch::x86_64::*;
+    const EVENS: [u32; 16] = [0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30];
+    const ODDS: [u32; 16] = [1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31];
     let lanes = taps.lanes;
-    assert!(taps.cell.iter().all(|&c| (c as usize) < cells) && by_channel.len() * cells == planes.len() * lanes);
+    assert!(taps.adjacent_pairs && by_channel.len() * cells == planes.len() * lanes);
+    // Each pair reads its first tap's cell c and c + 1: both inside the plane.
+    let pair_starts = taps.cell.chunks_exact(lanes).step_by(2).flatten();
+    assert!(pair_starts.into_iter().all(|&c| (c as usize) + 1 < cells));
+    // SAFETY: both tables hold 16 u32.
+    let (evens, odds) =
+        unsafe { (_mm512_loadu_si512(EVENS.as_ptr().cast()), _mm512_loadu_si512(ODDS.as_ptr().cast())) };
+    let pairs = taps.count / 2;
     for (plane, out) in planes.chunks_exact(cells).zip(by_channel.chunks_exact_mut(lanes)) {
+        let base = plane.as_ptr() as *const u8;
         for g in (0..lanes).step_by(16) {
-            // SAFETY: every cell index is below `cells` (asserted), so each gather reads
-            // inside `plane`; tap arrays hold `count · lanes` entries and g + 16 ≤ lanes.
+            // SAFETY: every pair's cells c, c + 1 lie inside `plane` (asserted), so each
+            // 8-byte gather lane reads inside it; tap arrays hold `count · lanes` and
+            // pair weights `count · lanes` entries, and g + 16 ≤ lanes.
             unsafe {
-                let mut acc = _mm512_setzero_ps();
-                for t in 0..taps.count {
-                    let cell = _mm512_loadu_si512(taps.cell.as_ptr().add(t * lanes + g) as *const __m512i);
-                    let weight = _mm512_loadu_ps(taps.weight.as_ptr().add(t * lanes + g));
-                    let value = _mm512_i32gather_ps::<4>(cell, plane.as_ptr());
-                    acc = _mm512_add_ps(acc, _mm512_mul_ps(weight, value));
+                // Lanes 2k, 2k + 1: the even and odd taps of keypoint g + k (and + 8).
+                let (mut first, mut second) = (_mm512_setzero_ps(), _mm512_setzero_ps());
+                for m in 0..pairs {
+                    let cell = taps.cell.as_ptr().add(2 * m * lanes + g);
+                    let weight = taps.pair_weight.as_ptr().add(m * 2 * lanes + 2 * g);
+                    let cells_first = _mm256_loadu_si256(cell as *const __m256i);
+                    let cells_second = _mm256_loadu_si256(cell.add(8) as *const __m256i);
+                    let v_first = _mm512_castpd_ps(_mm512_i32gather_pd::<4>(cells_first, base as *const f64));
+                    let v_second = _mm512_castpd_ps(_mm512_i32gather_pd::<4>(cells_second, base as *const f64));
+                    first = _mm512_add_ps(first, _mm512_mul_ps(_mm512_loadu_ps(weight), v_first));
+                    second = _mm512_add_ps(second, _mm512_mul_ps(_mm512_loadu_ps(weight.add(16)), v_second));
                 }
-                _mm512_storeu_ps(out.as_mut_ptr().add(g), acc);
+                let even = _mm512_permutex2var_ps(first, evens, second);
+                let odd = _mm512_permutex2var_ps(first, odds, second);
+                _mm512_storeu_ps(out.as_mut_ptr().add(g), _mm512_add_ps(even, odd));
             }
         }
     }
@@ -437,6 +583,83 @@ mod tests {
             for k in ks.into_iter().chain([all.len(), all.len() + 5]) {
                 let top = detect(semi.view(), &DetectorParams { top_k: Some(k), ..params });
                 assert_eq!(top, all[..k.min(all.len())], "top {k} of {hc}x{wc} cells");
+            }
+        }
+    }
+
+    /// The AVX-512 candidate compaction gives the portable one's keys, for every row
+    /// length (tails), with values on the threshold, NaN and infinities.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_compaction_matches_the_portable_one() {
+        if !std::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let mut rng = crate::rng::Rng::new(3);
+        let special = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -3.0, 0.0];
+        for len in [1, 15, 16, 17, 80, 81, 160] {
+            let logits: Vec<f32> = (0..len)
+                .map(|_| if rng.below(10) == 0 { special[rng.below(5) as usize] } else { rng.range(-8.0, 0.5) as f32 })
+                .collect();
+            let offset: Vec<f32> = (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+            let (mut a, mut b) = (vec![0u64; len + 16], vec![0u64; len + 16]);
+            let na = compact_candidates_portable(&logits, &offset, -3.0, 1234, &mut a);
+            // SAFETY: the CPU has AVX-512F (checked above).
+            let nb = unsafe { compact_candidates_avx512(&logits, &offset, -3.0, 1234, &mut b) };
+            assert!(na > 0, "len {len}");
+            assert_eq!(a[..na], b[..nb], "len {len}");
+        }
+    }
+
+    /// Taps with contiguous columns interpolate as plain clamped taps do, and the
+    /// AVX-512 pair gathers give the portable sums bit for bit, over whole frames
+    /// (edges included), both interpolations, and grids 4 and 9 cells wide.
+    #[test]
+    fn pair_taps_interpolate_as_clamped_taps() {
+        let mut rng = crate::rng::Rng::new(5);
+        for (interpolation, hc, wc) in
+            [(Interpolation::Bicubic, 6, 9), (Interpolation::Bicubic, 3, 4), (Interpolation::Bilinear, 5, 2)]
+        {
+            let (d, cells) = (32, hc * wc);
+            let planes: Vec<f32> = (0..d * cells).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+            let keypoints: Vec<Keypoint> = (0..40)
+                .map(|_| Keypoint {
+                    x: rng.below(8 * wc as u64) as f32,
+                    y: rng.below(8 * hc as u64) as f32,
+                    score: 1.0,
+                })
+                .collect();
+            let taps = Taps::new(&keypoints, hc, wc, interpolation);
+            assert!(taps.adjacent_pairs);
+            let mut portable = vec![0f32; d * taps.lanes];
+            accumulate_taps_portable(&planes, cells, &taps, &mut portable);
+            let mut dispatched = vec![0f32; d * taps.lanes];
+            accumulate_taps(&planes, cells, &taps, &mut dispatched);
+            assert!(portable == dispatched, "{interpolation:?}: vector and portable sums differ");
+            // Reference: every tap at its own clamped cell.
+            for (k, kp) in keypoints.iter().enumerate() {
+                let (gx, gy) = ((kp.x - 3.5) / 8.0, (kp.y - 3.5) / 8.0);
+                let (x0, y0) = (gx.floor(), gy.floor());
+                let (wx, wy, first) = match interpolation {
+                    Interpolation::Bicubic => (cubic_weights(gx - x0), cubic_weights(gy - y0), -1),
+                    Interpolation::Bilinear => {
+                        let (tx, ty) = (gx - x0, gy - y0);
+                        ([1.0 - tx, tx, 0.0, 0.0], [1.0 - ty, ty, 0.0, 0.0], 0)
+                    }
+                };
+                let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+                for c in 0..d {
+                    let mut want = 0f32;
+                    for j in 0..4 {
+                        for i in 0..4 {
+                            let y = clamp(y0 as isize + first + j as isize, hc);
+                            let x = clamp(x0 as isize + first + i as isize, wc);
+                            want += wx[i] * wy[j] * planes[c * cells + y * wc + x];
+                        }
+                    }
+                    let got = portable[c * taps.lanes + k];
+                    assert!((got - want).abs() < 1e-5, "{interpolation:?} kp {kp:?} channel {c}: {got} vs {want}");
+                }
             }
         }
     }
