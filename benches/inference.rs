@@ -120,12 +120,54 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     });
     let d = sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic);
     g.bench_function("match", |b| b.iter(|| match_descriptors(d.view(), d.view(), &MatchParams::default())));
+    // The tracker's work per frame pair, 50 ms apart (the daemon's 20 frames/s): mutual
+    // matching and RANSAC.
+    let later = eventpoint::encode::Window::starting_at(90_000, 10_000);
+    let next = eventpoint::encode::tencode::gray(&events, 0..events.len(), later, sensor);
+    let (first, _) = eventpoint::features::pair::extract(&mut model, &frame, &params).unwrap();
+    let (second, _) = eventpoint::features::pair::extract(&mut model, &next, &params).unwrap();
+    let pair = eventpoint::features::pair::match_pair(&first, &second, &params);
+    let inliers = pair.homography.as_ref().map_or(0, |h| h.inlier_count);
+    println!("frames 50 ms apart: {} matches, {inliers} inliers", pair.matches.len());
+    g.bench_function("match_and_ransac_50ms_apart", |b| {
+        b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &params))
+    });
+    g.finish();
+}
+
+/// RANSAC alone on 1000 correspondences, 1 px noise, at inlier shares of 60 % and 30 %
+/// (keyframe pairs far apart): iterations grow as the share falls.
+fn ransac(c: &mut Criterion) {
+    use eventpoint::geometry::{Homography, RansacParams, estimate_homography};
+    let truth = Homography([[0.98, -0.05, 14.0], [0.04, 1.02, -9.0], [2e-5, -3e-5, 1.0]]);
+    let mut rng = Rng::new(11);
+    let mut g = c.benchmark_group("ransac_1000_matches");
+    for share in [0.6, 0.3] {
+        let a: Vec<[f64; 2]> = (0..1000).map(|_| [rng.unit() * 640.0, rng.unit() * 480.0]).collect();
+        let b: Vec<[f64; 2]> = a
+            .iter()
+            .map(|p| {
+                if rng.unit() < share {
+                    let (u, v) = truth.apply(p[0], p[1]).unwrap();
+                    [u + rng.normal(), v + rng.normal()]
+                } else {
+                    [rng.unit() * 640.0, rng.unit() * 480.0]
+                }
+            })
+            .collect();
+        let params = RansacParams::default();
+        let estimate = estimate_homography(&a, &b, &params).unwrap();
+        println!("inlier share {share}: {} iterations, {} inliers", estimate.iterations, estimate.inlier_count);
+        g.bench_function(format!("inliers_{:.0}pct", share * 100.0), |bench| {
+            bench.iter(|| estimate_homography(&a, &b, &params))
+        });
+    }
     g.finish();
 }
 
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10);
-    targets = inference, orb, postprocess_and_match, postprocess_shipped_model
+    targets = inference, orb, postprocess_and_match, postprocess_shipped_model, ransac
 }
 criterion_main!(benches);

@@ -2,7 +2,9 @@
 //!
 //! RANSAC draws minimal samples of 4 matches (rejecting samples with 3 nearly collinear
 //! points), fits each by the normalized DLT, and scores it by the number of matches whose
-//! forward reprojection error is under the threshold. The iteration count adapts to the
+//! forward reprojection error is under the threshold (tested without a division:
+//! `|H·a − w·b|² < t²·w²` for the projective coordinates `H·a` and their `w`; scoring
+//! stops once a hypothesis can no longer beat the best, which changes no result). The iteration count adapts to the
 //! best inlier ratio so far (confidence 0.999). The best model is refit on all its
 //! inliers (and the inliers recounted). Too few or degenerate matches give a
 //! [`NoHomography`] saying why — never NaN, never a panic.
@@ -98,15 +100,16 @@ pub fn estimate_homography(
     while iterations < needed_iterations.min(params.max_iterations) {
         iterations += 1;
         let Some(sample) = draw_sample(&mut rng, n) else { break };
-        let sa: Vec<[f64; 2]> = sample.iter().map(|&i| a[i]).collect();
-        let sb: Vec<[f64; 2]> = sample.iter().map(|&i| b[i]).collect();
+        let (sa, sb) = (sample.map(|i| a[i]), sample.map(|i| b[i]));
         if degenerate(&sa) || degenerate(&sb) {
             continue;
         }
         let Some(h) = four_point(&sa, &sb) else { continue };
         fits += 1;
-        let count = count_inliers(&h, &points, t2);
-        if best.as_ref().is_none_or(|(_, c)| count > *c) {
+        // A count at or below the best so far is not needed exactly.
+        let to_beat = best.as_ref().map_or(0, |(_, c)| *c);
+        let count = count_inliers(&h, &points, t2, to_beat);
+        if best.is_none() || count > to_beat {
             best = Some((h, count));
             let w = count as f64 / n as f64;
             needed_iterations = adaptive_iterations(w, params.confidence);
@@ -133,7 +136,7 @@ fn finish(
     needed: usize,
     iterations: usize,
 ) -> Result<HomographyEstimate, NoHomography> {
-    let inliers_of = |h: &Homography| -> Vec<bool> { (0..n).map(|i| error2(h, a[i], b[i]) < t2).collect() };
+    let inliers_of = |h: &Homography| -> Vec<bool> { (0..n).map(|i| is_inlier(h, a[i], b[i], t2)).collect() };
     let mut inliers = inliers_of(&h);
     let mut homography = h;
     let ia: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| a[i]).collect();
@@ -206,8 +209,10 @@ fn degenerate(p: &[[f64; 2]]) -> bool {
             for k in j + 1..p.len() {
                 let (a, b, c) = (p[i], p[j], p[k]);
                 let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-                let scale = ((b[0] - a[0]).hypot(b[1] - a[1])).max((c[0] - a[0]).hypot(c[1] - a[1]));
-                if area.abs() <= 1e-3 * scale * scale || scale < 1e-9 {
+                // Squared lengths: |area| ≤ 1e-3 · scale² and scale < 1e-9, without roots.
+                let scale2 =
+                    ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).max((c[0] - a[0]).powi(2) + (c[1] - a[1]).powi(2));
+                if area * area <= 1e-6 * scale2 * scale2 || scale2 < 1e-18 {
                     return true;
                 }
             }
@@ -225,35 +230,52 @@ struct Columns {
 }
 
 multiversion! {
-    /// How many matches `h` maps within `√t2` pixels: [`error2`]`< t2`, computed the same
-    /// way (the same operations in the same order) across whole columns.
-    fn count_inliers(h: &Homography, points: &Columns, t2: f64) -> usize = count_inliers_impl;
+    /// How many matches `h` maps within `√t2` pixels ([`is_inlier`], computed the same
+    /// way across whole columns) when that is more than `to_beat`; otherwise some count
+    /// no larger than `to_beat` (scoring stops once the rest cannot make up the gap).
+    fn count_inliers(h: &Homography, points: &Columns, t2: f64, to_beat: usize) -> usize = count_inliers_impl;
 }
+
+/// Points scored between checks whether a hypothesis can still beat the best.
+const SCORE_BLOCK: usize = 128;
 
 #[inline(always)]
-fn count_inliers_impl(h: &Homography, points: &Columns, t2: f64) -> usize {
+fn count_inliers_impl(h: &Homography, points: &Columns, t2: f64, to_beat: usize) -> usize {
     let m = &h.0;
     let Columns { ax, ay, bx, by } = points;
-    ax.iter()
-        .zip(ay)
-        .zip(bx.iter().zip(by))
-        .map(|((&x, &y), (&u, &v))| {
-            let w = m[2][0] * x + m[2][1] * y + m[2][2];
-            let px = (m[0][0] * x + m[0][1] * y + m[0][2]) / w;
-            let py = (m[1][0] * x + m[1][1] * y + m[1][2]) / w;
-            let e2 = (px - u).powi(2) + (py - v).powi(2);
-            // At infinity (|w| tiny) the error is infinite: never an inlier.
-            (w.abs() > 1e-12 && e2 < t2) as usize
-        })
-        .sum()
+    let n = ax.len();
+    let mut count = 0;
+    for start in (0..n).step_by(SCORE_BLOCK) {
+        let end = (start + SCORE_BLOCK).min(n);
+        count += ax[start..end]
+            .iter()
+            .zip(&ay[start..end])
+            .zip(bx[start..end].iter().zip(&by[start..end]))
+            .map(|((&x, &y), (&u, &v))| {
+                let w = m[2][0] * x + m[2][1] * y + m[2][2];
+                let dx = m[0][0] * x + m[0][1] * y + m[0][2] - u * w;
+                let dy = m[1][0] * x + m[1][1] * y + m[1][2] - v * w;
+                // At infinity (|w| tiny) the error is infinite: never an inlier.
+                (w.abs() > 1e-12 && dx * dx + dy * dy < t2 * (w * w)) as usize
+            })
+            .sum::<usize>();
+        if count + (n - end) <= to_beat {
+            break;
+        }
+    }
+    count
 }
 
-/// Squared forward reprojection error; infinite where the point maps to infinity.
-fn error2(h: &Homography, a: [f64; 2], b: [f64; 2]) -> f64 {
-    match h.apply_projective(a[0], a[1]) {
-        Some((x, y)) => (x - b[0]).powi(2) + (y - b[1]).powi(2),
-        None => f64::INFINITY,
-    }
+/// Whether `h` maps `a` within `√t2` pixels of `b`: the reprojection error test
+/// `|H·a/w − b|² < t2` multiplied through by `w²` (no division); never at infinity.
+#[inline]
+fn is_inlier(h: &Homography, a: [f64; 2], b: [f64; 2], t2: f64) -> bool {
+    let m = &h.0;
+    let (x, y) = (a[0], a[1]);
+    let w = m[2][0] * x + m[2][1] * y + m[2][2];
+    let dx = m[0][0] * x + m[0][1] * y + m[0][2] - b[0] * w;
+    let dy = m[1][0] * x + m[1][1] * y + m[1][2] - b[1] * w;
+    w.abs() > 1e-12 && dx * dx + dy * dy < t2 * (w * w)
 }
 
 /// Hartley normalization: centroid to the origin, mean distance √2.
@@ -385,7 +407,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn column_scoring_counts_what_the_pointwise_error_counts() {
+    fn division_free_scoring_counts_what_the_reprojection_error_counts() {
         let mut r = Rng::new(4);
         // The last homography sends the line x + y = 300 to infinity.
         for h in [
@@ -401,9 +423,17 @@ mod tests {
             a.push([150.0, 150.0]); // exactly on the line at infinity
             let column = |p: &[[f64; 2]], k: usize| -> Vec<f64> { p.iter().map(|q| q[k]).collect() };
             let points = Columns { ax: column(&a, 0), ay: column(&a, 1), bx: column(&b, 0), by: column(&b, 1) };
-            let pointwise = (0..a.len()).filter(|&i| error2(&h, a[i], b[i]) < 9.0).count();
+            // The reprojection error itself, with its division.
+            let error2 = |p: [f64; 2], q: [f64; 2]| {
+                h.apply_projective(p[0], p[1]).map_or(f64::INFINITY, |(x, y)| (x - q[0]).powi(2) + (y - q[1]).powi(2))
+            };
+            let pointwise = (0..a.len()).filter(|&i| error2(a[i], b[i]) < 9.0).count();
             assert!(pointwise > 100 && pointwise < 500);
-            assert_eq!(count_inliers(&h, &points, 9.0), pointwise);
+            assert_eq!((0..a.len()).filter(|&i| is_inlier(&h, a[i], b[i], 9.0)).count(), pointwise);
+            assert_eq!(count_inliers(&h, &points, 9.0, 0), pointwise);
+            // Against a better count, scoring may stop early, but never reports more.
+            assert!(count_inliers(&h, &points, 9.0, pointwise) <= pointwise);
+            assert_eq!(count_inliers(&h, &points, 9.0, pointwise - 1), pointwise);
         }
     }
 
