@@ -3,9 +3,12 @@
 //!
 //! ```text
 //! source (file replay, paced) → ring buffer → slicer ─[frame queue]→ inference workers
-//!     ─[features]→ reorder by frame → tracker → sinks (MCAP recorder, zenoh, callback)
+//!     ─[features]→ reorder by frame → tracker → zenoh, callback ─[record queue]→ MCAP
 //!     + periodic stats
 //! ```
+//!
+//! Latency is measured from a frame's emission to its results published (zenoh and the
+//! callback); the MCAP recorder draws and writes frames after that, on its own thread.
 //!
 //! The frame queue is where overload shows: with `overload = "drop-oldest"` the oldest
 //! waiting frame is dropped and counted ([`crate::queue`]); with `"block"` the source
@@ -32,7 +35,7 @@ use crate::features::pair::{Features, PairParams, extract};
 use crate::formats::{EventReader, ReadOptions};
 use crate::infer::{Model, SessionOptions};
 use crate::pipeline::FrameResult;
-use crate::publish::mcap_recorder::McapRecorder;
+use crate::publish::mcap_recorder::{McapRecorder, RecordError};
 use crate::queue::drop_oldest;
 use crate::slicer::{Slicer, SlicerConfig, SlicerStats};
 use crate::track::{Tracker, TrackerParams, TrackerStats};
@@ -76,7 +79,7 @@ pub struct StageLatencies {
     pub infer_ms: [f64; 2],
     /// Keypoints and descriptors from the network outputs.
     pub postprocess_ms: [f64; 2],
-    /// Matching, homographies and the sinks.
+    /// Matching, homographies and publishing (zenoh, callback).
     pub track_ms: [f64; 2],
 }
 
@@ -156,7 +159,7 @@ pub enum DaemonError {
     Model(#[from] crate::infer::ModelError),
     /// A sink failed.
     #[error(transparent)]
-    Record(#[from] crate::publish::mcap_recorder::RecordError),
+    Record(#[from] RecordError),
 }
 
 /// Latencies kept for percentiles (the most recent ones).
@@ -171,6 +174,8 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// Events per read batch when the source is paced (real time or a factor).
 const PACED_BATCH_EVENTS: usize = 8192;
+/// Frames waiting for the MCAP recorder before the tracker waits for it.
+const RECORD_QUEUE_FRAMES: usize = 8;
 
 /// Runs the daemon until the source ends or `stop` is set, handing every tracked frame
 /// to `on_result`.
@@ -406,23 +411,37 @@ pub fn run(
         // The tracker's end of the stream comes when every worker has gone.
         drop((feat_tx, drop_rx, block_rx));
 
-        // Tracker and sinks, on this thread; stats every period.
+        // The MCAP recorder on its own thread, after the results are published: drawing
+        // and writing a frame stays off the latency path. Its queue blocks when full, so
+        // a slow disk slows the tracker rather than lose recorded frames.
+        let (record_tx, recorder_thread) = match recorder.take() {
+            None => (None, None),
+            Some(mut recorder) => {
+                let (tx, rx) = crossbeam_channel::bounded::<(Frame, FrameResult)>(RECORD_QUEUE_FRAMES);
+                let stop = stop.clone();
+                let thread = scope.spawn(move || -> Result<(), RecordError> {
+                    for (frame, result) in rx {
+                        let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, sensor);
+                        if let Err(e) = recorder.record(&rgb, &result) {
+                            stop.store(true, Ordering::SeqCst);
+                            return Err(e);
+                        }
+                    }
+                    recorder.finish()
+                });
+                (Some(tx), Some(thread))
+            }
+        };
+
+        // Tracker and publishing, on this thread; stats every period.
         let mut tracker = Tracker::new(tracker_params);
         let mut recent = RecentLatencies::default();
         let mut last_stats = Instant::now();
         let stats_period = Duration::from_secs_f64(config.stats.period_s);
-        let mut sink_error = None;
         let mut track = |inferred: Inferred| {
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();
             let result = FrameResult::track(&mut tracker, frame.window, frame.events.len(), features);
-            if let Some(r) = recorder.as_mut() {
-                let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, sensor);
-                if let Err(e) = r.record(&rgb, &result) {
-                    sink_error = Some(e);
-                    stop.store(true, Ordering::SeqCst);
-                }
-            }
             #[cfg(feature = "zenoh")]
             if let Some(p) = &publisher {
                 if let Err(e) = p.frame(&result) {
@@ -432,6 +451,11 @@ pub fn run(
             on_result(&result);
             timing.track_ms = started.elapsed().as_secs_f64() * 1e3;
             recent.push(frame.emitted.elapsed().as_secs_f64() * 1e3, timing);
+            if let Some(tx) = &record_tx {
+                // A send fails only once the recorder has stopped on an error, which
+                // `stop` and its join report.
+                let _ = tx.send((frame, result));
+            }
             shared.lock().expect("stats lock").frames += 1;
             if last_stats.elapsed() >= stats_period {
                 last_stats = Instant::now();
@@ -480,16 +504,15 @@ pub fn run(
                 break;
             }
         }
+        drop(track);
         let source_result = source.join().expect("source thread");
         let worker_results: Vec<_> = workers.into_iter().map(|w| w.join().expect("worker thread")).collect();
+        // Closing its queue lets the recorder write what is left and close the file.
+        drop(record_tx);
+        let record_result = recorder_thread.map_or(Ok(()), |t| t.join().expect("recorder thread"));
         source_result?;
         worker_results.into_iter().collect::<Result<(), _>>()?;
-        if let Some(e) = sink_error {
-            return Err(e.into());
-        }
-        if let Some(r) = recorder.take() {
-            r.finish()?;
-        }
+        record_result?;
         let mut s = shared.lock().expect("stats lock").clone();
         s.tracker = tracker.stats();
         s.dropped_overload = overload_counter.dropped();

@@ -322,37 +322,32 @@ fn dlt(a: &[[f64; 2]], b: &[[f64; 2]]) -> Option<Homography> {
     h.0.iter().flatten().all(|v| v.is_finite()).then_some(h)
 }
 
-/// The homography through exactly four correspondences (RANSAC's minimal sample): the
-/// 8×8 linear system with h33 = 1 on normalized points, solved by Gaussian elimination —
-/// the same map the DLT gives for four points, at a fraction of its eigen-solve.
-fn four_point(a: &[[f64; 2]], b: &[[f64; 2]]) -> Option<Homography> {
-    let (ta, tb) = (normalization(a)?, normalization(b)?);
-    let mut m = [[0.0f64; 9]; 8];
-    for (k, (p, q)) in a.iter().zip(b).enumerate().take(4) {
-        let (x, y) = ta.apply_projective(p[0], p[1])?;
-        let (u, v) = tb.apply_projective(q[0], q[1])?;
-        m[2 * k] = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, u];
-        m[2 * k + 1] = [0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y, v];
-    }
-    for col in 0..8 {
-        let pivot = (col..8).max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))?;
-        if m[pivot][col].abs() < 1e-12 {
-            return None;
-        }
-        m.swap(col, pivot);
-        for row in 0..8 {
-            if row != col {
-                let f = m[row][col] / m[col][col];
-                for k in col..9 {
-                    m[row][k] -= f * m[col][k];
-                }
-            }
-        }
-    }
-    let h: Vec<f64> = (0..8).map(|i| m[i][8] / m[i][i]).collect();
-    let hn = Homography([[h[0], h[1], h[2]], [h[3], h[4], h[5]], [h[6], h[7], 1.0]]);
-    let h = tb.inverse()?.compose(&hn).compose(&ta).normalized();
+/// The homography through exactly four correspondences (RANSAC's minimal sample), in
+/// closed form: `S_b · S_a⁻¹`, where `S_p` maps the unit square's corners to the four
+/// points `p` (Heckbert's square-to-quad map, a few dozen operations). `None` when the
+/// points are degenerate (three collinear) or the result is not finite.
+fn four_point(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> Option<Homography> {
+    let h = square_to_quad(b)?.compose(&square_to_quad(a)?.inverse()?).normalized();
     h.0.iter().flatten().all(|v| v.is_finite()).then_some(h)
+}
+
+/// The homography taking (0, 0), (1, 0), (1, 1), (0, 1) to `q[0..4]`.
+fn square_to_quad(q: &[[f64; 2]; 4]) -> Option<Homography> {
+    let [[x0, y0], [x1, y1], [x2, y2], [x3, y3]] = *q;
+    let (sx, sy) = (x0 - x1 + x2 - x3, y0 - y1 + y2 - y3);
+    let (dx1, dx2, dy1, dy2) = (x1 - x2, x3 - x2, y1 - y2, y3 - y2);
+    let det = dx1 * dy2 - dx2 * dy1;
+    let scale = (dx1.abs() + dx2.abs()) * (dy1.abs() + dy2.abs());
+    if !(det.abs() > 1e-12 * scale) {
+        return None;
+    }
+    let g = (sx * dy2 - dx2 * sy) / det;
+    let h = (dx1 * sy - sx * dy1) / det;
+    Some(Homography([
+        [x1 - x0 + g * x1, x3 - x0 + h * x3, x0],
+        [y1 - y0 + g * y1, y3 - y0 + h * y3, y0],
+        [g, h, 1.0],
+    ]))
 }
 
 /// Eigenvector of the smallest eigenvalue of a symmetric 9×9 matrix (cyclic Jacobi).
@@ -442,6 +437,7 @@ mod tests {
         let truth = Homography([[0.9, -0.1, 12.0], [0.08, 1.05, -7.0], [1e-4, -2e-4, 1.0]]);
         let a = [[10.0, 20.0], [300.0, 15.0], [280.0, 220.0], [25.0, 230.0]];
         let b: Vec<[f64; 2]> = a.iter().map(|p| truth.apply(p[0], p[1]).map(|(u, v)| [u, v]).unwrap()).collect();
+        let b: [[f64; 2]; 4] = b.try_into().unwrap();
         for h in [four_point(&a, &b).unwrap(), dlt(&a, &b).unwrap()] {
             for (p, q) in a.iter().zip(&b) {
                 let (u, v) = h.apply(p[0], p[1]).unwrap();
