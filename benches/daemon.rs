@@ -85,21 +85,28 @@ fn main() {
         times.sort_by(f64::total_cmp);
         let back_to_back = times[times.len() / 2];
         // The same model at the daemon's cadence, one frame every 50 ms: between frames
-        // its threads sleep and its caches cool, as in the daemon.
-        let mut times: Vec<f64> = (0..60)
-            .map(|_| {
-                std::thread::sleep(Duration::from_millis(50));
-                let t = Instant::now();
-                m.run(&gray).unwrap();
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
-        times.sort_by(f64::total_cmp);
-        println!(
-            "model frame time at 20 frames/s, alone: p50 {:.1} ms, p99 {:.1} ms",
-            times[times.len() / 2],
-            times[times.len() * 99 / 100]
-        );
+        // its threads sleep and its caches cool, as in the daemon; with and without
+        // spinning threads.
+        for spinning in [false, true] {
+            let options = SessionOptions { intra_threads: 0, spinning };
+            let mut m = Model::load(&model, options).unwrap();
+            m.run(&gray).unwrap();
+            let mut times: Vec<f64> = (0..80)
+                .map(|_| {
+                    std::thread::sleep(Duration::from_millis(50));
+                    let t = Instant::now();
+                    m.run(&gray).unwrap();
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            times.sort_by(f64::total_cmp);
+            println!(
+                "model frame time at 20 frames/s, alone{}: p50 {:.1} ms, p99 {:.1} ms",
+                if spinning { ", spinning" } else { "" },
+                times[times.len() / 2],
+                times[times.len() * 99 / 100]
+            );
+        }
         back_to_back
     };
     println!("model frame time, back to back: {frame_ms:.1} ms (latency goal: p99 <= {:.1} ms)\n", 1.5 * frame_ms);
