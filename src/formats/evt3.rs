@@ -84,14 +84,9 @@ struct Scratch {
 pub struct Evt3Decoder {
     sensor: Option<SensorSize>,
     policy: OutOfSensor,
-    time_base_us: i64,
-    epoch_us: i64,
-    time_high: u16,
-    time_low: u16,
+    /// The word registers, kept between blocks (the time base is in their epoch).
+    registers: Registers,
     have_time_high: bool,
-    y: u16,
-    base_x: u16,
-    on: bool,
     report: DecodeReport,
     before_time_high: u64,
     skipped_by_type: [u64; 16],
@@ -114,14 +109,8 @@ impl Evt3Decoder {
         Self {
             sensor,
             policy,
-            time_base_us,
-            epoch_us: 0,
-            time_high: 0,
-            time_low: 0,
+            registers: Registers { time: 0, epoch: time_base_us, y: 0, base_x: 0, on: 0 },
             have_time_high: false,
-            y: 0,
-            base_x: 0,
-            on: false,
             report: DecodeReport::default(),
             before_time_high: 0,
             skipped_by_type: [0; 16],
@@ -167,8 +156,7 @@ impl Evt3Decoder {
                 return Ok(());
             }
             self.have_time_high = true;
-            self.time_high = u16::from_le_bytes([bytes[0], bytes[1]]) & 0xfff;
-            self.time_low = 0;
+            self.registers.time = ((u16::from_le_bytes([bytes[0], bytes[1]]) & 0xfff) as i64) << 12;
             bytes = &bytes[2..];
             offset += 2;
         }
@@ -185,16 +173,9 @@ impl Evt3Decoder {
 
     /// Decodes one block into the scratch columns; returns the number of events.
     fn decode_block(&mut self, block: &[u8], offset: u64, path: &Path) -> Result<usize, ReadError> {
-        let epoch_at_start = self.time_base_us + self.epoch_us;
-        let mut r = Registers {
-            time: ((self.time_high as i64) << 12) | self.time_low as i64,
-            epoch: epoch_at_start,
-            y: self.y as u32,
-            base_x: self.base_x,
-            on: self.on as u32,
-        };
-        let y_at_start = self.y;
-        let (n, tally) = decode_words(&mut r, &mut self.scratch, block, self.chunk_offers.as_mut());
+        let epoch_at_start = self.registers.epoch;
+        let y_at_start = self.registers.y as u16;
+        let (n, tally) = decode_words(&mut self.registers, &mut self.scratch, block, self.chunk_offers.as_mut());
         let s = &mut *self.scratch;
         // Unpack addresses and polarity (a vectorizable pass).
         for i in 0..n {
@@ -203,15 +184,11 @@ impl Evt3Decoder {
             s.y[i] = (v >> 12 & 0x7ff) as u16;
             s.p[i] = (v >> 11 & 1) as u8;
         }
-        self.report.time_rollovers += ((r.epoch - epoch_at_start) / ROLLOVER_US) as u64;
+        self.report.time_rollovers += ((self.registers.epoch - epoch_at_start) / ROLLOVER_US) as u64;
         self.report.trigger_events += tally & 0xffff;
         self.skipped_by_type[0xe] += tally >> 16 & 0xffff;
         self.skipped_by_type[0xf] += tally >> 32 & 0xffff;
         self.skipped_by_type[0x1] += tally >> 48;
-        (self.y, self.base_x, self.on) = (r.y as u16, r.base_x, r.on != 0);
-        self.time_high = (r.time >> 12) as u16;
-        self.time_low = (r.time & 0xfff) as u16;
-        self.epoch_us = r.epoch - self.time_base_us;
         if let Some(sensor) = self.sensor {
             // Bounds are checked over the decoded columns (vectorized), not per word.
             let s = &self.scratch;

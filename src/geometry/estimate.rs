@@ -343,11 +343,7 @@ fn square_to_quad(q: &[[f64; 2]; 4]) -> Option<Homography> {
     }
     let g = (sx * dy2 - dx2 * sy) / det;
     let h = (dx1 * sy - sx * dy1) / det;
-    Some(Homography([
-        [x1 - x0 + g * x1, x3 - x0 + h * x3, x0],
-        [y1 - y0 + g * y1, y3 - y0 + h * y3, y0],
-        [g, h, 1.0],
-    ]))
+    Some(Homography([[x1 - x0 + g * x1, x3 - x0 + h * x3, x0], [y1 - y0 + g * y1, y3 - y0 + h * y3, y0], [g, h, 1.0]]))
 }
 
 /// Eigenvector of the smallest eigenvalue of a symmetric 9×9 matrix (cyclic Jacobi).
