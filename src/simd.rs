@@ -39,3 +39,17 @@ macro_rules! multiversion {
 }
 
 pub(crate) use multiversion;
+
+/// `permutex2var` index tables over two registers of 16 32-bit lanes, a (indices 0..16)
+/// and b (16..32), for the AVX-512 kernels.
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod lanes32 {
+    /// a0 b0 a1 b1 … a7 b7: the low halves of a and b interleaved.
+    pub const INTERLEAVE_LOW: [u32; 16] = [0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23];
+    /// a8 b8 … a15 b15: the high halves interleaved.
+    pub const INTERLEAVE_HIGH: [u32; 16] = [8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31];
+    /// The even lanes of a then of b (undoes the interleaving).
+    pub const EVENS: [u32; 16] = [0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30];
+    /// The odd lanes of a then of b.
+    pub const ODDS: [u32; 16] = [1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31];
+}

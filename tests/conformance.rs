@@ -165,15 +165,11 @@ fn evt3_chunk_decoder_and_word_loop_agree_on_real_recordings() {
     use eventpoint::formats::OutOfSensor;
     use eventpoint::formats::evt3::Evt3Decoder;
     for file in ["imx636_sky_evt3.raw", "gen41_street_evt3.raw"] {
-        let bytes = std::fs::read(common::real_data().join("prophesee").join(file)).unwrap();
-        let mut at = 0;
-        while bytes.get(at) == Some(&b'%') {
-            at += bytes[at..].iter().position(|&b| b == b'\n').unwrap() + 1;
-        }
+        let body = common::raw_body(&common::real_data().join("prophesee").join(file));
         let decode = |mut decoder: Evt3Decoder| {
             let mut out = EventBatch::default();
-            for (k, piece) in bytes[at..].chunks(1 << 16).enumerate() {
-                decoder.decode(piece, (at + (k << 16)) as u64, std::path::Path::new(file), &mut out).unwrap();
+            for (k, piece) in body.chunks(1 << 16).enumerate() {
+                decoder.decode(piece, (k << 16) as u64, std::path::Path::new(file), &mut out).unwrap();
             }
             (out, decoder.report())
         };

@@ -259,15 +259,14 @@ fn compact_candidates_avx512(
     first_index: u32,
     keys: &mut [u64],
 ) -> usize {
+    use crate::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
     use std::arch::x86_64::*;
-    const PAIRS_LOW: [u32; 16] = [0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23];
-    const PAIRS_HIGH: [u32; 16] = [8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31];
     const EIGHTS: [u32; 16] = [0, 8, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120];
     // SAFETY: each table holds 16 u32.
     let (pairs_low, pairs_high, eights) = unsafe {
         (
-            _mm512_loadu_si512(PAIRS_LOW.as_ptr().cast()),
-            _mm512_loadu_si512(PAIRS_HIGH.as_ptr().cast()),
+            _mm512_loadu_si512(INTERLEAVE_LOW.as_ptr().cast()),
+            _mm512_loadu_si512(INTERLEAVE_HIGH.as_ptr().cast()),
             _mm512_loadu_si512(EIGHTS.as_ptr().cast()),
         )
     };
@@ -511,9 +510,8 @@ fn accumulate_taps_portable(planes: &[f32], cells: usize, taps: &Taps, by_channe
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn accumulate_taps_avx512(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
+    use crate::simd::lanes32::{EVENS, ODDS};
     use std::arch::x86_64::*;
-    const EVENS: [u32; 16] = [0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30];
-    const ODDS: [u32; 16] = [1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31];
     let lanes = taps.lanes;
     assert!(taps.adjacent_pairs && by_channel.len() * cells == planes.len() * lanes);
     // Each pair reads its first tap's cell c and c + 1: both inside the plane.

@@ -395,6 +395,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::{ChunkOffers, MAX_WORD_RUN_CHUNKS, Registers, Scratch, TIME_HIGH_HALF_RANGE, decode_word_run};
+    use crate::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
 
     /// Whether the CPU has what [`chunk`] uses.
     pub(super) fn available() -> bool {
@@ -486,11 +487,6 @@ mod x86 {
         let lowest = _mm512_and_si512(v, _mm512_sub_epi16(_mm512_setzero_si512(), v));
         _mm512_popcnt_epi16(_mm512_sub_epi16(lowest, _mm512_set1_epi16(1)))
     }
-
-    /// `permutex2var` indices that interleave two registers of 16 u32 lanes, a and b:
-    /// a0 b0 a1 b1 … a7 b7, and a8 b8 … a15 b15.
-    const PAIRS_LOW: [u32; 16] = [0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23];
-    const PAIRS_HIGH: [u32; 16] = [8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31];
 
     /// Decodes one chunk of 32 words into the scratch columns at slot `n` and returns
     /// true, or returns false (changing nothing) when the word loop must decode it: a
@@ -604,8 +600,9 @@ mod x86 {
             *n = at + keep.count_ones() as usize;
         };
         // SAFETY: both tables hold 16 u32.
-        let (pairs_low, pairs_high) =
-            unsafe { (_mm512_loadu_si512(PAIRS_LOW.as_ptr().cast()), _mm512_loadu_si512(PAIRS_HIGH.as_ptr().cast())) };
+        let (pairs_low, pairs_high) = unsafe {
+            (_mm512_loadu_si512(INTERLEAVE_LOW.as_ptr().cast()), _mm512_loadu_si512(INTERLEAVE_HIGH.as_ptr().cast()))
+        };
         for half in 0..2 {
             let widen = |v: __m512i| {
                 let part = if half == 0 { _mm512_castsi512_si256(v) } else { _mm512_extracti64x4_epi64::<1>(v) };

@@ -17,6 +17,17 @@ pub fn real_data() -> PathBuf {
     dir
 }
 
+/// The bytes of a Prophesee `.raw` recording after its `%` header lines.
+#[allow(dead_code)] // not every test binary uses it
+pub fn raw_body(path: &std::path::Path) -> Vec<u8> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut at = 0;
+    while bytes.get(at) == Some(&b'%') {
+        at += bytes[at..].iter().position(|&b| b == b'\n').expect("header line") + 1;
+    }
+    bytes[at..].to_vec()
+}
+
 /// Writes the hand-built probe model (its detector fires at isolated bright pixels) into
 /// `dir` and returns its path.
 #[allow(dead_code)] // not every test binary uses it
