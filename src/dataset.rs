@@ -105,7 +105,11 @@ pub struct Sample {
 impl SampleConfig {
     /// Checks the settings, naming the bad one.
     pub fn validate(&self) -> Result<(), String> {
-        if self.crop.width % 8 != 0 || self.crop.height % 8 != 0 || self.crop.width < 16 || self.crop.height < 16 {
+        if !self.crop.width.is_multiple_of(8)
+            || !self.crop.height.is_multiple_of(8)
+            || self.crop.width < 16
+            || self.crop.height < 16
+        {
             return Err(format!("crop {} must be at least 16x16 and a multiple of 8", self.crop));
         }
         let ordered = |(a, b): (f64, f64)| a.is_finite() && b.is_finite() && a <= b && a >= 0.0;

@@ -6,6 +6,10 @@
 //! [`sim`] (the event simulator that provides ground truth), [`dataset`] (training
 //! samples from it) and [`eval`] (protocols with ground truth) beside them.
 
+// `!(x > limit)` is how the code rejects NaN together with small values; the
+// `partial_cmp` spelling clippy suggests reads worse.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod buffer;
 pub mod daemon;
 pub mod dataset;

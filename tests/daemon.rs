@@ -152,7 +152,7 @@ fn sigterm_mid_stream_drains_and_leaves_a_valid_mcap() {
         .map(|m| m.unwrap())
         .filter(|m| m.channel.topic == "/eventpoint/cam0/features")
         .count();
-    assert!(frames >= 5 && frames < 55, "stopped mid-stream after some frames: {frames}");
+    assert!((5..55).contains(&frames), "stopped mid-stream after some frames: {frames}");
 }
 
 #[test]

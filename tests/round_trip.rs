@@ -61,7 +61,7 @@ fn mono_packet(sensor: SensorSize, seq: u64, events: &EventBatch, range: std::op
     let time_base_ns = events.t_us[range.start] as u64 * 1000;
     let mut b = vec![0u8, 1, 0, 0]; // CDR_LE header; alignment counts from after it
     let align = |b: &mut Vec<u8>, n: usize| {
-        while (b.len() - 4) % n != 0 {
+        while !(b.len() - 4).is_multiple_of(n) {
             b.push(0);
         }
     };

@@ -323,7 +323,6 @@ pub fn run(
                             break;
                         }
                     }
-                    drop(feed);
                     let mut s = stats.lock().expect("stats lock");
                     s.ring = ring.stats();
                     s.slicer = slicer.stats();
@@ -358,7 +357,6 @@ pub fn run(
                         _ => break,
                     }
                 }
-                drop(feed);
                 let mut s = stats.lock().expect("stats lock");
                 s.ring = ring.stats();
                 s.slicer = slicer.stats();
@@ -443,10 +441,10 @@ pub fn run(
             let started = Instant::now();
             let result = FrameResult::track(&mut tracker, frame.window, frame.events.len(), features);
             #[cfg(feature = "zenoh")]
-            if let Some(p) = &publisher {
-                if let Err(e) = p.frame(&result) {
-                    tracing::warn!(error = %e, "zenoh publish failed");
-                }
+            if let Some(p) = &publisher
+                && let Err(e) = p.frame(&result)
+            {
+                tracing::warn!(error = %e, "zenoh publish failed");
             }
             on_result(&result);
             timing.track_ms = started.elapsed().as_secs_f64() * 1e3;
@@ -504,7 +502,6 @@ pub fn run(
                 break;
             }
         }
-        drop(track);
         let source_result = source.join().expect("source thread");
         let worker_results: Vec<_> = workers.into_iter().map(|w| w.join().expect("worker thread")).collect();
         // Closing its queue lets the recorder write what is left and close the file.

@@ -47,9 +47,12 @@ fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
     (a.0 - b.0).hypot(a.1 - b.1)
 }
 
+/// A point of frame 1 and its match in frame 2, pixels.
+pub type PointPair = ((f64, f64), (f64, f64));
+
 /// The paper's reprojection error: inlier points of frame 2 mapped to frame 1 by the
 /// inverse of `estimated`, mean distance to their frame-1 points.
-pub fn reprojection_error(estimated: &Homography, pairs: &[((f64, f64), (f64, f64))]) -> Option<f64> {
+pub fn reprojection_error(estimated: &Homography, pairs: &[PointPair]) -> Option<f64> {
     let back = estimated.inverse()?;
     mean(pairs.iter().filter_map(|&(p1, p2)| back.apply_projective(p2.0, p2.1).map(|q| dist(q, p1))))
 }

@@ -18,7 +18,8 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
     let mut svg = format!(
         "<svg xmlns='http://www.w3.org/2000/svg' width='{W}' height='{H}' font-family='sans-serif' font-size='12'>\n<rect width='100%' height='100%' fill='white'/>\n"
     );
-    let panels: [(&str, fn(&GapSummary) -> Option<f64>); 2] = [
+    type Measure = fn(&GapSummary) -> Option<f64>;
+    let panels: [(&str, Measure); 2] = [
         ("homography success (corner error &lt; 5 px)", |g| Some(g.success_rate)),
         ("match precision at 3 px", |g| g.match_precision),
     ];

@@ -457,12 +457,12 @@ impl Taps {
                     column_weight[i] = wx[i];
                 }
             }
-            for j in 0..side {
+            for (j, &wyj) in wy.iter().enumerate().take(side) {
                 let row = clamp(first_y + j as isize, hc);
-                for i in 0..side {
+                for (i, (&column, &wxi)) in columns.iter().zip(&column_weight).enumerate().take(side) {
                     let t = side * j + i;
-                    cell[t * lanes + k] = (row * wc + columns[i]) as i32;
-                    weight[t * lanes + k] = column_weight[i] * wy[j];
+                    cell[t * lanes + k] = (row * wc + column) as i32;
+                    weight[t * lanes + k] = wxi * wyj;
                 }
             }
         }
@@ -648,11 +648,11 @@ mod tests {
                 let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
                 for c in 0..d {
                     let mut want = 0f32;
-                    for j in 0..4 {
-                        for i in 0..4 {
+                    for (j, &wyj) in wy.iter().enumerate() {
+                        for (i, &wxi) in wx.iter().enumerate() {
                             let y = clamp(y0 as isize + first + j as isize, hc);
                             let x = clamp(x0 as isize + first + i as isize, wc);
-                            want += wx[i] * wy[j] * planes[c * cells + y * wc + x];
+                            want += wxi * wyj * planes[c * cells + y * wc + x];
                         }
                     }
                     let got = portable[c * taps.lanes + k];

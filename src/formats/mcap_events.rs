@@ -103,7 +103,7 @@ fn decode_mono(
     report: &mut DecodeReport,
     out: &mut EventBatch,
 ) -> Result<(), (usize, String)> {
-    if packet.events.len() % 8 != 0 {
+    if !packet.events.len().is_multiple_of(8) {
         return Err((
             packet.events.len() / 8 * 8,
             format!("{} bytes is not a whole number of 8-byte events", packet.events.len()),

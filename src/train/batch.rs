@@ -55,7 +55,7 @@ pub fn build(samples: &[Sample], labels: Vec<Vec<u8>>, epsilon_px: f64, device: 
     let mut corr = Vec::with_capacity(samples.len() * DESCRIPTOR_PAIRS.len() * p * p);
     let mut mask = Vec::with_capacity(corr.capacity());
     for (k, s) in samples.iter().enumerate() {
-        let active: Vec<Vec<bool>> = s.frames.iter().map(|f| active_cells(f)).collect();
+        let active: Vec<Vec<bool>> = s.frames.iter().map(active_cells).collect();
         for (a, b) in DESCRIPTOR_PAIRS {
             a_idx.push((k * FRAMES + a) as i64);
             b_idx.push((k * FRAMES + b) as i64);

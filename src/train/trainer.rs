@@ -290,7 +290,7 @@ fn sample_seed(seed: u64, step: usize, k: usize) -> u64 {
 fn validation_samples(config: &TrainConfig) -> anyhow::Result<Vec<Sample>> {
     (0..config.validation.samples)
         .map(|k| {
-            let seed = Rng::new(config.seed ^ 0x5641_4c).fork(k as u64).next_u64() | (1 << 63);
+            let seed = Rng::new(config.seed ^ 0x56_414c).fork(k as u64).next_u64() | (1 << 63);
             config.data.sample(seed).map_err(|e| anyhow::anyhow!("validation sample {k}: {e}"))
         })
         .collect()
