@@ -161,6 +161,18 @@ impl Evt3Decoder {
             offset += 2;
         }
         for (k, block) in bytes.chunks(2 * BLOCK_WORDS).enumerate() {
+            // Ask for the next block's words now, so they arrive while this one decodes.
+            #[cfg(target_arch = "x86_64")]
+            if let Some(next) = bytes.get((k + 1) * 2 * BLOCK_WORDS..) {
+                for line in next.iter().take(2 * BLOCK_WORDS).step_by(64) {
+                    // SAFETY: prefetching has no effect on memory; the address is inside `bytes`.
+                    unsafe {
+                        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                            (line as *const u8).cast(),
+                        )
+                    };
+                }
+            }
             let n = self.decode_block(block, offset + (k * 2 * BLOCK_WORDS) as u64, path)?;
             let s = &self.scratch;
             out.t_us.extend_from_slice(&s.t_us[..n]);
