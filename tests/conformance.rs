@@ -161,24 +161,10 @@ fn evt3_and_dat_of_the_same_recording_agree_up_to_a_time_offset() {
 /// same events and report on both real EVT3 recordings, sparse and dense.
 #[test]
 fn evt3_chunk_decoder_and_word_loop_agree_on_real_recordings() {
-    use eventpoint::EventBatch;
-    use eventpoint::formats::OutOfSensor;
-    use eventpoint::formats::evt3::Evt3Decoder;
     for file in ["imx636_sky_evt3.raw", "gen41_street_evt3.raw"] {
         let body = common::raw_body(&common::real_data().join("prophesee").join(file));
-        let decode = |mut decoder: Evt3Decoder| {
-            let mut out = EventBatch::default();
-            for (k, piece) in body.chunks(1 << 16).enumerate() {
-                decoder.decode(piece, (k << 16) as u64, std::path::Path::new(file), &mut out).unwrap();
-            }
-            (out, decoder.report())
-        };
-        let sensor = Some(SensorSize::new(1280, 720));
-        let chunked = decode(Evt3Decoder::new(sensor, OutOfSensor::Error, 0));
-        let words = decode(Evt3Decoder::new(sensor, OutOfSensor::Error, 0).word_loop_only());
-        assert!(chunked.0.len() > 100_000, "{file}");
-        assert_eq!(chunked.1, words.1, "{file}");
-        assert!(chunked.0 == words.0, "{file}: events differ");
+        let kept = eventpoint::formats::fuzzing::evt3_decoders_agree(&body, Some(SensorSize::new(1280, 720)));
+        assert!(kept > 100_000, "{file}: {kept} events");
     }
 }
 

@@ -7,5 +7,5 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     eventpoint::formats::fuzzing::decode(data, Some(Format::Evt3));
-    eventpoint::formats::fuzzing::evt3_decoders_agree(data);
+    eventpoint::formats::fuzzing::evt3_decoders_agree(data, Some(eventpoint::SensorSize::new(640, 480)));
 });

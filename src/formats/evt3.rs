@@ -917,20 +917,8 @@ mod tests {
                 })
                 .collect();
             let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-            let decode = |simd: bool| {
-                let d = Evt3Decoder::new(None, OutOfSensor::Error, 1_000);
-                let mut d = if simd { d } else { d.word_loop_only() };
-                let mut out = EventBatch::default();
-                // Odd split points, so chunks straddle the calls.
-                for part in bytes.chunks(2 * 4_099) {
-                    d.decode(part, 0, Path::new("w"), &mut out).unwrap();
-                }
-                (out, d.report())
-            };
-            let (chunked, words_only) = (decode(true), decode(false));
-            assert!(words_only.0.len() > 10_000, "case {case}");
-            assert_eq!(chunked.1, words_only.1, "case {case}");
-            assert!(chunked.0 == words_only.0, "case {case}: events differ");
+            let kept = crate::formats::fuzzing::evt3_decoders_agree(&bytes, None);
+            assert!(kept > 10_000, "case {case}: {kept} events");
         }
     }
 

@@ -591,8 +591,9 @@ pub mod fuzzing {
     }
 
     /// Decodes `data` as EVT 3.0 words (no header) with and without the AVX-512 chunk
-    /// decoder, in odd-sized pieces, and panics if events or reports differ.
-    pub fn evt3_decoders_agree(data: &[u8]) {
+    /// decoder, in odd-sized pieces, under both out-of-sensor policies, and panics if
+    /// events or reports differ. Returns the events kept under the `Drop` policy.
+    pub fn evt3_decoders_agree(data: &[u8], sensor: Option<SensorSize>) -> usize {
         let decode = |decoder: evt3::Evt3Decoder| {
             let mut decoder = decoder;
             let mut out = EventBatch::default();
@@ -606,11 +607,13 @@ pub mod fuzzing {
             }
             (out, decoder.report(), false)
         };
-        let sensor = Some(SensorSize::new(640, 480));
-        for policy in [OutOfSensor::Drop, OutOfSensor::Error] {
+        let mut kept = 0;
+        for policy in [OutOfSensor::Error, OutOfSensor::Drop] {
             let chunked = decode(evt3::Evt3Decoder::new(sensor, policy, 0));
             let words = decode(evt3::Evt3Decoder::new(sensor, policy, 0).word_loop_only());
             assert!(chunked == words, "the chunk decoder and the word loop disagree ({policy:?})");
+            kept = chunked.0.len();
         }
+        kept
     }
 }
