@@ -69,11 +69,11 @@ fn main() {
     println!("baseline, ingest alone (decode + ring): {baseline:.1} Mev/s\n");
 
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
-    // The latency goal's yardstick: the model's own frame time, idle, same session options.
-    let frame_ms = {
-        let options = SessionOptions { intra_threads: 0, spinning: false };
-        let mut m = Model::load(&model, options).unwrap();
-        let gray = eventpoint::encode::GrayFrame::zeros(sensor);
+    // The latency goal's yardstick: the model's own frame time, back to back, with the
+    // same session options as the row (all cores, or one thread).
+    let gray = eventpoint::encode::GrayFrame::zeros(sensor);
+    let frame_ms = |intra_threads: usize| -> f64 {
+        let mut m = Model::load(&model, SessionOptions { intra_threads, spinning: false }).unwrap();
         m.run(&gray).unwrap();
         let mut times: Vec<f64> = (0..30)
             .map(|_| {
@@ -83,41 +83,43 @@ fn main() {
             })
             .collect();
         times.sort_by(f64::total_cmp);
-        let back_to_back = times[times.len() / 2];
-        // The same model at the daemon's cadence, one frame every 50 ms: between frames
-        // its threads sleep and its caches cool, as in the daemon; with and without
-        // spinning threads.
-        for spinning in [false, true] {
-            let options = SessionOptions { intra_threads: 0, spinning };
-            let mut m = Model::load(&model, options).unwrap();
-            m.run(&gray).unwrap();
-            let mut times: Vec<f64> = (0..80)
-                .map(|_| {
-                    std::thread::sleep(Duration::from_millis(50));
-                    let t = Instant::now();
-                    m.run(&gray).unwrap();
-                    t.elapsed().as_secs_f64() * 1e3
-                })
-                .collect();
-            times.sort_by(f64::total_cmp);
-            println!(
-                "model frame time at 20 frames/s, alone{}: p50 {:.1} ms, p99 {:.1} ms",
-                if spinning { ", spinning" } else { "" },
-                times[times.len() / 2],
-                times[times.len() * 99 / 100]
-            );
-        }
-        back_to_back
+        times[times.len() / 2]
     };
-    println!("model frame time, back to back: {frame_ms:.1} ms (latency goal: p99 <= {:.1} ms)\n", 1.5 * frame_ms);
+    let frame_ms = [frame_ms(0), frame_ms(1)];
+    // The same model at the daemon's cadence, one frame every 50 ms: between frames its
+    // threads sleep and its caches cool, as in the daemon; with and without spinning.
+    for spinning in [false, true] {
+        let mut m = Model::load(&model, SessionOptions { intra_threads: 0, spinning }).unwrap();
+        m.run(&gray).unwrap();
+        let mut times: Vec<f64> = (0..80)
+            .map(|_| {
+                std::thread::sleep(Duration::from_millis(50));
+                let t = Instant::now();
+                m.run(&gray).unwrap();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        println!(
+            "model frame time at 20 frames/s, alone{}: p50 {:.1} ms, p99 {:.1} ms",
+            if spinning { ", spinning" } else { "" },
+            times[times.len() / 2],
+            times[times.len() * 99 / 100]
+        );
+    }
     println!(
-        "| speed | workers × threads | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
+        "model frame time, back to back: {:.1} ms on all cores, {:.1} ms on one thread (latency goal: p99 <= 1.5 x the row's)\n",
+        frame_ms[0], frame_ms[1]
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| speed | workers × threads | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | latency p99 / frame time | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     // (speed, workers, threads per worker, ONNX Runtime spinning)
     let runs = [
         (1.0, 1, 0, false),
         (1.0, 1, 0, true),
+        (1.0, 1, 1, false),
         (5.0, 1, 0, false),
         (10.0, 1, 0, false),
         (20.0, 1, 0, false),
@@ -161,16 +163,18 @@ fn main() {
         let s = daemon::run(&c, stop, |_| {}).unwrap();
         let rss = timer.join().unwrap();
         let ingested = s.events as f64 / s.wall_s / 1e6;
+        let yardstick = frame_ms[usize::from(threads == 1)];
         let threads = if threads == 0 { "all".to_string() } else { threads.to_string() }
             + if spinning { ", spinning" } else { "" };
         println!(
-            "| ×{factor} | {workers} × {threads} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
+            "| ×{factor} | {workers} × {threads} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
             rate_mev_s * factor,
             ingested / baseline,
             s.frames as f64 / s.wall_s,
             s.dropped_overload,
             s.latency_p50_ms,
             s.latency_p99_ms,
+            s.latency_p99_ms / yardstick,
             s.stages.infer_ms[0],
             s.stages.infer_ms[1],
             s.stages.track_ms[0],

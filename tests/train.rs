@@ -13,8 +13,9 @@ use eventpoint::rng::Rng;
 use eventpoint::train::burn::tensor::{Device, Tensor, TensorData};
 use eventpoint::train::{EventPointNet, TrainConfig, TrainOptions, train};
 
-/// A configuration small enough for a test: 48×32 crops, a narrow net, 3 stages.
-fn tiny_config(steps: [usize; 3]) -> TrainConfig {
+/// A configuration small enough for a test: the shipped CPU preset's stages with `steps`
+/// each, 48×32 crops, a narrow net.
+fn tiny_config(steps: [usize; 5]) -> TrainConfig {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.toml")).unwrap();
     let mut config: TrainConfig = toml::from_str(&text).unwrap();
     config.model = Architecture { width: 0.125, descriptor_dim: 16 };
@@ -23,6 +24,7 @@ fn tiny_config(steps: [usize; 3]) -> TrainConfig {
     config.validation.samples = 2;
     config.validation.every = 2;
     config.checkpoint_every = 2;
+    assert_eq!(config.stages.len(), steps.len(), "one step count per stage of config/train.toml");
     for (stage, n) in config.stages.iter_mut().zip(steps) {
         stage.steps = n;
         stage.adaptation.homographies = 2;
@@ -43,13 +45,18 @@ fn checkpoint_weights(dir: &Path, arch: &Architecture) -> Vec<(Vec<f32>, Vec<f32
 
 #[test]
 fn the_shipped_configurations_are_valid() {
-    for name in ["config/train.toml", "config/train-paper.toml"] {
-        let config = TrainConfig::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join(name)).unwrap();
-        assert_eq!(
-            config.stages.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
-            ["bootstrap", "adaptation", "refine"]
-        );
-    }
+    let read = |name: &str| TrainConfig::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join(name)).unwrap();
+    let names = |c: &TrainConfig| c.stages.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&read("config/train-paper.toml")), ["bootstrap", "adaptation", "refine"]);
+    let cpu = read("config/train.toml");
+    assert_eq!(names(&cpu), ["bootstrap", "adaptation", "adaptation", "refine", "long-gap"]);
+    // The last stage's overrides reach its samples and its optimizer; the others keep `data`'s.
+    let last = cpu.stages.len() - 1;
+    assert_eq!(cpu.stage_data(last).partner_window_us, (10_000, 10_000));
+    assert_eq!(cpu.stage_data(last).partner_gap_us, (20_000, 100_000));
+    assert_eq!(cpu.stage_learning_rate(last), 0.0005);
+    assert_eq!(cpu.stage_data(0).partner_gap_us, cpu.data.partner_gap_us);
+    assert_eq!(cpu.stage_learning_rate(0), cpu.optimizer.learning_rate);
 }
 
 #[test]
@@ -57,7 +64,7 @@ fn onnx_export_matches_burn_on_random_frames() {
     let arch = Architecture { width: 0.25, descriptor_dim: 32 };
     let device = Device::flex();
     let net = EventPointNet::init(&arch, 7, &device);
-    let mut config = tiny_config([1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.model = arch;
     let bytes = eventpoint::train::export::onnx_bytes(&net, &config, 0);
     let mut model = Model::from_bytes(
@@ -85,7 +92,7 @@ fn onnx_export_matches_burn_on_random_frames() {
 
 #[test]
 fn a_resumed_run_equals_an_uninterrupted_one() {
-    let config = tiny_config([2, 2, 1]);
+    let config = tiny_config([1, 1, 1, 1, 1]);
     let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let all = train(&config, &options(straight.path(), false, None)).unwrap();
     assert_eq!((all.step, all.total_steps), (5, 5));
@@ -121,22 +128,29 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
 
 #[test]
 fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
-    let mut config = tiny_config([1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.optimizer.learning_rate = 3.0;
     assert!(config.validate().unwrap_err().contains("optimizer.learning_rate"));
-    let mut config = tiny_config([1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.stages[1].steps = 0;
     assert!(config.validate().unwrap_err().contains("stages[1] (adaptation).steps"));
-    let mut config = tiny_config([1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.data.crop = eventpoint::SensorSize::new(50, 32);
     assert!(config.validate().unwrap_err().contains("crop"));
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    config.stages[4].learning_rate = Some(0.0);
+    assert!(config.validate().unwrap_err().contains("stages[4] (long-gap).learning_rate"));
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    config.stages[4].partner_window_us = Some((10_000, 5_000));
+    let err = config.validate().unwrap_err();
+    assert!(err.contains("stages[4] (long-gap)") && err.contains("partner_window_us"), "{err}");
     let bad_key = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(bad_key.path(), "seed = 1\nlearning_rat = 0.1\n").unwrap();
     let err = TrainConfig::from_file(bad_key.path()).unwrap_err().to_string();
     assert!(err.contains("learning_rat"), "{err}");
 
     let dir = tempfile::tempdir().unwrap();
-    let config = tiny_config([1, 1, 1]);
+    let config = tiny_config([1, 1, 1, 1, 1]);
     let err = train(&config, &options(dir.path(), true, None)).unwrap_err().to_string();
     assert!(err.contains("no checkpoint to resume"), "{err}");
     train(&config, &options(dir.path(), false, Some(1))).unwrap();
@@ -158,7 +172,7 @@ fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
 fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_steps() {
     let dir = tempfile::tempdir().unwrap();
     let config_path = dir.path().join("train.toml");
-    std::fs::write(&config_path, toml::to_string(&tiny_config([300, 2, 2])).unwrap()).unwrap();
+    std::fs::write(&config_path, toml::to_string(&tiny_config([300, 1, 1, 1, 1])).unwrap()).unwrap();
     let out = dir.path().join("run");
     let train_cmd = |resume: bool| {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_eventpoint"));

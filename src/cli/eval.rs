@@ -65,6 +65,16 @@ struct PlanarArgs {
     /// Sensor size instead of the scene file's.
     #[arg(long)]
     sensor: Option<SensorSize>,
+    /// Non-maximum suppression radius for every model, pixels (default: 4).
+    #[arg(long)]
+    nms_radius: Option<usize>,
+    /// Correct-match threshold of the precision measure, pixels (the paper: 3).
+    #[arg(long, default_value_t = 3.0)]
+    precision_px: f64,
+    /// Lowe's ratio test on every method's matches (best / second-best distance below
+    /// this); default: mutual nearest neighbours only.
+    #[arg(long)]
+    ratio: Option<f32>,
     /// Number of sequences per texture (seeds scene.seed, scene.seed + 1, ...).
     #[arg(long, default_value_t = 3)]
     sequences: usize,
@@ -89,6 +99,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
         scene.sensor = s;
     }
     let mut protocol = PlanarProtocol::paper(scene, args.sequences);
+    protocol.precision_px = args.precision_px;
     protocol.textures = args
         .texture
         .iter()
@@ -97,7 +108,8 @@ fn planar(args: PlanarArgs) -> Result<()> {
             Err(_) => TextureSource::Image(PathBuf::from(t)),
         })
         .collect();
-    let params = PairParams::default();
+    let mut params = PairParams::default();
+    params.matching.ratio = args.ratio;
     if args.model.is_empty() && args.baselines.is_empty() {
         anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
     }
@@ -106,6 +118,10 @@ fn planar(args: PlanarArgs) -> Result<()> {
         let mut model = Model::load(path, SessionOptions::default())?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
         let mut params = PairParams::for_model(model.info());
+        params.matching.ratio = args.ratio;
+        if let Some(r) = args.nms_radius {
+            params.detector.nms_radius = r;
+        }
         if let Some(t) = args.threshold {
             params.detector.threshold = t;
         }
@@ -117,7 +133,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
             rows.push((b.name().to_string(), evaluate(&mut Method::Baseline(*b, &mut worker), &protocol, &params)?));
         }
     }
-    let table = markdown_table(&rows);
+    let table = markdown_table(&rows, protocol.precision_px);
     print!("{table}");
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("planar.md"), &table)?;

@@ -197,11 +197,12 @@ pub fn evaluate(
         .collect())
 }
 
-/// The summaries as a markdown table, one row per method and gap.
-pub fn markdown_table(rows: &[(String, Vec<GapSummary>)]) -> String {
+/// The summaries as a markdown table, one row per method and gap; `precision_px` is the
+/// protocol's correct-match threshold (for the header).
+pub fn markdown_table(rows: &[(String, Vec<GapSummary>)], precision_px: f64) -> String {
     let f = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |x| format!("{x:.digits$}"));
-    let mut s = String::from(
-        "| method | gap ms | pairs | reprojection px | precision@3px | corner error px | success | repeatability | matches |\n|---|---|---|---|---|---|---|---|---|\n",
+    let mut s = format!(
+        "| method | gap ms | pairs | reprojection px | precision@{precision_px}px | corner error px | success | repeatability | matches |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for (method, gaps) in rows {
         for g in gaps {

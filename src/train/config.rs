@@ -108,6 +108,16 @@ pub struct StageConfig {
     /// Textures of this stage's scenes (default: `data.textures`).
     #[serde(default)]
     pub textures: Option<Vec<crate::sim::Procedural>>,
+    /// Learning rate of this stage (default: `optimizer.learning_rate`), e.g. lower for a
+    /// last stage that fine-tunes.
+    #[serde(default)]
+    pub learning_rate: Option<f64>,
+    /// Partner-frame delay range of this stage, microseconds (default: `data.partner_gap_us`).
+    #[serde(default)]
+    pub partner_gap_us: Option<(i64, i64)>,
+    /// Partner-frame window range of this stage, microseconds (default: `data.partner_window_us`).
+    #[serde(default)]
+    pub partner_window_us: Option<(i64, i64)>,
 }
 
 /// Validation settings.
@@ -149,6 +159,27 @@ impl TrainConfig {
             start += s.steps;
         }
         None
+    }
+
+    /// How the samples of stage `k` look: `data` with the stage's overrides.
+    pub fn stage_data(&self, k: usize) -> SampleConfig {
+        let stage = &self.stages[k];
+        let mut data = self.data.clone();
+        if let Some(textures) = &stage.textures {
+            data.textures = textures.clone();
+        }
+        if let Some(gap) = stage.partner_gap_us {
+            data.partner_gap_us = gap;
+        }
+        if let Some(window) = stage.partner_window_us {
+            data.partner_window_us = window;
+        }
+        data
+    }
+
+    /// The learning rate of stage `k`.
+    pub fn stage_learning_rate(&self, k: usize) -> f64 {
+        self.stages[k].learning_rate.unwrap_or(self.optimizer.learning_rate)
     }
 
     /// Checks every value, naming the key of the first bad one.
@@ -201,6 +232,10 @@ impl TrainConfig {
             if s.textures.as_ref().is_some_and(|t| t.is_empty()) {
                 return Err(format!("{key}.textures must not be empty"));
             }
+            if s.learning_rate.is_some_and(|lr| !(lr.is_finite() && lr > 0.0 && lr < 1.0)) {
+                return Err(format!("{key}.learning_rate = {:?} must be in (0, 1)", s.learning_rate));
+            }
+            self.stage_data(k).validate().map_err(|e| format!("{key}: {e}"))?;
             let a = &s.adaptation;
             if s.labels == Labels::Homographic && !(a.threshold > 0.0 && a.threshold < 1.0) {
                 return Err(format!("{key}.adaptation.threshold = {} must be in (0, 1)", a.threshold));

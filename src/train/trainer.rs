@@ -162,7 +162,7 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         let batch = batch::build(&batch_samples, labels, config.loss.hinge.epsilon_px, &device);
         let (loss, parts) = step_loss(&net, &batch, config, stage.detector_weight, stage.descriptor_weight);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optimizer.step(config.optimizer.learning_rate, net, grads);
+        net = optimizer.step(config.stage_learning_rate(stage_index), net, grads);
         step += 1;
         recent.push_back(parts.total);
         if recent.len() > 50 {
@@ -308,10 +308,7 @@ fn spawn_sampler(
         .spawn(move || {
             for step in from..to {
                 let (stage, _) = config.stage_at(step).expect("step inside the schedule");
-                let mut data = config.data.clone();
-                if let Some(textures) = &config.stages[stage].textures {
-                    data.textures = textures.clone();
-                }
+                let data = config.stage_data(stage);
                 let batch: anyhow::Result<Vec<Sample>> = (0..config.batch_size)
                     .map(|k| {
                         data.sample(sample_seed(config.seed, step, k))
