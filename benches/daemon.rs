@@ -119,7 +119,6 @@ fn main() {
     let runs = [
         (1.0, 1, 0, false),
         (1.0, 1, 0, true),
-        (1.0, 1, 1, false),
         (5.0, 1, 0, false),
         (10.0, 1, 0, false),
         (20.0, 1, 0, false),
