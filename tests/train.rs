@@ -53,13 +53,16 @@ fn the_shipped_configurations_are_valid() {
 }
 
 #[test]
-fn a_stage_overrides_the_samples_and_learning_rate_it_names() {
+fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
     let mut config = tiny_config([1, 1, 1, 1]);
     let last = config.stages.len() - 1;
     config.stages[last].learning_rate = Some(0.0003);
     config.stages[last].partner_gap_us = Some((90_000, 100_000));
     config.stages[last].partner_window_us = Some((10_000, 10_000));
+    config.stages[last].descriptor_pair_weights = Some([0.2, 0.2, 1.0]);
     config.validate().unwrap();
+    assert_eq!(config.stage_pair_weights(last), [0.2, 0.2, 1.0]);
+    assert_eq!(config.stage_pair_weights(0), [1.0; 3]);
     assert_eq!(config.stage_learning_rate(last), 0.0003);
     assert_eq!(config.stage_learning_rate(0), config.optimizer.learning_rate);
     assert_eq!(config.stage_data(0).partner_gap_us, config.data.partner_gap_us);
@@ -109,6 +112,7 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
     config.stages[3].learning_rate = Some(0.0003);
     config.stages[3].partner_gap_us = Some((20_000, 100_000));
     config.stages[3].partner_window_us = Some((10_000, 10_000));
+    config.stages[3].descriptor_pair_weights = Some([0.2, 0.2, 1.0]);
     let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let all = train(&config, &options(straight.path(), false, None)).unwrap();
     assert_eq!((all.step, all.total_steps), (5, 5));
@@ -156,6 +160,9 @@ fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
     let mut config = tiny_config([1, 1, 1, 1]);
     config.stages[3].learning_rate = Some(0.0);
     assert!(config.validate().unwrap_err().contains("stages[3] (refine).learning_rate"));
+    let mut config = tiny_config([1, 1, 1, 1]);
+    config.stages[3].descriptor_pair_weights = Some([0.0, 0.0, 0.0]);
+    assert!(config.validate().unwrap_err().contains("stages[3] (refine).descriptor_pair_weights"));
     let mut config = tiny_config([1, 1, 1, 1]);
     config.stages[3].partner_window_us = Some((10_000, 5_000));
     let err = config.validate().unwrap_err();

@@ -33,14 +33,22 @@ pub struct Batch {
     pub pair_b: Tensor<1, Int>,
     /// Correspondences s [pairs, P, P].
     pub correspondence: Tensor<3>,
-    /// Pairs that count [pairs, P, P] (both cells active).
+    /// Weight of each cell pair [pairs, P, P]: its frame pair's weight where both cells
+    /// are active, 0 elsewhere.
     pub mask: Tensor<3>,
     /// Cells per image (Hc, Wc).
     pub cells: (usize, usize),
 }
 
-/// Builds a batch from `samples` with their (possibly replaced) `labels`.
-pub fn build(samples: &[Sample], labels: Vec<Vec<u8>>, epsilon_px: f64, device: &Device) -> Batch {
+/// Builds a batch from `samples` with their (possibly replaced) `labels`; the cell pairs
+/// of [`DESCRIPTOR_PAIRS`]`[k]` weigh `pair_weights[k]` in the descriptor loss.
+pub fn build(
+    samples: &[Sample],
+    labels: Vec<Vec<u8>>,
+    epsilon_px: f64,
+    pair_weights: [f64; DESCRIPTOR_PAIRS.len()],
+    device: &Device,
+) -> Batch {
     let (w, h) = (samples[0].frames[0].width, samples[0].frames[0].height);
     let (wc, hc) = (w / 8, h / 8);
     let mut pixels = Vec::with_capacity(samples.len() * FRAMES * w * h);
@@ -56,13 +64,13 @@ pub fn build(samples: &[Sample], labels: Vec<Vec<u8>>, epsilon_px: f64, device: 
     let mut mask = Vec::with_capacity(corr.capacity());
     for (k, s) in samples.iter().enumerate() {
         let active: Vec<Vec<bool>> = s.frames.iter().map(active_cells).collect();
-        for (a, b) in DESCRIPTOR_PAIRS {
+        for ((a, b), weight) in DESCRIPTOR_PAIRS.into_iter().zip(pair_weights) {
             a_idx.push((k * FRAMES + a) as i64);
             b_idx.push((k * FRAMES + b) as i64);
             let a_to_b = s.to_low[b].inverse().map(|inv| inv.compose(&s.to_low[a]));
             corr.extend(correspondences(a_to_b.as_ref(), hc, wc, epsilon_px));
             for i in 0..p {
-                mask.extend((0..p).map(|j| f32::from(u8::from(active[a][i] && active[b][j]))));
+                mask.extend((0..p).map(|j| if active[a][i] && active[b][j] { weight as f32 } else { 0.0 }));
             }
         }
     }
@@ -274,6 +282,27 @@ mod tests {
         let shifted = correspondences(Some(&Homography::translation(4.0, 0.0)), 3, 4, 8.0);
         assert_eq!(shifted[1], 1.0, "cell 0 moved by 4 px is 4 px from cell 1");
         assert!(correspondences(None, 3, 4, 8.0).iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn pair_weights_scale_the_cell_pairs_of_their_frame_pair_only() {
+        let config =
+            crate::dataset::SampleConfig { crop: crate::events::SensorSize::new(48, 32), ..Default::default() };
+        let samples = vec![config.sample(5).unwrap()];
+        let labels: Vec<Vec<u8>> = samples[0].labels.to_vec();
+        let device = Device::flex();
+        let slabs = |weights| -> Vec<Vec<f32>> {
+            let batch = build(&samples, labels.clone(), 8.0, weights, &device);
+            let mask = batch.mask.into_data().try_to_vec::<f32>().unwrap();
+            mask.chunks(mask.len() / DESCRIPTOR_PAIRS.len()).map(<[f32]>::to_vec).collect()
+        };
+        let paper = slabs([1.0; 3]);
+        assert!(paper.iter().all(|slab| slab.iter().all(|&v| v == 0.0 || v == 1.0)));
+        assert!(paper.iter().all(|slab| slab.contains(&1.0)), "every frame pair has active cells");
+        let stressed = slabs([0.0, 0.5, 2.0]);
+        for (k, w) in [0.0f32, 0.5, 2.0].into_iter().enumerate() {
+            assert!(stressed[k].iter().zip(&paper[k]).all(|(&s, &p)| s == w * p), "pair {k}");
+        }
     }
 
     #[test]

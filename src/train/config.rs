@@ -118,6 +118,10 @@ pub struct StageConfig {
     /// Partner-frame window range of this stage, microseconds (default: `data.partner_window_us`).
     #[serde(default)]
     pub partner_window_us: Option<(i64, i64)>,
+    /// Weights of the descriptor pairs F_h–F_l, F_m–F_l and F_l–partner in the hinge loss
+    /// (default: 1 each, the paper's), e.g. to stress the pairs across motion.
+    #[serde(default)]
+    pub descriptor_pair_weights: Option<[f64; 3]>,
 }
 
 /// Validation settings.
@@ -177,6 +181,11 @@ impl TrainConfig {
         data
     }
 
+    /// The descriptor pair weights of stage `k`.
+    pub fn stage_pair_weights(&self, k: usize) -> [f64; 3] {
+        self.stages[k].descriptor_pair_weights.unwrap_or([1.0; 3])
+    }
+
     /// The learning rate of stage `k`.
     pub fn stage_learning_rate(&self, k: usize) -> f64 {
         self.stages[k].learning_rate.unwrap_or(self.optimizer.learning_rate)
@@ -234,6 +243,11 @@ impl TrainConfig {
             }
             if s.learning_rate.is_some_and(|lr| !(lr.is_finite() && lr > 0.0 && lr < 1.0)) {
                 return Err(format!("{key}.learning_rate = {:?} must be in (0, 1)", s.learning_rate));
+            }
+            if let Some(w) = s.descriptor_pair_weights
+                && (w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().sum::<f64>() <= 0.0)
+            {
+                return Err(format!("{key}.descriptor_pair_weights = {w:?} must be >= 0, not all 0"));
             }
             self.stage_data(k).validate().map_err(|e| format!("{key}: {e}"))?;
             let a = &s.adaptation;

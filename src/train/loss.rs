@@ -75,10 +75,11 @@ pub fn focal_loss(
 
 /// The descriptor loss l_desc between `desc_a` and `desc_b` ([N, D, Hc, Wc], unit
 /// length per cell): `correspondence` [N, P, P] (P = Hc·Wc) is 1 where cell i of a and
-/// cell j of b see the same point (s in the paper), `mask` [N, P, P] is 1 for the pairs
-/// that count. With λ = [`HingeParams::lambda`] the result is the paper's
-/// (λ·Σ positive terms + Σ negative terms) / pairs; without, the mean over positive pairs
-/// plus the mean over negative pairs.
+/// cell j of b see the same point (s in the paper), `mask` [N, P, P] weighs the pairs
+/// that count (0 for the others; 1 each for the paper's loss). With λ =
+/// [`HingeParams::lambda`] the result is the paper's (λ·Σ positive terms + Σ negative
+/// terms) / pairs; without, the weighted mean over positive pairs plus the weighted mean
+/// over negative pairs.
 pub fn descriptor_loss(
     desc_a: Tensor<4>,
     desc_b: Tensor<4>,

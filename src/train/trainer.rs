@@ -159,7 +159,8 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
                 batch::homographic_labels(&net.valid(), &batch_samples, &stage.adaptation, &mut rng, &Device::flex())
             }
         };
-        let batch = batch::build(&batch_samples, labels, config.loss.hinge.epsilon_px, &device);
+        let pair_weights = config.stage_pair_weights(stage_index);
+        let batch = batch::build(&batch_samples, labels, config.loss.hinge.epsilon_px, pair_weights, &device);
         let (loss, parts) = step_loss(&net, &batch, config, stage.detector_weight, stage.descriptor_weight);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optimizer.step(config.stage_learning_rate(stage_index), net, grads);
@@ -271,7 +272,7 @@ fn validate(net: &EventPointNet, samples: &[Sample], config: &TrainConfig) -> St
     let count = chunks.len() as f64;
     for chunk in chunks {
         let labels = chunk.iter().flat_map(|s| s.labels.iter().cloned()).collect();
-        let batch = batch::build(chunk, labels, config.loss.hinge.epsilon_px, &device);
+        let batch = batch::build(chunk, labels, config.loss.hinge.epsilon_px, [1.0; 3], &device);
         let (_, parts) = step_loss(net, &batch, config, 1.0, 1.0);
         sum.detector += parts.detector / count;
         sum.descriptor += parts.descriptor / count;
