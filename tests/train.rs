@@ -60,6 +60,7 @@ fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
     config.stages[last].partner_gap_us = Some((90_000, 100_000));
     config.stages[last].partner_window_us = Some((10_000, 10_000));
     config.stages[last].descriptor_pair_weights = Some([0.2, 0.2, 1.0]);
+    config.stages[last].speed_px_s = Some((50.0, 200.0));
     config.validate().unwrap();
     assert_eq!(config.stage_pair_weights(last), [0.2, 0.2, 1.0]);
     assert_eq!(config.stage_pair_weights(0), [1.0; 3]);
@@ -68,6 +69,8 @@ fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
     assert_eq!(config.stage_data(0).partner_gap_us, config.data.partner_gap_us);
     let data = config.stage_data(last);
     assert_eq!(data.partner_window_us, (10_000, 10_000));
+    assert_eq!(data.speed_px_s, (50.0, 200.0));
+    assert_eq!(config.stage_data(0).speed_px_s, config.data.speed_px_s);
     for seed in 0..4 {
         let gap = data.sample(seed).unwrap().partner_gap_us;
         assert!((90_000..=100_000).contains(&gap), "partner {gap} µs later");

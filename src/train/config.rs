@@ -118,6 +118,10 @@ pub struct StageConfig {
     /// Partner-frame window range of this stage, microseconds (default: `data.partner_window_us`).
     #[serde(default)]
     pub partner_window_us: Option<(i64, i64)>,
+    /// Peak image-speed range of this stage's scenes, pixels per second (default:
+    /// `data.speed_px_s`); rotation, zoom and perspective change in step with it.
+    #[serde(default)]
+    pub speed_px_s: Option<(f64, f64)>,
     /// Weights of the descriptor pairs F_h–F_l, F_m–F_l and F_l–partner in the hinge loss
     /// (default: 1 each, the paper's), e.g. to stress the pairs across motion.
     #[serde(default)]
@@ -177,6 +181,9 @@ impl TrainConfig {
         }
         if let Some(window) = stage.partner_window_us {
             data.partner_window_us = window;
+        }
+        if let Some(speed) = stage.speed_px_s {
+            data.speed_px_s = speed;
         }
         data
     }
