@@ -15,7 +15,7 @@ use eventpoint::train::{EventPointNet, TrainConfig, TrainOptions, train};
 
 /// A configuration small enough for a test: the shipped CPU preset's stages with `steps`
 /// each, 48×32 crops, a narrow net.
-fn tiny_config(steps: [usize; 4]) -> TrainConfig {
+fn tiny_config(steps: [usize; 5]) -> TrainConfig {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.toml")).unwrap();
     let mut config: TrainConfig = toml::from_str(&text).unwrap();
     config.model = Architecture { width: 0.125, descriptor_dim: 16 };
@@ -49,12 +49,12 @@ fn the_shipped_configurations_are_valid() {
     let names = |c: &TrainConfig| c.stages.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
     assert_eq!(names(&read("config/train-paper.toml")), ["bootstrap", "adaptation", "refine"]);
     let cpu = read("config/train.toml");
-    assert_eq!(names(&cpu), ["bootstrap", "adaptation", "adaptation", "refine"]);
+    assert_eq!(names(&cpu), ["bootstrap", "adaptation", "adaptation", "refine", "hard-negatives"]);
 }
 
 #[test]
 fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     let last = config.stages.len() - 1;
     config.stages[last].learning_rate = Some(0.0003);
     config.stages[last].partner_gap_us = Some((90_000, 100_000));
@@ -82,7 +82,7 @@ fn onnx_export_matches_burn_on_random_frames() {
     let arch = Architecture { width: 0.25, descriptor_dim: 32 };
     let device = Device::flex();
     let net = EventPointNet::init(&arch, 7, &device);
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.model = arch;
     let bytes = eventpoint::train::export::onnx_bytes(&net, &config, 0);
     let mut model = Model::from_bytes(
@@ -110,12 +110,13 @@ fn onnx_export_matches_burn_on_random_frames() {
 
 #[test]
 fn a_resumed_run_equals_an_uninterrupted_one() {
-    let mut config = tiny_config([2, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     // The last step runs with a stage's own learning rate and partner frames.
     config.stages[3].learning_rate = Some(0.0003);
     config.stages[3].partner_gap_us = Some((20_000, 100_000));
     config.stages[3].partner_window_us = Some((10_000, 10_000));
     config.stages[3].descriptor_pair_weights = Some([0.2, 0.2, 1.0]);
+    config.stages[3].hardest_negative_weight = Some(1.0);
     let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let all = train(&config, &options(straight.path(), false, None)).unwrap();
     assert_eq!((all.step, all.total_steps), (5, 5));
@@ -151,22 +152,25 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
 
 #[test]
 fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.optimizer.learning_rate = 3.0;
     assert!(config.validate().unwrap_err().contains("optimizer.learning_rate"));
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.stages[1].steps = 0;
     assert!(config.validate().unwrap_err().contains("stages[1] (adaptation).steps"));
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.data.crop = eventpoint::SensorSize::new(50, 32);
     assert!(config.validate().unwrap_err().contains("crop"));
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.stages[3].learning_rate = Some(0.0);
     assert!(config.validate().unwrap_err().contains("stages[3] (refine).learning_rate"));
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    config.stages[3].hardest_negative_weight = Some(-1.0);
+    assert!(config.validate().unwrap_err().contains("stages[3] (refine).hardest_negative_weight"));
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.stages[3].descriptor_pair_weights = Some([0.0, 0.0, 0.0]);
     assert!(config.validate().unwrap_err().contains("stages[3] (refine).descriptor_pair_weights"));
-    let mut config = tiny_config([1, 1, 1, 1]);
+    let mut config = tiny_config([1, 1, 1, 1, 1]);
     config.stages[3].partner_window_us = Some((10_000, 5_000));
     let err = config.validate().unwrap_err();
     assert!(err.contains("stages[3] (refine)") && err.contains("partner_window_us"), "{err}");
@@ -176,7 +180,7 @@ fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
     assert!(err.contains("learning_rat"), "{err}");
 
     let dir = tempfile::tempdir().unwrap();
-    let config = tiny_config([1, 1, 1, 1]);
+    let config = tiny_config([1, 1, 1, 1, 1]);
     let err = train(&config, &options(dir.path(), true, None)).unwrap_err().to_string();
     assert!(err.contains("no checkpoint to resume"), "{err}");
     train(&config, &options(dir.path(), false, Some(1))).unwrap();
@@ -198,7 +202,7 @@ fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
 fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_steps() {
     let dir = tempfile::tempdir().unwrap();
     let config_path = dir.path().join("train.toml");
-    std::fs::write(&config_path, toml::to_string(&tiny_config([300, 1, 1, 1])).unwrap()).unwrap();
+    std::fs::write(&config_path, toml::to_string(&tiny_config([300, 1, 1, 1, 1])).unwrap()).unwrap();
     let out = dir.path().join("run");
     let train_cmd = |resume: bool| {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_eventpoint"));
@@ -222,7 +226,7 @@ fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_ste
         Command::new("kill").arg(signal).arg(child.id().to_string()).status().unwrap();
         let status = child.wait().unwrap();
         let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
-        assert!(saved["step"].as_u64().unwrap() < 303, "{signal} came mid-run");
+        assert!(saved["step"].as_u64().unwrap() < 304, "{signal} came mid-run");
         if signal == "-TERM" {
             assert!(status.success(), "SIGTERM saves a checkpoint and exits cleanly");
             let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
@@ -235,5 +239,5 @@ fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_ste
     let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
     let steps: Vec<usize> =
         log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
-    assert_eq!(steps, (1..=303).collect::<Vec<_>>(), "every step once, in order");
+    assert_eq!(steps, (1..=304).collect::<Vec<_>>(), "every step once, in order");
 }

@@ -122,6 +122,10 @@ pub struct StageConfig {
     /// `data.speed_px_s`); rotation, zoom and perspective change in step with it.
     #[serde(default)]
     pub speed_px_s: Option<(f64, f64)>,
+    /// Weight of the hardest-negative term of the descriptor loss in this stage (not in
+    /// the paper; default: without, see [`super::loss::descriptor_loss`]).
+    #[serde(default)]
+    pub hardest_negative_weight: Option<f64>,
     /// Weights of the descriptor pairs F_h–F_l, F_m–F_l and F_l–partner in the hinge loss
     /// (default: 1 each, the paper's), e.g. to stress the pairs across motion.
     #[serde(default)]
@@ -250,6 +254,9 @@ impl TrainConfig {
             }
             if s.learning_rate.is_some_and(|lr| !(lr.is_finite() && lr > 0.0 && lr < 1.0)) {
                 return Err(format!("{key}.learning_rate = {:?} must be in (0, 1)", s.learning_rate));
+            }
+            if s.hardest_negative_weight.is_some_and(|w| !(w >= 0.0 && w.is_finite())) {
+                return Err(format!("{key}.hardest_negative_weight = {:?} must be >= 0", s.hardest_negative_weight));
             }
             if let Some(w) = s.descriptor_pair_weights
                 && (w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().sum::<f64>() <= 0.0)

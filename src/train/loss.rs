@@ -80,12 +80,18 @@ pub fn focal_loss(
 /// [`HingeParams::lambda`] the result is the paper's (λ·Σ positive terms + Σ negative
 /// terms) / pairs; without, the weighted mean over positive pairs plus the weighted mean
 /// over negative pairs.
+///
+/// `hardest_negative_weight` adds a term that is not in the paper: for each cell of `a`
+/// with a correspondence, the hinge (margin m_n) on its most similar non-corresponding
+/// cell of `b`, averaged over those cells. The mean over all negative pairs is ruled by
+/// the many easy ones, while nearest-neighbour matching fails on the hardest.
 pub fn descriptor_loss(
     desc_a: Tensor<4>,
     desc_b: Tensor<4>,
     correspondence: Tensor<3>,
     mask: Tensor<3>,
     params: HingeParams,
+    hardest_negative_weight: Option<f64>,
 ) -> Tensor<1> {
     let [n, d, hc, wc] = desc_a.dims();
     let a = desc_a.reshape([n, d, hc * wc]);
@@ -94,15 +100,23 @@ pub fn descriptor_loss(
     let positive_pairs = correspondence.clone().mul(mask.clone());
     let negative_pairs = correspondence.neg().add_scalar(1.0).mul(mask);
     let positive = relu(similarity.clone().neg().add_scalar(params.positive_margin)).mul(positive_pairs.clone());
-    let negative = relu(similarity.sub_scalar(params.negative_margin)).mul(negative_pairs.clone());
+    let negative = relu(similarity.clone().sub_scalar(params.negative_margin)).mul(negative_pairs.clone());
     let count = |t: Tensor<3>| t.sum().into_scalar::<f32>().max(1.0) as f64;
-    let (n_pos, n_neg) = (count(positive_pairs), count(negative_pairs));
+    let (n_pos, n_neg) = (count(positive_pairs.clone()), count(negative_pairs.clone()));
     // The paper's form, (λ·Σ positive + Σ negative) / pairs, or both means.
     let (w_pos, w_neg) = match params.lambda {
         Some(lambda) => (lambda / (n_pos + n_neg), 1.0 / (n_pos + n_neg)),
         None => (1.0 / n_pos, 1.0 / n_neg),
     };
-    positive.sum().mul_scalar(w_pos).add(negative.sum().mul_scalar(w_neg)).reshape([1])
+    let paper = positive.sum().mul_scalar(w_pos).add(negative.sum().mul_scalar(w_neg)).reshape([1]);
+    let Some(weight) = hardest_negative_weight else { return paper };
+    // Cells that are no negative of a row sit at similarity −2, below any real one.
+    let is_negative = negative_pairs.clone().greater_elem(0.0).float();
+    let hardest = similarity.mul(is_negative.clone()).sub(is_negative.neg().add_scalar(1.0).mul_scalar(2.0)).max_dim(2);
+    let has_positive = positive_pairs.sum_dim(2).greater_elem(0.0).float();
+    let rows = count(has_positive.clone());
+    let hard = relu(hardest.sub_scalar(params.negative_margin)).mul(has_positive).sum().mul_scalar(1.0 / rows);
+    paper.add(hard.mul_scalar(weight).reshape([1]))
 }
 
 #[cfg(test)]
@@ -150,13 +164,20 @@ mod tests {
         let eye = Tensor::<3>::from_data(TensorData::new(vec![1f32, 0.0, 0.0, 1.0], [1, 2, 2]), &device);
         let all = Tensor::<3>::ones([1, 2, 2], &device);
         let a = desc([1.0, 0.0, 0.0, 1.0]);
-        let loss = |b| descriptor_loss(a.clone(), b, eye.clone(), all.clone(), hinge).into_scalar::<f32>();
+        let loss = |b| descriptor_loss(a.clone(), b, eye.clone(), all.clone(), hinge, None).into_scalar::<f32>();
         assert!(loss(a.clone()) < 1e-6, "same descriptors: positives at 1, negatives at 0");
         // Swapped: each positive pair has similarity 0 (loss 1), each negative 1 (loss 0.8).
         let swapped = loss(desc([0.0, 1.0, 1.0, 0.0]));
         assert!((swapped - 1.8).abs() < 1e-5, "{swapped}");
+        let with_hard =
+            |b| descriptor_loss(a.clone(), b, eye.clone(), all.clone(), hinge, Some(0.5)).into_scalar::<f32>();
+        assert!(with_hard(a.clone()) < 1e-6, "the hardest negative is orthogonal: below the margin");
+        // Swapped: each row's hardest negative has similarity 1, a hinge of 0.8.
+        let swapped_hard = with_hard(desc([0.0, 1.0, 1.0, 0.0]));
+        assert!((swapped_hard - (1.8 + 0.5 * 0.8)).abs() < 1e-5, "{swapped_hard}");
         let paper = HingeParams { lambda: Some(0.5), ..hinge };
-        let weighted = descriptor_loss(a.clone(), desc([0.0, 1.0, 1.0, 0.0]), eye, all, paper).into_scalar::<f32>();
+        let weighted =
+            descriptor_loss(a.clone(), desc([0.0, 1.0, 1.0, 0.0]), eye, all, paper, None).into_scalar::<f32>();
         assert!((weighted - (0.5 * 2.0 + 2.0 * 0.8) / 4.0).abs() < 1e-5, "{weighted}");
     }
 }

@@ -161,7 +161,14 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         };
         let pair_weights = config.stage_pair_weights(stage_index);
         let batch = batch::build(&batch_samples, labels, config.loss.hinge.epsilon_px, pair_weights, &device);
-        let (loss, parts) = step_loss(&net, &batch, config, stage.detector_weight, stage.descriptor_weight);
+        let (loss, parts) = step_loss(
+            &net,
+            &batch,
+            config,
+            stage.detector_weight,
+            stage.descriptor_weight,
+            stage.hardest_negative_weight,
+        );
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optimizer.step(config.stage_learning_rate(stage_index), net, grads);
         step += 1;
@@ -240,6 +247,7 @@ fn step_loss(
     config: &TrainConfig,
     detector_weight: f64,
     descriptor_weight: f64,
+    hardest_negative_weight: Option<f64>,
 ) -> (Tensor<1>, StepLoss) {
     let device = batch.images.device();
     let out = net.forward(batch.images.clone());
@@ -253,8 +261,14 @@ fn step_loss(
     let detector = focal_loss(out.semi, target, config.loss.focal, Some(weights));
     let desc_a = out.desc.clone().select(0, batch.pair_a.clone());
     let desc_b = out.desc.select(0, batch.pair_b.clone());
-    let descriptor =
-        descriptor_loss(desc_a, desc_b, batch.correspondence.clone(), batch.mask.clone(), config.loss.hinge);
+    let descriptor = descriptor_loss(
+        desc_a,
+        desc_b,
+        batch.correspondence.clone(),
+        batch.mask.clone(),
+        config.loss.hinge,
+        hardest_negative_weight,
+    );
     let parts = StepLoss {
         detector: detector.clone().into_scalar::<f32>() as f64,
         descriptor: descriptor.clone().into_scalar::<f32>() as f64,
@@ -273,7 +287,7 @@ fn validate(net: &EventPointNet, samples: &[Sample], config: &TrainConfig) -> St
     for chunk in chunks {
         let labels = chunk.iter().flat_map(|s| s.labels.iter().cloned()).collect();
         let batch = batch::build(chunk, labels, config.loss.hinge.epsilon_px, [1.0; 3], &device);
-        let (_, parts) = step_loss(net, &batch, config, 1.0, 1.0);
+        let (_, parts) = step_loss(net, &batch, config, 1.0, 1.0, None);
         sum.detector += parts.detector / count;
         sum.descriptor += parts.descriptor / count;
     }
