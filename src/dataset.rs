@@ -12,6 +12,10 @@
 //! later, so the descriptor stage also learns to match across motion (the evaluation's
 //! task). Exact homographies tie every frame to F_l.
 
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+
 use serde::{Deserialize, Serialize};
 
 use crate::encode::triplet::{self, TripletSpec};
@@ -19,7 +23,7 @@ use crate::encode::{GrayFrame, Window, tencode};
 use crate::events::SensorSize;
 use crate::geometry::Homography;
 use crate::rng::Rng;
-use crate::sim::{CameraConfig, MotionConfig, Procedural, Scene, SceneConfig, SimError, TextureSource};
+use crate::sim::{CameraConfig, MotionConfig, Procedural, Scene, SceneConfig, SimError, Texture, TextureSource};
 
 /// The label of a cell without a keypoint (the dustbin channel).
 pub const DUSTBIN: u8 = 64;
@@ -51,8 +55,13 @@ pub struct SampleConfig {
     pub perspective: (f64, f64),
     /// Background-activity noise range, events per pixel per second.
     pub noise_rate_hz: (f64, f64),
-    /// Textures to draw from.
+    /// Procedural textures to draw from.
     pub textures: Vec<Procedural>,
+    /// Photographs (PNG files) to draw from besides: together they count as one more
+    /// texture, drawn as often as each procedural one; a sample sees a random crop of one
+    /// at a random magnification. Their corners are unknown, so with exact labels their
+    /// samples train the descriptor only.
+    pub photos: Vec<PathBuf>,
 }
 
 impl Default for SampleConfig {
@@ -71,6 +80,7 @@ impl Default for SampleConfig {
             perspective: (0.0, 0.15),
             noise_rate_hz: (0.0, 1.0),
             textures: vec![Procedural::Shapes],
+            photos: Vec::new(),
         }
     }
 }
@@ -100,6 +110,10 @@ pub struct Sample {
     pub t_base_us: i64,
     /// The window lengths used.
     pub spec: TripletSpec,
+    /// Whether `corners` and `labels` hold every corner of the scene (a texture with
+    /// exactly known corners); false for photographs and textures without them, whose
+    /// labels are all [`DUSTBIN`] and must not train the detector.
+    pub corners_known: bool,
 }
 
 impl SampleConfig {
@@ -136,8 +150,8 @@ impl SampleConfig {
         if !(self.partner_window_us.0 > 0 && self.partner_window_us.0 <= self.partner_window_us.1) {
             return Err(format!("partner_window_us = {:?} must be an ordered pair > 0", self.partner_window_us));
         }
-        if self.textures.is_empty() {
-            return Err("textures must name at least one procedural texture".into());
+        if self.textures.is_empty() && self.photos.is_empty() {
+            return Err("textures and photos are both empty: name at least one texture".into());
         }
         Ok(())
     }
@@ -160,15 +174,43 @@ impl SampleConfig {
         let mid_us = range((self.dt_mid_us.0.max(self.dt_low_us + 1), self.dt_mid_us.1), &mut rng);
         let high_us = range((self.dt_high_us.0.max(mid_us + 1), self.dt_high_us.1), &mut rng);
         let spec = TripletSpec { high_us, mid_us, low_us: self.dt_low_us };
-        let texture = self.textures[rng.below(self.textures.len() as u64) as usize];
-        let scene = Scene::new(SceneConfig {
-            sensor: self.crop,
-            texture: TextureSource::Procedural(texture),
-            motion,
-            camera,
-            seed: rng.next_u64(),
-            t_start_us: 0,
-        })?;
+        let kinds = self.textures.len() + usize::from(!self.photos.is_empty());
+        let kind = rng.below(kinds as u64) as usize;
+        let (scene, corners_known) = match self.textures.get(kind) {
+            Some(&texture) => {
+                let scene = Scene::new(SceneConfig {
+                    sensor: self.crop,
+                    texture: TextureSource::Procedural(texture),
+                    motion,
+                    camera,
+                    seed: rng.next_u64(),
+                    t_start_us: 0,
+                })?;
+                (scene, texture.corners_known())
+            }
+            None => {
+                let path = &self.photos[rng.below(self.photos.len() as u64) as usize];
+                let config = SceneConfig {
+                    sensor: self.crop,
+                    texture: TextureSource::Image(path.clone()),
+                    motion,
+                    camera,
+                    seed: rng.next_u64(),
+                    t_start_us: 0,
+                };
+                let (w, h) = Scene::texture_size(&config);
+                let photo = load_photo(path)?;
+                // 1 to 2 sensor pixels per photo pixel; the evaluation enlarges its photos
+                // to fit the view, about 1.5x.
+                let scale = rng.range(PHOTO_SCALE.0, PHOTO_SCALE.1) as f32;
+                let free = |size: usize, need: usize| (size as f32 - 1.0 - scale * (need as f32 - 1.0)).max(0.0);
+                let origin = [
+                    rng.range(0.0, free(photo.width, w) as f64 + f64::EPSILON) as f32,
+                    rng.range(0.0, free(photo.height, h) as f64 + f64::EPSILON) as f32,
+                ];
+                (Scene::with_texture(config, photo.view(origin, scale, w, h), 1.0 / scale as f64)?, false)
+            }
+        };
         // Simulate some time before the longest window so pixels have settled.
         let t_base_us = spec.high_us / 2 + 20_000 + rng.below(20_000) as i64;
         let partner_gap_us = range(self.partner_gap_us, &mut rng);
@@ -184,8 +226,41 @@ impl SampleConfig {
         });
         let labels = std::array::from_fn(|k| cell_labels(&corners[k], self.crop, &mut rng.fork(k as u64)));
         let to_low = windows.map(|w| scene.sensor_homography(w.t1_us, wl.t1_us).unwrap_or(Homography::IDENTITY));
-        Ok(Sample { frames: [fh, fm, fl, fp], corners, labels, to_low, partner_gap_us, t_base_us, spec })
+        Ok(Sample {
+            frames: [fh, fm, fl, fp],
+            corners,
+            labels,
+            to_low,
+            partner_gap_us,
+            t_base_us,
+            spec,
+            corners_known,
+        })
     }
+
+    /// Reads every photograph, so that a missing or unreadable one is reported before
+    /// training starts rather than at the first sample that draws it.
+    pub fn check_photos(&self) -> Result<(), SimError> {
+        self.photos.iter().try_for_each(|path| load_photo(path).map(drop))
+    }
+}
+
+/// Photo texture pixels per sensor pixel, drawn per sample.
+const PHOTO_SCALE: (f64, f64) = (0.5, 1.0);
+
+/// The photograph at `path` as a gray texture, read once per process (every sample that
+/// draws it shares it).
+fn load_photo(path: &Path) -> Result<Arc<Texture>, SimError> {
+    static PHOTOS: OnceLock<Mutex<HashMap<PathBuf, Arc<Texture>>>> = OnceLock::new();
+    let cache = PHOTOS.get_or_init(Default::default);
+    if let Some(photo) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(path) {
+        return Ok(photo.clone());
+    }
+    let (photo, _) =
+        Texture::from_image(path, 1, 1).map_err(|source| SimError::Texture { path: path.to_path_buf(), source })?;
+    let photo = Arc::new(photo);
+    cache.lock().unwrap_or_else(|e| e.into_inner()).insert(path.to_path_buf(), photo.clone());
+    Ok(photo)
 }
 
 /// Cell labels from points: each point is rounded to its pixel; a cell holding several
@@ -255,5 +330,38 @@ mod tests {
         assert!(checked > 0);
         let bad = SampleConfig { dt_mid_us: (10_000, 15_000), ..SampleConfig::default() };
         assert!(bad.validate().unwrap_err().contains("high"));
+    }
+
+    #[test]
+    fn photo_samples_have_events_but_no_labels() {
+        let dir = tempfile::tempdir().unwrap();
+        let photo = dir.path().join("photo.png");
+        crate::sim::procedural::generate(Procedural::Blobs, 300, 200, &mut Rng::new(5)).save_png(&photo).unwrap();
+        let config = SampleConfig { textures: vec![], photos: vec![photo.clone()], ..SampleConfig::default() };
+        config.validate().unwrap();
+        config.check_photos().unwrap();
+        let a = config.sample(3).unwrap();
+        assert_eq!(a, config.sample(3).unwrap(), "deterministic");
+        assert!(!a.corners_known);
+        assert_ne!(a.frames, config.sample(4).unwrap().frames, "another crop, magnification and motion");
+        for k in 0..FRAMES {
+            assert!(a.frames[k].data.iter().filter(|&&v| v > 0.0).count() > 200, "frame {k} has events");
+            assert!(a.labels[k].iter().all(|&l| l == DUSTBIN));
+        }
+        // Shapes and the photo alternate: each counts as one texture.
+        let mixed = SampleConfig { textures: vec![Procedural::Shapes], ..config };
+        let known: Vec<bool> = (0..40).map(|seed| mixed.sample(seed).unwrap().corners_known).collect();
+        let shapes = known.iter().filter(|&&k| k).count();
+        assert!((10..=30).contains(&shapes), "{shapes} of 40 shapes samples");
+    }
+
+    #[test]
+    fn a_missing_photo_is_named() {
+        let missing = PathBuf::from("/nonexistent/photo.png");
+        let config = SampleConfig { photos: vec![missing], ..SampleConfig::default() };
+        let err = config.check_photos().unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/photo.png"), "{err}");
+        let empty = SampleConfig { textures: vec![], ..SampleConfig::default() };
+        assert!(empty.validate().unwrap_err().contains("textures and photos"));
     }
 }

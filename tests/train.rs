@@ -13,9 +13,9 @@ use eventpoint::rng::Rng;
 use eventpoint::train::burn::tensor::{Device, Tensor, TensorData};
 use eventpoint::train::{EventPointNet, TrainConfig, TrainOptions, train};
 
-/// A configuration small enough for a test: the shipped CPU preset's stages with `steps`
-/// each, 48×32 crops, a narrow net.
-fn tiny_config(steps: [usize; 5]) -> TrainConfig {
+/// A configuration small enough for a test: the shipped CPU preset's stages, the first
+/// with `first_steps` steps and the others with 1, 48×32 crops, a narrow net.
+fn tiny_config(first_steps: usize) -> TrainConfig {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.toml")).unwrap();
     let mut config: TrainConfig = toml::from_str(&text).unwrap();
     config.model = Architecture { width: 0.125, descriptor_dim: 16 };
@@ -24,9 +24,8 @@ fn tiny_config(steps: [usize; 5]) -> TrainConfig {
     config.validation.samples = 2;
     config.validation.every = 2;
     config.checkpoint_every = 2;
-    assert_eq!(config.stages.len(), steps.len(), "one step count per stage of config/train.toml");
-    for (stage, n) in config.stages.iter_mut().zip(steps) {
-        stage.steps = n;
+    for (k, stage) in config.stages.iter_mut().enumerate() {
+        stage.steps = if k == 0 { first_steps } else { 1 };
         stage.adaptation.homographies = 2;
     }
     config.validate().unwrap();
@@ -49,12 +48,12 @@ fn the_shipped_configurations_are_valid() {
     let names = |c: &TrainConfig| c.stages.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
     assert_eq!(names(&read("config/train-paper.toml")), ["bootstrap", "adaptation", "refine"]);
     let cpu = read("config/train.toml");
-    assert_eq!(names(&cpu), ["bootstrap", "adaptation", "adaptation", "refine", "hard-negatives"]);
+    assert_eq!(names(&cpu), ["bootstrap", "adaptation", "adaptation", "refine", "hard-negatives", "hard-negatives-long"]);
 }
 
 #[test]
 fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     let last = config.stages.len() - 1;
     config.stages[last].learning_rate = Some(0.0003);
     config.stages[last].partner_gap_us = Some((90_000, 100_000));
@@ -78,11 +77,40 @@ fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
 }
 
 #[test]
+fn photographs_train_the_descriptor_and_a_missing_one_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let photo = dir.path().join("photo.png");
+    eventpoint::sim::procedural::generate(eventpoint::sim::Procedural::Blobs, 200, 150, &mut Rng::new(2))
+        .save_png(&photo)
+        .unwrap();
+    let mut config = tiny_config(1);
+    config.stages.truncate(1);
+    config.stages[0].steps = 2;
+    config.stages[0].textures = Some(vec![]);
+    config.stages[0].photos = Some(vec![photo.clone()]);
+    config.validate().unwrap();
+    let out = dir.path().join("run");
+    train(&config, &options(&out, false, None)).unwrap();
+    // Exact labels of photographs do not exist: the detector loss of the steps is 0, the
+    // descriptor's is not.
+    let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        assert_eq!(row[4].parse::<f64>().unwrap(), 0.0, "detector loss: {row:?}");
+        assert!(row[5].parse::<f64>().unwrap() > 0.0, "descriptor loss: {row:?}");
+    }
+    config.stages[0].photos = Some(vec![dir.path().join("absent.png")]);
+    let err = format!("{:#}", train(&config, &options(&dir.path().join("other"), false, None)).unwrap_err());
+    assert!(err.contains("stages[0] (bootstrap)") && err.contains("absent.png"), "{err}");
+}
+
+#[test]
 fn onnx_export_matches_burn_on_random_frames() {
     let arch = Architecture { width: 0.25, descriptor_dim: 32 };
     let device = Device::flex();
     let net = EventPointNet::init(&arch, 7, &device);
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.model = arch;
     let bytes = eventpoint::train::export::onnx_bytes(&net, &config, 0);
     let mut model = Model::from_bytes(
@@ -110,7 +138,7 @@ fn onnx_export_matches_burn_on_random_frames() {
 
 #[test]
 fn a_resumed_run_equals_an_uninterrupted_one() {
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     // The last step runs with a stage's own learning rate and partner frames.
     config.stages[3].learning_rate = Some(0.0003);
     config.stages[3].partner_gap_us = Some((20_000, 100_000));
@@ -152,25 +180,25 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
 
 #[test]
 fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.optimizer.learning_rate = 3.0;
     assert!(config.validate().unwrap_err().contains("optimizer.learning_rate"));
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.stages[1].steps = 0;
     assert!(config.validate().unwrap_err().contains("stages[1] (adaptation).steps"));
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.data.crop = eventpoint::SensorSize::new(50, 32);
     assert!(config.validate().unwrap_err().contains("crop"));
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.stages[3].learning_rate = Some(0.0);
     assert!(config.validate().unwrap_err().contains("stages[3] (refine).learning_rate"));
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.stages[3].hardest_negative_weight = Some(-1.0);
     assert!(config.validate().unwrap_err().contains("stages[3] (refine).hardest_negative_weight"));
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.stages[3].descriptor_pair_weights = Some([0.0, 0.0, 0.0]);
     assert!(config.validate().unwrap_err().contains("stages[3] (refine).descriptor_pair_weights"));
-    let mut config = tiny_config([1, 1, 1, 1, 1]);
+    let mut config = tiny_config(1);
     config.stages[3].partner_window_us = Some((10_000, 5_000));
     let err = config.validate().unwrap_err();
     assert!(err.contains("stages[3] (refine)") && err.contains("partner_window_us"), "{err}");
@@ -180,7 +208,7 @@ fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
     assert!(err.contains("learning_rat"), "{err}");
 
     let dir = tempfile::tempdir().unwrap();
-    let config = tiny_config([1, 1, 1, 1, 1]);
+    let config = tiny_config(1);
     let err = train(&config, &options(dir.path(), true, None)).unwrap_err().to_string();
     assert!(err.contains("no checkpoint to resume"), "{err}");
     train(&config, &options(dir.path(), false, Some(1))).unwrap();
@@ -202,7 +230,9 @@ fn bad_configurations_and_checkpoints_are_refused_with_the_reason() {
 fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_steps() {
     let dir = tempfile::tempdir().unwrap();
     let config_path = dir.path().join("train.toml");
-    std::fs::write(&config_path, toml::to_string(&tiny_config([300, 1, 1, 1, 1])).unwrap()).unwrap();
+    let config = tiny_config(300);
+    let total = config.total_steps();
+    std::fs::write(&config_path, toml::to_string(&config).unwrap()).unwrap();
     let out = dir.path().join("run");
     let train_cmd = |resume: bool| {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_eventpoint"));
@@ -226,7 +256,7 @@ fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_ste
         Command::new("kill").arg(signal).arg(child.id().to_string()).status().unwrap();
         let status = child.wait().unwrap();
         let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
-        assert!(saved["step"].as_u64().unwrap() < 304, "{signal} came mid-run");
+        assert!((saved["step"].as_u64().unwrap() as usize) < total, "{signal} came mid-run");
         if signal == "-TERM" {
             assert!(status.success(), "SIGTERM saves a checkpoint and exits cleanly");
             let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
@@ -239,5 +269,5 @@ fn a_killed_run_resumes_from_its_last_checkpoint_without_losing_or_repeating_ste
     let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
     let steps: Vec<usize> =
         log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
-    assert_eq!(steps, (1..=304).collect::<Vec<_>>(), "every step once, in order");
+    assert_eq!(steps, (1..=total).collect::<Vec<_>>(), "every step once, in order");
 }

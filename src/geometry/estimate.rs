@@ -139,15 +139,22 @@ fn finish(
     let inliers_of = |h: &Homography| -> Vec<bool> { (0..n).map(|i| is_inlier(h, a[i], b[i], t2)).collect() };
     let mut inliers = inliers_of(&h);
     let mut homography = h;
-    let ia: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| a[i]).collect();
-    let ib: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| b[i]).collect();
-    if ia.len() >= 4
-        && let Some(refit) = dlt(&ia, &ib)
-    {
+    // Refit on the inliers until they stop changing: least squares over the consensus,
+    // first algebraic (the DLT), then on the reprojection error itself.
+    for round in 0..REFIT_ROUNDS {
+        let ia: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| a[i]).collect();
+        let ib: Vec<[f64; 2]> = (0..n).filter(|&i| inliers[i]).map(|i| b[i]).collect();
+        let refit = if round == 0 { dlt(&ia, &ib) } else { gauss_newton(&homography, &ia, &ib) };
+        let Some(refit) = refit.filter(|_| ia.len() >= 4) else { break };
         let refit_inliers = inliers_of(&refit);
-        if refit_inliers.iter().filter(|&&v| v).count() >= ia.len() {
-            homography = refit;
-            inliers = refit_inliers;
+        if refit_inliers.iter().filter(|&&v| v).count() < ia.len() {
+            break;
+        }
+        let same = refit_inliers == inliers;
+        homography = refit;
+        inliers = refit_inliers;
+        if same && round > 0 {
+            break;
         }
     }
     let inlier_count = inliers.iter().filter(|&&v| v).count();
@@ -155,6 +162,73 @@ fn finish(
         return Err(NoHomography::NoConsensus { best: inlier_count, needed });
     }
     Ok(HomographyEstimate { homography, inliers, inlier_count, iterations })
+}
+
+/// Refits after RANSAC: one DLT, then Gauss–Newton steps, each on the inliers of the last.
+const REFIT_ROUNDS: usize = 6;
+
+/// One Gauss–Newton step from `h` on Σ |H·a/w − b|² over the correspondences (the
+/// reprojection error RANSAC thresholds, which the DLT only approximates), in Hartley-
+/// normalized coordinates for conditioning; `None` when the step is singular.
+fn gauss_newton(h: &Homography, a: &[[f64; 2]], b: &[[f64; 2]]) -> Option<Homography> {
+    let (ta, tb) = (normalization(a)?, normalization(b)?);
+    let hn = tb.compose(h).compose(&ta.inverse()?).normalized();
+    let m = &hn.0;
+    let mut jtj = [[0.0f64; 8]; 8];
+    let mut jtr = [0.0f64; 8];
+    for (p, q) in a.iter().zip(b) {
+        let (x, y) = ta.apply_projective(p[0], p[1])?;
+        let (u, v) = tb.apply_projective(q[0], q[1])?;
+        let w = m[2][0] * x + m[2][1] * y + 1.0;
+        if w.abs() < 1e-12 {
+            return None;
+        }
+        let px = (m[0][0] * x + m[0][1] * y + m[0][2]) / w;
+        let py = (m[1][0] * x + m[1][1] * y + m[1][2]) / w;
+        // d(px, py)/d(h11 h12 h13 h21 h22 h23 h31 h32), h33 = 1.
+        let jx = [x / w, y / w, 1.0 / w, 0.0, 0.0, 0.0, -px * x / w, -px * y / w];
+        let jy = [0.0, 0.0, 0.0, x / w, y / w, 1.0 / w, -py * x / w, -py * y / w];
+        for (j, r) in [(jx, px - u), (jy, py - v)] {
+            for i in 0..8 {
+                jtr[i] += j[i] * r;
+                for k in 0..8 {
+                    jtj[i][k] += j[i] * j[k];
+                }
+            }
+        }
+    }
+    let step = solve8(jtj, jtr)?;
+    let mut next = *m;
+    for (i, d) in step.iter().enumerate() {
+        next[i / 3][i % 3] -= d;
+    }
+    let refined = tb.inverse()?.compose(&Homography(next)).compose(&ta).normalized();
+    refined.0.iter().flatten().all(|v| v.is_finite()).then_some(refined)
+}
+
+/// Solves the 8×8 system `m · x = r` by Gaussian elimination with partial pivoting.
+fn solve8(mut m: [[f64; 8]; 8], mut r: [f64; 8]) -> Option<[f64; 8]> {
+    for col in 0..8 {
+        let pivot = (col..8).max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))?;
+        if m[pivot][col].abs() < 1e-12 {
+            return None;
+        }
+        m.swap(col, pivot);
+        r.swap(col, pivot);
+        for row in col + 1..8 {
+            let f = m[row][col] / m[col][col];
+            for k in col..8 {
+                m[row][k] -= f * m[col][k];
+            }
+            r[row] -= f * r[col];
+        }
+    }
+    let mut x = [0.0f64; 8];
+    for row in (0..8).rev() {
+        let tail: f64 = (row + 1..8).map(|k| m[row][k] * x[k]).sum();
+        x[row] = (r[row] - tail) / m[row][row];
+    }
+    Some(x)
 }
 
 /// Iterations so that an all-inlier sample is drawn with probability `confidence`.
@@ -442,6 +516,41 @@ mod tests {
         }
         let collinear = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]];
         assert!(four_point(&collinear, &collinear).is_none());
+    }
+
+    #[test]
+    fn gauss_newton_lowers_the_reprojection_error_of_the_dlt() {
+        // Noise that grows across the image makes the DLT's algebraic least squares
+        // differ from the reprojection error's.
+        let a = points(300, 4);
+        let h = truth();
+        let mut r = Rng::new(5);
+        let b: Vec<[f64; 2]> = a
+            .iter()
+            .map(|p| {
+                let (x, y) = h.apply(p[0], p[1]).unwrap();
+                let sigma = 0.2 + 3.0 * p[0] / 640.0;
+                [x + sigma * r.normal(), y + sigma * r.normal()]
+            })
+            .collect();
+        let cost = |h: &Homography| -> f64 {
+            a.iter()
+                .zip(&b)
+                .map(|(p, q)| {
+                    let (x, y) = h.apply(p[0], p[1]).unwrap();
+                    (x - q[0]).powi(2) + (y - q[1]).powi(2)
+                })
+                .sum()
+        };
+        let dlt_fit = dlt(&a, &b).unwrap();
+        let mut refined = dlt_fit;
+        for _ in 0..3 {
+            refined = gauss_newton(&refined, &a, &b).unwrap();
+        }
+        assert!(cost(&refined) < cost(&dlt_fit), "{} vs the DLT's {}", cost(&refined), cost(&dlt_fit));
+        // At the optimum a further step changes nothing.
+        let again = gauss_newton(&refined, &a, &b).unwrap();
+        assert!((cost(&again) - cost(&refined)).abs() < 1e-6 * cost(&refined));
     }
 
     fn truth() -> Homography {

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::rng::Rng;
 pub use camera::{CameraConfig, CameraStats, EventCamera};
 pub use procedural::Procedural;
-use texture::Texture;
+pub use texture::Texture;
 pub use trajectory::{MotionConfig, Trajectory};
 
 use crate::events::{EventBatch, SensorSize};
@@ -133,23 +133,46 @@ pub struct Scene {
 impl Scene {
     /// Builds the scene of `config`.
     pub fn new(config: SceneConfig) -> Result<Self, SimError> {
+        Self::check(&config)?;
+        let (w, h) = Self::texture_size(&config);
+        let (texture, image_scale) = match &config.texture {
+            TextureSource::Procedural(kind) => {
+                (procedural::generate(*kind, w, h, &mut Rng::new(config.seed).fork(1)), 1.0)
+            }
+            TextureSource::Image(path) => {
+                Texture::from_image(path, w, h).map_err(|source| SimError::Texture { path: path.clone(), source })?
+            }
+        };
+        Self::with_texture(config, texture, image_scale)
+    }
+
+    /// Checks the motion, camera and sensor of `config`.
+    fn check(config: &SceneConfig) -> Result<(), SimError> {
         config.motion.validate().map_err(SimError::Config)?;
         config.camera.validate().map_err(SimError::Config)?;
         if config.sensor.width < 8 || config.sensor.height < 8 {
             return Err(SimError::Config(format!("sensor {} is smaller than 8x8", config.sensor)));
         }
+        Ok(())
+    }
+
+    /// The scene of `config` looking at `texture` (which replaces `config.texture`'s, e.g.
+    /// a random view of a photograph), enlarged by `image_scale`. The texture should be at
+    /// least [`Scene::texture_size`] big, or the view leaves it near the extremes of the
+    /// motion (its border pixels are then repeated).
+    pub fn with_texture(config: SceneConfig, texture: Texture, image_scale: f64) -> Result<Self, SimError> {
+        Self::check(&config)?;
         let root = Rng::new(config.seed);
-        let (w, h) = Trajectory::texture_size_for(&config.motion, config.sensor);
-        let (texture, image_scale) = match &config.texture {
-            TextureSource::Procedural(kind) => (procedural::generate(*kind, w, h, &mut root.fork(1)), 1.0),
-            TextureSource::Image(path) => {
-                Texture::from_image(path, w, h).map_err(|source| SimError::Texture { path: path.clone(), source })?
-            }
-        };
         let trajectory =
             Trajectory::new(config.motion, config.sensor, (texture.width, texture.height), &mut root.fork(2));
         let log_texture = texture.map(|v| (v + camera::LOG_EPS).ln());
         Ok(Self { config, texture, log_texture, trajectory, image_scale })
+    }
+
+    /// The texture size (columns, rows) the scene of `config` needs so that its view
+    /// stays on the texture.
+    pub fn texture_size(config: &SceneConfig) -> (usize, usize) {
+        Trajectory::texture_size_for(&config.motion, config.sensor)
     }
 
     /// Exact homography mapping sensor pixels to texture pixels at `t_us`.

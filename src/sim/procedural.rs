@@ -23,6 +23,14 @@ pub enum Procedural {
     Shapes,
 }
 
+impl Procedural {
+    /// Whether the texture's corners are known exactly (its scenes can train the
+    /// detector on exact labels).
+    pub fn corners_known(self) -> bool {
+        matches!(self, Procedural::Checkerboard | Procedural::Shapes)
+    }
+}
+
 const ANTI_ALIAS_SIGMA_PX: f32 = 0.7;
 
 /// Generates a `width` × `height` texture of `kind` from `rng`.

@@ -90,6 +90,20 @@ impl Texture {
         }
     }
 
+    /// A `width` × `height` view of this texture, `scale` texture pixels per view pixel,
+    /// whose pixel (0, 0) is at `origin` (texture pixels): output pixel (x, y) is the
+    /// bilinear value at `origin + scale·(x, y)`, clamped at the borders. For random
+    /// crops of a photograph at random magnifications.
+    pub fn view(&self, origin: [f32; 2], scale: f32, width: usize, height: usize) -> Texture {
+        let mut data = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                data.push(self.sample(origin[0] + scale * x as f32, origin[1] + scale * y as f32));
+            }
+        }
+        Texture { width, height, data, corners: Vec::new() }
+    }
+
     /// The texture with every value replaced by `f(value)`.
     pub fn map(&self, f: impl Fn(f32) -> f32) -> Texture {
         Texture { data: self.data.iter().map(|&v| f(v)).collect(), ..self.clone() }
@@ -112,5 +126,14 @@ mod tests {
         assert!((t.sample(0.25, 0.5) - 0.25).abs() < 1e-6);
         assert_eq!(t.sample(-5.0, 0.0), 0.0);
         assert_eq!(t.sample(9.0, 9.0), 1.0);
+    }
+
+    #[test]
+    fn views_crop_and_magnify() {
+        let t = Texture { width: 4, height: 4, data: (0..16).map(|v| v as f32).collect(), corners: vec![] };
+        let v = t.view([1.0, 2.0], 0.5, 3, 2);
+        assert_eq!((v.width, v.height), (3, 2));
+        // Row 2 of t starts at 8; half a pixel per step along x, then half a row down.
+        assert_eq!(v.data, vec![9.0, 9.5, 10.0, 11.0, 11.5, 12.0]);
     }
 }

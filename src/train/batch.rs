@@ -27,6 +27,9 @@ pub struct Batch {
     pub images: Tensor<4>,
     /// Cell labels per image (as [`crate::dataset::Sample::labels`]).
     pub labels: Vec<Vec<u8>>,
+    /// Per image: whether its labels train the detector (false for exact labels of a
+    /// scene whose corners are unknown, e.g. a photograph).
+    pub labelled: Vec<bool>,
     /// For each sample and each of [`DESCRIPTOR_PAIRS`]: the image indices (a, b).
     pub pair_a: Tensor<1, Int>,
     /// See [`Batch::pair_a`].
@@ -41,7 +44,9 @@ pub struct Batch {
 }
 
 /// Builds a batch from `samples` with their (possibly replaced) `labels`; the cell pairs
-/// of [`DESCRIPTOR_PAIRS`]`[k]` weigh `pair_weights[k]` in the descriptor loss.
+/// of [`DESCRIPTOR_PAIRS`]`[k]` weigh `pair_weights[k]` in the descriptor loss. An image
+/// is [`Batch::labelled`] when its sample's corners are known; set them all when the
+/// labels come from elsewhere (homographic adaptation labels any scene).
 pub fn build(
     samples: &[Sample],
     labels: Vec<Vec<u8>>,
@@ -78,6 +83,7 @@ pub fn build(
     Batch {
         images,
         labels,
+        labelled: samples.iter().flat_map(|s| [s.corners_known; FRAMES]).collect(),
         pair_a: Tensor::from_data(TensorData::new(a_idx, [pairs]), device),
         pair_b: Tensor::from_data(TensorData::new(b_idx, [pairs]), device),
         correspondence: Tensor::from_data(TensorData::new(corr, [pairs, p, p]), device),

@@ -108,6 +108,10 @@ pub struct StageConfig {
     /// Textures of this stage's scenes (default: `data.textures`).
     #[serde(default)]
     pub textures: Option<Vec<crate::sim::Procedural>>,
+    /// Photographs of this stage's scenes (default: `data.photos`), PNG paths relative to
+    /// the working directory; with exact labels they train the descriptor only.
+    #[serde(default)]
+    pub photos: Option<Vec<std::path::PathBuf>>,
     /// Learning rate of this stage (default: `optimizer.learning_rate`), e.g. lower for a
     /// last stage that fine-tunes.
     #[serde(default)]
@@ -180,6 +184,9 @@ impl TrainConfig {
         if let Some(textures) = &stage.textures {
             data.textures = textures.clone();
         }
+        if let Some(photos) = &stage.photos {
+            data.photos = photos.clone();
+        }
         if let Some(gap) = stage.partner_gap_us {
             data.partner_gap_us = gap;
         }
@@ -249,7 +256,7 @@ impl TrainConfig {
             {
                 return Err(format!("{key}: detector_weight and descriptor_weight must be >= 0, not both 0"));
             }
-            if s.textures.as_ref().is_some_and(|t| t.is_empty()) {
+            if s.textures.as_ref().is_some_and(|t| t.is_empty()) && self.stage_data(k).photos.is_empty() {
                 return Err(format!("{key}.textures must not be empty"));
             }
             if s.learning_rate.is_some_and(|lr| !(lr.is_finite() && lr > 0.0 && lr < 1.0)) {

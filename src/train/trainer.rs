@@ -92,6 +92,9 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
     config.validate().map_err(|e| anyhow::anyhow!("training configuration: {e}"))?;
     let dir = &options.out_dir;
     let checkpoint_dir = dir.join("checkpoint");
+    for k in 0..config.stages.len() {
+        config.stage_data(k).check_photos().with_context(|| format!("stages[{k}] ({})", config.stages[k].name))?;
+    }
     let device = Device::flex().autodiff();
     // A crash between the two renames of `save_checkpoint` leaves only the previous one.
     let previous = dir.join("checkpoint.old");
@@ -160,7 +163,10 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
             }
         };
         let pair_weights = config.stage_pair_weights(stage_index);
-        let batch = batch::build(&batch_samples, labels, config.loss.hinge.epsilon_px, pair_weights, &device);
+        let mut batch = batch::build(&batch_samples, labels, config.loss.hinge.epsilon_px, pair_weights, &device);
+        if stage.labels == Labels::Homographic {
+            batch.labelled.fill(true);
+        }
         let (loss, parts) = step_loss(
             &net,
             &batch,
@@ -239,8 +245,8 @@ fn make_optimizer(config: &TrainConfig) -> ModuleOptimizer {
     }
 }
 
-/// The weighted loss of a batch: Σ_t w_t·focal(F_t) per sample (averaged over samples)
-/// and the hinge loss over the descriptor pairs.
+/// The weighted loss of a batch: Σ_t w_t·focal(F_t) per sample (averaged over the samples
+/// whose images are labelled) and the hinge loss over the descriptor pairs.
 fn step_loss(
     net: &EventPointNet,
     batch: &Batch,
@@ -253,8 +259,16 @@ fn step_loss(
     let out = net.forward(batch.images.clone());
     let (hc, wc) = batch.cells;
     let [w_h, w_m, w_l] = config.loss.frame_weights;
-    let weights: Vec<f32> =
-        (0..batch.labels.len()).map(|i| [w_h, w_m, w_l, w_l][i % FRAMES] as f32 * FRAMES as f32).collect();
+    // Images without labels weigh 0; the others are scaled up so that the loss keeps its
+    // size whatever share of the batch they are.
+    let labelled = batch.labelled.iter().filter(|&&l| l).count().max(1);
+    let share = batch.labelled.len() as f32 / labelled as f32;
+    let weights: Vec<f32> = (0..batch.labels.len())
+        .map(|i| {
+            let frame = [w_h, w_m, w_l, w_l][i % FRAMES] as f32 * FRAMES as f32;
+            if batch.labelled[i] { frame * share } else { 0.0 }
+        })
+        .collect();
     let n = weights.len();
     let weights = Tensor::<4>::from_data(TensorData::new(weights, [n, 1, 1, 1]), &device);
     let target = one_hot(&batch.labels, hc, wc, &device);
