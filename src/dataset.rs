@@ -226,16 +226,7 @@ impl SampleConfig {
         });
         let labels = std::array::from_fn(|k| cell_labels(&corners[k], self.crop, &mut rng.fork(k as u64)));
         let to_low = windows.map(|w| scene.sensor_homography(w.t1_us, wl.t1_us).unwrap_or(Homography::IDENTITY));
-        Ok(Sample {
-            frames: [fh, fm, fl, fp],
-            corners,
-            labels,
-            to_low,
-            partner_gap_us,
-            t_base_us,
-            spec,
-            corners_known,
-        })
+        Ok(Sample { frames: [fh, fm, fl, fp], corners, labels, to_low, partner_gap_us, t_base_us, spec, corners_known })
     }
 
     /// Reads every photograph, so that a missing or unreadable one is reported before

@@ -27,9 +27,28 @@ fn tiny_config(first_steps: usize) -> TrainConfig {
     for (k, stage) in config.stages.iter_mut().enumerate() {
         stage.steps = if k == 0 { first_steps } else { 1 };
         stage.adaptation.homographies = 2;
+        // The shipped photos are fetched by tools/train-photos, not in a clean clone.
+        if let Some(photos) = &mut stage.photos {
+            *photos = vec![test_photo().to_path_buf()];
+        }
     }
     config.validate().unwrap();
     config
+}
+
+/// A photograph stand-in (a procedural texture as PNG), written once per test process.
+fn test_photo() -> &'static Path {
+    static PHOTO: std::sync::OnceLock<(tempfile::TempDir, std::path::PathBuf)> = std::sync::OnceLock::new();
+    &PHOTO
+        .get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("photo.png");
+            eventpoint::sim::procedural::generate(eventpoint::sim::Procedural::Blobs, 200, 150, &mut Rng::new(2))
+                .save_png(&path)
+                .unwrap();
+            (dir, path)
+        })
+        .1
 }
 
 fn options(dir: &Path, resume: bool, max_steps: Option<usize>) -> TrainOptions {
@@ -48,7 +67,10 @@ fn the_shipped_configurations_are_valid() {
     let names = |c: &TrainConfig| c.stages.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
     assert_eq!(names(&read("config/train-paper.toml")), ["bootstrap", "adaptation", "refine"]);
     let cpu = read("config/train.toml");
-    assert_eq!(names(&cpu), ["bootstrap", "adaptation", "adaptation", "refine", "hard-negatives", "hard-negatives-long"]);
+    assert_eq!(
+        names(&cpu),
+        ["bootstrap", "adaptation", "adaptation", "refine", "hard-negatives", "hard-negatives-long", "photos"]
+    );
 }
 
 #[test]
@@ -79,15 +101,12 @@ fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
 #[test]
 fn photographs_train_the_descriptor_and_a_missing_one_is_named() {
     let dir = tempfile::tempdir().unwrap();
-    let photo = dir.path().join("photo.png");
-    eventpoint::sim::procedural::generate(eventpoint::sim::Procedural::Blobs, 200, 150, &mut Rng::new(2))
-        .save_png(&photo)
-        .unwrap();
+    let photo = test_photo();
     let mut config = tiny_config(1);
     config.stages.truncate(1);
     config.stages[0].steps = 2;
     config.stages[0].textures = Some(vec![]);
-    config.stages[0].photos = Some(vec![photo.clone()]);
+    config.stages[0].photos = Some(vec![photo.to_path_buf()]);
     config.validate().unwrap();
     let out = dir.path().join("run");
     train(&config, &options(&out, false, None)).unwrap();
@@ -139,28 +158,29 @@ fn onnx_export_matches_burn_on_random_frames() {
 #[test]
 fn a_resumed_run_equals_an_uninterrupted_one() {
     let mut config = tiny_config(1);
-    // The last step runs with a stage's own learning rate and partner frames.
+    // A step after the split runs with a stage's own learning rate and partner frames.
     config.stages[3].learning_rate = Some(0.0003);
     config.stages[3].partner_gap_us = Some((20_000, 100_000));
     config.stages[3].partner_window_us = Some((10_000, 10_000));
     config.stages[3].descriptor_pair_weights = Some([0.2, 0.2, 1.0]);
     config.stages[3].hardest_negative_weight = Some(1.0);
     let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let total = config.total_steps();
     let all = train(&config, &options(straight.path(), false, None)).unwrap();
-    assert_eq!((all.step, all.total_steps), (5, 5));
+    assert_eq!((all.step, all.total_steps), (total, total));
     let first = train(&config, &options(split.path(), false, Some(3))).unwrap();
     assert_eq!(first.step, 3);
     let rest = train(&config, &options(split.path(), true, None)).unwrap();
-    assert_eq!(rest.step, 5);
+    assert_eq!(rest.step, total);
     assert_eq!(
         checkpoint_weights(straight.path(), &config.model),
         checkpoint_weights(split.path(), &config.model),
-        "3 steps + resume must give the weights of 5 steps in one go"
+        "3 steps + resume must give the weights of all steps in one go"
     );
     let log = std::fs::read_to_string(split.path().join("loss.csv")).unwrap();
-    let steps: Vec<&str> =
-        log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').next().unwrap()).collect();
-    assert_eq!(steps, ["1", "2", "3", "4", "5"]);
+    let steps: Vec<usize> =
+        log.lines().filter(|l| l.contains(",train,")).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(steps, (1..=total).collect::<Vec<_>>());
     // The same losses step for step (all but the wall-clock column).
     let losses = |log: &str| -> Vec<String> {
         log.lines().map(|l| l.rsplit_once(',').map_or(l, |(head, _)| head).to_string()).collect()

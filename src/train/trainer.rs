@@ -93,7 +93,12 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
     let dir = &options.out_dir;
     let checkpoint_dir = dir.join("checkpoint");
     for k in 0..config.stages.len() {
-        config.stage_data(k).check_photos().with_context(|| format!("stages[{k}] ({})", config.stages[k].name))?;
+        config.stage_data(k).check_photos().with_context(|| {
+            format!(
+                "stages[{k}] ({}) (tools/train-photos fetches the photos config/train.toml names)",
+                config.stages[k].name
+            )
+        })?;
     }
     let device = Device::flex().autodiff();
     // A crash between the two renames of `save_checkpoint` leaves only the previous one.
