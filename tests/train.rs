@@ -69,7 +69,16 @@ fn the_shipped_configurations_are_valid() {
     let cpu = read("config/train.toml");
     assert_eq!(
         names(&cpu),
-        ["bootstrap", "adaptation", "adaptation", "refine", "hard-negatives", "hard-negatives-long", "photos"]
+        [
+            "bootstrap",
+            "adaptation",
+            "adaptation",
+            "refine",
+            "hard-negatives",
+            "hard-negatives-long",
+            "photos",
+            "photos-8"
+        ]
     );
 }
 
