@@ -77,7 +77,7 @@ fn the_shipped_configurations_are_valid() {
             "hard-negatives",
             "hard-negatives-long",
             "photos",
-            "photos-8"
+            "photos-fine"
         ]
     );
 }
