@@ -176,28 +176,16 @@ impl SampleConfig {
         let spec = TripletSpec { high_us, mid_us, low_us: self.dt_low_us };
         let kinds = self.textures.len() + usize::from(!self.photos.is_empty());
         let kind = rng.below(kinds as u64) as usize;
+        let scene_config =
+            |texture, seed| SceneConfig { sensor: self.crop, texture, motion, camera, seed, t_start_us: 0 };
         let (scene, corners_known) = match self.textures.get(kind) {
             Some(&texture) => {
-                let scene = Scene::new(SceneConfig {
-                    sensor: self.crop,
-                    texture: TextureSource::Procedural(texture),
-                    motion,
-                    camera,
-                    seed: rng.next_u64(),
-                    t_start_us: 0,
-                })?;
+                let scene = Scene::new(scene_config(TextureSource::Procedural(texture), rng.next_u64()))?;
                 (scene, texture.corners_known())
             }
             None => {
                 let path = &self.photos[rng.below(self.photos.len() as u64) as usize];
-                let config = SceneConfig {
-                    sensor: self.crop,
-                    texture: TextureSource::Image(path.clone()),
-                    motion,
-                    camera,
-                    seed: rng.next_u64(),
-                    t_start_us: 0,
-                };
+                let config = scene_config(TextureSource::Image(path.clone()), rng.next_u64());
                 let (w, h) = Scene::texture_size(&config);
                 let photo = load_photo(path)?;
                 // 1 to 2 sensor pixels per photo pixel; the evaluation enlarges its photos
