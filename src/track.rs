@@ -150,7 +150,7 @@ mod tests {
         for (r, &i) in keep.iter().enumerate() {
             d[[r, i]] = 1.0;
         }
-        Features { keypoints, descriptors: Descriptors::Float(d) }
+        Features { keypoints, descriptors: Descriptors::Float(d), patches: None }
     }
 
     #[test]

@@ -75,6 +75,10 @@ struct PlanarArgs {
     /// this); default: mutual nearest neighbours only.
     #[arg(long)]
     ratio: Option<f32>,
+    /// Leave every method's matches where its detector put them (no patch refinement
+    /// before the homography; see `features::refine`).
+    #[arg(long)]
+    no_refine: bool,
     /// Number of sequences per texture (seeds scene.seed, scene.seed + 1, ...).
     #[arg(long, default_value_t = 3)]
     sequences: usize,
@@ -110,6 +114,9 @@ fn planar(args: PlanarArgs) -> Result<()> {
         .collect();
     let mut params = PairParams::default();
     params.matching.ratio = args.ratio;
+    if args.no_refine {
+        params.refine = None;
+    }
     if args.model.is_empty() && args.baselines.is_empty() {
         anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
     }
@@ -119,6 +126,9 @@ fn planar(args: PlanarArgs) -> Result<()> {
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
         let mut params = PairParams::for_model(model.info());
         params.matching.ratio = args.ratio;
+        if args.no_refine {
+            params.refine = None;
+        }
         if let Some(r) = args.nms_radius {
             params.detector.nms_radius = r;
         }

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use eventpoint::encode::{Window, tencode};
 use eventpoint::features::pair::{PairParams, extract, match_pair};
-use eventpoint::features::{DetectorParams, Interpolation, MatchParams};
+use eventpoint::features::{DetectorParams, Interpolation, MatchParams, RefineParams};
 use eventpoint::formats::read_windows;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::stats::StreamStats;
@@ -58,6 +58,10 @@ pub struct Args {
     /// Minimum descriptor similarity of a match.
     #[arg(long)]
     min_similarity: Option<f32>,
+    /// Leave the matches where the detector put them (no patch refinement before the
+    /// homography; see `features::refine`).
+    #[arg(long)]
+    no_refine: bool,
     /// RANSAC inlier threshold, pixels.
     #[arg(long, default_value_t = 3.0)]
     ransac_px: f64,
@@ -77,6 +81,7 @@ struct Timing {
     postprocess: f64,
     #[serde(rename = "match")]
     matching: f64,
+    refine: f64,
     homography: f64,
     total: f64,
 }
@@ -167,6 +172,7 @@ pub fn run(args: Args) -> Result<()> {
         },
         interpolation: args.interpolation,
         matching: MatchParams { ratio: args.ratio, min_similarity: args.min_similarity },
+        refine: (!args.no_refine).then(RefineParams::default),
         ransac: eventpoint::geometry::RansacParams { threshold_px: args.ransac_px, ..Default::default() },
     };
     let mut features = Vec::new();
@@ -178,6 +184,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let pair = match_pair(&features[0], &features[1], &params);
     timing.matching = pair.match_ms;
+    timing.refine = pair.refine_ms;
     timing.homography = pair.homography_ms;
     let (a, b) = (&features[0], &features[1]);
     if let Some(path) = &args.png {
@@ -191,7 +198,8 @@ pub fn run(args: Args) -> Result<()> {
         matches: pair
             .matches
             .iter()
-            .map(|m| [a.keypoints[m.i].x, a.keypoints[m.i].y, b.keypoints[m.j].x, b.keypoints[m.j].y, m.similarity])
+            .zip(&pair.points_b)
+            .map(|(m, q)| [a.keypoints[m.i].x, a.keypoints[m.i].y, q[0] as f32, q[1] as f32, m.similarity])
             .collect(),
         homography: pair.homography.as_ref().ok().map(|h| h.homography.0),
         inliers: pair.homography.as_ref().map_or(0, |h| h.inlier_count),

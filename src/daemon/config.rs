@@ -229,11 +229,35 @@ pub struct TrackerSection {
     /// Keypoints kept per frame, strongest first (0: all): matching cost grows with
     /// the square of the count.
     pub max_keypoints: usize,
+    /// Whether matches are refined on the frames' patches before estimation
+    /// ([`crate::features::refine`]).
+    pub refine: bool,
+    /// Half the side of the refinement's patches, pixels.
+    pub refine_patch_radius: usize,
+    /// Farthest refinement moves a match along each axis, pixels.
+    pub refine_search_radius: usize,
+}
+
+impl TrackerSection {
+    /// The refinement settings, `None` when off.
+    pub fn refine_params(&self) -> Option<crate::features::RefineParams> {
+        self.refine.then_some(crate::features::RefineParams {
+            patch_radius: self.refine_patch_radius,
+            search_radius: self.refine_search_radius,
+        })
+    }
 }
 
 impl Default for TrackerSection {
     fn default() -> Self {
-        Self { min_keyframe_inliers: 20, max_keypoints: 1000 }
+        let refine = crate::features::RefineParams::default();
+        Self {
+            min_keyframe_inliers: 20,
+            max_keypoints: 1000,
+            refine: true,
+            refine_patch_radius: refine.patch_radius,
+            refine_search_radius: refine.search_radius,
+        }
     }
 }
 
@@ -308,6 +332,16 @@ impl DaemonConfig {
         }
         if self.inference.workers == 0 {
             return Err("inference.workers must be at least 1".into());
+        }
+        if self.tracker.refine_patch_radius == 0 {
+            return Err("tracker.refine_patch_radius must be at least 1".into());
+        }
+        let max_search = crate::features::refine::MAX_SEARCH_RADIUS;
+        if self.tracker.refine_search_radius > max_search {
+            return Err(format!(
+                "tracker.refine_search_radius = {} must be at most {max_search}",
+                self.tracker.refine_search_radius
+            ));
         }
         #[cfg(feature = "zenoh")]
         if self.zenoh.enabled {

@@ -143,7 +143,7 @@ impl CvWorker {
                 Descriptors::Float(d)
             }
         };
-        Ok(Features { keypoints, descriptors })
+        Ok(Features { keypoints, descriptors, patches: None })
     }
 }
 

@@ -57,18 +57,19 @@ pub fn reprojection_error(estimated: &Homography, pairs: &[PointPair]) -> Option
     mean(pairs.iter().filter_map(|&(p1, p2)| back.apply_projective(p2.0, p2.1).map(|q| dist(q, p1))))
 }
 
-/// Share of `matches` whose frame-1 point lands within `eps_px` of its frame-2 point
+/// Share of `matches` whose frame-1 keypoint lands within `eps_px` of its frame-2 point
+/// (`points_b`, one per match: the matched keypoint, or where refinement moved it)
 /// under the true homography.
 pub fn match_precision(
     kp1: &[Keypoint],
-    kp2: &[Keypoint],
     matches: &[Match],
+    points_b: &[[f64; 2]],
     truth: &Homography,
     eps_px: f64,
 ) -> Option<f64> {
-    mean(matches.iter().map(|m| {
-        let (p, q) = (kp1[m.i], kp2[m.j]);
-        let ok = truth.apply(p.x as f64, p.y as f64).is_some_and(|t| dist(t, (q.x as f64, q.y as f64)) < eps_px);
+    mean(matches.iter().zip(points_b).map(|(m, q)| {
+        let p = kp1[m.i];
+        let ok = truth.apply(p.x as f64, p.y as f64).is_some_and(|t| dist(t, (q[0], q[1])) < eps_px);
         ok as u8 as f64
     }))
 }
@@ -127,8 +128,11 @@ mod tests {
             Match { i: 2, j: 2, similarity: 1.0 },
             Match { i: 3, j: 0, similarity: 0.5 },
         ];
-        assert_eq!(match_precision(&kp1, &kp2, &matches, &truth, 3.0), Some(0.75));
-        assert_eq!(match_precision(&kp1, &kp2, &matches[2..3], &truth, 1.0), Some(0.0));
+        let points_b: Vec<[f64; 2]> = matches.iter().map(|m| [kp2[m.j].x as f64, kp2[m.j].y as f64]).collect();
+        assert_eq!(match_precision(&kp1, &matches, &points_b, &truth, 3.0), Some(0.75));
+        assert_eq!(match_precision(&kp1, &matches[2..3], &points_b[2..3], &truth, 1.0), Some(0.0));
+        // A refined frame-2 point is what counts: moved onto the truth, the match is right.
+        assert_eq!(match_precision(&kp1, &matches[2..3], &[[90.0, 15.0]], &truth, 1.0), Some(1.0));
         let off = Homography::translation(12.0, 5.0);
         assert!((corner_error(&off, &truth, 100.0, 80.0).unwrap() - 2.0).abs() < 1e-9);
         let pairs = [((20.0, 20.0), (30.0, 25.0)), ((50.0, 40.0), (60.0, 45.0))];
@@ -137,6 +141,6 @@ mod tests {
         // Visible: kp1 0,1,2 (3 of 4) → all repeated within 3 px; kp2 all 3 visible back.
         assert_eq!(repeatability(&kp1, &kp2, &truth, 100.0, 80.0, 3.0), Some(1.0));
         assert_eq!(repeatability(&kp1, &kp2, &truth, 100.0, 80.0, 1.0), Some(4.0 / 6.0));
-        assert_eq!(match_precision(&kp1, &kp2, &[], &truth, 3.0), None);
+        assert_eq!(match_precision(&kp1, &[], &[], &truth, 3.0), None);
     }
 }

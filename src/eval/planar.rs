@@ -7,6 +7,8 @@
 //! red/blue, darkest in green) events are: the true homography of a pair maps sensor
 //! pixels at `T1 + Δt` to sensor pixels at `T2 + Δt`.
 
+use std::sync::Arc;
+
 use serde::Serialize;
 
 use super::baseline::{Baseline, BaselineError, CvWorker};
@@ -15,6 +17,7 @@ use super::metrics::{
 };
 use crate::encode::GrayFrame;
 use crate::encode::{Window, tencode};
+use crate::features::PatchFrame;
 use crate::features::pair::{Features, PairParams, extract, match_pair};
 use crate::infer::{Model, ModelError};
 use crate::sim::{Scene, SceneConfig, SimError, TextureSource};
@@ -104,7 +107,12 @@ impl Method<'_> {
     pub fn features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Features, EvalError> {
         Ok(match self {
             Method::Model(model) => extract(model, frame, params)?.0,
-            Method::Baseline(b, worker) => worker.features(*b, frame, BASELINE_MAX_KEYPOINTS)?,
+            Method::Baseline(b, worker) => {
+                let mut features = worker.features(*b, frame, BASELINE_MAX_KEYPOINTS)?;
+                // The same refinement as the model's matches get.
+                features.patches = params.refine.map(|_| Arc::new(PatchFrame::from_gray(frame)));
+                features
+            }
         })
     }
 }
@@ -151,8 +159,8 @@ pub fn evaluate(
                 let mut m = PairMetrics {
                     match_precision: match_precision(
                         &f1.keypoints,
-                        &f2.keypoints,
                         &pair.matches,
+                        &pair.points_b,
                         &truth,
                         protocol.precision_px,
                     ),
@@ -164,11 +172,12 @@ pub fn evaluate(
                     let inliers: Vec<_> = pair
                         .matches
                         .iter()
+                        .zip(&pair.points_b)
                         .zip(&est.inliers)
                         .filter(|(_, ok)| **ok)
-                        .map(|(mm, _)| {
-                            let (p, q) = (f1.keypoints[mm.i], f2.keypoints[mm.j]);
-                            ((p.x as f64, p.y as f64), (q.x as f64, q.y as f64))
+                        .map(|((mm, q), _)| {
+                            let p = f1.keypoints[mm.i];
+                            ((p.x as f64, p.y as f64), (q[0], q[1]))
                         })
                         .collect();
                     m.inliers = est.inlier_count;

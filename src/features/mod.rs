@@ -1,5 +1,7 @@
 //! From network outputs to features: keypoints and descriptors ([`keypoints`]),
-//! descriptor matching ([`matching`], on 8-bit similarities from [`int8`]), and the frame-pair path built on them ([`pair`]).
+//! descriptor matching ([`matching`], on 8-bit similarities from [`int8`]), match
+//! refinement on the frames' patches ([`refine`]), and the frame-pair path built on them
+//! ([`pair`]).
 //!
 //! The outputs follow the SuperPoint convention: `semi` is [65, H/8, W/8] (64 positions
 //! of an 8×8 cell plus a "no keypoint" dustbin), `desc` is [D, H/8, W/8].
@@ -8,6 +10,8 @@ pub mod int8;
 pub mod keypoints;
 pub mod matching;
 pub mod pair;
+pub mod refine;
 
 pub use keypoints::{DetectorParams, Interpolation, Keypoint, detect, heatmap, sample_descriptors};
 pub use matching::{Match, MatchParams, match_descriptors};
+pub use refine::{PatchFrame, RefineParams};

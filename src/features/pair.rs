@@ -1,12 +1,16 @@
 //! Features of a frame and the geometry between two frames: the one code path shared by
 //! `eventpoint match`, evaluation and the daemon.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use serde::Serialize;
 
 use super::matching::{Descriptors, match_any};
-use super::{DetectorParams, Interpolation, Keypoint, Match, MatchParams, detect, sample_descriptors};
+use super::refine::refine_point;
+use super::{
+    DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
+};
 use crate::encode::GrayFrame;
 use crate::geometry::{HomographyEstimate, NoHomography, RansacParams, estimate_homography};
 use crate::infer::{Model, ModelError};
@@ -18,6 +22,8 @@ pub struct Features {
     pub keypoints: Vec<Keypoint>,
     /// Descriptors: for EventPoint, [keypoints, D] and L2-normalized.
     pub descriptors: Descriptors,
+    /// The frame they were found in, kept for match refinement (`None`: not refined).
+    pub patches: Option<Arc<PatchFrame>>,
 }
 
 /// Milliseconds spent in each stage of one extraction.
@@ -30,7 +36,7 @@ pub struct ExtractTiming {
 }
 
 /// Settings of extraction and pair matching.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairParams {
     /// Detector post-processing.
     pub detector: DetectorParams,
@@ -38,8 +44,23 @@ pub struct PairParams {
     pub interpolation: Interpolation,
     /// Matching.
     pub matching: MatchParams,
+    /// Refinement of the matches on the frames' patches before estimation (`None`: off).
+    pub refine: Option<RefineParams>,
     /// Homography estimation.
     pub ransac: RansacParams,
+}
+
+impl Default for PairParams {
+    /// Every part's defaults, refinement on.
+    fn default() -> Self {
+        Self {
+            detector: DetectorParams::default(),
+            interpolation: Interpolation::default(),
+            matching: MatchParams::default(),
+            refine: Some(RefineParams::default()),
+            ransac: RansacParams::default(),
+        }
+    }
 }
 
 impl PairParams {
@@ -67,34 +88,61 @@ pub fn extract(
     let descriptors = sample_descriptors(out.desc.view(), &keypoints, params.interpolation);
     let timing =
         ExtractTiming { infer_ms: (t1 - t0).as_secs_f64() * 1e3, postprocess_ms: t1.elapsed().as_secs_f64() * 1e3 };
-    Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors) }, timing))
+    let patches = params.refine.map(|_| Arc::new(PatchFrame::from_gray(frame)));
+    Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors), patches }, timing))
 }
 
 /// Matches between two frames and the homography mapping frame-1 pixels to frame-2 pixels.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairResult {
-    /// Mutual nearest-neighbour matches.
+    /// Mutual nearest-neighbour matches (less those refinement dropped).
     pub matches: Vec<Match>,
+    /// Where each match lies in frame 2: its keypoint, moved by the refinement when on
+    /// (and both frames carry their patches). The homography is fitted to these.
+    pub points_b: Vec<[f64; 2]>,
     /// The estimate, or why there is none.
     pub homography: Result<HomographyEstimate, NoHomography>,
     /// Milliseconds spent matching.
     pub match_ms: f64,
+    /// Milliseconds spent refining the matches.
+    pub refine_ms: f64,
     /// Milliseconds spent estimating the homography.
     pub homography_ms: f64,
 }
 
-/// Matches `a` to `b` and estimates the homography from the matches.
+/// Matches `a` to `b`, refines the matches when `params.refine` is on, and estimates
+/// the homography from them. Refinement drops the matches whose patches correlate
+/// nowhere near the matched keypoint (ZNCC ≤ 0 over the whole search window).
 pub fn match_pair(a: &Features, b: &Features, params: &PairParams) -> PairResult {
     let t0 = Instant::now();
-    let matches = match_any(&a.descriptors, &b.descriptors, &params.matching);
+    let mut matches = match_any(&a.descriptors, &b.descriptors, &params.matching);
     let t1 = Instant::now();
-    let pa: Vec<[f64; 2]> = matches.iter().map(|m| [a.keypoints[m.i].x as f64, a.keypoints[m.i].y as f64]).collect();
-    let pb: Vec<[f64; 2]> = matches.iter().map(|m| [b.keypoints[m.j].x as f64, b.keypoints[m.j].y as f64]).collect();
+    let point = |k: &Keypoint| [k.x as f64, k.y as f64];
+    let mut pb: Vec<[f64; 2]> = matches.iter().map(|m| point(&b.keypoints[m.j])).collect();
+    if let (Some(refine), Some(patches_a), Some(patches_b)) = (&params.refine, &a.patches, &b.patches) {
+        let mut kept = 0;
+        for k in 0..matches.len() {
+            let (p, q) = (&a.keypoints[matches[k].i], &b.keypoints[matches[k].j]);
+            match refine_point(patches_a, [p.x, p.y], patches_b, [q.x, q.y], refine) {
+                Some(r) if r.zncc <= 0.0 => continue,
+                Some(r) => pb[k] = [r.x as f64, r.y as f64],
+                None => {}
+            }
+            (matches[kept], pb[kept]) = (matches[k], pb[k]);
+            kept += 1;
+        }
+        matches.truncate(kept);
+        pb.truncate(kept);
+    }
+    let t2 = Instant::now();
+    let pa: Vec<[f64; 2]> = matches.iter().map(|m| point(&a.keypoints[m.i])).collect();
     let homography = estimate_homography(&pa, &pb, &params.ransac);
     PairResult {
         matches,
+        points_b: pb,
         homography,
         match_ms: (t1 - t0).as_secs_f64() * 1e3,
-        homography_ms: t1.elapsed().as_secs_f64() * 1e3,
+        refine_ms: (t2 - t1).as_secs_f64() * 1e3,
+        homography_ms: t2.elapsed().as_secs_f64() * 1e3,
     }
 }
