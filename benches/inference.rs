@@ -1,7 +1,7 @@
 //! Per-frame cost on this machine: ONNX Runtime inference of the paper-size network
 //! and its lite variants at 640×480 and 320×240 (random weights: the cost does not
 //! depend on them), ORB through OpenCV on the same frames, and post-processing plus
-//! matching at 1000 keypoints.
+//! matching (with and without refinement) at 1000 keypoints.
 //!
 //! `scripts/setup && cargo bench --bench inference`
 
@@ -121,7 +121,7 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     let d = sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic);
     g.bench_function("match", |b| b.iter(|| match_descriptors(d.view(), d.view(), &MatchParams::default())));
     // The tracker's work per frame pair, 50 ms apart (the daemon's 20 frames/s): mutual
-    // matching and RANSAC.
+    // matching, refinement on the patches and RANSAC; and the same without refinement.
     let later = eventpoint::encode::Window::starting_at(90_000, 10_000);
     let next = eventpoint::encode::tencode::gray(&events, 0..events.len(), later, sensor);
     let (first, _) = eventpoint::features::pair::extract(&mut model, &frame, &params).unwrap();
@@ -129,8 +129,12 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     let pair = eventpoint::features::pair::match_pair(&first, &second, &params);
     let inliers = pair.homography.as_ref().map_or(0, |h| h.inlier_count);
     println!("frames 50 ms apart: {} matches, {inliers} inliers", pair.matches.len());
-    g.bench_function("match_and_ransac_50ms_apart", |b| {
+    g.bench_function("match_refine_ransac_50ms_apart", |b| {
         b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &params))
+    });
+    let unrefined = eventpoint::features::pair::PairParams { refine: None, ..params };
+    g.bench_function("match_ransac_50ms_apart_unrefined", |b| {
+        b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &unrefined))
     });
     g.finish();
 }

@@ -1,4 +1,5 @@
-//! Runtime choice of the vector width for float loops (post-processing, RANSAC scoring).
+//! Runtime choice of the vector width for hot loops (post-processing, match refinement,
+//! RANSAC scoring).
 //!
 //! [`multiversion!`] compiles one plain Rust function three times: for AVX-512, for
 //! AVX2 and for the x86-64 baseline, and calls the widest the CPU has. Rust never fuses

@@ -108,3 +108,31 @@ fn the_paper_architecture_runs_with_unit_descriptors() {
     }
     assert_eq!(Architecture::PAPER.parameter_count(), 1_300_865);
 }
+
+/// Match refinement on the frames' patches, with the shipped model on simulated planar
+/// scenes (exact ground truth): the homographies come out nearer the truth than from the
+/// keypoints alone, and more matches land within 3 px.
+#[test]
+fn refinement_brings_the_shipped_models_homographies_nearer_the_truth() {
+    use eventpoint::eval::planar::{Method, PlanarProtocol, evaluate};
+    use eventpoint::features::pair::PairParams;
+    use eventpoint::sim::{Procedural, SceneConfig, TextureSource};
+
+    let (mut model, _) = Model::load_or_shipped(None, SessionOptions::default()).unwrap();
+    let mut scene = SceneConfig::default();
+    scene.texture = TextureSource::Procedural(Procedural::Polygons);
+    let protocol = PlanarProtocol::paper(scene, 2);
+    let refined = PairParams::for_model(model.info());
+    let plain = PairParams { refine: None, ..refined };
+    let mut run = |params: &PairParams| evaluate(&mut Method::Model(&mut model), &protocol, params).unwrap();
+    let (with, without) = (run(&refined), run(&plain));
+    let mean = |gaps: &[eventpoint::eval::planar::GapSummary],
+                f: fn(&eventpoint::eval::planar::GapSummary) -> Option<f64>| {
+        gaps.iter().filter_map(f).sum::<f64>() / gaps.len() as f64
+    };
+    let (corner_with, corner_without) = (mean(&with, |g| g.corner_error_px), mean(&without, |g| g.corner_error_px));
+    assert!(corner_with < 0.9 * corner_without, "corner error {corner_with:.2} px refined vs {corner_without:.2} px");
+    let (precision_with, precision_without) =
+        (mean(&with, |g| g.match_precision), mean(&without, |g| g.match_precision));
+    assert!(precision_with > precision_without, "precision {precision_with:.3} refined vs {precision_without:.3}");
+}

@@ -11,6 +11,7 @@
 //! costs one integer pass over the patch, which the compiler vectorizes.
 
 use crate::encode::GrayFrame;
+use crate::simd::multiversion;
 
 /// Refinement settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -125,11 +126,23 @@ pub fn refine_point(
     Some(Refined { x: (gx + bx) as f32 + dx, y: (gy + by) as f32 + dy, zncc: peak })
 }
 
-/// ZNCC of `template` (`side` × `side`) against every patch of `b` whose top-left pixel
-/// is `origin` plus an offset in `0..span` on each axis, row by row (−1 where the patch
-/// of `b` is flat); `None` when the template is flat. All `span` x-offsets of a row are
-/// accumulated together in fixed-width integer lanes, which the compiler vectorizes.
-fn zncc_grid(template: &[u8], b: &PatchFrame, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> {
+multiversion! {
+    /// ZNCC of `template` (`side` × `side`) against every patch of `b` whose top-left
+    /// pixel is `origin` plus an offset in `0..span` on each axis, row by row (−1 where
+    /// the patch of `b` is flat); `None` when the template is flat. All `span` x-offsets
+    /// of a row are accumulated together in fixed-width integer lanes, which the compiler
+    /// vectorizes (32-bit lane products need SSE4.1 or wider, hence the versions).
+    fn zncc_grid(template: &[u8], b: &PatchFrame, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_impl;
+}
+
+#[inline(always)]
+fn zncc_grid_impl(
+    template: &[u8],
+    b: &PatchFrame,
+    origin: (usize, usize),
+    side: usize,
+    span: usize,
+) -> Option<Vec<f32>> {
     debug_assert!(span <= LANES);
     let n = (side * side) as i64;
     let t_sum: i64 = template.iter().map(|&v| v as i64).sum();
@@ -163,10 +176,10 @@ fn zncc_grid(template: &[u8], b: &PatchFrame, origin: (usize, usize), side: usiz
         for k in 0..side {
             let row = &region[(oy + k) * width..(oy + k + 1) * width];
             for (j, &t) in template[k * side..(k + 1) * side].iter().enumerate() {
-                let seg: &[u8; LANES] = row[j..j + LANES].try_into().expect("padded row");
-                let t = t as i32;
-                for l in 0..LANES {
-                    cross[l] += t * seg[l] as i32;
+                let t = t as i16;
+                for (c, &v) in cross.iter_mut().zip(&row[j..j + LANES]) {
+                    // u8 × u8 fits 16 bits unsigned; the sum widens to 32.
+                    *c += (t as u16).wrapping_mul(v as u16) as i32;
                 }
             }
             for l in 0..LANES {
