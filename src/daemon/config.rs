@@ -254,7 +254,8 @@ impl Default for TrackerSection {
         Self {
             min_keyframe_inliers: 20,
             max_keypoints: 1000,
-            refine: true,
+            // Off: too slow beside the model at 20 frames/s on 2 cores (see TrackerParams).
+            refine: false,
             refine_patch_radius: refine.patch_radius,
             refine_search_radius: refine.search_radius,
         }
