@@ -70,12 +70,13 @@ fn main() {
 
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
     // The latency goal's yardstick: the model's own frame time, back to back, with the
-    // same session options as the row (all cores, or one thread).
+    // same session options as the row (all cores, or one thread): [p50, p99] ms. Its p99
+    // shows the host's own spread, which no pipeline can go under.
     let gray = eventpoint::encode::GrayFrame::zeros(sensor);
-    let frame_ms = |intra_threads: usize| -> f64 {
+    let frame_ms = |intra_threads: usize| -> [f64; 2] {
         let mut m = Model::load(&model, SessionOptions { intra_threads, spinning: false }).unwrap();
         m.run(&gray).unwrap();
-        let mut times: Vec<f64> = (0..30)
+        let mut times: Vec<f64> = (0..100)
             .map(|_| {
                 let t = Instant::now();
                 m.run(&gray).unwrap();
@@ -83,7 +84,7 @@ fn main() {
             })
             .collect();
         times.sort_by(f64::total_cmp);
-        times[times.len() / 2]
+        [times[times.len() / 2], times[times.len() * 99 / 100]]
     };
     let frame_ms = [frame_ms(0), frame_ms(1)];
     // The same model at the daemon's cadence, one frame every 50 ms: between frames its
@@ -91,7 +92,7 @@ fn main() {
     for spinning in [false, true] {
         let mut m = Model::load(&model, SessionOptions { intra_threads: 0, spinning }).unwrap();
         m.run(&gray).unwrap();
-        let mut times: Vec<f64> = (0..80)
+        let mut times: Vec<f64> = (0..100)
             .map(|_| {
                 std::thread::sleep(Duration::from_millis(50));
                 let t = Instant::now();
@@ -107,10 +108,13 @@ fn main() {
             times[times.len() * 99 / 100]
         );
     }
-    println!(
-        "model frame time, back to back: {:.1} ms on all cores, {:.1} ms on one thread (latency goal: p99 <= 1.5 x the row's)\n",
-        frame_ms[0], frame_ms[1]
-    );
+    for (name, [p50, p99]) in [("all cores", frame_ms[0]), ("one thread", frame_ms[1])] {
+        println!(
+            "model frame time, back to back, {name}: p50 {p50:.1} ms, p99 {p99:.1} ms (p99 / p50 = {:.2})",
+            p99 / p50
+        );
+    }
+    println!("latency goal: p99 <= 1.5 x the row's back-to-back p50\n");
     println!(
         "| speed | workers × threads | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | latency p99 / frame time | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
     );
@@ -162,7 +166,7 @@ fn main() {
         let s = daemon::run(&c, stop, |_| {}).unwrap();
         let rss = timer.join().unwrap();
         let ingested = s.events as f64 / s.wall_s / 1e6;
-        let yardstick = frame_ms[usize::from(threads == 1)];
+        let yardstick = frame_ms[usize::from(threads == 1)][0];
         let threads = if threads == 0 { "all".to_string() } else { threads.to_string() }
             + if spinning { ", spinning" } else { "" };
         println!(

@@ -59,9 +59,13 @@ pub struct SampleConfig {
     pub textures: Vec<Procedural>,
     /// Photographs (PNG files) to draw from besides: together they count as one more
     /// texture, drawn as often as each procedural one; a sample sees a random crop of one
-    /// at a random magnification. Their corners are unknown, so with exact labels their
-    /// samples train the descriptor only.
+    /// at a random magnification. No one drew their corners, so with exact labels their
+    /// samples train the descriptor only, unless `photo_corners` is on.
     pub photos: Vec<PathBuf>,
+    /// Whether photographs get detector labels too: their strong corners (Shi–Tomasi on
+    /// the photo itself, [`Texture::strong_corners`]), carried into every frame by the
+    /// simulator's exact homographies like the drawn corners of synthetic shapes.
+    pub photo_corners: bool,
 }
 
 impl Default for SampleConfig {
@@ -81,6 +85,7 @@ impl Default for SampleConfig {
             noise_rate_hz: (0.0, 1.0),
             textures: vec![Procedural::Shapes],
             photos: Vec::new(),
+            photo_corners: false,
         }
     }
 }
@@ -111,8 +116,9 @@ pub struct Sample {
     /// The window lengths used.
     pub spec: TripletSpec,
     /// Whether `corners` and `labels` hold every corner of the scene (a texture with
-    /// exactly known corners); false for photographs and textures without them, whose
-    /// labels are all [`DUSTBIN`] and must not train the detector.
+    /// exactly known corners, or a photograph with `photo_corners`); false for other
+    /// photographs and textures without corners, whose labels are all [`DUSTBIN`] and
+    /// must not train the detector.
     pub corners_known: bool,
 }
 
@@ -196,7 +202,12 @@ impl SampleConfig {
                     rng.range(0.0, free(photo.width, w) as f64 + f64::EPSILON) as f32,
                     rng.range(0.0, free(photo.height, h) as f64 + f64::EPSILON) as f32,
                 ];
-                (Scene::with_texture(config, photo.view(origin, scale, w, h), 1.0 / scale as f64)?, false)
+                let view = if self.photo_corners {
+                    photo.view_with_corners(origin, scale, w, h)
+                } else {
+                    photo.view(origin, scale, w, h)
+                };
+                (Scene::with_texture(config, view, 1.0 / scale as f64)?, self.photo_corners)
             }
         };
         // Simulate some time before the longest window so pixels have settled.
@@ -227,16 +238,23 @@ impl SampleConfig {
 /// Photo texture pixels per sensor pixel, drawn per sample.
 const PHOTO_SCALE: (f64, f64) = (0.5, 1.0);
 
-/// The photograph at `path` as a gray texture, read once per process (every sample that
-/// draws it shares it).
+/// A photograph's strong corners: at least this share of its strongest corner response
+/// (Shi–Tomasi, which grows with the square of the contrast) ...
+const PHOTO_CORNER_THRESHOLD: f32 = 0.1;
+/// ... and at least this far apart, photo pixels (1–2 sensor pixels each).
+const PHOTO_CORNER_DISTANCE_PX: usize = 4;
+
+/// The photograph at `path` as a gray texture with its strong corners, read once per
+/// process (every sample that draws it shares it).
 fn load_photo(path: &Path) -> Result<Arc<Texture>, SimError> {
     static PHOTOS: OnceLock<Mutex<HashMap<PathBuf, Arc<Texture>>>> = OnceLock::new();
     let cache = PHOTOS.get_or_init(Default::default);
     if let Some(photo) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(path) {
         return Ok(photo.clone());
     }
-    let (photo, _) =
+    let (mut photo, _) =
         Texture::from_image(path, 1, 1).map_err(|source| SimError::Texture { path: path.to_path_buf(), source })?;
+    photo.corners = photo.strong_corners(PHOTO_CORNER_THRESHOLD, PHOTO_CORNER_DISTANCE_PX);
     let photo = Arc::new(photo);
     cache.lock().unwrap_or_else(|e| e.into_inner()).insert(path.to_path_buf(), photo.clone());
     Ok(photo)
@@ -332,6 +350,34 @@ mod tests {
         let known: Vec<bool> = (0..40).map(|seed| mixed.sample(seed).unwrap().corners_known).collect();
         let shapes = known.iter().filter(|&&k| k).count();
         assert!((10..=30).contains(&shapes), "{shapes} of 40 shapes samples");
+    }
+
+    #[test]
+    fn photo_corners_label_photographs_where_the_homography_carries_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let photo = dir.path().join("polygons.png");
+        crate::sim::procedural::generate(Procedural::Polygons, 320, 240, &mut Rng::new(5)).save_png(&photo).unwrap();
+        let config =
+            SampleConfig { textures: vec![], photos: vec![photo], photo_corners: true, ..SampleConfig::default() };
+        let a = config.sample(3).unwrap();
+        assert!(a.corners_known);
+        for k in 0..FRAMES {
+            assert!(a.labels[k].iter().any(|&l| l != DUSTBIN), "frame {k} has labels");
+        }
+        let low: std::collections::BTreeMap<_, _> = a.corners[LOW].iter().map(|c| (c.0, (c.1, c.2))).collect();
+        let mut checked = 0;
+        for &(id, x, y) in &a.corners[PARTNER] {
+            if let Some(&(lx, ly)) = low.get(&id) {
+                let (px, py) = a.to_low[PARTNER].apply(x as f64, y as f64).unwrap();
+                assert!((px - lx as f64).abs() < 1e-3 && (py - ly as f64).abs() < 1e-3);
+                checked += 1;
+            }
+        }
+        assert!(checked > 0);
+        // Off, the same photograph trains the descriptor only.
+        let off = SampleConfig { photo_corners: false, ..config }.sample(3).unwrap();
+        assert!(!off.corners_known && off.corners.iter().all(|c| c.is_empty()));
+        assert_eq!(off.frames, a.frames, "the same scene either way");
     }
 
     #[test]

@@ -119,8 +119,7 @@ fn refinement_brings_the_shipped_models_homographies_nearer_the_truth() {
     use eventpoint::sim::{Procedural, SceneConfig, TextureSource};
 
     let (mut model, _) = Model::load_or_shipped(None, SessionOptions::default()).unwrap();
-    let mut scene = SceneConfig::default();
-    scene.texture = TextureSource::Procedural(Procedural::Polygons);
+    let scene = SceneConfig { texture: TextureSource::Procedural(Procedural::Polygons), ..SceneConfig::default() };
     let protocol = PlanarProtocol::paper(scene, 2);
     let refined = PairParams::for_model(model.info());
     let plain = PairParams { refine: None, ..refined };

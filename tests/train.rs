@@ -83,7 +83,7 @@ fn the_shipped_configurations_are_valid() {
 }
 
 #[test]
-fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
+fn a_stage_overrides_the_samples_crop_learning_rate_and_pair_weights_it_names() {
     let mut config = tiny_config(1);
     let last = config.stages.len() - 1;
     config.stages[last].learning_rate = Some(0.0003);
@@ -91,6 +91,7 @@ fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
     config.stages[last].partner_window_us = Some((10_000, 10_000));
     config.stages[last].descriptor_pair_weights = Some([0.2, 0.2, 1.0]);
     config.stages[last].speed_px_s = Some((50.0, 200.0));
+    config.stages[last].crop = Some(eventpoint::SensorSize::new(64, 48));
     config.validate().unwrap();
     assert_eq!(config.stage_pair_weights(last), [0.2, 0.2, 1.0]);
     assert_eq!(config.stage_pair_weights(0), [1.0; 3]);
@@ -101,9 +102,11 @@ fn a_stage_overrides_the_samples_learning_rate_and_pair_weights_it_names() {
     assert_eq!(data.partner_window_us, (10_000, 10_000));
     assert_eq!(data.speed_px_s, (50.0, 200.0));
     assert_eq!(config.stage_data(0).speed_px_s, config.data.speed_px_s);
+    assert_eq!(config.stage_data(0).crop, config.data.crop);
     for seed in 0..4 {
-        let gap = data.sample(seed).unwrap().partner_gap_us;
-        assert!((90_000..=100_000).contains(&gap), "partner {gap} µs later");
+        let sample = data.sample(seed).unwrap();
+        assert!((90_000..=100_000).contains(&sample.partner_gap_us), "partner {} µs later", sample.partner_gap_us);
+        assert_eq!((sample.frames[0].width, sample.frames[0].height), (64, 48));
     }
 }
 

@@ -7,8 +7,6 @@
 //! red/blue, darkest in green) events are: the true homography of a pair maps sensor
 //! pixels at `T1 + Δt` to sensor pixels at `T2 + Δt`.
 
-use std::sync::Arc;
-
 use serde::Serialize;
 
 use super::baseline::{Baseline, BaselineError, CvWorker};
@@ -17,7 +15,6 @@ use super::metrics::{
 };
 use crate::encode::GrayFrame;
 use crate::encode::{Window, tencode};
-use crate::features::PatchFrame;
 use crate::features::pair::{Features, PairParams, extract, match_pair};
 use crate::infer::{Model, ModelError};
 use crate::sim::{Scene, SceneConfig, SimError, TextureSource};
@@ -110,7 +107,7 @@ impl Method<'_> {
             Method::Baseline(b, worker) => {
                 let mut features = worker.features(*b, frame, BASELINE_MAX_KEYPOINTS)?;
                 // The same refinement as the model's matches get.
-                features.patches = params.refine.map(|_| Arc::new(PatchFrame::from_gray(frame)));
+                features.patches = params.patches(frame);
                 features
             }
         })

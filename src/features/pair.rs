@@ -73,6 +73,12 @@ impl PairParams {
         }
         params
     }
+
+    /// What a frame's features keep for the match refinement: its patches when
+    /// refinement is on, else nothing.
+    pub fn patches(&self, frame: &GrayFrame) -> Option<Arc<PatchFrame>> {
+        self.refine.map(|_| Arc::new(PatchFrame::from_gray(frame)))
+    }
 }
 
 /// Runs the model on a frame and post-processes its outputs.
@@ -88,8 +94,7 @@ pub fn extract(
     let descriptors = sample_descriptors(out.desc.view(), &keypoints, params.interpolation);
     let timing =
         ExtractTiming { infer_ms: (t1 - t0).as_secs_f64() * 1e3, postprocess_ms: t1.elapsed().as_secs_f64() * 1e3 };
-    let patches = params.refine.map(|_| Arc::new(PatchFrame::from_gray(frame)));
-    Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors), patches }, timing))
+    Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors), patches: params.patches(frame) }, timing))
 }
 
 /// Matches between two frames and the homography mapping frame-1 pixels to frame-2 pixels.

@@ -215,12 +215,14 @@ fn solve8(mut m: [[f64; 8]; 8], mut r: [f64; 8]) -> Option<[f64; 8]> {
         }
         m.swap(col, pivot);
         r.swap(col, pivot);
-        for row in col + 1..8 {
-            let f = m[row][col] / m[col][col];
-            for k in col..8 {
-                m[row][k] -= f * m[col][k];
+        let (done, below) = m.split_at_mut(col + 1);
+        let pivot_row = &done[col];
+        for (offset, row) in below.iter_mut().enumerate() {
+            let f = row[col] / pivot_row[col];
+            for (v, p) in row[col..].iter_mut().zip(&pivot_row[col..]) {
+                *v -= f * p;
             }
-            r[row] -= f * r[col];
+            r[col + 1 + offset] -= f * r[col];
         }
     }
     let mut x = [0.0f64; 8];

@@ -104,6 +104,86 @@ impl Texture {
         Texture { width, height, data, corners: Vec::new() }
     }
 
+    /// The view of [`Texture::view`] with this texture's corners carried into it (those
+    /// inside the view, in view pixels).
+    pub fn view_with_corners(&self, origin: [f32; 2], scale: f32, width: usize, height: usize) -> Texture {
+        let mut view = self.view(origin, scale, width, height);
+        let (o, s) = ([origin[0] as f64, origin[1] as f64], scale as f64);
+        let inside =
+            |c: &[f64; 2]| c[0] >= 0.0 && c[1] >= 0.0 && c[0] <= width as f64 - 1.0 && c[1] <= height as f64 - 1.0;
+        view.corners = self.corners.iter().map(|c| [(c[0] - o[0]) / s, (c[1] - o[1]) / s]).filter(inside).collect();
+        view
+    }
+
+    /// The strong corners of an image texture (Shi–Tomasi: the smaller eigenvalue of
+    /// the gradient structure tensor over a 5×5 window), for photographs, whose corners
+    /// no one drew: local maxima at least `min_distance_px` apart whose response is at
+    /// least `relative_threshold` of the strongest. A view that magnifies the photo keeps
+    /// them where they are in the scene, so the simulator can carry them into every frame
+    /// exactly, like the drawn corners of synthetic shapes.
+    pub fn strong_corners(&self, relative_threshold: f32, min_distance_px: usize) -> Vec<[f64; 2]> {
+        let (w, h) = (self.width, self.height);
+        if w < 8 || h < 8 {
+            return Vec::new();
+        }
+        let at = |x: usize, y: usize| self.data[y * w + x];
+        // Per pixel: gx², gy², gx·gy by central differences (0 on the outermost ring).
+        let mut tensor = vec![[0.0f32; 3]; w * h];
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let gx = 0.5 * (at(x + 1, y) - at(x - 1, y));
+                let gy = 0.5 * (at(x, y + 1) - at(x, y - 1));
+                tensor[y * w + x] = [gx * gx, gy * gy, gx * gy];
+            }
+        }
+        // The window sums, and the smaller eigenvalue of each (a border of 3 stays 0).
+        const R: usize = 2;
+        let mut response = vec![0.0f32; w * h];
+        for y in R + 1..h - R - 1 {
+            for x in R + 1..w - R - 1 {
+                let mut m = [0.0f32; 3];
+                for yy in y - R..=y + R {
+                    for t in &tensor[yy * w + x - R..=yy * w + x + R] {
+                        (0..3).for_each(|k| m[k] += t[k]);
+                    }
+                }
+                let (half_trace, diff) = (0.5 * (m[0] + m[1]), 0.5 * (m[0] - m[1]));
+                response[y * w + x] = half_trace - (diff * diff + m[2] * m[2]).sqrt();
+            }
+        }
+        let strongest = response.iter().copied().fold(0.0f32, f32::max);
+        if strongest <= 0.0 {
+            return Vec::new();
+        }
+        let floor = relative_threshold * strongest;
+        // Strongest first; a candidate is kept unless a kept one is nearer than the distance.
+        let mut candidates: Vec<(f32, usize)> =
+            response.iter().enumerate().filter(|&(_, &r)| r >= floor).map(|(i, &r)| (r, i)).collect();
+        candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let cell = min_distance_px.max(1);
+        let (gw, gh) = (w.div_ceil(cell), h.div_ceil(cell));
+        let mut grid: Vec<Vec<(usize, usize)>> = vec![Vec::new(); gw * gh];
+        let mut kept = Vec::new();
+        let d2 = (min_distance_px * min_distance_px) as isize;
+        for (_, i) in candidates {
+            let (x, y) = (i % w, i / w);
+            let (cx, cy) = (x / cell, y / cell);
+            let near = (cy.saturating_sub(1)..=(cy + 1).min(gh - 1)).any(|gy| {
+                (cx.saturating_sub(1)..=(cx + 1).min(gw - 1)).any(|gx| {
+                    grid[gy * gw + gx].iter().any(|&(kx, ky)| {
+                        let (dx, dy) = (kx as isize - x as isize, ky as isize - y as isize);
+                        dx * dx + dy * dy < d2
+                    })
+                })
+            });
+            if !near {
+                grid[cy * gw + cx].push((x, y));
+                kept.push([x as f64, y as f64]);
+            }
+        }
+        kept
+    }
+
     /// The texture with every value replaced by `f(value)`.
     pub fn map(&self, f: impl Fn(f32) -> f32) -> Texture {
         Texture { data: self.data.iter().map(|&v| f(v)).collect(), ..self.clone() }
@@ -126,6 +206,32 @@ mod tests {
         assert!((t.sample(0.25, 0.5) - 0.25).abs() < 1e-6);
         assert_eq!(t.sample(-5.0, 0.0), 0.0);
         assert_eq!(t.sample(9.0, 9.0), 1.0);
+    }
+
+    #[test]
+    fn strong_corners_are_the_corners_of_a_square_not_its_edges() {
+        let mut t = Texture::constant(64, 48, 0.2);
+        for y in 16..32 {
+            for x in 20..44 {
+                t.data[y * 64 + x] = 0.8;
+            }
+        }
+        let corners = t.strong_corners(0.2, 4);
+        assert_eq!(corners.len(), 4, "{corners:?}");
+        for [x, y] in corners {
+            // Each lies within 1.5 px of one of the square's corners (19.5/43.5, 15.5/31.5):
+            // the 5×5 window's response peaks a pixel inside the corner.
+            let near = |v: f64, a: f64, b: f64| (v - a).abs() <= 1.5 || (v - b).abs() <= 1.5;
+            assert!(near(x, 19.5, 43.5) && near(y, 15.5, 31.5), "({x}, {y})");
+        }
+        // A view carries them: 0.75 texture pixels per view pixel, from (4, 4); one that
+        // does not hold the right half drops its two corners.
+        t.corners = t.strong_corners(0.2, 4);
+        let view = t.view_with_corners([4.0, 4.0], 0.75, 64, 48);
+        let back: Vec<[f64; 2]> = view.corners.iter().map(|c| [4.0 + 0.75 * c[0], 4.0 + 0.75 * c[1]]).collect();
+        assert_eq!(back.len(), 4);
+        assert!(back.iter().zip(&t.corners).all(|(a, b)| (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9));
+        assert_eq!(t.view_with_corners([10.0, 8.0], 0.5, 64, 48).corners.len(), 2);
     }
 
     #[test]

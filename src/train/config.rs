@@ -126,6 +126,15 @@ pub struct StageConfig {
     /// `data.speed_px_s`); rotation, zoom and perspective change in step with it.
     #[serde(default)]
     pub speed_px_s: Option<(f64, f64)>,
+    /// Crop of this stage's samples (default: `data.crop`), e.g. the paper's 320×240 for
+    /// a last stage after cheaper small-crop ones: the net is convolutional, so the
+    /// weights carry over, and a larger crop holds more distractors per positive.
+    #[serde(default)]
+    pub crop: Option<crate::events::SensorSize>,
+    /// Whether this stage's photographs get detector labels from their strong corners
+    /// (default: `data.photo_corners`).
+    #[serde(default)]
+    pub photo_corners: Option<bool>,
     /// Weight of the hardest-negative term of the descriptor loss in this stage (not in
     /// the paper; default: without, see [`super::loss::descriptor_loss`]).
     #[serde(default)]
@@ -195,6 +204,12 @@ impl TrainConfig {
         }
         if let Some(speed) = stage.speed_px_s {
             data.speed_px_s = speed;
+        }
+        if let Some(crop) = stage.crop {
+            data.crop = crop;
+        }
+        if let Some(on) = stage.photo_corners {
+            data.photo_corners = on;
         }
         data
     }
