@@ -50,10 +50,10 @@ impl PatchFrame {
         &self.values[y * self.width + x..y * self.width + x + side]
     }
 
-    /// Whether the patch of radius `r` around integer pixel (x, y) lies inside the frame.
-    fn holds(&self, x: isize, y: isize, r: usize) -> bool {
-        let r = r as isize;
-        x >= r && y >= r && x + r < self.width as isize && y + r < self.height as isize
+    /// How many pixels the frame extends past integer pixel (x, y) on its nearest side
+    /// (negative outside): the largest radius of a patch around it that fits.
+    fn room(&self, x: isize, y: isize) -> isize {
+        x.min(y).min(self.width as isize - 1 - x).min(self.height as isize - 1 - y)
     }
 }
 
@@ -75,9 +75,14 @@ const LANES: usize = 16;
 /// Largest [`RefineParams::search_radius`].
 pub const MAX_SEARCH_RADIUS: usize = (LANES - 3) / 2;
 
+/// Smallest patch radius refinement works with: near a frame's border the patch and the
+/// search window shrink to what fits, down to this and a ±1 px window.
+pub const MIN_PATCH_RADIUS: usize = 4;
+
 /// The position near `guess` in `b` whose patch matches the patch of `a` around `at`
-/// best; `None` when a patch (with the search window) leaves its frame or the template
-/// is flat. When nothing in the window correlates positively the answer is `guess`
+/// best; `None` when the template is flat or not even a [`MIN_PATCH_RADIUS`] patch with
+/// a ±1 px window fits in the frames. Near a border the patch, then the window, shrink
+/// to fit. When nothing in the window correlates positively the answer is `guess`
 /// itself with that (non-positive) peak: a sign the match is wrong.
 pub fn refine_point(
     a: &PatchFrame,
@@ -86,13 +91,17 @@ pub fn refine_point(
     guess: [f32; 2],
     params: &RefineParams,
 ) -> Option<Refined> {
-    let (r, s) = (params.patch_radius, params.search_radius.min(MAX_SEARCH_RADIUS) as isize);
     let (ax, ay) = (at[0].round() as isize, at[1].round() as isize);
     let (gx, gy) = (guess[0].round() as isize, guess[1].round() as isize);
-    // The window reaches one pixel past the search radius, for the parabola.
-    if !a.holds(ax, ay, r) || !b.holds(gx - s - 1, gy - s - 1, r) || !b.holds(gx + s + 1, gy + s + 1, r) {
+    // The window reaches one pixel past the search radius, for the parabola: a patch of
+    // radius r searched ±s needs r + s + 1 pixels of frame 2 around the guess.
+    let room_b = b.room(gx, gy);
+    let r = (params.patch_radius as isize).min(a.room(ax, ay)).min(room_b - 2);
+    if r < MIN_PATCH_RADIUS.min(params.patch_radius) as isize {
         return None;
     }
+    let s = (params.search_radius.min(MAX_SEARCH_RADIUS) as isize).min(room_b - r - 1);
+    let r = r as usize;
     let side = 2 * r + 1;
     let mut template = Vec::with_capacity(side * side);
     for y in ay as usize - r..=ay as usize + r {
@@ -241,6 +250,18 @@ mod tests {
         assert!(far.is_none_or(|r| (r.x - 46.0).abs() <= 2.5 && (r.y - 30.0).abs() <= 2.5), "{far:?}");
         assert_eq!(refine_point(&a, [2.0, 30.0], &b, [40.0, 30.0], &params), None);
         assert_eq!(refine_point(&a, [40.0, 30.0], &b, [40.0, 57.0], &params), None);
+    }
+
+    #[test]
+    fn near_a_border_the_patch_and_window_shrink_to_fit() {
+        let a = PatchFrame::from_gray(&texture(80, 60, (0.0, 0.0)));
+        let b = PatchFrame::from_gray(&texture(80, 60, (2.3, -1.6)));
+        // (40, 7) is at (42.3, 5.4) in frame 2; from a guess 6 px from the top edge only a
+        // 9×9 patch searched ±1 px fits (the parabola on it is good to a few tenths).
+        let got = refine_point(&a, [40.0, 7.0], &b, [43.0, 6.0], &RefineParams::default()).unwrap();
+        assert!((got.x - 42.3).abs() < 0.4 && (got.y - 5.4).abs() < 0.4, "{got:?}");
+        // 4 px from the edge not even that fits.
+        assert_eq!(refine_point(&a, [40.0, 7.0], &b, [43.0, 4.0], &RefineParams::default()), None);
     }
 
     #[test]
