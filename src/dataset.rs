@@ -297,6 +297,20 @@ mod tests {
         assert_eq!(l.iter().filter(|&&v| v == DUSTBIN).count(), 6);
     }
 
+    /// The partner's corners map onto F_l's through its homography (some are in both).
+    fn assert_partner_corners_map_onto_low(a: &Sample) {
+        let low: std::collections::BTreeMap<_, _> = a.corners[LOW].iter().map(|c| (c.0, (c.1, c.2))).collect();
+        let mut checked = 0;
+        for &(id, x, y) in &a.corners[PARTNER] {
+            if let Some(&(lx, ly)) = low.get(&id) {
+                let (px, py) = a.to_low[PARTNER].apply(x as f64, y as f64).unwrap();
+                assert!((px - lx as f64).abs() < 1e-3 && (py - ly as f64).abs() < 1e-3);
+                checked += 1;
+            }
+        }
+        assert!(checked > 0);
+    }
+
     #[test]
     fn samples_are_deterministic_triplets_with_labelled_corners() {
         let config = SampleConfig::default();
@@ -314,17 +328,7 @@ mod tests {
         // The same corner id appears in every frame: correspondences across resolutions.
         let ids = |k: usize| a.corners[k].iter().map(|c| c.0).collect::<std::collections::BTreeSet<_>>();
         assert!(ids(0).intersection(&ids(2)).count() * 2 >= ids(2).len());
-        // The partner's corners map onto F_l's through its homography.
-        let low: std::collections::BTreeMap<_, _> = a.corners[LOW].iter().map(|c| (c.0, (c.1, c.2))).collect();
-        let mut checked = 0;
-        for &(id, x, y) in &a.corners[PARTNER] {
-            if let Some(&(lx, ly)) = low.get(&id) {
-                let (px, py) = a.to_low[PARTNER].apply(x as f64, y as f64).unwrap();
-                assert!((px - lx as f64).abs() < 1e-3 && (py - ly as f64).abs() < 1e-3);
-                checked += 1;
-            }
-        }
-        assert!(checked > 0);
+        assert_partner_corners_map_onto_low(&a);
         let bad = SampleConfig { dt_mid_us: (10_000, 15_000), ..SampleConfig::default() };
         assert!(bad.validate().unwrap_err().contains("high"));
     }
@@ -364,16 +368,7 @@ mod tests {
         for k in 0..FRAMES {
             assert!(a.labels[k].iter().any(|&l| l != DUSTBIN), "frame {k} has labels");
         }
-        let low: std::collections::BTreeMap<_, _> = a.corners[LOW].iter().map(|c| (c.0, (c.1, c.2))).collect();
-        let mut checked = 0;
-        for &(id, x, y) in &a.corners[PARTNER] {
-            if let Some(&(lx, ly)) = low.get(&id) {
-                let (px, py) = a.to_low[PARTNER].apply(x as f64, y as f64).unwrap();
-                assert!((px - lx as f64).abs() < 1e-3 && (py - ly as f64).abs() < 1e-3);
-                checked += 1;
-            }
-        }
-        assert!(checked > 0);
+        assert_partner_corners_map_onto_low(&a);
         // Off, the same photograph trains the descriptor only.
         let off = SampleConfig { photo_corners: false, ..config }.sample(3).unwrap();
         assert!(!off.corners_known && off.corners.iter().all(|c| c.is_empty()));
