@@ -156,30 +156,27 @@ impl Texture {
             return Vec::new();
         }
         let floor = relative_threshold * strongest;
-        // Strongest first; a candidate is kept unless a kept one is nearer than the distance.
+        // Strongest first; a candidate is kept unless a kept one is nearer than the
+        // distance, whose disc each kept one marks.
         let mut candidates: Vec<(f32, usize)> =
             response.iter().enumerate().filter(|&(_, &r)| r >= floor).map(|(i, &r)| (r, i)).collect();
         candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let cell = min_distance_px.max(1);
-        let (gw, gh) = (w.div_ceil(cell), h.div_ceil(cell));
-        let mut grid: Vec<Vec<(usize, usize)>> = vec![Vec::new(); gw * gh];
+        let d = min_distance_px as isize;
+        let mut suppressed = vec![false; w * h];
         let mut kept = Vec::new();
-        let d2 = (min_distance_px * min_distance_px) as isize;
         for (_, i) in candidates {
-            let (x, y) = (i % w, i / w);
-            let (cx, cy) = (x / cell, y / cell);
-            let near = (cy.saturating_sub(1)..=(cy + 1).min(gh - 1)).any(|gy| {
-                (cx.saturating_sub(1)..=(cx + 1).min(gw - 1)).any(|gx| {
-                    grid[gy * gw + gx].iter().any(|&(kx, ky)| {
-                        let (dx, dy) = (kx as isize - x as isize, ky as isize - y as isize);
-                        dx * dx + dy * dy < d2
-                    })
-                })
-            });
-            if !near {
-                grid[cy * gw + cx].push((x, y));
-                kept.push([x as f64, y as f64]);
+            if suppressed[i] {
+                continue;
             }
+            let (x, y) = ((i % w) as isize, (i / w) as isize);
+            for yy in (y - d + 1).max(0)..(y + d).min(h as isize) {
+                for xx in (x - d + 1).max(0)..(x + d).min(w as isize) {
+                    if (xx - x).pow(2) + (yy - y).pow(2) < d * d {
+                        suppressed[yy as usize * w + xx as usize] = true;
+                    }
+                }
+            }
+            kept.push([x as f64, y as f64]);
         }
         kept
     }
