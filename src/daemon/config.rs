@@ -232,9 +232,11 @@ pub struct TrackerSection {
     /// Whether matches are refined on the frames' patches before estimation
     /// ([`crate::features::refine`]).
     pub refine: bool,
-    /// Half the side of the refinement's patches, pixels.
+    /// Half the side of the refinement's patches, pixels of the level compared (the
+    /// search runs at half resolution, the last sub-pixel step at full).
     pub refine_patch_radius: usize,
-    /// Farthest refinement moves a match along each axis, pixels.
+    /// Farthest refinement moves a match along each axis, half-resolution pixels
+    /// (twice that in frame pixels).
     pub refine_search_radius: usize,
 }
 

@@ -1,11 +1,17 @@
 //! Match refinement: each match's frame-2 point moves to where the frame-1 patch around
-//! its keypoint correlates best (zero-mean normalized cross-correlation, ZNCC) within a
-//! small search window, to a sub-pixel position by a parabola through the peak.
+//! its keypoint correlates best (zero-mean normalized cross-correlation, ZNCC), coarse to
+//! fine: a search at half resolution, then a sub-pixel step (a parabola through the
+//! peak) at full resolution around its answer.
 //!
 //! Why: on event frames a detector finds a structure again only to within a few pixels —
 //! the events a corner fires depend on how it moves — while the patches of the two
-//! Tencode frames still line up to a fraction of a pixel. On the evaluation scenes this
-//! halves the homography's corner error for every method (see models/README.md).
+//! Tencode frames still line up. Why coarse to fine: a 10 ms Tencode frame is a sparse,
+//! random sample of its structures' events (two frames of the same edge share few
+//! pixels), so the correlation of small full-resolution patches peaks pixels away from
+//! the truth on one match in six; a smoothed half-resolution frame turns the samples
+//! into the structures' density, and a patch four times the area averages over more of
+//! it. On the selection textures this raised match precision by 0.14 / 0.11 / 0.10 at
+//! 25 / 50 / 100 ms over a 17×17 full-resolution search (models/README.md).
 //!
 //! Frames are quantized to 8 bits once ([`PatchFrame`]), so that a candidate position
 //! costs one integer pass over the patch, which the compiler vectorizes.
@@ -16,33 +22,36 @@ use crate::simd::multiversion;
 /// Refinement settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RefineParams {
-    /// Half the side of the compared patches, pixels (a patch is `2r + 1` square).
+    /// Half the side of the compared patches, in pixels of the level compared (a patch
+    /// is `2r + 1` square; at half resolution it covers twice the side of the frame).
     pub patch_radius: usize,
-    /// Farthest the point may move along each axis, whole pixels (plus the sub-pixel
-    /// step); at most [`MAX_SEARCH_RADIUS`].
+    /// Farthest the point may move along each axis at half resolution, whole half-
+    /// resolution pixels (so twice that in frame pixels, plus the sub-pixel steps); at
+    /// most [`MAX_SEARCH_RADIUS`].
     pub search_radius: usize,
 }
 
 impl Default for RefineParams {
-    /// 17×17 patches, ±4 px: chosen on the selection textures (models/README.md).
+    /// 33×33 patches, ±3 half-resolution pixels (±6 px): chosen on the selection
+    /// textures (models/README.md).
     fn default() -> Self {
-        Self { patch_radius: 8, search_radius: 4 }
+        Self { patch_radius: 16, search_radius: 3 }
     }
 }
 
-/// A frame quantized to 8 bits for patch correlation.
+/// One resolution of a frame, quantized to 8 bits.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct PatchFrame {
+struct Plane {
     width: usize,
     height: usize,
     values: Vec<u8>,
 }
 
-impl PatchFrame {
-    /// `frame`'s values in [0, 1] as 0..=255.
-    pub fn from_gray(frame: &GrayFrame) -> Self {
-        let values = frame.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-        Self { width: frame.width, height: frame.height, values }
+impl Plane {
+    /// `values` in [0, 1] as 0..=255.
+    fn quantize(width: usize, height: usize, values: &[f32]) -> Self {
+        let values = values.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+        Self { width, height, values }
     }
 
     /// The `side` values of row `y` from column `x`.
@@ -50,11 +59,62 @@ impl PatchFrame {
         &self.values[y * self.width + x..y * self.width + x + side]
     }
 
-    /// How many pixels the frame extends past integer pixel (x, y) on its nearest side
+    /// How many pixels the plane extends past integer pixel (x, y) on its nearest side
     /// (negative outside): the largest radius of a patch around it that fits.
     fn room(&self, x: isize, y: isize) -> isize {
         x.min(y).min(self.width as isize - 1 - x).min(self.height as isize - 1 - y)
     }
+}
+
+/// A frame prepared for patch correlation: its pixels, and a half-resolution copy
+/// smoothed by a 5-tap binomial (σ = 1 px) before 2×2 averaging.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PatchFrame {
+    fine: Plane,
+    coarse: Plane,
+}
+
+impl PatchFrame {
+    /// Both levels of `frame` (values in [0, 1]).
+    pub fn from_gray(frame: &GrayFrame) -> Self {
+        let (w, h) = (frame.width, frame.height);
+        if w == 0 || h == 0 {
+            let empty = Plane { width: 0, height: 0, values: Vec::new() };
+            return Self { fine: empty.clone(), coarse: empty };
+        }
+        let smooth = binomial_blur(&frame.data, w, h);
+        let (cw, ch) = (w / 2, h / 2);
+        let mut half = vec![0.0f32; cw * ch];
+        for (y, out) in half.chunks_exact_mut(cw.max(1)).enumerate().take(ch) {
+            let (top, bottom) = (&smooth[2 * y * w..], &smooth[(2 * y + 1) * w..]);
+            for (x, v) in out.iter_mut().enumerate() {
+                *v = 0.25 * (top[2 * x] + top[2 * x + 1] + bottom[2 * x] + bottom[2 * x + 1]);
+            }
+        }
+        Self { fine: Plane::quantize(w, h, &frame.data), coarse: Plane::quantize(cw, ch, &half) }
+    }
+}
+
+/// `values` (`width` × `height`) smoothed by [1 4 6 4 1] / 16 along each axis, the
+/// border pixels repeated.
+fn binomial_blur(values: &[f32], width: usize, height: usize) -> Vec<f32> {
+    const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+    let at = |i: usize, d: usize, n: usize| (i + d).saturating_sub(2).min(n - 1);
+    let mut across = vec![0.0f32; values.len()];
+    for (row, out) in values.chunks_exact(width).zip(across.chunks_exact_mut(width)) {
+        for (x, v) in out.iter_mut().enumerate() {
+            *v = TAPS.iter().enumerate().map(|(d, t)| t * row[at(x, d, width)]).sum();
+        }
+    }
+    let mut down = vec![0.0f32; values.len()];
+    for y in 0..height {
+        let out = &mut down[y * width..(y + 1) * width];
+        for (d, t) in TAPS.iter().enumerate() {
+            let src = &across[at(y, d, height) * width..][..width];
+            out.iter_mut().zip(src).for_each(|(o, s)| *o += t * s);
+        }
+    }
+    down
 }
 
 /// Where the point went, and how well the patches agree there.
@@ -64,7 +124,7 @@ pub struct Refined {
     pub x: f32,
     /// The refined position in frame 2, pixels.
     pub y: f32,
-    /// ZNCC of the two patches at the best whole-pixel position, in [−1, 1].
+    /// ZNCC of the two patches at the answer's whole pixel, in [−1, 1].
     pub zncc: f32,
 }
 
@@ -80,10 +140,12 @@ pub const MAX_SEARCH_RADIUS: usize = (LANES - 3) / 2;
 pub const MIN_PATCH_RADIUS: usize = 4;
 
 /// The position near `guess` in `b` whose patch matches the patch of `a` around `at`
-/// best; `None` when the template is flat or not even a [`MIN_PATCH_RADIUS`] patch with
-/// a ±1 px window fits in the frames. Near a border the patch, then the window, shrink
-/// to fit. When nothing in the window correlates positively the answer is `guess`
-/// itself with that (non-positive) peak: a sign the match is wrong.
+/// best: searched at half resolution, then stepped to sub-pixel at full resolution.
+/// Where the half-resolution patch does not fit (near a border), the search runs at full
+/// resolution over the same distance. `None` when the template is flat or not even a
+/// [`MIN_PATCH_RADIUS`] patch with a ±1 px window fits in the frames. When nothing in
+/// the window correlates positively the answer is `guess` itself with that
+/// (non-positive) peak: a sign the match is wrong.
 pub fn refine_point(
     a: &PatchFrame,
     at: [f32; 2],
@@ -91,16 +153,41 @@ pub fn refine_point(
     guess: [f32; 2],
     params: &RefineParams,
 ) -> Option<Refined> {
+    // Half-resolution pixel i averages full-resolution pixels 2i and 2i + 1.
+    let down = |p: [f32; 2]| [(p[0] - 0.5) / 2.0, (p[1] - 0.5) / 2.0];
+    let search = params.search_radius.min(MAX_SEARCH_RADIUS);
+    let start = match correlate(&a.coarse, down(at), &b.coarse, down(guess), params.patch_radius, search) {
+        Some(r) if r.zncc <= 0.0 => return Some(Refined { x: guess[0], y: guess[1], zncc: r.zncc }),
+        Some(r) => Refined { x: 2.0 * r.x + 0.5, y: 2.0 * r.y + 0.5, zncc: r.zncc },
+        None => {
+            let search = (2 * search).min(MAX_SEARCH_RADIUS);
+            return correlate(&a.fine, at, &b.fine, guess, params.patch_radius, search);
+        }
+    };
+    Some(correlate(&a.fine, at, &b.fine, [start.x, start.y], params.patch_radius, 0).unwrap_or(start))
+}
+
+/// The whole-pixel offset within ±`search` of `guess` where `b`'s patch correlates best
+/// with `a`'s around `at`, stepped to sub-pixel by a parabola through the neighbours;
+/// near a border the patch, then the window, shrink to fit.
+fn correlate(
+    a: &Plane,
+    at: [f32; 2],
+    b: &Plane,
+    guess: [f32; 2],
+    patch_radius: usize,
+    search: usize,
+) -> Option<Refined> {
     let (ax, ay) = (at[0].round() as isize, at[1].round() as isize);
     let (gx, gy) = (guess[0].round() as isize, guess[1].round() as isize);
     // The window reaches one pixel past the search radius, for the parabola: a patch of
     // radius r searched ±s needs r + s + 1 pixels of frame 2 around the guess.
     let room_b = b.room(gx, gy);
-    let r = (params.patch_radius as isize).min(a.room(ax, ay)).min(room_b - 2);
-    if r < MIN_PATCH_RADIUS.min(params.patch_radius) as isize {
+    let r = (patch_radius as isize).min(a.room(ax, ay)).min(room_b - 1 - (search as isize).min(1));
+    if r < MIN_PATCH_RADIUS.min(patch_radius) as isize {
         return None;
     }
-    let s = (params.search_radius.min(MAX_SEARCH_RADIUS) as isize).min(room_b - r - 1);
+    let s = (search as isize).min(room_b - r - 1);
     let r = r as usize;
     let side = 2 * r + 1;
     let mut template = Vec::with_capacity(side * side);
@@ -130,8 +217,9 @@ pub fn refine_point(
         let curvature = low - 2.0 * peak + high;
         if curvature < 0.0 { (0.5 * (low - high) / curvature).clamp(-0.5, 0.5) } else { 0.0 }
     };
-    let dx = step(score(bx - 1, by), score(bx + 1, by));
-    let dy = step(score(bx, by - 1), score(bx, by + 1));
+    // The template is centred on the whole pixel nearest `at`: carry the remainder over.
+    let dx = step(score(bx - 1, by), score(bx + 1, by)) + at[0] - ax as f32;
+    let dy = step(score(bx, by - 1), score(bx, by + 1)) + at[1] - ay as f32;
     Some(Refined { x: (gx + bx) as f32 + dx, y: (gy + by) as f32 + dy, zncc: peak })
 }
 
@@ -141,17 +229,11 @@ multiversion! {
     /// the patch of `b` is flat); `None` when the template is flat. All `span` x-offsets
     /// of a row are accumulated together in fixed-width integer lanes, which the compiler
     /// vectorizes (32-bit lane products need SSE4.1 or wider, hence the versions).
-    fn zncc_grid(template: &[u8], b: &PatchFrame, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_impl;
+    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_impl;
 }
 
 #[inline(always)]
-fn zncc_grid_impl(
-    template: &[u8],
-    b: &PatchFrame,
-    origin: (usize, usize),
-    side: usize,
-    span: usize,
-) -> Option<Vec<f32>> {
+fn zncc_grid_impl(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> {
     debug_assert!(span <= LANES);
     let n = (side * side) as i64;
     let t_sum: i64 = template.iter().map(|&v| v as i64).sum();
@@ -232,8 +314,10 @@ mod tests {
         let b = PatchFrame::from_gray(&texture(80, 60, (2.3, -1.6)));
         let params = RefineParams::default();
         // The point at (40, 30) in frame 1 is at (42.3, 28.4) in frame 2; guess 3 px off.
+        // To a few tenths of a pixel: the full-resolution step moves at most half a pixel
+        // from the whole pixel nearest the half-resolution answer.
         let got = refine_point(&a, [40.0, 30.0], &b, [44.0, 27.0], &params).unwrap();
-        assert!((got.x - 42.3).abs() < 0.2 && (got.y - 28.4).abs() < 0.2, "{got:?}");
+        assert!((got.x - 42.3).abs() < 0.3 && (got.y - 28.4).abs() < 0.3, "{got:?}");
         assert!(got.zncc > 0.95);
     }
 
@@ -241,15 +325,53 @@ mod tests {
     fn stays_inside_the_search_window_and_refuses_patches_past_the_frame() {
         let a = PatchFrame::from_gray(&texture(80, 60, (0.0, 0.0)));
         let b = PatchFrame::from_gray(&texture(80, 60, (0.0, 0.0)));
-        let params = RefineParams { patch_radius: 4, search_radius: 2 };
+        let params = RefineParams { patch_radius: 4, search_radius: 1 };
         // The parabola through an asymmetric peak is off by a fraction of a pixel.
         let got = refine_point(&a, [40.0, 30.0], &b, [40.0, 30.0], &params).unwrap();
         assert!((got.x - 40.0).abs() < 0.2 && (got.y - 30.0).abs() < 0.2 && got.zncc > 0.999, "{got:?}");
-        // The true position is 6 px away: the answer stays within 2.5 px of the guess.
+        // The true position is 6 px away: ±1 half-resolution pixel, its half-pixel step
+        // and the full-resolution half-pixel step reach 3.5 px from the guess at most.
         let far = refine_point(&a, [40.0, 30.0], &b, [46.0, 30.0], &params);
-        assert!(far.is_none_or(|r| (r.x - 46.0).abs() <= 2.5 && (r.y - 30.0).abs() <= 2.5), "{far:?}");
+        assert!(far.is_none_or(|r| (r.x - 46.0).abs() <= 3.5 && (r.y - 30.0).abs() <= 3.5), "{far:?}");
         assert_eq!(refine_point(&a, [2.0, 30.0], &b, [40.0, 30.0], &params), None);
         assert_eq!(refine_point(&a, [40.0, 30.0], &b, [40.0, 57.0], &params), None);
+    }
+
+    #[test]
+    fn the_half_resolution_search_reaches_twice_as_far() {
+        let a = PatchFrame::from_gray(&texture(120, 90, (0.0, 0.0)));
+        let b = PatchFrame::from_gray(&texture(120, 90, (-4.6, 3.2)));
+        // (60, 45) is at (55.4, 48.2); the guess is 5.6 px off along x, past a ±4 px
+        // full-resolution search but within ±3 half-resolution pixels.
+        let got = refine_point(&a, [60.0, 45.0], &b, [61.0, 47.0], &RefineParams::default()).unwrap();
+        assert!((got.x - 55.4).abs() < 0.45 && (got.y - 48.2).abs() < 0.45, "{got:?}");
+    }
+
+    /// A sparse frame as 10 ms of events make it: each pixel of a fixed random pattern's
+    /// bright structures fires with probability `p`, independently per frame.
+    fn sparse(width: usize, height: usize, shift: (f32, f32), p: f32, seed: u64) -> GrayFrame {
+        let mut rng = crate::rng::Rng::new(seed);
+        let mut frame = texture(width, height, shift);
+        for v in frame.data.iter_mut() {
+            *v = if *v > 0.6 && (rng.unit() as f32) < p { 0.8 } else { 0.0 };
+        }
+        frame
+    }
+
+    #[test]
+    fn on_sparse_event_like_frames_the_shift_is_found_to_a_pixel() {
+        let a = PatchFrame::from_gray(&sparse(160, 120, (0.0, 0.0), 0.4, 1));
+        let b = PatchFrame::from_gray(&sparse(160, 120, (2.3, -1.6), 0.4, 2));
+        let mut within_1px = 0;
+        let points: Vec<(f32, f32)> =
+            (0..5).flat_map(|i| (0..4).map(move |j| (40.0 + 20.0 * i as f32, 30.0 + 20.0 * j as f32))).collect();
+        for &(x, y) in &points {
+            let got = refine_point(&a, [x, y], &b, [x, y], &RefineParams::default()).unwrap();
+            within_1px += (((got.x - x - 2.3).powi(2) + (got.y - y + 1.6).powi(2)).sqrt() < 1.0) as usize;
+        }
+        // A 17×17 search at full resolution alone (the refinement before this one) finds
+        // 11 of these 20 to within a pixel.
+        assert!(within_1px >= 17, "{within_1px} of {}", points.len());
     }
 
     #[test]
