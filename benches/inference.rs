@@ -1,7 +1,7 @@
 //! Per-frame cost on this machine: ONNX Runtime inference of the paper-size network
 //! and its lite variants at 640×480 and 320×240 (random weights: the cost does not
 //! depend on them), ORB through OpenCV on the same frames, and post-processing plus
-//! matching (with and without refinement) at 1000 keypoints.
+//! matching (with and without refinement, and the patches refinement needs) at 1000 keypoints.
 //!
 //! `scripts/setup && cargo bench --bench inference`
 
@@ -129,6 +129,8 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     let pair = eventpoint::features::pair::match_pair(&first, &second, &params);
     let inliers = pair.homography.as_ref().map_or(0, |h| h.inlier_count);
     println!("frames 50 ms apart: {} matches, {inliers} inliers", pair.matches.len());
+    // What extraction adds for refinement: both levels of the frame's patches.
+    g.bench_function("patch_frame", |b| b.iter(|| eventpoint::features::PatchFrame::from_gray(&frame)));
     g.bench_function("match_refine_ransac_50ms_apart", |b| {
         b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &params))
     });

@@ -21,7 +21,7 @@ pub struct TrackerParams {
 }
 
 impl Default for TrackerParams {
-    /// The daemon's defaults: match refinement off, since at about 9 µs a match it
+    /// The daemon's defaults: match refinement off, since at about 32 µs a match it
     /// does not fit 20 frames/s beside the model on a 2-core machine (README,
     /// Performance); offline replays turn it on.
     fn default() -> Self {

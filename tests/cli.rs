@@ -271,6 +271,28 @@ fn eval_planar_tabulates_every_gap() {
 }
 
 #[test]
+fn eval_planar_takes_the_refinement_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join("eval");
+        let mut args = vec!["eval", "planar", "--baselines", "orb", "--sequences", "1", "--sensor", "160x120"];
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        ok(&args);
+        serde_json::from_slice(&std::fs::read(out.join("planar.json")).unwrap()).unwrap()
+    };
+    let precision = |v: &serde_json::Value| v[0]["gaps"][0]["match_precision"].as_f64().unwrap();
+    let default = run(&[]);
+    // Small patches searched ±1 px find less than the defaults, and no refinement less still.
+    let small = run(&["--refine-patch-radius", "4", "--refine-search-radius", "1"]);
+    let none = run(&["--no-refine"]);
+    assert_ne!(default, small, "the settings reach the evaluation");
+    assert!(precision(&default) > precision(&none), "{} vs {}", precision(&default), precision(&none));
+    let (success, _, stderr) = eventpoint(&["eval", "planar", "--baselines", "orb", "--refine-search-radius", "7"]);
+    assert!(!success && stderr.contains("--refine-search-radius") && stderr.contains("0..=6"), "{stderr}");
+}
+
+#[test]
 fn eval_rpg_draws_every_real_slice() {
     let dir = tempfile::tempdir().unwrap();
     let data = common::real_data().join("rpg_ecd");

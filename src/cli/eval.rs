@@ -79,12 +79,35 @@ struct PlanarArgs {
     /// before the homography; see `features::refine`).
     #[arg(long)]
     no_refine: bool,
+    /// Half the side of the refinement's patches, pixels of the level compared
+    /// (default: 16, 33×33; see `features::refine`).
+    #[arg(long)]
+    refine_patch_radius: Option<usize>,
+    /// Farthest refinement moves a match along each axis, half-resolution pixels
+    /// (default: 3, so 6 frame pixels; at most 6).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(0..=eventpoint::features::refine::MAX_SEARCH_RADIUS as i64))]
+    refine_search_radius: Option<u16>,
     /// Number of sequences per texture (seeds scene.seed, scene.seed + 1, ...).
     #[arg(long, default_value_t = 3)]
     sequences: usize,
     /// Folder for `planar.md`, `planar.json` and the chart `planar.svg`.
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
+}
+
+impl PlanarArgs {
+    /// `params` with the matching and refinement options every method shares.
+    fn matching(&self, mut params: PairParams) -> PairParams {
+        params.matching.ratio = self.ratio;
+        if let Some(refine) = params.refine.as_mut() {
+            refine.patch_radius = self.refine_patch_radius.unwrap_or(refine.patch_radius).max(1);
+            refine.search_radius = self.refine_search_radius.map_or(refine.search_radius, usize::from);
+        }
+        if self.no_refine {
+            params.refine = None;
+        }
+        params
+    }
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -112,11 +135,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
             Err(_) => TextureSource::Image(PathBuf::from(t)),
         })
         .collect();
-    let mut params = PairParams::default();
-    params.matching.ratio = args.ratio;
-    if args.no_refine {
-        params.refine = None;
-    }
+    let params = args.matching(PairParams::default());
     if args.model.is_empty() && args.baselines.is_empty() {
         anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
     }
@@ -124,11 +143,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
     for path in &args.model {
         let mut model = Model::load(path, SessionOptions::default())?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
-        let mut params = PairParams::for_model(model.info());
-        params.matching.ratio = args.ratio;
-        if args.no_refine {
-            params.refine = None;
-        }
+        let mut params = args.matching(PairParams::for_model(model.info()));
         if let Some(r) = args.nms_radius {
             params.detector.nms_radius = r;
         }

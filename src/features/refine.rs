@@ -10,7 +10,7 @@
 //! pixels), so the correlation of small full-resolution patches peaks pixels away from
 //! the truth on one match in six; a smoothed half-resolution frame turns the samples
 //! into the structures' density, and a patch four times the area averages over more of
-//! it. On the selection textures this raised match precision by 0.14 / 0.11 / 0.10 at
+//! it. On the selection textures this raised match precision by 0.13 / 0.11 / 0.10 at
 //! 25 / 50 / 100 ms over a 17×17 full-resolution search (models/README.md).
 //!
 //! Frames are quantized to 8 bits once ([`PatchFrame`]), so that a candidate position
@@ -196,7 +196,11 @@ fn correlate(
     }
     let span = 2 * s as usize + 3;
     let origin = ((gx - s - 1) as usize - r, (gy - s - 1) as usize - r);
-    let scores = zncc_grid(&template, b, origin, side, span)?;
+    let scores = if span <= NARROW_LANES {
+        zncc_grid_narrow(&template, b, origin, side, span)?
+    } else {
+        zncc_grid(&template, b, origin, side, span)?
+    };
     let score = |ox: isize, oy: isize| scores[(oy + s + 1) as usize * span + (ox + s + 1) as usize];
     // The best whole-pixel offset; ties go to the one nearest the guess, then raster order.
     let mut best = (0, 0, score(0, 0));
@@ -229,11 +233,42 @@ multiversion! {
     /// the patch of `b` is flat); `None` when the template is flat. All `span` x-offsets
     /// of a row are accumulated together in fixed-width integer lanes, which the compiler
     /// vectorizes (32-bit lane products need SSE4.1 or wider, hence the versions).
-    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_impl;
+    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_wide;
+}
+
+multiversion! {
+    /// [`zncc_grid`] for a `span` of at most [`NARROW_LANES`] (the sub-pixel step's
+    /// 3 × 3), in as many lanes: a quarter of the work.
+    fn zncc_grid_narrow(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_narrow_impl;
+}
+
+/// Lanes of [`zncc_grid_narrow`].
+const NARROW_LANES: usize = 4;
+
+#[inline(always)]
+fn zncc_grid_wide(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> {
+    zncc_grid_impl::<LANES>(template, b, origin, side, span)
 }
 
 #[inline(always)]
-fn zncc_grid_impl(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> {
+fn zncc_grid_narrow_impl(
+    template: &[u8],
+    b: &Plane,
+    origin: (usize, usize),
+    side: usize,
+    span: usize,
+) -> Option<Vec<f32>> {
+    zncc_grid_impl::<NARROW_LANES>(template, b, origin, side, span)
+}
+
+#[inline(always)]
+fn zncc_grid_impl<const LANES: usize>(
+    template: &[u8],
+    b: &Plane,
+    origin: (usize, usize),
+    side: usize,
+    span: usize,
+) -> Option<Vec<f32>> {
     debug_assert!(span <= LANES);
     let n = (side * side) as i64;
     let t_sum: i64 = template.iter().map(|&v| v as i64).sum();
