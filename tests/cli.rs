@@ -191,7 +191,8 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     assert_eq!(v["matches"].as_array().unwrap().len(), 12, "{v}");
     for m in v["matches"].as_array().unwrap() {
         let m: Vec<f64> = m.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
-        assert_eq!((m[2] - m[0], m[3] - m[1]), (16.0, 8.0), "{m:?}");
+        // The refinement's parabola may move an exact match by a hair.
+        assert!((m[2] - m[0] - 16.0).abs() < 1e-3 && (m[3] - m[1] - 8.0).abs() < 1e-3, "{m:?}");
     }
     assert_eq!(v["inliers"], 12);
     let h: Vec<Vec<f64>> = serde_json::from_value(v["homography"].clone()).unwrap();
