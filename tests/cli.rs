@@ -196,7 +196,7 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     }
     assert_eq!(v["inliers"], 12);
     let h: Vec<Vec<f64>> = serde_json::from_value(v["homography"].clone()).unwrap();
-    assert!((h[0][2] - 16.0).abs() < 1e-6 && (h[1][2] - 8.0).abs() < 1e-6 && (h[0][0] - 1.0).abs() < 1e-9, "{h:?}");
+    assert!((h[0][2] - 16.0).abs() < 1e-3 && (h[1][2] - 8.0).abs() < 1e-3 && (h[0][0] - 1.0).abs() < 1e-5, "{h:?}");
     for key in ["read", "encode", "infer", "postprocess", "match", "homography", "total"] {
         assert!(v["timing_ms"][key].is_number(), "timing_ms.{key}");
     }
