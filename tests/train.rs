@@ -27,6 +27,8 @@ fn tiny_config(first_steps: usize) -> TrainConfig {
     for (k, stage) in config.stages.iter_mut().enumerate() {
         stage.steps = if k == 0 { first_steps } else { 1 };
         stage.adaptation.homographies = 2;
+        // The last stage's 320×240 crops would dominate a test's time.
+        stage.crop = None;
         // The shipped photos are fetched by tools/train-photos, not in a clean clone.
         if let Some(photos) = &mut stage.photos {
             *photos = vec![test_photo().to_path_buf()];
@@ -77,7 +79,8 @@ fn the_shipped_configurations_are_valid() {
             "hard-negatives",
             "hard-negatives-long",
             "photos",
-            "photos-fine"
+            "photos-fine",
+            "photos-large"
         ]
     );
 }
