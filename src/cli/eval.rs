@@ -81,8 +81,8 @@ struct PlanarArgs {
     no_refine: bool,
     /// Half the side of the refinement's patches, pixels of the level compared
     /// (default: 16, 33×33; see `features::refine`).
-    #[arg(long)]
-    refine_patch_radius: Option<usize>,
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    refine_patch_radius: Option<u16>,
     /// Farthest refinement moves a match along each axis, half-resolution pixels
     /// (default: 3, so 6 frame pixels; at most 6).
     #[arg(long, value_parser = clap::value_parser!(u16).range(0..=eventpoint::features::refine::MAX_SEARCH_RADIUS as i64))]
@@ -100,7 +100,7 @@ impl PlanarArgs {
     fn matching(&self, mut params: PairParams) -> PairParams {
         params.matching.ratio = self.ratio;
         if let Some(refine) = params.refine.as_mut() {
-            refine.patch_radius = self.refine_patch_radius.unwrap_or(refine.patch_radius).max(1);
+            refine.patch_radius = self.refine_patch_radius.map_or(refine.patch_radius, usize::from);
             refine.search_radius = self.refine_search_radius.map_or(refine.search_radius, usize::from);
         }
         if self.no_refine {

@@ -85,10 +85,10 @@ impl PatchFrame {
         let smooth = binomial_blur(&frame.data, w, h);
         let (cw, ch) = (w / 2, h / 2);
         let mut half = vec![0.0f32; cw * ch];
-        for (y, out) in half.chunks_exact_mut(cw.max(1)).enumerate().take(ch) {
+        for y in 0..ch {
             let (top, bottom) = (&smooth[2 * y * w..], &smooth[(2 * y + 1) * w..]);
-            for (x, v) in out.iter_mut().enumerate() {
-                *v = 0.25 * (top[2 * x] + top[2 * x + 1] + bottom[2 * x] + bottom[2 * x + 1]);
+            for x in 0..cw {
+                half[y * cw + x] = 0.25 * (top[2 * x] + top[2 * x + 1] + bottom[2 * x] + bottom[2 * x + 1]);
             }
         }
         Self { fine: Plane::quantize(w, h, &frame.data), coarse: Plane::quantize(cw, ch, &half) }
@@ -233,7 +233,7 @@ multiversion! {
     /// the patch of `b` is flat); `None` when the template is flat. All `span` x-offsets
     /// of a row are accumulated together in fixed-width integer lanes, which the compiler
     /// vectorizes (32-bit lane products need SSE4.1 or wider, hence the versions).
-    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_wide;
+    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_wide_impl;
 }
 
 multiversion! {
@@ -246,8 +246,14 @@ multiversion! {
 const NARROW_LANES: usize = 4;
 
 #[inline(always)]
-fn zncc_grid_wide(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> {
-    zncc_grid_impl::<LANES>(template, b, origin, side, span)
+fn zncc_grid_wide_impl(
+    template: &[u8],
+    b: &Plane,
+    origin: (usize, usize),
+    side: usize,
+    span: usize,
+) -> Option<Vec<f32>> {
+    zncc_grid_lanes::<LANES>(template, b, origin, side, span)
 }
 
 #[inline(always)]
@@ -258,11 +264,11 @@ fn zncc_grid_narrow_impl(
     side: usize,
     span: usize,
 ) -> Option<Vec<f32>> {
-    zncc_grid_impl::<NARROW_LANES>(template, b, origin, side, span)
+    zncc_grid_lanes::<NARROW_LANES>(template, b, origin, side, span)
 }
 
 #[inline(always)]
-fn zncc_grid_impl<const LANES: usize>(
+fn zncc_grid_lanes<const LANES: usize>(
     template: &[u8],
     b: &Plane,
     origin: (usize, usize),
