@@ -7,9 +7,10 @@
 //! lanes run at once and give bit-identical results.
 
 /// Defines `$name` as a dispatcher over vector-width builds of `$imp` (a function with
-/// the same signature, marked `#[inline(always)]` so each build gets its own copy).
+/// the same signature, marked `#[inline(always)]` so each build gets its own copy; a
+/// path, so a generic one can be named with its parameters).
 macro_rules! multiversion {
-    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty = $imp:ident;) => {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty = $imp:path;) => {
         $(#[$meta])*
         $vis fn $name($($arg: $ty),*) -> $ret {
             #[cfg(target_arch = "x86_64")]

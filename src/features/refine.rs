@@ -233,39 +233,17 @@ multiversion! {
     /// the patch of `b` is flat); `None` when the template is flat. All `span` x-offsets
     /// of a row are accumulated together in fixed-width integer lanes, which the compiler
     /// vectorizes (32-bit lane products need SSE4.1 or wider, hence the versions).
-    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_wide_impl;
+    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_lanes::<LANES>;
 }
 
 multiversion! {
     /// [`zncc_grid`] for a `span` of at most [`NARROW_LANES`] (the sub-pixel step's
     /// 3 × 3), in as many lanes: a quarter of the work.
-    fn zncc_grid_narrow(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_narrow_impl;
+    fn zncc_grid_narrow(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_lanes::<NARROW_LANES>;
 }
 
 /// Lanes of [`zncc_grid_narrow`].
 const NARROW_LANES: usize = 4;
-
-#[inline(always)]
-fn zncc_grid_wide_impl(
-    template: &[u8],
-    b: &Plane,
-    origin: (usize, usize),
-    side: usize,
-    span: usize,
-) -> Option<Vec<f32>> {
-    zncc_grid_lanes::<LANES>(template, b, origin, side, span)
-}
-
-#[inline(always)]
-fn zncc_grid_narrow_impl(
-    template: &[u8],
-    b: &Plane,
-    origin: (usize, usize),
-    side: usize,
-    span: usize,
-) -> Option<Vec<f32>> {
-    zncc_grid_lanes::<NARROW_LANES>(template, b, origin, side, span)
-}
 
 #[inline(always)]
 fn zncc_grid_lanes<const LANES: usize>(
