@@ -17,6 +17,7 @@ pub mod encode;
 pub mod eval;
 pub mod events;
 pub mod features;
+mod filter;
 pub mod formats;
 pub mod geometry;
 pub mod infer;

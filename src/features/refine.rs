@@ -82,7 +82,8 @@ impl PatchFrame {
             let empty = Plane { width: 0, height: 0, values: Vec::new() };
             return Self { fine: empty.clone(), coarse: empty };
         }
-        let smooth = binomial_blur(&frame.data, w, h);
+        const BINOMIAL: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+        let smooth = crate::filter::separable_blur(&frame.data, w, h, &BINOMIAL);
         let (cw, ch) = (w / 2, h / 2);
         let mut half = vec![0.0f32; cw * ch];
         for y in 0..ch {
@@ -93,28 +94,6 @@ impl PatchFrame {
         }
         Self { fine: Plane::quantize(w, h, &frame.data), coarse: Plane::quantize(cw, ch, &half) }
     }
-}
-
-/// `values` (`width` × `height`) smoothed by [1 4 6 4 1] / 16 along each axis, the
-/// border pixels repeated.
-fn binomial_blur(values: &[f32], width: usize, height: usize) -> Vec<f32> {
-    const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
-    let at = |i: usize, d: usize, n: usize| (i + d).saturating_sub(2).min(n - 1);
-    let mut across = vec![0.0f32; values.len()];
-    for (row, out) in values.chunks_exact(width).zip(across.chunks_exact_mut(width)) {
-        for (x, v) in out.iter_mut().enumerate() {
-            *v = TAPS.iter().enumerate().map(|(d, t)| t * row[at(x, d, width)]).sum();
-        }
-    }
-    let mut down = vec![0.0f32; values.len()];
-    for y in 0..height {
-        let out = &mut down[y * width..(y + 1) * width];
-        for (d, t) in TAPS.iter().enumerate() {
-            let src = &across[at(y, d, height) * width..][..width];
-            out.iter_mut().zip(src).for_each(|(o, s)| *o += t * s);
-        }
-    }
-    down
 }
 
 /// Where the point went, and how well the patches agree there.

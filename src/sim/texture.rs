@@ -66,28 +66,7 @@ impl Texture {
         let kernel: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
         let norm: f32 = kernel.iter().sum();
         let kernel: Vec<f32> = kernel.iter().map(|k| k / norm).collect();
-        let (w, h) = (self.width as isize, self.height as isize);
-        let mut tmp = vec![0.0f32; self.data.len()];
-        for y in 0..h {
-            for x in 0..w {
-                let mut acc = 0.0;
-                for (k, kv) in kernel.iter().enumerate() {
-                    let xx = (x + k as isize - r).clamp(0, w - 1);
-                    acc += kv * self.data[(y * w + xx) as usize];
-                }
-                tmp[(y * w + x) as usize] = acc;
-            }
-        }
-        for y in 0..h {
-            for x in 0..w {
-                let mut acc = 0.0;
-                for (k, kv) in kernel.iter().enumerate() {
-                    let yy = (y + k as isize - r).clamp(0, h - 1);
-                    acc += kv * tmp[(yy * w + x) as usize];
-                }
-                self.data[(y * w + x) as usize] = acc;
-            }
-        }
+        self.data = crate::filter::separable_blur(&self.data, self.width, self.height, &kernel);
     }
 
     /// A `width` × `height` view of this texture, `scale` texture pixels per view pixel,

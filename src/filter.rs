@@ -1,0 +1,46 @@
+//! Separable filters over row-major `f32` planes: the simulator's anti-aliasing and the
+//! match refinement's smoothing share one convolution.
+
+/// `values` (`width` × `height`, row by row) convolved with the odd-length `kernel`
+/// along each axis, the border pixels repeated.
+pub(crate) fn separable_blur(values: &[f32], width: usize, height: usize, kernel: &[f32]) -> Vec<f32> {
+    debug_assert!(kernel.len() % 2 == 1 && values.len() == width * height);
+    if values.is_empty() {
+        return Vec::new();
+    }
+    let r = kernel.len() / 2;
+    // The index `d − r` pixels from `i`, clamped into 0..n.
+    let at = |i: usize, d: usize, n: usize| (i + d).saturating_sub(r).min(n - 1);
+    let mut across = vec![0.0f32; values.len()];
+    for (row, out) in values.chunks_exact(width).zip(across.chunks_exact_mut(width)) {
+        for (x, v) in out.iter_mut().enumerate() {
+            *v = kernel.iter().enumerate().fold(0.0, |acc, (d, k)| acc + k * row[at(x, d, width)]);
+        }
+    }
+    let mut down = vec![0.0f32; values.len()];
+    for (y, out) in down.chunks_exact_mut(width).enumerate() {
+        for (d, k) in kernel.iter().enumerate() {
+            let src = &across[at(y, d, height) * width..][..width];
+            out.iter_mut().zip(src).for_each(|(o, s)| *o += k * s);
+        }
+    }
+    down
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_spreads_as_the_kernel_and_borders_repeat() {
+        let mut values = vec![0.0f32; 5 * 4];
+        values[2 * 5 + 2] = 1.0;
+        let out = separable_blur(&values, 5, 4, &[0.25, 0.5, 0.25]);
+        assert_eq!(out[2 * 5 + 2], 0.25);
+        assert_eq!(out[5 + 1], 0.0625);
+        assert!((out.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        // A constant plane stays constant up to the border.
+        let flat = separable_blur(&[0.5; 12], 4, 3, &[0.1, 0.2, 0.4, 0.2, 0.1]);
+        assert!(flat.iter().all(|v| (v - 0.5).abs() < 1e-6));
+    }
+}
