@@ -213,6 +213,9 @@ fn match_json_follows_the_contract_on_a_model_with_known_response() {
     assert!(!success && stderr.contains("outside the file's events"), "{stderr}");
     let (success, _, stderr) = run("0", "0.05", "/nope.onnx", &[]);
     assert!(!success && stderr.contains("/nope.onnx"), "{stderr}");
+    let (success, _, stderr) = eventpoint(&["info", "/nope.raw"]);
+    assert!(!success && stderr.starts_with("error: /nope.raw: "), "{stderr}");
+    assert_eq!(stderr.matches("(os error 2)").count(), 1, "the cause once: {stderr}");
     // Without `--model`: the shipped model, built into the binary.
     let (success, out, stderr) =
         eventpoint(&["match", events.to_str().unwrap(), "--t1", "0", "--t2", "0.05", "--window", "0.01", "--json"]);
@@ -263,6 +266,21 @@ fn eval_planar_tabulates_every_gap() {
             assert!((0.0..=1.0).contains(&p));
         }
     }
+    // Every pair is listed, and the summaries are their means.
+    let pairs = json[0]["pairs"].as_array().unwrap();
+    assert_eq!(pairs.len(), 18, "2 textures x 3 first frames x 3 gaps");
+    for (g, gap) in gaps.iter().enumerate() {
+        let of_gap: Vec<_> = pairs.iter().filter(|p| p["gap_ms"] == gap["gap_ms"]).collect();
+        assert_eq!(of_gap.len(), 6);
+        let succeeded = of_gap.iter().filter(|p| p["success"].as_bool().unwrap()).count();
+        assert_eq!(succeeded as f64 / 6.0, gap["success_rate"].as_f64().unwrap(), "gap {g}");
+        for p in of_gap {
+            let below = p["corner_error_px"].as_f64().is_some_and(|e| e < 5.0);
+            assert_eq!(p["success"].as_bool().unwrap(), below, "{p}");
+        }
+    }
+    assert_eq!(pairs[0]["texture"], serde_json::json!({"procedural": "shapes"}), "{}", pairs[0]);
+    assert_eq!(pairs.iter().filter(|p| p["texture"]["procedural"] == "checkerboard").count(), 9);
     assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
     let svg = std::fs::read_to_string(out.join("planar.svg")).unwrap();
     assert_eq!(svg.matches("<polyline").count(), 6, "two panels, three methods");

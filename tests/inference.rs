@@ -123,7 +123,7 @@ fn refinement_brings_the_shipped_models_homographies_nearer_the_truth() {
     let protocol = PlanarProtocol::paper(scene, 2);
     let refined = PairParams::for_model(model.info());
     let plain = PairParams { refine: None, ..refined };
-    let mut run = |params: &PairParams| evaluate(&mut Method::Model(&mut model), &protocol, params).unwrap();
+    let mut run = |params: &PairParams| evaluate(&mut Method::Model(&mut model), &protocol, params).unwrap().gaps;
     let (with, without) = (run(&refined), run(&plain));
     let mean = |gaps: &[eventpoint::eval::planar::GapSummary],
                 f: fn(&eventpoint::eval::planar::GapSummary) -> Option<f64>| {

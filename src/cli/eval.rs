@@ -139,7 +139,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
     if args.model.is_empty() && args.baselines.is_empty() {
         anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
     }
-    let mut rows = Vec::new();
+    let mut results = Vec::new();
     for path in &args.model {
         let mut model = Model::load(path, SessionOptions::default())?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
@@ -150,19 +150,21 @@ fn planar(args: PlanarArgs) -> Result<()> {
         if let Some(t) = args.threshold {
             params.detector.threshold = t;
         }
-        rows.push((name, evaluate(&mut Method::Model(&mut model), &protocol, &params)?));
+        results.push((name, evaluate(&mut Method::Model(&mut model), &protocol, &params)?));
     }
     if !args.baselines.is_empty() {
         let mut worker = CvWorker::start()?;
         for b in &args.baselines {
-            rows.push((b.name().to_string(), evaluate(&mut Method::Baseline(*b, &mut worker), &protocol, &params)?));
+            results.push((b.name().to_string(), evaluate(&mut Method::Baseline(*b, &mut worker), &protocol, &params)?));
         }
     }
+    let rows: Vec<_> = results.iter().map(|(m, r)| (m.clone(), r.gaps.clone())).collect();
     let table = markdown_table(&rows, protocol.precision_px);
     print!("{table}");
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("planar.md"), &table)?;
-    let json: Vec<_> = rows.iter().map(|(m, g)| serde_json::json!({"method": m, "gaps": g})).collect();
+    let json: Vec<_> =
+        results.iter().map(|(m, r)| serde_json::json!({"method": m, "gaps": r.gaps, "pairs": r.pairs})).collect();
     std::fs::write(args.out.join("planar.json"), serde_json::to_string_pretty(&json)?)?;
     std::fs::write(args.out.join("planar.svg"), eventpoint::eval::plot::planar_svg(&rows))?;
     println!("saved {}", args.out.join("planar.{md,json,svg}").display());

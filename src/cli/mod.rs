@@ -134,8 +134,36 @@ pub fn run() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_message(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `error` and its causes, joined by ": " as `{:#}` does, leaving out a cause whose text
+/// the message already holds: our errors name their source in their own message (so that
+/// a log line of one is complete), while context added by `anyhow` does not.
+fn error_message(error: &anyhow::Error) -> String {
+    let mut message = error.to_string();
+    for cause in error.chain().skip(1) {
+        let text = cause.to_string();
+        if !message.contains(&text) {
+            message = format!("{message}: {text}");
+        }
+    }
+    message
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_messages_name_each_cause_once() {
+        let io = || std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let read = eventpoint::formats::ReadError::Io { path: "a.raw".into(), source: io() };
+        assert_eq!(error_message(&anyhow::Error::new(read)), "a.raw: no such file");
+        let added = anyhow::Error::new(io()).context("creating out");
+        assert_eq!(error_message(&added), "creating out: no such file");
     }
 }

@@ -74,6 +74,34 @@ pub struct GapSummary {
     pub matches: f64,
 }
 
+/// One evaluated frame pair: where it comes from, so that a failure can be simulated
+/// again (`eventpoint simulate --texture T --seed S`), and its measures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PairRecord {
+    /// Texture of the sequence.
+    pub texture: TextureSource,
+    /// Sequence index, per texture.
+    pub sequence: usize,
+    /// Scene seed of the sequence.
+    pub seed: u64,
+    /// Start of the first frame's window, milliseconds after the sequence start.
+    pub t1_ms: f64,
+    /// T2 − T1, milliseconds.
+    pub gap_ms: f64,
+    /// The pair's measures.
+    #[serde(flatten)]
+    pub metrics: PairMetrics,
+}
+
+/// What one method scored: a summary per gap, in the protocol's order, and every pair.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanarResult {
+    /// Averages per gap.
+    pub gaps: Vec<GapSummary>,
+    /// Every pair, by texture, sequence, first frame and gap.
+    pub pairs: Vec<PairRecord>,
+}
+
 /// Why an evaluation stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -118,14 +146,9 @@ fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
     super::metrics::mean(v.flatten())
 }
 
-/// Runs the protocol with `method` on the same Tencode frames for every method; one
-/// summary per gap, in the protocol's order.
-pub fn evaluate(
-    method: &mut Method,
-    protocol: &PlanarProtocol,
-    params: &PairParams,
-) -> Result<Vec<GapSummary>, EvalError> {
-    let mut per_gap: Vec<Vec<PairMetrics>> = vec![Vec::new(); protocol.gaps_us.len()];
+/// Runs the protocol with `method` on the same Tencode frames for every method.
+pub fn evaluate(method: &mut Method, protocol: &PlanarProtocol, params: &PairParams) -> Result<PlanarResult, EvalError> {
+    let mut records = Vec::new();
     let end_us = protocol.t1_us.iter().max().copied().unwrap_or(0)
         + protocol.gaps_us.iter().max().copied().unwrap_or(0)
         + protocol.window_us;
@@ -136,7 +159,7 @@ pub fn evaluate(
         let mut config = protocol.scene.clone();
         config.texture = texture.clone();
         config.seed += k as u64;
-        let sensor = config.sensor;
+        let (sensor, seed) = (config.sensor, config.seed);
         let scene = Scene::new(config)?;
         let t0 = scene.config.t_start_us;
         let (events, _) = scene.simulate(end_us + 1);
@@ -148,7 +171,7 @@ pub fn evaluate(
         };
         for &t1 in &protocol.t1_us {
             let (f1, at1) = frame_features(t1)?;
-            for (g, &gap) in protocol.gaps_us.iter().enumerate() {
+            for &gap in &protocol.gaps_us {
                 let (f2, at2) = frame_features(t1 + gap)?;
                 let Some(truth) = scene.sensor_homography(at1, at2) else { continue };
                 let pair = match_pair(&f1, &f2, params);
@@ -182,25 +205,36 @@ pub fn evaluate(
                     m.corner_error_px = corner_error(&est.homography, &truth, w, h);
                     m.success = m.corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX);
                 }
-                per_gap[g].push(m);
+                records.push(PairRecord {
+                    texture: texture.clone(),
+                    sequence: k,
+                    seed,
+                    t1_ms: t1 as f64 / 1000.0,
+                    gap_ms: gap as f64 / 1000.0,
+                    metrics: m,
+                });
             }
         }
     }
-    Ok(protocol
+    let gaps = protocol
         .gaps_us
         .iter()
-        .zip(per_gap)
-        .map(|(&gap, pairs)| GapSummary {
-            gap_ms: gap as f64 / 1000.0,
-            pairs: pairs.len(),
-            reprojection_error_px: mean(pairs.iter().map(|p| p.reprojection_error_px)),
-            match_precision: mean(pairs.iter().map(|p| p.match_precision)),
-            corner_error_px: mean(pairs.iter().map(|p| p.corner_error_px)),
-            success_rate: pairs.iter().filter(|p| p.success).count() as f64 / pairs.len().max(1) as f64,
-            repeatability: mean(pairs.iter().map(|p| p.repeatability)),
-            matches: pairs.iter().map(|p| p.matches as f64).sum::<f64>() / pairs.len().max(1) as f64,
+        .map(|&gap| {
+            let gap_ms = gap as f64 / 1000.0;
+            let pairs: Vec<&PairMetrics> = records.iter().filter(|r| r.gap_ms == gap_ms).map(|r| &r.metrics).collect();
+            GapSummary {
+                gap_ms,
+                pairs: pairs.len(),
+                reprojection_error_px: mean(pairs.iter().map(|p| p.reprojection_error_px)),
+                match_precision: mean(pairs.iter().map(|p| p.match_precision)),
+                corner_error_px: mean(pairs.iter().map(|p| p.corner_error_px)),
+                success_rate: pairs.iter().filter(|p| p.success).count() as f64 / pairs.len().max(1) as f64,
+                repeatability: mean(pairs.iter().map(|p| p.repeatability)),
+                matches: pairs.iter().map(|p| p.matches as f64).sum::<f64>() / pairs.len().max(1) as f64,
+            }
         })
-        .collect())
+        .collect();
+    Ok(PlanarResult { gaps, pairs: records })
 }
 
 /// The summaries as a markdown table, one row per method and gap; `precision_px` is the
