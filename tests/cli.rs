@@ -281,6 +281,9 @@ fn eval_planar_tabulates_every_gap() {
     }
     assert_eq!(pairs[0]["texture"], serde_json::json!({"procedural": "shapes"}), "{}", pairs[0]);
     assert_eq!(pairs.iter().filter(|p| p["texture"]["procedural"] == "checkerboard").count(), 9);
+    // Each texture's sequence its own seed, so its own motion.
+    let seeds: std::collections::BTreeSet<_> = pairs.iter().map(|p| p["seed"].as_u64().unwrap()).collect();
+    assert_eq!(seeds.into_iter().collect::<Vec<_>>(), vec![0, 1]);
     assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
     let svg = std::fs::read_to_string(out.join("planar.svg")).unwrap();
     assert_eq!(svg.matches("<polyline").count(), 6, "two panels, three methods");

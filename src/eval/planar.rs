@@ -22,7 +22,8 @@ use crate::sim::{Scene, SceneConfig, SimError, TextureSource};
 /// What to evaluate on.
 #[derive(Clone, Debug)]
 pub struct PlanarProtocol {
-    /// Scene of the first evaluation sequence; sequence k uses seed `scene.seed + k`.
+    /// Scene of the first evaluation sequence; sequence k of texture i uses seed
+    /// `scene.seed + i · sequences + k`.
     pub scene: SceneConfig,
     /// Textures to run the sequences on, each in turn (empty: the scene's own).
     pub textures: Vec<TextureSource>,
@@ -154,11 +155,13 @@ pub fn evaluate(method: &mut Method, protocol: &PlanarProtocol, params: &PairPar
         + protocol.window_us;
     let textures =
         if protocol.textures.is_empty() { vec![protocol.scene.texture.clone()] } else { protocol.textures.clone() };
-    let runs = textures.iter().flat_map(|t| (0..protocol.sequences).map(move |k| (t, k)));
-    for (texture, k) in runs {
+    let runs = textures.iter().enumerate().flat_map(|(i, t)| (0..protocol.sequences).map(move |k| (i, t, k)));
+    for (i, texture, k) in runs {
         let mut config = protocol.scene.clone();
         config.texture = texture.clone();
-        config.seed += k as u64;
+        // Each sequence its own seed, over textures too: the seed draws the motion, and
+        // textures sharing motions would make every texture's pairs fail or pass together.
+        config.seed += (i * protocol.sequences + k) as u64;
         let (sensor, seed) = (config.sensor, config.seed);
         let scene = Scene::new(config)?;
         let t0 = scene.config.t_start_us;
