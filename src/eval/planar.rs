@@ -148,7 +148,11 @@ fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 }
 
 /// Runs the protocol with `method` on the same Tencode frames for every method.
-pub fn evaluate(method: &mut Method, protocol: &PlanarProtocol, params: &PairParams) -> Result<PlanarResult, EvalError> {
+pub fn evaluate(
+    method: &mut Method,
+    protocol: &PlanarProtocol,
+    params: &PairParams,
+) -> Result<PlanarResult, EvalError> {
     let mut records = Vec::new();
     let end_us = protocol.t1_us.iter().max().copied().unwrap_or(0)
         + protocol.gaps_us.iter().max().copied().unwrap_or(0)
