@@ -147,6 +147,12 @@ fn mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
     super::metrics::mean(v.flatten())
 }
 
+/// Microseconds as milliseconds: the one conversion of the records and the summaries,
+/// so that a summary finds its gap's records by equality.
+fn ms(us: i64) -> f64 {
+    us as f64 / 1000.0
+}
+
 /// Runs the protocol with `method` on the same Tencode frames for every method.
 pub fn evaluate(
     method: &mut Method,
@@ -216,8 +222,8 @@ pub fn evaluate(
                     texture: texture.clone(),
                     sequence: k,
                     seed,
-                    t1_ms: t1 as f64 / 1000.0,
-                    gap_ms: gap as f64 / 1000.0,
+                    t1_ms: ms(t1),
+                    gap_ms: ms(gap),
                     metrics: m,
                 });
             }
@@ -227,7 +233,7 @@ pub fn evaluate(
         .gaps_us
         .iter()
         .map(|&gap| {
-            let gap_ms = gap as f64 / 1000.0;
+            let gap_ms = ms(gap);
             let pairs: Vec<&PairMetrics> = records.iter().filter(|r| r.gap_ms == gap_ms).map(|r| &r.metrics).collect();
             GapSummary {
                 gap_ms,
