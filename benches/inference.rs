@@ -1,9 +1,13 @@
 //! Per-frame cost on this machine: ONNX Runtime inference of the paper-size network
 //! and its lite variants at 640×480 and 320×240 (random weights: the cost does not
 //! depend on them), ORB through OpenCV on the same frames, and post-processing plus
-//! matching (with and without refinement, and the patches refinement needs) at 1000 keypoints.
+//! matching (with and without refinement, and the patches refinement needs) at 1000
+//! keypoints, each kernel at every SIMD level this CPU runs (`…/scalar`, `…/avx2`,
+//! `…/avx512`: the ratios in one run), and the tracker's whole frame.
 //!
-//! `scripts/setup && cargo bench --bench inference`
+//! `scripts/setup && cargo bench --bench inference` (prints the CPU, its SIMD level and
+//! each kernel's path first; `EVENTPOINT_SIMD=avx2` sets the level of the figures
+//! without a level in their name).
 
 use std::path::Path;
 
@@ -15,7 +19,31 @@ use eventpoint::features::{DetectorParams, Interpolation, MatchParams, detect, m
 use eventpoint::infer::architecture::Architecture;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
+use eventpoint::simd::{Level, with_level};
 use ndarray::Array3;
+
+/// The CPU, its SIMD level and the path each kernel takes, before any figure.
+fn print_machine() {
+    println!(
+        "CPU: {} ({} cores)",
+        eventpoint::simd::cpu_name(),
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    println!("CPU features: {}", eventpoint::simd::cpu_features().join(" "));
+    println!(
+        "SIMD level in force: {} (widest this CPU has: {})",
+        eventpoint::simd::level(),
+        eventpoint::simd::detected()
+    );
+    for (kernel, path) in eventpoint::simd::kernel_paths() {
+        println!("  {kernel}: {path}");
+    }
+}
+
+/// Runs `f` at `level` (which `Level::all_supported` listed).
+fn at<R>(level: Level, f: impl FnOnce() -> R) -> R {
+    with_level(level, f).expect("a supported level")
+}
 
 /// ORB through OpenCV on the same kind of frame, beside the networks (includes sending
 /// the frame to the worker: about 0.3 MB over a pipe at 640x480).
@@ -40,6 +68,10 @@ fn test_frame(w: u16, h: u16) -> GrayFrame {
     let mut rng = Rng::new(2);
     frame.data.iter_mut().for_each(|v| *v = if rng.unit() < 0.05 { rng.unit() as f32 } else { 0.0 });
     frame
+}
+
+fn machine(_: &mut Criterion) {
+    print_machine();
 }
 
 fn inference(c: &mut Criterion) {
@@ -79,19 +111,28 @@ fn postprocess_and_match(c: &mut Criterion) {
     }
     let params = DetectorParams { top_k: Some(1000), ..DetectorParams::default() };
     let mut g = c.benchmark_group("postprocess_match_1000kp");
-    g.bench_function("detect_640x480", |b| b.iter(|| detect(semi.view(), &params)));
+    for level in Level::all_supported() {
+        g.bench_function(format!("detect_640x480/{level}"), |b| b.iter(|| at(level, || detect(semi.view(), &params))));
+    }
     let kps = detect(semi.view(), &params);
     assert_eq!(kps.len(), 1000);
     for dim in [256, 128, 64] {
         let desc = Array3::from_shape_fn((dim, hc, wc), |_| rng.normal() as f32);
-        g.bench_function(format!("sample_bicubic_d{dim}"), |b| {
-            b.iter(|| sample_descriptors(desc.view(), &kps, Interpolation::Bicubic))
-        });
+        // Every level at the shipped model's D = 128; the others at the level in force.
+        let levels: Vec<Level> =
+            if dim == 128 { Level::all_supported().collect() } else { vec![eventpoint::simd::level()] };
+        for &level in &levels {
+            g.bench_function(format!("sample_bicubic_d{dim}/{level}"), |b| {
+                b.iter(|| at(level, || sample_descriptors(desc.view(), &kps, Interpolation::Bicubic)))
+            });
+        }
         let d1 = sample_descriptors(desc.view(), &kps, Interpolation::Bicubic);
         let d2 = sample_descriptors(desc.view(), &kps[..], Interpolation::Bilinear);
-        g.bench_function(format!("match_d{dim}"), |b| {
-            b.iter(|| match_descriptors(d1.view(), d2.view(), &MatchParams::default()))
-        });
+        for &level in &levels {
+            g.bench_function(format!("match_d{dim}/{level}"), |b| {
+                b.iter(|| at(level, || match_descriptors(d1.view(), d2.view(), &MatchParams::default())))
+            });
+        }
     }
     g.finish();
 }
@@ -103,7 +144,7 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     let sensor = SensorSize::new(640, 480);
     let mut scene = SceneConfig::procedural(sensor, Procedural::Polygons, 3);
     scene.motion = MotionConfig { speed_px_s: 400.0, ..MotionConfig::default() };
-    let (events, _) = Scene::new(scene).unwrap().simulate(60_000);
+    let (events, _) = Scene::new(scene).unwrap().simulate(560_000);
     let window = eventpoint::encode::Window::starting_at(40_000, 10_000);
     let frame = eventpoint::encode::tencode::gray(&events, 0..events.len(), window, sensor);
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
@@ -114,12 +155,18 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     let kps = detect(out.semi.view(), &params.detector);
     println!("shipped model, 640x480 polygons frame: {} keypoints", kps.len());
     let mut g = c.benchmark_group("postprocess_shipped_640x480");
-    g.bench_function("detect", |b| b.iter(|| detect(out.semi.view(), &params.detector)));
-    g.bench_function("sample_bicubic", |b| {
-        b.iter(|| sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic))
-    });
     let d = sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic);
-    g.bench_function("match", |b| b.iter(|| match_descriptors(d.view(), d.view(), &MatchParams::default())));
+    for level in Level::all_supported() {
+        g.bench_function(format!("detect/{level}"), |b| {
+            b.iter(|| at(level, || detect(out.semi.view(), &params.detector)))
+        });
+        g.bench_function(format!("sample_bicubic/{level}"), |b| {
+            b.iter(|| at(level, || sample_descriptors(out.desc.view(), &kps, Interpolation::Bicubic)))
+        });
+        g.bench_function(format!("match/{level}"), |b| {
+            b.iter(|| at(level, || match_descriptors(d.view(), d.view(), &MatchParams::default())))
+        });
+    }
     // The tracker's work per frame pair, 50 ms apart (the daemon's 20 frames/s): mutual
     // matching, refinement on the patches and RANSAC; and the same without refinement.
     let later = eventpoint::encode::Window::starting_at(90_000, 10_000);
@@ -128,17 +175,99 @@ fn postprocess_shipped_model(c: &mut Criterion) {
     let (second, _) = eventpoint::features::pair::extract(&mut model, &next, &params).unwrap();
     let pair = eventpoint::features::pair::match_pair(&first, &second, &params);
     let inliers = pair.homography.as_ref().map_or(0, |h| h.inlier_count);
-    println!("frames 50 ms apart: {} matches, {inliers} inliers", pair.matches.len());
-    // What extraction adds for refinement: both levels of the frame's patches.
-    g.bench_function("patch_frame", |b| b.iter(|| eventpoint::features::PatchFrame::from_gray(&frame)));
-    g.bench_function("match_refine_ransac_50ms_apart", |b| {
-        b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &params))
-    });
     let unrefined = eventpoint::features::pair::PairParams { refine: None, ..params };
+    let plain = eventpoint::features::pair::match_pair(&first, &second, &unrefined);
+    println!(
+        "frames 50 ms apart: {} matches ({} before refinement), {inliers} inliers",
+        pair.matches.len(),
+        plain.matches.len()
+    );
+    // Refinement alone, on the pair's matches: the figure per 1000 matches is this × 1000 / matches.
+    let (pa, pb) = (first.patches.clone().unwrap(), second.patches.clone().unwrap());
+    let points: Vec<([f32; 2], [f32; 2])> = plain
+        .matches
+        .iter()
+        .map(|m| {
+            let (p, q) = (first.keypoints[m.i], second.keypoints[m.j]);
+            ([p.x, p.y], [q.x, q.y])
+        })
+        .collect();
+    let refine = params.refine.unwrap();
+    for level in Level::all_supported() {
+        // What extraction adds for refinement: both levels of the frame's patches.
+        g.bench_function(format!("patch_frame/{level}"), |b| {
+            b.iter(|| at(level, || eventpoint::features::PatchFrame::from_gray(&frame)))
+        });
+        g.bench_function(format!("refine_{}_matches/{level}", points.len()), |b| {
+            b.iter(|| {
+                at(level, || {
+                    points
+                        .iter()
+                        .map(|&(p, q)| eventpoint::features::refine::refine_point(&pa, p, &pb, q, &refine))
+                        .collect::<Vec<_>>()
+                })
+            })
+        });
+        g.bench_function(format!("match_refine_ransac_50ms_apart/{level}"), |b| {
+            b.iter(|| at(level, || eventpoint::features::pair::match_pair(&first, &second, &params)))
+        });
+    }
     g.bench_function("match_ransac_50ms_apart_unrefined", |b| {
         b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &unrefined))
     });
     g.finish();
+    whole_frame(c, &events, sensor, &mut model, &params);
+}
+
+/// The tracker's whole frame as the daemon runs it, refinement on: the model,
+/// post-processing and patches (`extract`), then matching to the previous frame and to
+/// the keyframe (on a second thread), refinement and RANSAC (`Tracker::update`), over
+/// successive frames 50 ms apart. Prints the p50 and p99 of the frame time.
+fn whole_frame(
+    c: &mut Criterion,
+    events: &eventpoint::EventBatch,
+    sensor: SensorSize,
+    model: &mut Model,
+    params: &eventpoint::features::pair::PairParams,
+) {
+    use eventpoint::track::{Tracker, TrackerParams};
+    let frames: Vec<GrayFrame> = (0..10)
+        .map(|k| {
+            let window = eventpoint::encode::Window::starting_at(10_000 + 50_000 * (k % 2) + 5_000 * (k / 2), 10_000);
+            eventpoint::encode::tencode::gray(events, 0..events.len(), window, sensor)
+        })
+        .collect();
+    for (name, refine) in [("refined", params.refine), ("unrefined", None)] {
+        let tracker_params = TrackerParams {
+            pair: eventpoint::features::pair::PairParams { refine, ..*params },
+            ..TrackerParams::default()
+        };
+        let mut tracker = Tracker::new(tracker_params);
+        let mut times_ms = Vec::new();
+        let mut g = c.benchmark_group("whole_frame_640x480");
+        let mut k = 0usize;
+        g.bench_function(format!("model_postprocess_track_{name}"), |b| {
+            b.iter(|| {
+                let t0 = std::time::Instant::now();
+                let (features, _) =
+                    eventpoint::features::pair::extract(model, &frames[k % frames.len()], &tracker_params.pair)
+                        .unwrap();
+                let update = tracker.update(k as i64 * 50_000, features);
+                times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                k += 1;
+                update.track_ids.len()
+            })
+        });
+        g.finish();
+        times_ms.sort_by(f64::total_cmp);
+        let q = |p: f64| times_ms[((times_ms.len() - 1) as f64 * p).round() as usize];
+        println!(
+            "whole frame, refinement {name}: p50 {:.1} ms, p99 {:.1} ms over {} frames",
+            q(0.5),
+            q(0.99),
+            times_ms.len()
+        );
+    }
 }
 
 /// RANSAC alone on 1000 correspondences, 1 px noise, at inlier shares of 60 % and 30 %
@@ -174,6 +303,6 @@ fn ransac(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10);
-    targets = inference, orb, postprocess_and_match, postprocess_shipped_model, ransac
+    targets = machine, inference, orb, postprocess_and_match, postprocess_shipped_model, ransac
 }
 criterion_main!(benches);

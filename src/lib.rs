@@ -26,7 +26,7 @@ pub mod publish;
 pub mod queue;
 pub mod rng;
 pub mod sim;
-mod simd;
+pub mod simd;
 pub mod slicer;
 pub mod stats;
 pub mod track;

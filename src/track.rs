@@ -139,7 +139,7 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::features::Keypoint;
-    use crate::features::matching::Descriptors;
+    use crate::features::matching::{Descriptors, FloatDescriptors};
     use ndarray::Array2;
 
     /// Features of 30 points with distinct descriptors, moved by `(dx, dy)`, of which
@@ -153,7 +153,7 @@ mod tests {
         for (r, &i) in keep.iter().enumerate() {
             d[[r, i]] = 1.0;
         }
-        Features { keypoints, descriptors: Descriptors::Float(d), patches: None }
+        Features { keypoints, descriptors: Descriptors::Float(FloatDescriptors::new(d)), patches: None }
     }
 
     #[test]

@@ -10,7 +10,7 @@ use ndarray::Array2;
 
 use crate::encode::GrayFrame;
 use crate::features::Keypoint;
-use crate::features::matching::Descriptors;
+use crate::features::matching::{Descriptors, FloatDescriptors};
 use crate::features::pair::Features;
 
 const WORKER: &str = include_str!("cv_features.py");
@@ -140,7 +140,7 @@ impl CvWorker {
                     let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
                     row.mapv_inplace(|x| x / norm);
                 }
-                Descriptors::Float(d)
+                Descriptors::Float(FloatDescriptors::new(d))
             }
         };
         Ok(Features { keypoints, descriptors, patches: None })

@@ -12,7 +12,10 @@ use ndarray::ArrayView2;
 /// The largest code: a descriptor's largest component maps to ±127.
 const CODE_MAX: f32 = 127.0;
 
-/// Descriptors quantized to signed bytes, rows padded with zeros to a multiple of 64.
+/// Descriptors quantized to signed bytes, rows padded with zeros to a multiple of 64,
+/// and the same codes in the panel layout the vector kernels read them in as the
+/// second operand. A frame's descriptors are quantized once and matched as either
+/// operand (the tracker matches each frame to the previous frame and to a keyframe).
 #[derive(Clone, Debug, PartialEq)]
 pub struct QuantizedDescriptors {
     codes: Vec<i8>,
@@ -20,6 +23,43 @@ pub struct QuantizedDescriptors {
     inverse_scale: Vec<f32>,
     rows: usize,
     stride: usize,
+    panels: Panels,
+}
+
+/// Rows per panel: one AVX-512 register of 32-bit sums, two AVX2 registers.
+const PANEL: usize = 16;
+
+/// The rows in panels (padded with zero rows to an even number of panels): for each
+/// group of 4 components, the panel's 16 rows' 4 bytes side by side (64 bytes: one
+/// AVX-512 register, two AVX2 registers, or one row of an AMX tile); and `128 · Σ b`
+/// per row for VNNI.
+#[derive(Clone, Debug, PartialEq)]
+struct Panels {
+    bytes: Vec<i8>,
+    offsets: Vec<i32>,
+    /// `1/s` per row (0 for the padding).
+    inverse_scale: Vec<f32>,
+    count: usize,
+}
+
+impl Panels {
+    fn new(codes: &[i8], inverse_scale: &[f32], rows: usize, stride: usize) -> Self {
+        let count = rows.div_ceil(2 * PANEL) * 2;
+        let mut bytes = vec![0i8; count * PANEL * stride];
+        let mut offsets = vec![0i32; count * PANEL];
+        let mut padded_scale = vec![0f32; count * PANEL];
+        padded_scale[..rows].copy_from_slice(inverse_scale);
+        for (j, offset) in offsets.iter_mut().enumerate().take(rows) {
+            let (panel, lane) = (j / PANEL, j % PANEL);
+            let row = &codes[j * stride..(j + 1) * stride];
+            for (g, quad) in row.chunks_exact(4).enumerate() {
+                let at = panel * PANEL * stride + g * PANEL * 4 + lane * 4;
+                bytes[at..at + 4].copy_from_slice(quad);
+            }
+            *offset = 128 * row.iter().map(|&q| q as i32).sum::<i32>();
+        }
+        Self { bytes, offsets, inverse_scale: padded_scale, count }
+    }
 }
 
 impl QuantizedDescriptors {
@@ -47,7 +87,8 @@ impl QuantizedDescriptors {
                 *o = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i8;
             }
         }
-        Self { codes, inverse_scale, rows, stride }
+        let panels = Panels::new(&codes, &inverse_scale, rows, stride);
+        Self { codes, inverse_scale, rows, stride, panels }
     }
 
     /// Number of descriptors.
@@ -81,18 +122,28 @@ pub struct Nearest {
 }
 
 /// Nearest neighbours both ways between `a` and `b` (same dimension, neither empty),
-/// without keeping the similarity matrix. Runs on AMX tiles or AVX-512 VNNI where the
-/// CPU has them, on portable code otherwise; all give the same answer.
+/// without keeping the similarity matrix. Runs on AMX tiles, AVX-512 VNNI or AVX2 as
+/// the SIMD level in force allows ([`crate::simd`]), on portable code otherwise; all
+/// give the same answer.
 pub fn nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
     assert_eq!(a.stride, b.stride, "descriptors of different dimensions");
     assert!(a.rows > 0 && b.rows > 0, "nothing to match");
     #[cfg(target_arch = "x86_64")]
-    if let Some(kernel) = x86::Kernel::available() {
-        // SAFETY: `available` returns only kernels whose features the CPU (and, for
+    if let Some(kernel) = x86::Kernel::for_level(crate::simd::level()) {
+        // SAFETY: `for_level` returns only kernels whose features the CPU (and, for
         // AMX, the kernel's permission) provides.
         return unsafe { x86::nearest(kernel, a, b) };
     }
     portable_nearest(a, b)
+}
+
+/// The kernel [`nearest`] runs at the SIMD level in force, for reports.
+pub fn kernel_name() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(kernel) = x86::Kernel::for_level(crate::simd::level()) {
+        return kernel.name();
+    }
+    "scalar"
 }
 
 /// The reference: plain integer dot products, one pair at a time.
@@ -119,23 +170,37 @@ fn portable_nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Neare
     Nearest { rows, cols: col_best.into_iter().map(|(_, i)| i).collect() }
 }
 
-/// The x86-64 kernels. Both walk `a` in blocks of rows against panels of 16 rows of
-/// `b` and do the neighbour bookkeeping on 16-lane registers of sums: each lane keeps
-/// its own best, second best and argument per row (columns `16p + lane`, visited in
-/// increasing order, so strict `>` keeps the lowest index), combined per row at the end.
+/// A row's neighbours from per-lane state (each lane the best, second best and argument
+/// over the columns it saw, in increasing order): the best lane, ties to the lowest
+/// column; the second best of all.
+#[cfg(target_arch = "x86_64")]
+fn combine_lanes(best: &[f32], second: &[f32], arg: &[i32]) -> RowNearest {
+    let top = best.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let lane = (0..best.len()).filter(|&l| best[l] == top).min_by_key(|&l| arg[l]).unwrap_or(0);
+    let others = (0..best.len()).filter(|&l| l != lane).map(|l| best[l]).fold(f32::NEG_INFINITY, f32::max);
+    RowNearest { j: arg[lane] as usize, best: top, second: others.max(second[lane]) }
+}
+
+/// The x86-64 kernels. All walk `a` in blocks of rows against panels of 16 rows of `b`
+/// and do the neighbour bookkeeping on lanes of sums (16 for AVX-512, 8 for AVX2):
+/// each lane keeps its own best, second best and argument per row (the columns
+/// congruent to it, visited in increasing order, so strict `>` keeps the lowest
+/// index), combined per row at the end.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use std::arch::x86_64::*;
     use std::sync::OnceLock;
 
-    use super::{Nearest, QuantizedDescriptors, RowNearest};
-
-    /// Rows of `b` per panel: one register of 32-bit sums.
-    const PANEL: usize = 16;
+    use super::{Nearest, PANEL, Panels, QuantizedDescriptors, RowNearest};
+    use crate::simd::Level;
 
     /// Which kernel computes the sums.
     #[derive(Clone, Copy, Debug, PartialEq, Eq)]
     pub(super) enum Kernel {
+        /// AVX2: `vpsignb` moves each sign of `a` onto `b`, `vpmaddubsw` multiplies
+        /// `|a|` by those bytes in pairs (at most 2 · 127² = 32258: never saturates)
+        /// and `vpmaddwd` widens the pairs to 32-bit sums, 8 rows of `b` a register.
+        Avx2,
         /// AVX-512 VNNI: one `vpdpbusd` multiplies 16 × 4 byte pairs.
         Vnni,
         /// AMX: one `tdpbssd` multiplies a 16 × 64 by a 64 × 16 tile of bytes.
@@ -143,56 +208,44 @@ mod x86 {
     }
 
     impl Kernel {
-        /// The fastest kernel this CPU and OS allow, if any.
-        pub(super) fn available() -> Option<Kernel> {
-            Self::all_available().last().copied()
+        /// The fastest kernel `level` allows on this CPU and OS, if any.
+        pub(super) fn for_level(level: Level) -> Option<Kernel> {
+            Self::all_available().iter().rev().copied().find(|k| k.level() <= level)
+        }
+
+        /// The SIMD level a kernel needs.
+        fn level(self) -> Level {
+            match self {
+                Kernel::Avx2 => Level::Avx2,
+                Kernel::Vnni | Kernel::Amx => Level::Avx512,
+            }
         }
 
         /// The kernels this CPU and OS allow, slowest first (checked once).
         pub(super) fn all_available() -> &'static [Kernel] {
             static KERNELS: OnceLock<Vec<Kernel>> = OnceLock::new();
             KERNELS.get_or_init(|| {
-                let avx512 = std::is_x86_feature_detected!("avx512f")
-                    && std::is_x86_feature_detected!("avx512bw")
-                    && std::is_x86_feature_detected!("avx512vnni");
-                match avx512 {
-                    false => vec![],
-                    true if amx::enable() => vec![Kernel::Vnni, Kernel::Amx],
-                    true => vec![Kernel::Vnni],
+                let mut kernels = Vec::new();
+                if Level::Avx2.supported() {
+                    kernels.push(Kernel::Avx2);
                 }
+                if Level::Avx512.supported() && std::is_x86_feature_detected!("avx512vnni") {
+                    kernels.push(Kernel::Vnni);
+                    if amx::enable() {
+                        kernels.push(Kernel::Amx);
+                    }
+                }
+                kernels
             })
         }
-    }
 
-    /// `b` in panels (padded with zero rows to an even number of panels): for each
-    /// group of 4 components, the panel's 16 rows' 4 bytes side by side (64 bytes: one
-    /// register, or one row of an AMX tile); and `128 · Σ b` per row for VNNI.
-    struct Panels {
-        bytes: Vec<i8>,
-        offsets: Vec<i32>,
-        /// `1/s` per row (0 for the padding).
-        inverse_scale: Vec<f32>,
-        count: usize,
-    }
-
-    impl Panels {
-        fn new(b: &QuantizedDescriptors) -> Self {
-            let stride = b.stride;
-            let count = b.rows.div_ceil(2 * PANEL) * 2;
-            let mut bytes = vec![0i8; count * PANEL * stride];
-            let mut offsets = vec![0i32; count * PANEL];
-            let mut inverse_scale = vec![0f32; count * PANEL];
-            inverse_scale[..b.rows].copy_from_slice(&b.inverse_scale);
-            for (j, offset) in offsets.iter_mut().enumerate().take(b.rows) {
-                let (panel, lane) = (j / PANEL, j % PANEL);
-                let row = b.row(j);
-                for (g, quad) in row.chunks_exact(4).enumerate() {
-                    let at = panel * PANEL * stride + g * PANEL * 4 + lane * 4;
-                    bytes[at..at + 4].copy_from_slice(quad);
-                }
-                *offset = 128 * row.iter().map(|&q| q as i32).sum::<i32>();
+        /// Its name in reports.
+        pub(super) fn name(self) -> &'static str {
+            match self {
+                Kernel::Avx2 => "avx2",
+                Kernel::Vnni => "avx512-vnni",
+                Kernel::Amx => "amx",
             }
-            Self { bytes, offsets, inverse_scale, count }
         }
     }
 
@@ -256,10 +309,7 @@ mod x86 {
             _mm512_storeu_ps(s.as_mut_ptr(), second);
             _mm512_storeu_si512(a.as_mut_ptr() as *mut __m512i, arg);
         }
-        let top = b.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let lane = (0..PANEL).filter(|&l| b[l] == top).min_by_key(|&l| a[l]).unwrap_or(0);
-        let others = (0..PANEL).filter(|&l| l != lane).map(|l| b[l]).fold(f32::NEG_INFINITY, f32::max);
-        RowNearest { j: a[lane] as usize, best: top, second: others.max(s[lane]) }
+        super::combine_lanes(&b, &s, &a)
     }
 
     /// Column state: best sum and its row per column of `b` (padded to the panels).
@@ -284,16 +334,22 @@ mod x86 {
         }
     }
 
-    /// Runs `kernel` (which the caller has checked is available).
-    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    /// Runs `kernel`.
+    ///
+    /// # Safety
+    /// The CPU (and, for AMX, the OS) must provide the kernel's instructions: true of
+    /// every kernel [`Kernel::all_available`] lists.
     pub(super) unsafe fn nearest(kernel: Kernel, a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
-        let panels = Panels::new(b);
+        let panels = &b.panels;
         let mut columns =
             Columns { max: vec![f32::NEG_INFINITY; panels.count * PANEL], arg: vec![0; panels.count * PANEL] };
-        let rows = match kernel {
-            Kernel::Vnni => vnni(a, b.rows, &panels, &mut columns),
-            // SAFETY: AMX was enabled by `Kernel::available`.
-            Kernel::Amx => unsafe { amx::nearest(a, b.rows, &panels, &mut columns) },
+        // SAFETY: the caller vouches for the kernel's instructions.
+        let rows = unsafe {
+            match kernel {
+                Kernel::Avx2 => avx2::nearest(a, b.rows, panels, &mut columns),
+                Kernel::Vnni => vnni(a, b.rows, panels, &mut columns),
+                Kernel::Amx => amx::nearest(a, b.rows, panels, &mut columns),
+            }
         };
         columns.arg.truncate(b.rows);
         Nearest { rows, cols: columns.arg.into_iter().map(|i| i as usize).collect() }
@@ -351,6 +407,116 @@ mod x86 {
             out.extend((0..block_rows).map(|r| combine_lanes(lanes.best[r], lanes.second[r], lanes.arg[r])));
         }
         out
+    }
+
+    /// The AVX2 kernel: blocks of 4 rows of `a` against one panel (16 rows of `b`, two
+    /// registers of 8), the neighbour state in 8 lanes per row (columns `8q + lane`).
+    mod avx2 {
+        use std::arch::x86_64::*;
+
+        use super::{Columns, PANEL, Panels};
+        use crate::features::int8::{QuantizedDescriptors, RowNearest};
+
+        /// Rows of `a` per block: 4 rows × 2 halves of a panel = 8 accumulators.
+        const ROWS: usize = 4;
+
+        /// Lanes of one register of 32-bit sums.
+        const LANES: usize = 8;
+
+        /// # Safety
+        /// The CPU must have AVX2.
+        #[target_feature(enable = "avx2")]
+        pub(super) unsafe fn nearest(
+            a: &QuantizedDescriptors,
+            m: usize,
+            panels: &Panels,
+            columns: &mut Columns,
+        ) -> Vec<RowNearest> {
+            let (n, stride) = (a.rows, a.stride);
+            let groups = stride / 4;
+            let ones = _mm256_set1_epi16(1);
+            let lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            let min = _mm256_set1_ps(f32::NEG_INFINITY);
+            // |a| once, rather than once per panel.
+            let magnitudes: Vec<u8> = a.codes.iter().map(|&q| q.unsigned_abs()).collect();
+            let mut out = Vec::with_capacity(n);
+            for i0 in (0..n).step_by(ROWS) {
+                let block_rows = ROWS.min(n - i0);
+                // Rows past the end repeat the last one; they update nothing.
+                let row_ptrs: [*const i8; ROWS] =
+                    std::array::from_fn(|r| a.codes[(i0 + r.min(block_rows - 1)) * stride..].as_ptr());
+                let magnitude_ptrs: [*const u8; ROWS] =
+                    std::array::from_fn(|r| magnitudes[(i0 + r.min(block_rows - 1)) * stride..].as_ptr());
+                let (mut best, mut second, mut arg) = ([min; ROWS], [min; ROWS], [_mm256_setzero_si256(); ROWS]);
+                for p in 0..m.div_ceil(PANEL) {
+                    let mut acc = [[_mm256_setzero_si256(); 2]; ROWS];
+                    // SAFETY: reads stay inside the panel (groups × 64 bytes) and the
+                    // `stride` bytes of each row of `a` and of its magnitudes.
+                    unsafe {
+                        let b_ptr = panels.bytes.as_ptr().add(p * PANEL * stride);
+                        for g in 0..groups {
+                            let low = _mm256_loadu_si256(b_ptr.add(g * 64) as *const __m256i);
+                            let high = _mm256_loadu_si256(b_ptr.add(g * 64 + 32) as *const __m256i);
+                            for (r, sums) in acc.iter_mut().enumerate() {
+                                let quad = _mm256_set1_epi32((row_ptrs[r].add(g * 4) as *const i32).read_unaligned());
+                                let magnitude =
+                                    _mm256_set1_epi32((magnitude_ptrs[r].add(g * 4) as *const i32).read_unaligned());
+                                let products_low = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(low, quad));
+                                let products_high = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(high, quad));
+                                sums[0] = _mm256_add_epi32(sums[0], _mm256_madd_epi16(products_low, ones));
+                                sums[1] = _mm256_add_epi32(sums[1], _mm256_madd_epi16(products_high, ones));
+                            }
+                        }
+                    }
+                    for (half, start) in [p * PANEL, p * PANEL + LANES].into_iter().enumerate() {
+                        if start >= m {
+                            break;
+                        }
+                        let columns_here = _mm256_add_epi32(_mm256_set1_epi32(start as i32), lane_index);
+                        // Lanes past the end of `b` read as −∞: never chosen.
+                        let valid = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(m as i32), columns_here));
+                        // SAFETY: the column state and scales are padded to whole panels.
+                        unsafe {
+                            let inverse_b = _mm256_loadu_ps(panels.inverse_scale.as_ptr().add(start));
+                            let mut cmax = _mm256_loadu_ps(columns.max.as_ptr().add(start));
+                            let mut carg = _mm256_loadu_si256(columns.arg.as_ptr().add(start) as *const __m256i);
+                            for r in 0..block_rows {
+                                // As the portable loop: (dot · 1/s_b) · 1/s_a.
+                                let s = _mm256_mul_ps(
+                                    _mm256_mul_ps(_mm256_cvtepi32_ps(acc[r][half]), inverse_b),
+                                    _mm256_set1_ps(a.inverse_scale[i0 + r]),
+                                );
+                                let s = _mm256_blendv_ps(min, s, valid);
+                                let better = _mm256_cmp_ps::<_CMP_GT_OQ>(s, best[r]);
+                                second[r] = _mm256_blendv_ps(_mm256_max_ps(second[r], s), best[r], better);
+                                best[r] = _mm256_blendv_ps(best[r], s, better);
+                                arg[r] = _mm256_blendv_epi8(arg[r], columns_here, _mm256_castps_si256(better));
+                                let col_better = _mm256_cmp_ps::<_CMP_GT_OQ>(s, cmax);
+                                cmax = _mm256_blendv_ps(cmax, s, col_better);
+                                carg = _mm256_blendv_epi8(
+                                    carg,
+                                    _mm256_set1_epi32((i0 + r) as i32),
+                                    _mm256_castps_si256(col_better),
+                                );
+                            }
+                            _mm256_storeu_ps(columns.max.as_mut_ptr().add(start), cmax);
+                            _mm256_storeu_si256(columns.arg.as_mut_ptr().add(start) as *mut __m256i, carg);
+                        }
+                    }
+                }
+                out.extend((0..block_rows).map(|r| {
+                    let (mut b, mut s, mut j) = ([0f32; LANES], [0f32; LANES], [0i32; LANES]);
+                    // SAFETY: each store writes one register into an 8-lane array.
+                    unsafe {
+                        _mm256_storeu_ps(b.as_mut_ptr(), best[r]);
+                        _mm256_storeu_ps(s.as_mut_ptr(), second[r]);
+                        _mm256_storeu_si256(j.as_mut_ptr() as *mut __m256i, arg[r]);
+                    }
+                    super::super::combine_lanes(&b, &s, &j)
+                }));
+            }
+            out
+        }
     }
 
     /// Intel AMX through inline assembly (its intrinsics are not stable Rust): tiles of
@@ -537,6 +703,7 @@ mod tests {
     #[test]
     fn the_fast_kernel_finds_the_portable_neighbours() {
         let mut rng = Rng::new(5);
+        let mut checked = std::collections::BTreeSet::new();
         // Sizes that are not multiples of the block, panel or padding; one set with
         // repeated rows, so that ties must go to the lower index.
         for (n, m, d) in [(37, 53, 100), (8, 16, 64), (1, 1, 3), (19, 40, 256), (30, 70, 128), (70, 33, 128)] {
@@ -555,6 +722,12 @@ mod tests {
             for &kernel in x86::Kernel::all_available() {
                 // SAFETY: `all_available` lists only kernels the CPU and OS allow.
                 assert_eq!(unsafe { x86::nearest(kernel, &qa, &qb) }, reference, "{kernel:?}: n {n} m {m} d {d}");
+                checked.insert(kernel.name());
+            }
+            // And what each SIMD level dispatches to.
+            for level in crate::simd::Level::all_supported() {
+                let got = crate::simd::with_level(level, || nearest(&qa, &qb)).unwrap();
+                assert_eq!(got, reference, "level {level}: n {n} m {m} d {d}");
             }
             // And the integers are the cosines to quantization accuracy.
             for (i, row) in fast.rows.iter().enumerate() {
@@ -562,5 +735,10 @@ mod tests {
                 assert!((row.best - cos).abs() < 0.01, "{} vs {cos}", row.best);
             }
         }
+        // On an x86-64 CPU with AVX2 (every one this project is measured on) at least
+        // the AVX2 kernel was compared with the portable one.
+        #[cfg(target_arch = "x86_64")]
+        assert!(!crate::simd::Level::Avx2.supported() || checked.contains("avx2"), "{checked:?}");
+        eprintln!("int8 kernels checked against the portable loop: {checked:?}");
     }
 }

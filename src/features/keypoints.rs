@@ -13,7 +13,7 @@
 use ndarray::{Array2, ArrayView3};
 use serde::Serialize;
 
-use crate::simd::multiversion;
+use crate::simd::{Level, multiversion};
 
 /// A detected interest point.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -217,12 +217,14 @@ fn compact_candidates(
     assert!(offset.len() >= logits.len() && keys.len() >= logits.len() + 16);
     assert!(first_index + 8 * logits.len() <= u32::MAX as usize);
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F.
-        let n = unsafe { compact_candidates_avx512(logits, offset, ln_threshold, first_index as u32, keys) };
-        candidates.extend_from_slice(&keys[..n]);
-        return;
-    }
+    let n = match crate::simd::level() {
+        // SAFETY: the level in force is one the CPU has.
+        Level::Avx512 => unsafe { compact_candidates_avx512(logits, offset, ln_threshold, first_index as u32, keys) },
+        // SAFETY: as above.
+        Level::Avx2 => unsafe { compact_candidates_avx2(logits, offset, ln_threshold, first_index as u32, keys) },
+        Level::Scalar => compact_candidates_portable(logits, offset, ln_threshold, first_index, keys),
+    };
+    #[cfg(not(target_arch = "x86_64"))]
     let n = compact_candidates_portable(logits, offset, ln_threshold, first_index, keys);
     candidates.extend_from_slice(&keys[..n]);
 }
@@ -298,6 +300,77 @@ fn compact_candidates_avx512(
     n
 }
 
+/// [`compact_candidates`] 8 positions at a time: the keys of 4 positions fill a
+/// register, and the passing ones are moved to its front by a permute chosen by their
+/// 4-bit mask; returns how many.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+fn compact_candidates_avx2(
+    logits: &[f32],
+    offset: &[f32],
+    ln_threshold: f32,
+    first_index: u32,
+    keys: &mut [u64],
+) -> usize {
+    use std::arch::x86_64::*;
+    /// Per 4-bit mask, the 32-bit lane pairs of the passing 64-bit lanes, in order.
+    const COMPRESS: [[i32; 8]; 16] = {
+        let mut table = [[0i32; 8]; 16];
+        let mut mask = 0;
+        while mask < 16 {
+            let (mut lane, mut at) = (0, 0);
+            while lane < 4 {
+                if mask >> lane & 1 == 1 {
+                    table[mask][2 * at] = 2 * lane as i32;
+                    table[mask][2 * at + 1] = 2 * lane as i32 + 1;
+                    at += 1;
+                }
+                lane += 1;
+            }
+            mask += 1;
+        }
+        table
+    };
+    let threshold = _mm256_set1_ps(ln_threshold);
+    let eights = _mm256_setr_epi32(0, 8, 16, 24, 32, 40, 48, 56);
+    let mut index = _mm256_add_epi32(_mm256_set1_epi32(first_index as i32), eights);
+    let full = logits.len() / 8 * 8;
+    let mut n = 0;
+    for start in (0..full).step_by(8) {
+        // SAFETY: 8 values from `start` lie inside both slices (offset is at least as
+        // long as logits, asserted by the caller); each store writes keys[n..n + 4]
+        // with n + 8 ≤ start + 8 ≤ keys.len().
+        unsafe {
+            let l = _mm256_loadu_ps(logits.as_ptr().add(start));
+            let o = _mm256_loadu_ps(offset.as_ptr().add(start));
+            let log_p = _mm256_sub_ps(l, o);
+            let pass = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(log_p, threshold)) as usize;
+            if pass != 0 {
+                let bits = _mm256_castps_si256(_mm256_sub_ps(_mm256_setzero_ps(), log_p));
+                // (index, bits) pairs: 64-bit keys with the bits above the index.
+                let low = _mm256_unpacklo_epi32(index, bits);
+                let high = _mm256_unpackhi_epi32(index, bits);
+                // unpack works within 128-bit halves: positions 0 1 4 5 and 2 3 6 7.
+                let first = _mm256_permute2x128_si256::<0x20>(low, high);
+                let second = _mm256_permute2x128_si256::<0x31>(low, high);
+                for (keys4, mask) in [(first, pass & 15), (second, pass >> 4)] {
+                    let order = _mm256_loadu_si256(COMPRESS[mask].as_ptr().cast());
+                    _mm256_storeu_si256(keys.as_mut_ptr().add(n).cast(), _mm256_permutevar8x32_epi32(keys4, order));
+                    n += mask.count_ones() as usize;
+                }
+            }
+        }
+        index = _mm256_add_epi32(index, _mm256_set1_epi32(64));
+    }
+    n + compact_candidates_portable(
+        &logits[full..],
+        &offset[full..],
+        ln_threshold,
+        first_index as usize + 8 * full,
+        &mut keys[n..],
+    )
+}
+
 /// Keys' cubic convolution weights (a = −0.5) for offset `t` in [0, 1).
 fn cubic_weights(t: f32) -> [f32; 4] {
     let a = -0.5f32;
@@ -317,13 +390,17 @@ fn cubic_weights(t: f32) -> [f32; 4] {
 /// `planes` [D, cells] transposed to [cells, D] (here: per-channel sums to per-keypoint rows).
 fn channels_last(planes: &[f32], d: usize, cells: usize) -> Vec<f32> {
     let mut out = vec![0f32; cells * d];
-    let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F.
-        done = unsafe { channels_last_avx512(planes, d, cells, &mut out) };
-    }
-    // The channels the vector version did not take (all of them without AVX-512).
+    let done = match crate::simd::level() {
+        // SAFETY: the level in force is one the CPU has.
+        Level::Avx512 => unsafe { channels_last_avx512(planes, d, cells, &mut out) },
+        // SAFETY: as above.
+        Level::Avx2 => unsafe { channels_last_avx2(planes, d, cells, &mut out) },
+        Level::Scalar => 0,
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
+    // The channels the vector versions did not take (all of them at the scalar level).
     for k in done..d {
         for (cell, &v) in planes[k * cells..(k + 1) * cells].iter().enumerate() {
             out[cell * d + k] = v;
@@ -357,6 +434,61 @@ fn channels_last_avx512(planes: &[f32], d: usize, cells: usize, out: &mut [f32])
         }
     }
     groups * 16
+}
+
+/// Channels `0..8·⌊D/8⌋` of [`channels_last`] for `cells` a multiple of 8: 8 × 8
+/// blocks transposed in registers. Returns the number of channels done.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn channels_last_avx2(planes: &[f32], d: usize, cells: usize, out: &mut [f32]) -> usize {
+    use std::arch::x86_64::*;
+    if cells % 8 != 0 {
+        return 0;
+    }
+    assert!(planes.len() >= d * cells && out.len() >= d * cells);
+    let groups = d / 8;
+    for g in 0..groups {
+        for c0 in (0..cells).step_by(8) {
+            // SAFETY: rows 8g..8g + 8 of `planes` hold `cells` values each and columns
+            // c0..c0 + 8 exist (cells is a multiple of 8); the stores write 8 values of
+            // rows c0..c0 + 8 of `out` ([cells, d]) from column 8g, inside it.
+            unsafe {
+                let r: [__m256; 8] =
+                    std::array::from_fn(|k| _mm256_loadu_ps(planes.as_ptr().add((8 * g + k) * cells + c0)));
+                // The classic 8 × 8 transpose: interleave pairs, then quads, then halves.
+                let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+                let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+                let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+                let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+                let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+                let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+                let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+                let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let columns = [
+                    _mm256_permute2f128_ps::<0x20>(u0, u4),
+                    _mm256_permute2f128_ps::<0x20>(u1, u5),
+                    _mm256_permute2f128_ps::<0x20>(u2, u6),
+                    _mm256_permute2f128_ps::<0x20>(u3, u7),
+                    _mm256_permute2f128_ps::<0x31>(u0, u4),
+                    _mm256_permute2f128_ps::<0x31>(u1, u5),
+                    _mm256_permute2f128_ps::<0x31>(u2, u6),
+                    _mm256_permute2f128_ps::<0x31>(u3, u7),
+                ];
+                for (k, column) in columns.into_iter().enumerate() {
+                    _mm256_storeu_ps(out.as_mut_ptr().add((c0 + k) * d + 8 * g), column);
+                }
+            }
+        }
+    }
+    groups * 8
 }
 
 multiversion! {
@@ -483,9 +615,18 @@ impl Taps {
 #[inline(always)]
 fn accumulate_taps(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if taps.adjacent_pairs && std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F.
-        return unsafe { accumulate_taps_avx512(planes, cells, taps, by_channel) };
+    if taps.adjacent_pairs {
+        match crate::simd::level() {
+            // SAFETY: the level in force is one the CPU has.
+            Level::Avx512 => return unsafe { accumulate_taps_avx512(planes, cells, taps, by_channel) },
+            // SAFETY: as above.
+            Level::Avx2 if taps.count == 16 => {
+                return unsafe { accumulate_bicubic_avx2(planes, cells, taps, by_channel) };
+            }
+            // SAFETY: as above.
+            Level::Avx2 => return unsafe { accumulate_taps_avx2(planes, cells, taps, by_channel) },
+            Level::Scalar => {}
+        }
     }
     accumulate_taps_portable(planes, cells, taps, by_channel);
 }
@@ -548,6 +689,108 @@ fn accumulate_taps_avx512(planes: &[f32], cells: usize, taps: &Taps, by_channel:
     }
 }
 
+/// [`accumulate_taps`] for bi-cubic taps in contiguous rows of 4 cells, with AVX2 and
+/// no gathers (slow on AMD): each keypoint's 4 rows are 4 plain loads of 4 cells, and
+/// 4 × 4 transposes turn 8 keypoints' rows into one register per tap, 8 keypoints a
+/// register, which then sum in the portable loop's order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn accumulate_bicubic_avx2(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let lanes = taps.lanes;
+    assert!(taps.adjacent_pairs && taps.count == 16 && by_channel.len() * cells == planes.len() * lanes);
+    // Each row reads its first tap's cell c to c + 3: all inside the plane.
+    let row_starts = taps.cell.chunks_exact(lanes).step_by(4).flatten();
+    assert!(row_starts.into_iter().all(|&c| (c as usize) + 3 < cells));
+    // Two channels at a time share each keypoint's tap cells and weights.
+    let channels = planes.len() / cells;
+    for c0 in (0..channels).step_by(2) {
+        let pair = (channels - c0).min(2);
+        let bases: [*const f32; 2] = std::array::from_fn(|c| planes[(c0 + c.min(pair - 1)) * cells..].as_ptr());
+        for g in (0..lanes).step_by(8) {
+            // SAFETY: every row's cells c..c + 4 lie inside each plane (asserted); tap
+            // arrays hold `16 · lanes` entries and g + 8 ≤ lanes (a multiple of 16); the
+            // stores write 8 values of rows c0 and c0 + 1 (when it exists) of `by_channel`.
+            unsafe {
+                let (mut even, mut odd) = ([_mm256_setzero_ps(); 2], [_mm256_setzero_ps(); 2]);
+                for j in 0..4 {
+                    let starts = taps.cell.as_ptr().add(4 * j * lanes + g);
+                    let start: [usize; 8] = std::array::from_fn(|k| *starts.add(k) as usize);
+                    let weight = |i: usize| _mm256_loadu_ps(taps.weight.as_ptr().add((4 * j + i) * lanes + g));
+                    let weights = [weight(0), weight(1), weight(2), weight(3)];
+                    for c in 0..2 {
+                        // Keypoints k and k + 4 in the two halves of register k.
+                        let rows: [__m256; 4] = std::array::from_fn(|k| {
+                            let low = _mm_loadu_ps(bases[c].add(start[k]));
+                            let high = _mm_loadu_ps(bases[c].add(start[k + 4]));
+                            _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(low), high)
+                        });
+                        // Transposed: register i holds column i of keypoints 0..3 | 4..7.
+                        let t0 = _mm256_unpacklo_ps(rows[0], rows[1]);
+                        let t1 = _mm256_unpackhi_ps(rows[0], rows[1]);
+                        let t2 = _mm256_unpacklo_ps(rows[2], rows[3]);
+                        let t3 = _mm256_unpackhi_ps(rows[2], rows[3]);
+                        let columns = [
+                            _mm256_shuffle_ps::<0x44>(t0, t2),
+                            _mm256_shuffle_ps::<0xEE>(t0, t2),
+                            _mm256_shuffle_ps::<0x44>(t1, t3),
+                            _mm256_shuffle_ps::<0xEE>(t1, t3),
+                        ];
+                        even[c] = _mm256_add_ps(even[c], _mm256_mul_ps(weights[0], columns[0]));
+                        odd[c] = _mm256_add_ps(odd[c], _mm256_mul_ps(weights[1], columns[1]));
+                        even[c] = _mm256_add_ps(even[c], _mm256_mul_ps(weights[2], columns[2]));
+                        odd[c] = _mm256_add_ps(odd[c], _mm256_mul_ps(weights[3], columns[3]));
+                    }
+                }
+                for c in 0..pair {
+                    _mm256_storeu_ps(by_channel.as_mut_ptr().add((c0 + c) * lanes + g), _mm256_add_ps(even[c], odd[c]));
+                }
+            }
+        }
+    }
+}
+
+/// [`accumulate_taps`] for taps in adjacent pairs with AVX2: one 4-lane 64-bit gather
+/// reads both cells of a pair for 4 keypoints, two of them 8 keypoints.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn accumulate_taps_avx2(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let lanes = taps.lanes;
+    assert!(taps.adjacent_pairs && by_channel.len() * cells == planes.len() * lanes);
+    // Each pair reads its first tap's cell c and c + 1: both inside the plane.
+    let pair_starts = taps.cell.chunks_exact(lanes).step_by(2).flatten();
+    assert!(pair_starts.into_iter().all(|&c| (c as usize) + 1 < cells));
+    let pairs = taps.count / 2;
+    for (plane, out) in planes.chunks_exact(cells).zip(by_channel.chunks_exact_mut(lanes)) {
+        let base = plane.as_ptr() as *const f64;
+        for g in (0..lanes).step_by(8) {
+            // SAFETY: every pair's cells c, c + 1 lie inside `plane` (asserted), so each
+            // 8-byte gather lane reads inside it; tap arrays hold `count · lanes` and
+            // pair weights `count · lanes` entries, and g + 8 ≤ lanes (a multiple of 16).
+            unsafe {
+                // Lanes 2k, 2k + 1: the even and odd taps of keypoint g + k (and + 4).
+                let (mut first, mut second) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+                for m in 0..pairs {
+                    let cell = taps.cell.as_ptr().add(2 * m * lanes + g);
+                    let weight = taps.pair_weight.as_ptr().add(m * 2 * lanes + 2 * g);
+                    let cells_first = _mm_loadu_si128(cell as *const __m128i);
+                    let cells_second = _mm_loadu_si128(cell.add(4) as *const __m128i);
+                    let v_first = _mm256_castpd_ps(_mm256_i32gather_pd::<4>(base, cells_first));
+                    let v_second = _mm256_castpd_ps(_mm256_i32gather_pd::<4>(base, cells_second));
+                    first = _mm256_add_ps(first, _mm256_mul_ps(_mm256_loadu_ps(weight), v_first));
+                    second = _mm256_add_ps(second, _mm256_mul_ps(_mm256_loadu_ps(weight.add(8)), v_second));
+                }
+                // Evens and odds of keypoints 0 1 4 5 | 2 3 6 7, summed, then in order.
+                let even = _mm256_shuffle_ps::<0x88>(first, second);
+                let odd = _mm256_shuffle_ps::<0xDD>(first, second);
+                let sums = _mm256_castps_pd(_mm256_add_ps(even, odd));
+                _mm256_storeu_ps(out.as_mut_ptr().add(g), _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(sums)));
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -565,6 +808,23 @@ mod tests {
             s[[(y % 8) * 8 + x % 8, y / 8, x / 8]] = logit;
         }
         s
+    }
+
+    /// Detection (softmax, candidate compaction, NMS) gives the scalar level's
+    /// keypoints at every level this CPU runs.
+    #[test]
+    fn detection_is_the_same_at_every_simd_level() {
+        let mut rng = crate::rng::Rng::new(4);
+        let semi =
+            Array3::from_shape_fn((65, 30, 41), |(k, _, _)| if k == 64 { 3.0 } else { rng.normal() as f32 * 2.0 });
+        for params in [DetectorParams { threshold: 0.002, ..Default::default() }, DetectorParams::default()] {
+            let run = |level| crate::simd::with_level(level, || detect(semi.view(), &params)).unwrap();
+            let reference = run(Level::Scalar);
+            assert!(reference.len() > 50, "{} keypoints", reference.len());
+            for level in Level::all_supported() {
+                assert_eq!(run(level), reference, "{level}");
+            }
+        }
     }
 
     #[test]
@@ -585,28 +845,67 @@ mod tests {
         }
     }
 
-    /// The AVX-512 candidate compaction gives the portable one's keys, for every row
-    /// length (tails), with values on the threshold, NaN and infinities.
+    /// Every vector candidate compaction this CPU runs gives the portable one's keys,
+    /// for every row length (tails), with values on the threshold, NaN and infinities.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn vector_compaction_matches_the_portable_one() {
-        if !std::is_x86_feature_detected!("avx512f") {
-            return;
-        }
         let mut rng = crate::rng::Rng::new(3);
         let special = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -3.0, 0.0];
-        for len in [1, 15, 16, 17, 80, 81, 160] {
+        let mut checked = Vec::new();
+        for len in [1, 7, 8, 9, 15, 16, 17, 80, 81, 160] {
             let logits: Vec<f32> = (0..len)
                 .map(|_| if rng.below(10) == 0 { special[rng.below(5) as usize] } else { rng.range(-8.0, 0.5) as f32 })
                 .collect();
             let offset: Vec<f32> = (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect();
-            let (mut a, mut b) = (vec![0u64; len + 16], vec![0u64; len + 16]);
-            let na = compact_candidates_portable(&logits, &offset, -3.0, 1234, &mut a);
-            // SAFETY: the CPU has AVX-512F (checked above).
-            let nb = unsafe { compact_candidates_avx512(&logits, &offset, -3.0, 1234, &mut b) };
-            assert!(na > 0, "len {len}");
-            assert_eq!(a[..na], b[..nb], "len {len}");
+            let mut portable = vec![0u64; len + 16];
+            let n = compact_candidates_portable(&logits, &offset, -3.0, 1234, &mut portable);
+            assert!(n > 0, "len {len}");
+            for level in Level::all_supported().filter(|&l| l > Level::Scalar) {
+                let mut keys = vec![0u64; len + 16];
+                // SAFETY: the CPU runs `level` (`all_supported`).
+                let got = unsafe {
+                    match level {
+                        Level::Avx512 => compact_candidates_avx512(&logits, &offset, -3.0, 1234, &mut keys),
+                        _ => compact_candidates_avx2(&logits, &offset, -3.0, 1234, &mut keys),
+                    }
+                };
+                assert_eq!(portable[..n], keys[..got], "{level}: len {len}");
+                checked.push(level);
+            }
         }
+        assert!(!Level::Avx2.supported() || checked.contains(&Level::Avx2), "AVX2 path not compared");
+        checked.dedup();
+        eprintln!("candidate compaction compared with the portable loop at: {checked:?}");
+    }
+
+    /// Descriptor sampling (taps, channel transpose, normalization) gives the scalar
+    /// level's rows bit for bit at every level this CPU runs, for dimensions that are
+    /// and are not multiples of the vector widths.
+    #[test]
+    fn sampling_is_the_same_at_every_simd_level() {
+        let mut rng = crate::rng::Rng::new(9);
+        for (d, hc, wc) in [(128, 7, 9), (37, 5, 6)] {
+            let desc = Array3::from_shape_fn((d, hc, wc), |_| rng.range(-1.0, 1.0) as f32);
+            let keypoints: Vec<Keypoint> = (0..45)
+                .map(|_| Keypoint {
+                    x: rng.below(8 * wc as u64) as f32,
+                    y: rng.below(8 * hc as u64) as f32,
+                    score: 1.0,
+                })
+                .collect();
+            for interpolation in [Interpolation::Bicubic, Interpolation::Bilinear] {
+                let run = |level| {
+                    crate::simd::with_level(level, || sample_descriptors(desc.view(), &keypoints, interpolation))
+                        .unwrap()
+                };
+                let reference = run(Level::Scalar);
+                for level in Level::all_supported() {
+                    assert!(run(level) == reference, "{level} {interpolation:?} d {d}: rows differ from scalar");
+                }
+            }
+        }
+        eprintln!("sampling compared at: {:?}", Level::all_supported().collect::<Vec<_>>());
     }
 
     /// Taps with contiguous columns interpolate as plain clamped taps do, and the
@@ -631,9 +930,11 @@ mod tests {
             assert!(taps.adjacent_pairs);
             let mut portable = vec![0f32; d * taps.lanes];
             accumulate_taps_portable(&planes, cells, &taps, &mut portable);
-            let mut dispatched = vec![0f32; d * taps.lanes];
-            accumulate_taps(&planes, cells, &taps, &mut dispatched);
-            assert!(portable == dispatched, "{interpolation:?}: vector and portable sums differ");
+            for level in Level::all_supported() {
+                let mut dispatched = vec![0f32; d * taps.lanes];
+                crate::simd::with_level(level, || accumulate_taps(&planes, cells, &taps, &mut dispatched)).unwrap();
+                assert!(portable == dispatched, "{interpolation:?} at {level}: vector and portable sums differ");
+            }
             // Reference: every tap at its own clamped cell.
             for (k, kp) in keypoints.iter().enumerate() {
                 let (gx, gy) = ((kp.x - 3.5) / 8.0, (kp.y - 3.5) / 8.0);

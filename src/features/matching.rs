@@ -3,7 +3,7 @@
 //! similarity; and mutual nearest neighbours on Hamming distance for binary descriptors
 //! (ORB baselines).
 
-use ndarray::ArrayView2;
+use ndarray::{Array2, ArrayView2};
 use serde::Serialize;
 
 use super::int8::{self, QuantizedDescriptors};
@@ -28,11 +28,32 @@ pub struct MatchParams {
     pub min_similarity: Option<f32>,
 }
 
+/// Unit-length float descriptors, one row each, with their 8-bit form for matching:
+/// quantized once per frame, however many pairs the frame is matched in.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FloatDescriptors {
+    values: Array2<f32>,
+    quantized: QuantizedDescriptors,
+}
+
+impl FloatDescriptors {
+    /// `values` [N, D], rows of unit length.
+    pub fn new(values: Array2<f32>) -> Self {
+        let quantized = QuantizedDescriptors::new(values.view());
+        Self { values, quantized }
+    }
+
+    /// The rows, [N, D].
+    pub fn values(&self) -> &Array2<f32> {
+        &self.values
+    }
+}
+
 /// Descriptors of one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Descriptors {
-    /// Unit-length float vectors, one row each (EventPoint, SIFT).
-    Float(ndarray::Array2<f32>),
+    /// Unit-length float vectors (EventPoint, SIFT).
+    Float(FloatDescriptors),
     /// 256-bit binary strings (ORB).
     Binary(Vec<[u8; 32]>),
 }
@@ -41,7 +62,7 @@ impl Descriptors {
     /// Number of descriptors.
     pub fn len(&self) -> usize {
         match self {
-            Descriptors::Float(d) => d.nrows(),
+            Descriptors::Float(d) => d.values.nrows(),
             Descriptors::Binary(d) => d.len(),
         }
     }
@@ -57,7 +78,7 @@ impl Descriptors {
 /// and minimum similarity apply to it as to floats.
 pub fn match_any(a: &Descriptors, b: &Descriptors, params: &MatchParams) -> Vec<Match> {
     match (a, b) {
-        (Descriptors::Float(a), Descriptors::Float(b)) => match_descriptors(a.view(), b.view(), params),
+        (Descriptors::Float(a), Descriptors::Float(b)) => match_float(a, b, params),
         (Descriptors::Binary(a), Descriptors::Binary(b)) => match_binary(a, b, params),
         _ => Vec::new(),
     }
@@ -117,7 +138,26 @@ pub fn match_descriptors(a: ArrayView2<f32>, b: ArrayView2<f32>, params: &MatchP
         return Vec::new();
     }
     let (qa, qb) = (QuantizedDescriptors::new(a), QuantizedDescriptors::new(b));
-    let nearest = int8::nearest(&qa, &qb);
+    mutual_nearest(a, &qa, b, &qb, params)
+}
+
+/// [`match_descriptors`] on descriptors quantized beforehand.
+pub fn match_float(a: &FloatDescriptors, b: &FloatDescriptors, params: &MatchParams) -> Vec<Match> {
+    if a.values.nrows() == 0 || b.values.nrows() == 0 || a.values.ncols() != b.values.ncols() {
+        return Vec::new();
+    }
+    mutual_nearest(a.values.view(), &a.quantized, b.values.view(), &b.quantized, params)
+}
+
+/// The matches of [`match_descriptors`] from both forms of both sets (neither empty).
+fn mutual_nearest(
+    a: ArrayView2<f32>,
+    qa: &QuantizedDescriptors,
+    b: ArrayView2<f32>,
+    qb: &QuantizedDescriptors,
+    params: &MatchParams,
+) -> Vec<Match> {
+    let nearest = int8::nearest(qa, qb);
     let m = qb.rows();
     // Distances between unit vectors: d² = 2 − 2s.
     let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();

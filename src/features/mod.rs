@@ -13,5 +13,5 @@ pub mod pair;
 pub mod refine;
 
 pub use keypoints::{DetectorParams, Interpolation, Keypoint, detect, heatmap, sample_descriptors};
-pub use matching::{Match, MatchParams, match_descriptors};
+pub use matching::{FloatDescriptors, Match, MatchParams, match_descriptors, match_float};
 pub use refine::{PatchFrame, RefineParams};

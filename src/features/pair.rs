@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::matching::{Descriptors, match_any};
+use super::matching::{Descriptors, FloatDescriptors, match_any};
 use super::refine::refine_point;
 use super::{
     DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
@@ -94,7 +94,14 @@ pub fn extract(
     let descriptors = sample_descriptors(out.desc.view(), &keypoints, params.interpolation);
     let timing =
         ExtractTiming { infer_ms: (t1 - t0).as_secs_f64() * 1e3, postprocess_ms: t1.elapsed().as_secs_f64() * 1e3 };
-    Ok((Features { keypoints, descriptors: Descriptors::Float(descriptors), patches: params.patches(frame) }, timing))
+    Ok((
+        Features {
+            keypoints,
+            descriptors: Descriptors::Float(FloatDescriptors::new(descriptors)),
+            patches: params.patches(frame),
+        },
+        timing,
+    ))
 }
 
 /// Matches between two frames and the homography mapping frame-1 pixels to frame-2 pixels.

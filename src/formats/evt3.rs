@@ -297,6 +297,12 @@ struct ChunkOffers {
     next_run_chunks: usize,
 }
 
+/// Which decoder EVT3 words go through at the SIMD level in
+/// force, for reports.
+pub fn kernel_name() -> &'static str {
+    if ChunkOffers::for_this_cpu().is_some() { "avx512 chunks + word loop" } else { "word loop" }
+}
+
 impl ChunkOffers {
     /// Offers for this CPU, or `None` without AVX-512.
     fn for_this_cpu() -> Option<Self> {
@@ -409,9 +415,10 @@ mod x86 {
     use super::{ChunkOffers, MAX_WORD_RUN_CHUNKS, Registers, Scratch, TIME_HIGH_HALF_RANGE, decode_word_run};
     use crate::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
 
-    /// Whether the CPU has what [`chunk`] uses.
+    /// Whether the CPU has what [`chunk`] uses, and the SIMD level in force allows it.
     pub(super) fn available() -> bool {
-        std::is_x86_feature_detected!("avx512f")
+        crate::simd::level() >= crate::simd::Level::Avx512
+            && std::is_x86_feature_detected!("avx512f")
             && std::is_x86_feature_detected!("avx512bw")
             && std::is_x86_feature_detected!("avx512bitalg")
             && std::is_x86_feature_detected!("bmi2")
