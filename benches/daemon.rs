@@ -116,26 +116,31 @@ fn main() {
     }
     println!("latency goal: p99 <= 1.5 x the row's back-to-back p50\n");
     println!(
-        "| speed | workers × threads | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | latency p99 / frame time | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
+        "| speed | workers × threads | refine | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | latency p99 / frame time | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
-    // (speed, workers, threads per worker, ONNX Runtime spinning)
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    // (speed, workers, threads per worker, ONNX Runtime spinning, match refinement)
     let runs = [
-        (1.0, 1, 0, false),
-        (1.0, 1, 0, true),
-        (5.0, 1, 0, false),
-        (10.0, 1, 0, false),
-        (20.0, 1, 0, false),
-        (20.0, 2, 1, false),
+        (1.0, 1, 0, false, true),
+        (1.0, 1, 0, false, false),
+        (1.0, 1, 0, true, true),
+        (5.0, 1, 0, false, true),
+        (10.0, 1, 0, false, true),
+        (20.0, 1, 0, false, true),
+        (20.0, 1, 0, false, false),
+        (20.0, 2, 1, false, true),
     ];
-    // EVENTPOINT_BENCH_SPEED=F runs only speed ×F (one worker), e.g. for a long memory run.
+    // EVENTPOINT_BENCH_SPEED=F runs only speed ×F (one worker), e.g. for a long memory run,
+    // with refinement as the daemon's default has it unless EVENTPOINT_BENCH_REFINE=off.
     let only = std::env::var("EVENTPOINT_BENCH_SPEED").ok().and_then(|s| s.parse::<f64>().ok());
+    let refine_default =
+        std::env::var("EVENTPOINT_BENCH_REFINE").map_or(DaemonConfig::default().tracker.refine, |v| v != "off");
     let runs = match only {
-        Some(factor) => vec![(factor, 1, 0, false)],
+        Some(factor) => vec![(factor, 1, 0, false, refine_default)],
         None => runs.to_vec(),
     };
     let (mut stage_lines, mut rss_lines) = (Vec::new(), Vec::new());
-    for (factor, workers, threads, spinning) in runs {
+    for (factor, workers, threads, spinning, refine) in runs {
         let mut c = DaemonConfig::default();
         c.camera.name = "bench".into();
         c.source.path = file.clone();
@@ -147,6 +152,7 @@ fn main() {
         c.inference.workers = workers;
         c.inference.spinning = spinning;
         c.inference.overload = Overload::DropOldest;
+        c.tracker.refine = refine;
         c.stats.period_s = 3600.0;
         let stop = Arc::new(AtomicBool::new(false));
         // Stops the run after `seconds`, sampling the resident set ten times on the way.
@@ -169,8 +175,9 @@ fn main() {
         let yardstick = frame_ms[usize::from(threads == 1)][0];
         let threads = if threads == 0 { "all".to_string() } else { threads.to_string() }
             + if spinning { ", spinning" } else { "" };
+        let refined = if refine { "on" } else { "off" };
         println!(
-            "| ×{factor} | {workers} × {threads} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
+            "| ×{factor} | {workers} × {threads} | {refined} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
             rate_mev_s * factor,
             ingested / baseline,
             s.frames as f64 / s.wall_s,
@@ -184,9 +191,12 @@ fn main() {
             s.stages.track_ms[1],
             peak_rss_mib()
         );
-        stage_lines.push(format!("×{factor}, {workers} × {threads}: {}", serde_json::to_string(&s.stages).unwrap()));
+        stage_lines.push(format!(
+            "×{factor}, {workers} × {threads}, refine {refined}: {}",
+            serde_json::to_string(&s.stages).unwrap()
+        ));
         let rss: Vec<String> = rss.iter().map(|m| format!("{m:.0}")).collect();
-        rss_lines.push(format!("×{factor}, {workers} × {threads}: {}", rss.join(" ")));
+        rss_lines.push(format!("×{factor}, {workers} × {threads}, refine {refined}: {}", rss.join(" ")));
     }
     println!("\nstage times [p50, p99] ms:");
     stage_lines.iter().for_each(|l| println!("  {l}"));

@@ -216,7 +216,11 @@ fn postprocess_shipped_model(c: &mut Criterion) {
         b.iter(|| eventpoint::features::pair::match_pair(&first, &second, &unrefined))
     });
     g.finish();
-    whole_frame(c, &events, sensor, &mut model, &params);
+    // As the daemon runs the model: operator threads asleep between frames
+    // (`[inference] spinning = false`), so they leave the cores to the tracker.
+    let daemon_options = SessionOptions { spinning: false, ..SessionOptions::default() };
+    let mut daemon_model = Model::load(&shipped, daemon_options).unwrap();
+    whole_frame(c, &events, sensor, &mut daemon_model, &params);
 }
 
 /// The tracker's whole frame as the daemon runs it, refinement on: the model,
@@ -244,16 +248,30 @@ fn whole_frame(
         };
         let mut tracker = Tracker::new(tracker_params);
         let mut times_ms = Vec::new();
+        // Per stage, summed: the model, post-processing + patches, tracking, and within
+        // it each pair's matching, refinement and RANSAC.
+        let mut stages = [0f64; 9];
         let mut g = c.benchmark_group("whole_frame_640x480");
         let mut k = 0usize;
         g.bench_function(format!("model_postprocess_track_{name}"), |b| {
             b.iter(|| {
                 let t0 = std::time::Instant::now();
-                let (features, _) =
+                let (features, timing) =
                     eventpoint::features::pair::extract(model, &frames[k % frames.len()], &tracker_params.pair)
                         .unwrap();
+                let t1 = std::time::Instant::now();
                 let update = tracker.update(k as i64 * 50_000, features);
                 times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                stages[0] += timing.infer_ms;
+                stages[1] += (t1 - t0).as_secs_f64() * 1e3 - timing.infer_ms;
+                stages[2] += t1.elapsed().as_secs_f64() * 1e3;
+                for (at, pair) in [(3, &update.to_previous), (6, &update.to_keyframe)] {
+                    if let Some(p) = pair {
+                        stages[at] += p.match_ms;
+                        stages[at + 1] += p.refine_ms;
+                        stages[at + 2] += p.homography_ms;
+                    }
+                }
                 k += 1;
                 update.track_ids.len()
             })
@@ -261,11 +279,17 @@ fn whole_frame(
         g.finish();
         times_ms.sort_by(f64::total_cmp);
         let q = |p: f64| times_ms[((times_ms.len() - 1) as f64 * p).round() as usize];
+        let mean = stages.map(|s| s / times_ms.len() as f64);
         println!(
             "whole frame, refinement {name}: p50 {:.1} ms, p99 {:.1} ms over {} frames",
             q(0.5),
             q(0.99),
             times_ms.len()
+        );
+        println!(
+            "  means: model {:.1}, post-processing + patches {:.1}, tracking {:.1} ms (previous frame: match {:.1}, \
+             refine {:.1}, RANSAC {:.1}; keyframe: {:.1}, {:.1}, {:.1})",
+            mean[0], mean[1], mean[2], mean[3], mean[4], mean[5], mean[6], mean[7], mean[8]
         );
     }
 }

@@ -21,9 +21,9 @@ pub struct TrackerParams {
 }
 
 impl Default for TrackerParams {
-    /// The daemon's defaults: match refinement off, since at about 32 µs a match it
-    /// does not fit 20 frames/s beside the model on a 2-core machine (README,
-    /// Performance); offline replays turn it on.
+    /// The daemon's defaults: match refinement off, since beside the model it does not
+    /// fit 20 frames/s at 640×480 on a 2-core machine (about 5.5 µs a match with AVX2
+    /// on two pairs a frame; README, Performance); offline replays turn it on.
     fn default() -> Self {
         Self { pair: PairParams { refine: None, ..PairParams::default() }, min_keyframe_inliers: 20 }
     }

@@ -343,3 +343,33 @@ fn eval_rpg_draws_every_real_slice() {
     assert_eq!(orb["slices"].as_array().unwrap().len(), 6);
     assert!(orb["slices"].as_array().unwrap().iter().all(|s| s["matches"].as_u64().unwrap() > 10), "{orb}");
 }
+
+/// `EVENTPOINT_SIMD`: a misspelt level or one this CPU cannot run stops the command with
+/// a message naming it; the scalar level runs everywhere and gives the same events.
+#[test]
+fn a_forced_simd_level_is_checked_before_the_command_runs() {
+    let file = common::real_data().join("prophesee/gen3_blob_evt2.raw");
+    let run = |level: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+            .env("EVENTPOINT_SIMD", level)
+            .args(["info", "--json", file.to_str().unwrap()])
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let (code, _, stderr) = run("sse9");
+    assert_eq!(code, Some(2));
+    assert!(stderr.contains("EVENTPOINT_SIMD=sse9: unknown level"), "{stderr}");
+    let (code, scalar, stderr) = run("scalar");
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(scalar, run("auto").1);
+    for level in eventpoint::simd::Level::ALL.into_iter().filter(|l| !l.supported()) {
+        let (code, _, stderr) = run(level.name());
+        assert_eq!(code, Some(2));
+        assert!(stderr.contains(&format!("this CPU cannot run {level}")), "{stderr}");
+    }
+}

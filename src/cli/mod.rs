@@ -112,6 +112,12 @@ pub fn run() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    // A forced SIMD level this CPU cannot run (or a misspelt one) stops every command
+    // before it starts, rather than running silently on other kernels.
+    if let Err(e) = eventpoint::simd::selection() {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Info(a) => info::run(a),

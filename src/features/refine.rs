@@ -411,17 +411,15 @@ mod x86 {
         if span <= 3 {
             return Some(scores);
         }
-        // SAFETY (every arm): the caller vouches for AVX2.
-        unsafe {
-            match span {
-                5 => grid::<5>(template, b, origin, &mut scores),
-                7 => grid::<7>(template, b, origin, &mut scores),
-                9 => grid::<9>(template, b, origin, &mut scores),
-                11 => grid::<11>(template, b, origin, &mut scores),
-                13 => grid::<13>(template, b, origin, &mut scores),
-                15 => grid::<15>(template, b, origin, &mut scores),
-                _ => unreachable!("span {span}: search radii are at most {}", super::MAX_SEARCH_RADIUS),
-            }
+        // One build per width, so that the y-offsets' sums stay in machine registers.
+        match span {
+            5 => grid::<5>(template, b, origin, &mut scores),
+            7 => grid::<7>(template, b, origin, &mut scores),
+            9 => grid::<9>(template, b, origin, &mut scores),
+            11 => grid::<11>(template, b, origin, &mut scores),
+            13 => grid::<13>(template, b, origin, &mut scores),
+            15 => grid::<15>(template, b, origin, &mut scores),
+            _ => unreachable!("span {span}: search radii are at most {}", super::MAX_SEARCH_RADIUS),
         }
         Some(scores)
     }

@@ -607,6 +607,9 @@ pub mod fuzzing {
             }
             (out, decoder.report(), false)
         };
+        // Where the CPU (or EVENTPOINT_SIMD) leaves only the word loop, the comparison
+        // checks it against itself: say which it was.
+        eprintln!("EVT3: {} compared with the word loop", evt3::kernel_name());
         let mut kept = 0;
         for policy in [OutOfSensor::Error, OutOfSensor::Drop] {
             let chunked = decode(evt3::Evt3Decoder::new(sensor, policy, 0));
