@@ -703,7 +703,9 @@ mod tests {
     #[test]
     fn the_fast_kernel_finds_the_portable_neighbours() {
         let mut rng = Rng::new(5);
-        let mut checked = std::collections::BTreeSet::new();
+        // The x86 kernels compared (none elsewhere).
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
+        let mut checked = std::collections::BTreeSet::<&str>::new();
         // Sizes that are not multiples of the block, panel or padding; one set with
         // repeated rows, so that ties must go to the lower index.
         for (n, m, d) in [(37, 53, 100), (8, 16, 64), (1, 1, 3), (19, 40, 256), (30, 70, 128), (70, 33, 128)] {

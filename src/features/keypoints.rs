@@ -13,7 +13,9 @@
 use ndarray::{Array2, ArrayView3};
 use serde::Serialize;
 
-use crate::simd::{Level, multiversion};
+#[cfg(target_arch = "x86_64")]
+use crate::simd::Level;
+use crate::simd::multiversion;
 
 /// A detected interest point.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -539,6 +541,8 @@ fn sample_impl(desc: ArrayView3<f32>, keypoints: &[Keypoint], interpolation: Int
 /// keypoint near the edge, whose clamped columns repeat, gets the span that fits inside
 /// the grid, with the weights of repeated columns added up (the same interpolation).
 /// Then each pair is two adjacent cells, which one 64-bit gather lane reads.
+// Only the x86-64 kernels read the pair layout.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Taps {
     count: usize,
     lanes: usize,
@@ -794,6 +798,7 @@ fn accumulate_taps_avx2(planes: &[f32], cells: usize, taps: &Taps, by_channel: &
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::Level;
     use ndarray::Array3;
 
     /// A `semi` whose cells all say "nothing" except chosen pixels.

@@ -226,9 +226,10 @@ fn correlate(
 /// ZNCC of `template` (`side` × `side`) against the patches of `b` whose top-left pixel
 /// is `origin` plus an offset in `0..span` on each axis, row by row (−1 where the patch
 /// of `b` is flat); `None` when the template is flat. The AVX2 path leaves out (NaN)
-/// what [`correlate`] may never read: the sub-pixel step's grid (it reads 5 of 9 scores)
-/// and a last column that would take a whole register; [`zncc_one`] computes those on
-/// demand. Every score given is the portable loop's, bit for bit.
+/// what [`correlate`] reads only now and then: the sub-pixel step's grid (it reads 5 of
+/// 9 scores), the first and last rows and a last column that would take a whole register
+/// (parabola neighbours of a best score on the window's edge); [`zncc_one`] computes
+/// those on demand. Every score given is the portable loop's, bit for bit.
 fn zncc_scores(template: &Template, b: &Plane, origin: (usize, usize), span: usize) -> Option<Vec<f32>> {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::level() >= crate::simd::Level::Avx2 {
@@ -255,6 +256,8 @@ fn zncc_one(template: &Template, b: &Plane, origin: (usize, usize)) -> f32 {
 }
 
 /// A frame-1 patch, with its part of every score computed once.
+// The portable loop computes the sums itself; only the x86-64 kernels read them.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Template {
     pixels: Vec<u8>,
     side: usize,
@@ -413,21 +416,28 @@ mod x86 {
         }
         // One build per width, so that the y-offsets' sums stay in machine registers.
         match span {
-            5 => grid::<5>(template, b, origin, &mut scores),
-            7 => grid::<7>(template, b, origin, &mut scores),
-            9 => grid::<9>(template, b, origin, &mut scores),
-            11 => grid::<11>(template, b, origin, &mut scores),
-            13 => grid::<13>(template, b, origin, &mut scores),
-            15 => grid::<15>(template, b, origin, &mut scores),
+            5 => grid::<5, 3>(template, b, origin, &mut scores),
+            7 => grid::<7, 5>(template, b, origin, &mut scores),
+            9 => grid::<9, 7>(template, b, origin, &mut scores),
+            11 => grid::<11, 9>(template, b, origin, &mut scores),
+            13 => grid::<13, 11>(template, b, origin, &mut scores),
+            15 => grid::<15, 13>(template, b, origin, &mut scores),
             _ => unreachable!("span {span}: search radii are at most {}", super::MAX_SEARCH_RADIUS),
         }
         Some(scores)
     }
 
-    /// The scores of a `SPAN` × `SPAN` grid into `scores` (the last column left NaN
-    /// where it would be a register of its own).
+    /// The scores of the `INNER` = `SPAN` − 2 inner rows of a `SPAN` × `SPAN` grid into
+    /// `scores`. The first and last rows are only ever parabola neighbours (of a best
+    /// score on the window's edge), and so is the last column, which is left out where it
+    /// would be a register of its own: all left NaN.
     #[target_feature(enable = "avx2")]
-    fn grid<const SPAN: usize>(template: &Template, b: &Plane, origin: (usize, usize), scores: &mut [f32]) {
+    fn grid<const SPAN: usize, const INNER: usize>(
+        template: &Template,
+        b: &Plane,
+        origin: (usize, usize),
+        scores: &mut [f32],
+    ) {
         let side = template.side;
         let pairs = side.div_ceil(2);
         // Template pairs as two 16-bit values in one 32-bit word; an odd side's last
@@ -441,7 +451,7 @@ mod x86 {
                 out[pairs - 1] = row[side - 1] as i32;
             }
         }
-        let rows = SPAN + side - 1;
+        let rows = INNER + side - 1;
         let groups = SPAN / LANES + usize::from(SPAN % LANES > 1);
         // Region rows: every offset of a group, its patch and the pair's second pixel,
         // plus a 16-byte load's reach; zeros past what `b` has.
@@ -449,7 +459,7 @@ mod x86 {
         let available = (b.width - origin.0).min(SPAN + side);
         let mut region = vec![0u8; rows * width];
         for (y, out) in region.chunks_exact_mut(width).enumerate() {
-            out[..available].copy_from_slice(b.row(origin.0, origin.1 + y, available));
+            out[..available].copy_from_slice(b.row(origin.0, origin.1 + 1 + y, available));
         }
         let mask = if side % 2 == 1 { 0x0000_ffff } else { -1 };
         // Written in full by each group before it is read.
@@ -484,7 +494,7 @@ mod x86 {
                 }
                 pair_registers.set_len(rows * pairs);
             }
-            let mut cross = [_mm256_setzero_si256(); SPAN];
+            let mut cross = [_mm256_setzero_si256(); INNER];
             // SAFETY: the reads stay inside the `rows · pairs` registers (oy + k < rows)
             // and the `side · pairs` template pairs.
             unsafe {
@@ -514,7 +524,7 @@ mod x86 {
                     _mm256_storeu_si256(ev.as_mut_ptr() as *mut __m256i, energy);
                 }
                 for l in 0..LANES.min(SPAN - x0) {
-                    scores[oy * SPAN + x0 + l] = zncc_from_sums(
+                    scores[(oy + 1) * SPAN + x0 + l] = zncc_from_sums(
                         template.n,
                         template.sum,
                         template.centred,
@@ -693,10 +703,9 @@ mod tests {
                         // Left out only in the sub-pixel step's grid or as the last column
                         // of a width one past a register; then computed on its own.
                         let g = if g.is_nan() {
-                            assert!(
-                                span <= 3 || (k % span == span - 1 && span % 8 == 1),
-                                "{level}: score {k} of span {span} left out"
-                            );
+                            let (row, col) = (k / span, k % span);
+                            let edge = row == 0 || row == span - 1 || (col == span - 1 && span % 8 == 1);
+                            assert!(span <= 3 || edge, "{level}: score {k} of span {span} left out");
                             let origin = (origin.0 + k % span, origin.1 + k / span);
                             crate::simd::with_level(level, || zncc_one(&prepared, &b, origin)).unwrap()
                         } else {

@@ -31,6 +31,7 @@ const SKIPPED_KIND: [&str; 16] =
 
 /// Longest word-loop run after declined chunks, in 32-word chunks: dense data offers
 /// one chunk in 256 to the chunk decoder.
+#[cfg(target_arch = "x86_64")]
 const MAX_WORD_RUN_CHUNKS: usize = 256;
 /// Words decoded per inner block; the scratch columns hold the most events a block can
 /// give (12 per word, all vector words).
@@ -290,6 +291,8 @@ struct Registers {
 /// [`MAX_WORD_RUN_CHUNKS`]): dense streams pay for few offers, and sparse ones come back
 /// to the chunk decoder after one chunk.
 #[derive(Clone, Copy, Debug)]
+// Only x86-64 has a chunk decoder to offer chunks to.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct ChunkOffers {
     /// Chunks the word loop decodes before the next offer.
     skip_chunks: usize,
