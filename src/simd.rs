@@ -212,7 +212,14 @@ pub fn kernel_paths() -> Vec<(&'static str, String)> {
     vec![
         ("EVT3 decoding", crate::formats::evt3::kernel_name().to_string()),
         ("detection (softmax, candidates)", vector("multiversion + compaction")),
-        ("descriptor sampling", vector("64-bit gathers + transpose")),
+        (
+            "descriptor sampling",
+            match level() {
+                Level::Avx512 => "avx512 (64-bit gathers)".to_string(),
+                Level::Avx2 => "avx2 (row loads + 4x4 transposes; bilinear: scalar)".to_string(),
+                Level::Scalar => "scalar".to_string(),
+            },
+        ),
         ("matching (8-bit mutual nearest neighbours)", crate::features::int8::kernel_name().to_string()),
         ("match refinement (ZNCC)", crate::features::refine::kernel_name().to_string()),
         ("patch levels (blur, quantize)", vector("multiversion")),

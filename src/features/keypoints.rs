@@ -627,9 +627,8 @@ fn accumulate_taps(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [
             Level::Avx2 if taps.count == 16 => {
                 return unsafe { accumulate_bicubic_avx2(planes, cells, taps, by_channel) };
             }
-            // SAFETY: as above.
-            Level::Avx2 => return unsafe { accumulate_taps_avx2(planes, cells, taps, by_channel) },
-            Level::Scalar => {}
+            // Bilinear taps (an option; 4 a keypoint) take the portable loop with AVX2.
+            Level::Avx2 | Level::Scalar => {}
         }
     }
     accumulate_taps_portable(planes, cells, taps, by_channel);
@@ -754,47 +753,6 @@ fn accumulate_bicubic_avx2(planes: &[f32], cells: usize, taps: &Taps, by_channel
     }
 }
 
-/// [`accumulate_taps`] for taps in adjacent pairs with AVX2: one 4-lane 64-bit gather
-/// reads both cells of a pair for 4 keypoints, two of them 8 keypoints.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn accumulate_taps_avx2(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
-    use std::arch::x86_64::*;
-    let lanes = taps.lanes;
-    assert!(taps.adjacent_pairs && by_channel.len() * cells == planes.len() * lanes);
-    // Each pair reads its first tap's cell c and c + 1: both inside the plane.
-    let pair_starts = taps.cell.chunks_exact(lanes).step_by(2).flatten();
-    assert!(pair_starts.into_iter().all(|&c| (c as usize) + 1 < cells));
-    let pairs = taps.count / 2;
-    for (plane, out) in planes.chunks_exact(cells).zip(by_channel.chunks_exact_mut(lanes)) {
-        let base = plane.as_ptr() as *const f64;
-        for g in (0..lanes).step_by(8) {
-            // SAFETY: every pair's cells c, c + 1 lie inside `plane` (asserted), so each
-            // 8-byte gather lane reads inside it; tap arrays hold `count · lanes` and
-            // pair weights `count · lanes` entries, and g + 8 ≤ lanes (a multiple of 16).
-            unsafe {
-                // Lanes 2k, 2k + 1: the even and odd taps of keypoint g + k (and + 4).
-                let (mut first, mut second) = (_mm256_setzero_ps(), _mm256_setzero_ps());
-                for m in 0..pairs {
-                    let cell = taps.cell.as_ptr().add(2 * m * lanes + g);
-                    let weight = taps.pair_weight.as_ptr().add(m * 2 * lanes + 2 * g);
-                    let cells_first = _mm_loadu_si128(cell as *const __m128i);
-                    let cells_second = _mm_loadu_si128(cell.add(4) as *const __m128i);
-                    let v_first = _mm256_castpd_ps(_mm256_i32gather_pd::<4>(base, cells_first));
-                    let v_second = _mm256_castpd_ps(_mm256_i32gather_pd::<4>(base, cells_second));
-                    first = _mm256_add_ps(first, _mm256_mul_ps(_mm256_loadu_ps(weight), v_first));
-                    second = _mm256_add_ps(second, _mm256_mul_ps(_mm256_loadu_ps(weight.add(8)), v_second));
-                }
-                // Evens and odds of keypoints 0 1 4 5 | 2 3 6 7, summed, then in order.
-                let even = _mm256_shuffle_ps::<0x88>(first, second);
-                let odd = _mm256_shuffle_ps::<0xDD>(first, second);
-                let sums = _mm256_castps_pd(_mm256_add_ps(even, odd));
-                _mm256_storeu_ps(out.as_mut_ptr().add(g), _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(sums)));
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -884,6 +842,13 @@ mod tests {
         eprintln!("candidate compaction compared with the portable loop at: {checked:?}");
     }
 
+    /// `n` keypoints at random whole pixels of a grid of `hc` × `wc` cells.
+    fn random_keypoints(rng: &mut crate::rng::Rng, n: usize, hc: usize, wc: usize) -> Vec<Keypoint> {
+        (0..n)
+            .map(|_| Keypoint { x: rng.below(8 * wc as u64) as f32, y: rng.below(8 * hc as u64) as f32, score: 1.0 })
+            .collect()
+    }
+
     /// Descriptor sampling (taps, channel transpose, normalization) gives the scalar
     /// level's rows bit for bit at every level this CPU runs, for dimensions that are
     /// and are not multiples of the vector widths.
@@ -892,13 +857,7 @@ mod tests {
         let mut rng = crate::rng::Rng::new(9);
         for (d, hc, wc) in [(128, 7, 9), (37, 5, 6)] {
             let desc = Array3::from_shape_fn((d, hc, wc), |_| rng.range(-1.0, 1.0) as f32);
-            let keypoints: Vec<Keypoint> = (0..45)
-                .map(|_| Keypoint {
-                    x: rng.below(8 * wc as u64) as f32,
-                    y: rng.below(8 * hc as u64) as f32,
-                    score: 1.0,
-                })
-                .collect();
+            let keypoints = random_keypoints(&mut rng, 45, hc, wc);
             for interpolation in [Interpolation::Bicubic, Interpolation::Bilinear] {
                 let run = |level| {
                     crate::simd::with_level(level, || sample_descriptors(desc.view(), &keypoints, interpolation))
@@ -924,13 +883,7 @@ mod tests {
         {
             let (d, cells) = (32, hc * wc);
             let planes: Vec<f32> = (0..d * cells).map(|_| rng.range(-1.0, 1.0) as f32).collect();
-            let keypoints: Vec<Keypoint> = (0..40)
-                .map(|_| Keypoint {
-                    x: rng.below(8 * wc as u64) as f32,
-                    y: rng.below(8 * hc as u64) as f32,
-                    score: 1.0,
-                })
-                .collect();
+            let keypoints = random_keypoints(&mut rng, 40, hc, wc);
             let taps = Taps::new(&keypoints, hc, wc, interpolation);
             assert!(taps.adjacent_pairs);
             let mut portable = vec![0f32; d * taps.lanes];
