@@ -133,8 +133,24 @@ fn postprocess_and_match(c: &mut Criterion) {
                 b.iter(|| at(level, || match_descriptors(d1.view(), d2.view(), &MatchParams::default())))
             });
         }
+        if dim == 128 {
+            // The well-kept-crate alternative: the f32 similarity matrix from
+            // `matrixmultiply` (ndarray's `dot`, AVX2 + FMA where the CPU has them), then
+            // the mutual nearest neighbours from it.
+            g.bench_function("match_d128/f32_matrixmultiply", |b| b.iter(|| mutual_nearest_f32(&d1, &d2)));
+        }
     }
     g.finish();
+}
+
+/// Mutual nearest neighbours from the full f32 similarity matrix (the baseline for the
+/// 8-bit kernels): how many pairs are mutual.
+fn mutual_nearest_f32(a: &ndarray::Array2<f32>, b: &ndarray::Array2<f32>) -> usize {
+    let s = a.dot(&b.t());
+    let argmax = |v: ndarray::ArrayView1<f32>| v.iter().enumerate().fold((0, f32::NEG_INFINITY), |m, (j, &x)| if x > m.1 { (j, x) } else { m }).0;
+    let rows: Vec<usize> = s.rows().into_iter().map(argmax).collect();
+    let cols: Vec<usize> = s.columns().into_iter().map(argmax).collect();
+    rows.iter().enumerate().filter(|&(i, &j)| cols[j] == i).count()
 }
 
 /// The same on the shipped model's real outputs: a simulated 640×480 polygons scene,
@@ -277,6 +293,10 @@ fn whole_frame(
             })
         });
         g.finish();
+        if times_ms.is_empty() {
+            // Filtered out on the command line.
+            continue;
+        }
         times_ms.sort_by(f64::total_cmp);
         let q = |p: f64| times_ms[((times_ms.len() - 1) as f64 * p).round() as usize];
         let mean = stages.map(|s| s / times_ms.len() as f64);
