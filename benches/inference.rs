@@ -147,7 +147,9 @@ fn postprocess_and_match(c: &mut Criterion) {
 /// 8-bit kernels): how many pairs are mutual.
 fn mutual_nearest_f32(a: &ndarray::Array2<f32>, b: &ndarray::Array2<f32>) -> usize {
     let s = a.dot(&b.t());
-    let argmax = |v: ndarray::ArrayView1<f32>| v.iter().enumerate().fold((0, f32::NEG_INFINITY), |m, (j, &x)| if x > m.1 { (j, x) } else { m }).0;
+    let argmax = |v: ndarray::ArrayView1<f32>| {
+        v.iter().enumerate().fold((0, f32::NEG_INFINITY), |m, (j, &x)| if x > m.1 { (j, x) } else { m }).0
+    };
     let rows: Vec<usize> = s.rows().into_iter().map(argmax).collect();
     let cols: Vec<usize> = s.columns().into_iter().map(argmax).collect();
     rows.iter().enumerate().filter(|&(i, &j)| cols[j] == i).count()

@@ -26,8 +26,7 @@ use std::sync::OnceLock;
 pub const ENV: &str = "EVENTPOINT_SIMD";
 
 /// A set of vector instructions the kernels may use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Level {
     /// No vector instructions beyond the target's baseline (SSE2 on x86-64, NEON on
     /// aarch64, as the compiler uses them on its own).

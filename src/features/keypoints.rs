@@ -320,11 +320,11 @@ fn compact_candidates_avx2(
         let mut table = [[0i32; 8]; 16];
         let mut mask = 0;
         while mask < 16 {
-            let (mut lane, mut at) = (0, 0);
+            let (mut lane, mut at) = (0i32, 0usize);
             while lane < 4 {
                 if mask >> lane & 1 == 1 {
-                    table[mask][2 * at] = 2 * lane as i32;
-                    table[mask][2 * at + 1] = 2 * lane as i32 + 1;
+                    table[mask][2 * at] = 2 * lane;
+                    table[mask][2 * at + 1] = 2 * lane + 1;
                     at += 1;
                 }
                 lane += 1;
@@ -444,7 +444,7 @@ fn channels_last_avx512(planes: &[f32], d: usize, cells: usize, out: &mut [f32])
 #[target_feature(enable = "avx2")]
 fn channels_last_avx2(planes: &[f32], d: usize, cells: usize, out: &mut [f32]) -> usize {
     use std::arch::x86_64::*;
-    if cells % 8 != 0 {
+    if !cells.is_multiple_of(8) {
         return 0;
     }
     assert!(planes.len() >= d * cells && out.len() >= d * cells);
