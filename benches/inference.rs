@@ -15,7 +15,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use eventpoint::SensorSize;
 use eventpoint::encode::GrayFrame;
 use eventpoint::eval::baseline::{Baseline, CvWorker};
-use eventpoint::features::{DetectorParams, Interpolation, MatchParams, detect, match_descriptors, sample_descriptors};
+use eventpoint::features::{
+    DetectorParams, FloatDescriptors, Interpolation, MatchParams, detect, match_descriptors, match_float,
+    sample_descriptors,
+};
 use eventpoint::infer::architecture::Architecture;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
@@ -134,6 +137,13 @@ fn postprocess_and_match(c: &mut Criterion) {
             });
         }
         if dim == 128 {
+            // As the tracker matches: both frames' descriptors quantized at extraction.
+            let (p1, p2) = (FloatDescriptors::new(d1.clone()), FloatDescriptors::new(d2.clone()));
+            for &level in &levels {
+                g.bench_function(format!("match_prepared_d128/{level}"), |b| {
+                    b.iter(|| at(level, || match_float(&p1, &p2, &MatchParams::default())))
+                });
+            }
             // The well-kept-crate alternative: the f32 similarity matrix from
             // `matrixmultiply` (ndarray's `dot`, AVX2 + FMA where the CPU has them), then
             // the mutual nearest neighbours from it.

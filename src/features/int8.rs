@@ -9,6 +9,8 @@
 
 use ndarray::ArrayView2;
 
+use crate::simd::multiversion;
+
 /// The largest code: a descriptor's largest component maps to ±127.
 const CODE_MAX: f32 = 127.0;
 
@@ -68,25 +70,9 @@ impl QuantizedDescriptors {
     pub fn new(descriptors: ArrayView2<f32>) -> Self {
         let (rows, dim) = descriptors.dim();
         let stride = dim.div_ceil(64) * 64;
-        let mut codes = vec![0i8; rows * stride];
-        let mut inverse_scale = vec![0f32; rows];
-        // 1.5 · 2^23: adding it rounds to an integer (ties to even) held in the low
-        // bits, read off without a float-to-int conversion (which would not vectorize).
-        const ROUND: f32 = 12_582_912.0;
-        for ((row, out), inverse) in
-            descriptors.rows().into_iter().zip(codes.chunks_exact_mut(stride.max(1))).zip(&mut inverse_scale)
-        {
-            let largest = row.iter().fold(0f32, |m, v| m.max(v.abs()));
-            if !(largest > 0.0 && largest.is_finite()) {
-                continue;
-            }
-            let scale = CODE_MAX / largest;
-            *inverse = largest / CODE_MAX;
-            for (o, &v) in out.iter_mut().zip(row.iter()) {
-                let shifted = (v * scale).clamp(-CODE_MAX, CODE_MAX) + ROUND;
-                *o = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i8;
-            }
-        }
+        let descriptors = descriptors.as_standard_layout();
+        let values = descriptors.as_slice().expect("standard layout");
+        let (codes, inverse_scale) = quantize_rows(values, rows, dim, stride);
         let panels = Panels::new(&codes, &inverse_scale, rows, stride);
         Self { codes, inverse_scale, rows, stride, panels }
     }
@@ -99,6 +85,42 @@ impl QuantizedDescriptors {
     fn row(&self, i: usize) -> &[i8] {
         &self.codes[i * self.stride..(i + 1) * self.stride]
     }
+}
+
+multiversion! {
+    /// The codes (`rows` × `stride`, zero-padded) and `1/s` of each row of `values`
+    /// (`rows` × `dim`, row-major): halves round to even, an all-zero row stays zero.
+    fn quantize_rows(values: &[f32], rows: usize, dim: usize, stride: usize) -> (Vec<i8>, Vec<f32>) = quantize_rows_impl;
+}
+
+#[inline(always)]
+fn quantize_rows_impl(values: &[f32], rows: usize, dim: usize, stride: usize) -> (Vec<i8>, Vec<f32>) {
+    let mut codes = vec![0i8; rows * stride];
+    let mut inverse_scale = vec![0f32; rows];
+    // 1.5 · 2^23: adding it rounds to an integer (ties to even) held in the low
+    // bits, read off without a float-to-int conversion (which would not vectorize).
+    const ROUND: f32 = 12_582_912.0;
+    for ((row, out), inverse) in
+        values.chunks_exact(dim.max(1)).zip(codes.chunks_exact_mut(stride.max(1))).zip(&mut inverse_scale)
+    {
+        // Eight running maxima, so that the search vectorizes; the largest of a set
+        // does not depend on the order it is searched in.
+        let mut partial = [0f32; 8];
+        for chunk in row.chunks(8) {
+            partial.iter_mut().zip(chunk).for_each(|(m, v)| *m = m.max(v.abs()));
+        }
+        let largest = partial.iter().fold(0f32, |m, &v| m.max(v));
+        if !(largest > 0.0 && largest.is_finite()) {
+            continue;
+        }
+        let scale = CODE_MAX / largest;
+        *inverse = largest / CODE_MAX;
+        for (o, &v) in out.iter_mut().zip(row) {
+            let shifted = (v * scale).clamp(-CODE_MAX, CODE_MAX) + ROUND;
+            *o = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i8;
+        }
+    }
+    (codes, inverse_scale)
 }
 
 /// The nearest neighbours of a row of `a` among the rows of `b`.
