@@ -236,11 +236,10 @@ fn zncc_scores(template: &Template, b: &Plane, origin: (usize, usize), span: usi
         // SAFETY: the level in force is one the CPU has.
         return unsafe { x86::zncc_grid_avx2(template, b, origin, span) };
     }
-    let (pixels, side) = (&template.pixels[..], template.side);
     if span <= NARROW_LANES {
-        zncc_grid_narrow(pixels, b, origin, side, span)
+        zncc_grid_narrow(template, b, origin, span)
     } else {
-        zncc_grid(pixels, b, origin, side, span)
+        zncc_grid(template, b, origin, span)
     }
 }
 
@@ -252,12 +251,10 @@ fn zncc_one(template: &Template, b: &Plane, origin: (usize, usize)) -> f32 {
         // SAFETY: the level in force is one the CPU has.
         return unsafe { x86::zncc_one_avx2(template, b, origin) };
     }
-    zncc_grid_lanes::<1>(&template.pixels, b, origin, template.side, 1).map_or(-1.0, |one| one[0])
+    zncc_grid_lanes::<1>(template, b, origin, 1).map_or(-1.0, |one| one[0])
 }
 
 /// A frame-1 patch, with its part of every score computed once.
-// The portable loop computes the sums itself; only the x86-64 kernels read them.
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Template {
     pixels: Vec<u8>,
     side: usize,
@@ -307,13 +304,13 @@ multiversion! {
     /// the patch of `b` is flat); `None` when the template is flat. All `span` x-offsets
     /// of a row are accumulated together in fixed-width integer lanes, which the compiler
     /// vectorizes (32-bit lane products need SSE4.1 or wider, hence the versions).
-    fn zncc_grid(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_lanes::<LANES>;
+    fn zncc_grid(template: &Template, b: &Plane, origin: (usize, usize), span: usize) -> Option<Vec<f32>> = zncc_grid_lanes::<LANES>;
 }
 
 multiversion! {
     /// [`zncc_grid`] for a `span` of at most [`NARROW_LANES`] (the sub-pixel step's
     /// 3 × 3), in as many lanes: a quarter of the work.
-    fn zncc_grid_narrow(template: &[u8], b: &Plane, origin: (usize, usize), side: usize, span: usize) -> Option<Vec<f32>> = zncc_grid_lanes::<NARROW_LANES>;
+    fn zncc_grid_narrow(template: &Template, b: &Plane, origin: (usize, usize), span: usize) -> Option<Vec<f32>> = zncc_grid_lanes::<NARROW_LANES>;
 }
 
 /// Lanes of [`zncc_grid_narrow`].
@@ -321,17 +318,14 @@ const NARROW_LANES: usize = 4;
 
 #[inline(always)]
 fn zncc_grid_lanes<const LANES: usize>(
-    template: &[u8],
+    template: &Template,
     b: &Plane,
     origin: (usize, usize),
-    side: usize,
     span: usize,
 ) -> Option<Vec<f32>> {
     debug_assert!(span <= LANES);
-    let n = (side * side) as i64;
-    let t_sum: i64 = template.iter().map(|&v| v as i64).sum();
-    let t_energy: i64 = template.iter().map(|&v| (v as i64) * (v as i64)).sum();
-    let t_centred = n * t_energy - t_sum * t_sum;
+    let (n, t_sum, t_centred, side) = (template.n, template.sum, template.centred, template.side);
+    let template = &template.pixels[..];
     if t_centred == 0 {
         return None;
     }
@@ -694,9 +688,9 @@ mod tests {
                 let template: Vec<u8> = (0..side * side).map(|_| rng.below(256) as u8).collect();
                 let origin =
                     (rng.below((96 - side - span) as u64) as usize, rng.below((80 - side - span) as u64) as usize);
-                let reference = zncc_grid_lanes::<LANES>(&template, &b, origin, side, span).unwrap();
+                let prepared = Template::new(template.clone(), side);
+                let reference = zncc_grid_lanes::<LANES>(&prepared, &b, origin, span).unwrap();
                 for level in crate::simd::Level::all_supported() {
-                    let prepared = Template::new(template.clone(), side);
                     let got =
                         crate::simd::with_level(level, || zncc_scores(&prepared, &b, origin, span)).unwrap().unwrap();
                     for (k, (&g, &r)) in got.iter().zip(&reference).enumerate() {
