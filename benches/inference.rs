@@ -19,7 +19,7 @@ use eventpoint::features::{
     DetectorParams, FloatDescriptors, Interpolation, MatchParams, detect, match_descriptors, match_float,
     sample_descriptors,
 };
-use eventpoint::infer::architecture::Architecture;
+use eventpoint::infer::architecture::{Architecture, Stem};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
 use eventpoint::simd::{Level, with_level};
@@ -81,8 +81,9 @@ fn inference(c: &mut Criterion) {
     let mut g = c.benchmark_group("ort_inference");
     for (name, arch) in [
         ("paper_w1.0", Architecture::PAPER),
-        ("half_w0.5", Architecture { width: 0.5, descriptor_dim: 256 }),
-        ("quarter_w0.25", Architecture { width: 0.25, descriptor_dim: 128 }),
+        ("half_w0.5", Architecture::table1(0.5, 256)),
+        ("quarter_w0.25", Architecture::table1(0.25, 128)),
+        ("quarter_w0.25_strided", Architecture { stem: Stem::Strided, ..Architecture::table1(0.25, 128) }),
     ] {
         let mut model =
             Model::from_bytes(&arch.random_onnx(1, 10_000), Path::new(name), SessionOptions::default()).unwrap();
@@ -91,12 +92,15 @@ fn inference(c: &mut Criterion) {
             g.bench_function(format!("{name}/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
         }
     }
-    // The shipped model (the quarter-width architecture with trained weights).
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
-    let mut model = Model::load(&shipped, SessionOptions::default()).unwrap();
-    for (w, h) in [(640, 480), (320, 240)] {
-        let frame = test_frame(w, h);
-        g.bench_function(format!("shipped/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
+    // The shipped model (quarter width, strided stem, distilled) and its teacher (Table 1's
+    // stem, shipped before it).
+    for (name, file) in [("shipped", "models/eventpoint.onnx"), ("table1_teacher", "models/eventpoint-table1.onnx")] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+        let mut model = Model::load(&path, SessionOptions::default()).unwrap();
+        for (w, h) in [(640, 480), (320, 240)] {
+            let frame = test_frame(w, h);
+            g.bench_function(format!("{name}/{w}x{h}"), |b| b.iter(|| model.run(&frame).unwrap()));
+        }
     }
     g.finish();
 }

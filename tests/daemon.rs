@@ -106,7 +106,7 @@ fn overload_drops_frames_and_counts_every_one() {
     let source = recording(dir.path(), 600_000);
     // A network much slower than the probe makes inference the bottleneck.
     let slow = dir.path().join("slow.onnx");
-    let arch = eventpoint::infer::architecture::Architecture { width: 0.5, descriptor_dim: 64 };
+    let arch = eventpoint::infer::architecture::Architecture::table1(0.5, 64);
     std::fs::write(&slow, arch.random_onnx(3, 10_000)).unwrap();
     for workers in [1, 2] {
         let mut c = config(&source, &slow);

@@ -92,7 +92,7 @@ fn frames_smaller_than_a_cell_are_refused() {
 #[test]
 fn the_paper_architecture_runs_with_unit_descriptors() {
     use eventpoint::infer::architecture::Architecture;
-    let lite = Architecture { width: 0.25, descriptor_dim: 64 };
+    let lite = Architecture::table1(0.25, 64);
     let bytes = lite.random_onnx(1, 10_000);
     let mut model = Model::from_bytes(&bytes, Path::new("lite.onnx"), SessionOptions::default()).unwrap();
     assert_eq!(model.info().descriptor_dim, Some(64));

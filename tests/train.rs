@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 use eventpoint::encode::GrayFrame;
-use eventpoint::infer::architecture::Architecture;
+use eventpoint::infer::architecture::{Architecture, Stem};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
 use eventpoint::train::burn::tensor::{Device, Tensor, TensorData};
@@ -18,7 +18,7 @@ use eventpoint::train::{EventPointNet, TrainConfig, TrainOptions, train};
 fn tiny_config(first_steps: usize) -> TrainConfig {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.toml")).unwrap();
     let mut config: TrainConfig = toml::from_str(&text).unwrap();
-    config.model = Architecture { width: 0.125, descriptor_dim: 16 };
+    config.model = Architecture::table1(0.125, 16);
     config.batch_size = 2;
     config.data.crop = eventpoint::SensorSize::new(48, 32);
     config.validation.samples = 2;
@@ -68,6 +68,10 @@ fn the_shipped_configurations_are_valid() {
     let read = |name: &str| TrainConfig::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join(name)).unwrap();
     let names = |c: &TrainConfig| c.stages.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
     assert_eq!(names(&read("config/train-paper.toml")), ["bootstrap", "adaptation", "refine"]);
+    let strided = read("config/train-strided.toml");
+    assert_eq!(names(&strided), ["stem", "outputs", "outputs-fine"]);
+    assert_eq!(strided.model.stem, Stem::Strided);
+    assert!(strided.distill.is_some());
     let cpu = read("config/train.toml");
     assert_eq!(
         names(&cpu),
@@ -141,7 +145,92 @@ fn photographs_train_the_descriptor_and_a_missing_one_is_named() {
 
 #[test]
 fn onnx_export_matches_burn_on_random_frames() {
-    let arch = Architecture { width: 0.25, descriptor_dim: 32 };
+    onnx_export_matches_burn(Architecture::table1(0.25, 32));
+}
+
+#[test]
+fn onnx_export_of_the_strided_stem_matches_burn_on_random_frames() {
+    onnx_export_matches_burn(Architecture { stem: Stem::Strided, ..Architecture::table1(0.25, 32) });
+}
+
+/// A stand-in teacher: seeded weights with biases of 0.1 (so that no cell's descriptor is
+/// 0 where a frame has no events), exported into `dir`.
+fn write_teacher(dir: &Path, arch: Architecture, seed: u64) -> std::path::PathBuf {
+    let mut config = tiny_config(1);
+    config.model = arch;
+    let mut weights = arch.he_weights(seed);
+    weights.iter_mut().for_each(|(_, b)| b.fill(0.1));
+    let net = EventPointNet::from_weights(&arch, &weights, &Device::flex());
+    let path = dir.join("teacher.onnx");
+    std::fs::write(&path, eventpoint::train::export::onnx_bytes(&net, &config, 0)).unwrap();
+    path
+}
+
+/// The training rows of a run's log: (loss, detector, descriptor).
+fn train_rows(dir: &Path) -> Vec<[f64; 3]> {
+    let log = std::fs::read_to_string(dir.join("loss.csv")).unwrap();
+    log.lines()
+        .filter(|l| l.contains(",train,"))
+        .map(|l| {
+            let row: Vec<f64> = l.split(',').skip(3).take(3).map(|v| v.parse().unwrap()).collect();
+            [row[0], row[1], row[2]]
+        })
+        .collect()
+}
+
+/// A configuration with one distillation stage from `teacher` into `student`.
+fn distill_config(teacher: &Path, student: Architecture, steps: usize) -> TrainConfig {
+    let mut config = tiny_config(1);
+    config.model = student;
+    config.distill =
+        Some(eventpoint::train::config::DistillConfig { teacher: teacher.to_path_buf(), init_from_teacher: true });
+    config.stages.truncate(1);
+    let stage = &mut config.stages[0];
+    stage.name = "distill".into();
+    stage.steps = steps;
+    stage.labels = eventpoint::train::config::Labels::Teacher;
+    stage.detector_weight = 1.0;
+    stage.descriptor_weight = 1.0;
+    stage.stem_weight = Some(1.0);
+    config.validation.every = 100;
+    config.validate().unwrap();
+    config
+}
+
+#[test]
+fn a_student_starts_from_its_teacher_and_learns_its_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let table1 = Architecture::table1(0.125, 16);
+    let teacher = write_teacher(dir.path(), table1, 5);
+    // A student of the teacher's own shape starts as the teacher: every loss is 0.
+    let same = dir.path().join("same");
+    train(&distill_config(&teacher, table1, 1), &options(&same, false, None)).unwrap();
+    assert_eq!(train_rows(&same), [[0.0; 3]], "a copy of the teacher must give its outputs exactly");
+    // A strided student takes every layer of the teacher's shape and learns the rest.
+    let strided = Architecture { stem: Stem::Strided, ..table1 };
+    let config = distill_config(&teacher, strided, 12);
+    let run = dir.path().join("strided");
+    train(&config, &options(&run, false, None)).unwrap();
+    let weights = checkpoint_weights(&run, &strided);
+    assert_eq!(weights[0].0.len(), 8 * 6 * 6, "conv1a is the strided stem's");
+    let initial = EventPointNet::init(&strided, config.seed, &Device::flex()).weights();
+    assert_ne!(weights[0], initial[0], "the stem learns");
+    let rows = train_rows(&run);
+    let mean = |r: &[[f64; 3]]| r.iter().map(|v| v[0]).sum::<f64>() / r.len() as f64;
+    assert!(rows[0][0] > 0.0, "{rows:?}");
+    assert!(mean(&rows[8..]) < mean(&rows[..4]), "the distillation loss must fall: {rows:?}");
+    // A teacher that is not an EventPoint model is refused, naming the file.
+    let bogus = dir.path().join("bogus.onnx");
+    std::fs::write(&bogus, eventpoint::infer::probe::corner_probe(16, 10_000)).unwrap();
+    let err = format!(
+        "{:#}",
+        train(&distill_config(&bogus, strided, 1), &options(&dir.path().join("b"), false, None)).unwrap_err()
+    );
+    assert!(err.contains("bogus.onnx") && err.contains("conv1a"), "{err}");
+}
+
+/// The exported ONNX model of a seeded `arch` net gives burn's outputs on random frames.
+fn onnx_export_matches_burn(arch: Architecture) {
     let device = Device::flex();
     let net = EventPointNet::init(&arch, 7, &device);
     let mut config = tiny_config(1);

@@ -1,14 +1,88 @@
 //! The network of the paper's Table 1 (SuperPoint-like): a VGG-style encoder to H/8, a
 //! 65-channel detector head and a D-channel descriptor head, with a width multiplier
-//! (1.0 = the paper; smaller for real time on CPU). Written as an ONNX graph with
+//! (1.0 = the paper; smaller for real time on CPU) and a choice of stem (the first
+//! block at full resolution as the paper, or strided). Written as an ONNX graph with
 //! given or seeded He-initialized weights, so benchmarks and exports share one definition.
 
 use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION, REPRESENTATION};
-use super::onnx::{Attr, Dim, OnnxGraph};
+use super::onnx::{Attr, Dim, FloatInitializer, OnnxGraph};
 use crate::rng::Rng;
+
+/// Each layer's (kernel `[out, in, k, k]` row-major, bias `[out]`), in
+/// [`Architecture::layers`] order.
+pub type LayerWeights = Vec<(Vec<f32>, Vec<f32>)>;
 
 /// Added to a descriptor's squared norm before the root (see [`Architecture::onnx`]).
 pub const DESCRIPTOR_EPS: f32 = 1e-12;
+
+/// How the encoder's first block brings the image to H/2.
+///
+/// The paper's block runs two 3×3 convolutions at full resolution and pools; at 640×480
+/// its conv1b alone is 40 % of the quarter-width net's multiply-adds, and both layers
+/// stream full-resolution activations through memory, which on a 2-core AVX2 machine
+/// makes them half the frame time. The strided stem reaches H/2 in its first layer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stem {
+    /// Table 1: conv1a and conv1b (3×3) at H×W, then 2×2 max pooling.
+    #[default]
+    FullResolution,
+    /// conv1a as a 6×6 convolution of stride 2 (padding 2), then conv1b as a 1×1 at H/2,
+    /// and no pooling: half the quarter-width net's frame time on AVX2. A 6×6 stride-2
+    /// window covers input pixels 2i−2 … 2i+3, exactly the pixels Table 1's pooled cell i
+    /// depends on (two 3×3 layers, then 2×2 pooling), centred where it is (2i + 0.5): a
+    /// small two-layer network of the same window, so it can be distilled from Table 1's
+    /// block and keypoint positions keep their meaning.
+    Strided,
+}
+
+impl Stem {
+    /// conv1a's kernel side.
+    pub fn conv1a_kernel(self) -> usize {
+        match self {
+            Stem::FullResolution => 3,
+            Stem::Strided => 6,
+        }
+    }
+
+    /// conv1b's kernel side.
+    pub fn conv1b_kernel(self) -> usize {
+        match self {
+            Stem::FullResolution => 3,
+            Stem::Strided => 1,
+        }
+    }
+
+    /// conv1a's stride.
+    pub fn conv1a_stride(self) -> usize {
+        match self {
+            Stem::FullResolution => 1,
+            Stem::Strided => 2,
+        }
+    }
+
+    /// conv1a's padding on each side: 1 for a 3×3 kernel, 2 for the strided 6×6 (which
+    /// with stride 2 gives exactly H/2 × W/2 for even H, W).
+    pub fn conv1a_padding(self) -> usize {
+        match self {
+            Stem::FullResolution => 1,
+            Stem::Strided => 2,
+        }
+    }
+
+    /// Whether the first block ends with 2×2 max pooling.
+    pub fn pools(self) -> bool {
+        self == Stem::FullResolution
+    }
+
+    /// Its name, as in the configuration and the model's metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stem::FullResolution => "full-resolution",
+            Stem::Strided => "strided",
+        }
+    }
+}
 
 /// Shape of the network.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -17,11 +91,24 @@ pub struct Architecture {
     pub width: f32,
     /// Descriptor length D.
     pub descriptor_dim: usize,
+    /// The first block (optional in configurations and checkpoints: Table 1's).
+    #[serde(default)]
+    pub stem: Stem,
 }
 
 impl Architecture {
     /// The paper's network.
-    pub const PAPER: Architecture = Architecture { width: 1.0, descriptor_dim: 256 };
+    pub const PAPER: Architecture = Architecture { width: 1.0, descriptor_dim: 256, stem: Stem::FullResolution };
+
+    /// The paper's network at `width` with descriptors of `descriptor_dim`.
+    pub const fn table1(width: f32, descriptor_dim: usize) -> Architecture {
+        Architecture { width, descriptor_dim, stem: Stem::FullResolution }
+    }
+
+    /// How the model's metadata names it (`eventpoint.architecture`).
+    pub fn describe(&self) -> String {
+        format!("width {}, descriptor {}, stem {}", self.width, self.descriptor_dim, self.stem.name())
+    }
 
     /// Channels of a layer whose paper width is `c`.
     fn ch(&self, c: usize) -> usize {
@@ -32,8 +119,8 @@ impl Architecture {
     pub fn layers(&self) -> Vec<(String, usize, usize, usize)> {
         let (c1, c2, c3, c4, c5) = (self.ch(64), self.ch(64), self.ch(128), self.ch(128), self.ch(256));
         vec![
-            ("conv1a".into(), 1, c1, 3),
-            ("conv1b".into(), c1, c1, 3),
+            ("conv1a".into(), 1, c1, self.stem.conv1a_kernel()),
+            ("conv1b".into(), c1, c1, self.stem.conv1b_kernel()),
             ("conv2a".into(), c1, c2, 3),
             ("conv2b".into(), c2, c2, 3),
             ("conv3a".into(), c2, c3, 3),
@@ -45,6 +132,43 @@ impl Architecture {
             ("convDa".into(), c4, c5, 3),
             ("convDb".into(), c5, self.descriptor_dim, 1),
         ]
+    }
+
+    /// The architecture and weights of a model this project wrote (read back with
+    /// [`super::onnx::read_float_initializers`]): width, descriptor length and stem follow
+    /// from conv1a's and convDb's shapes, and every layer must then have its shape.
+    pub fn from_initializers(initializers: &[FloatInitializer]) -> Result<(Architecture, LayerWeights), String> {
+        let find =
+            |name: &str| initializers.iter().find(|t| t.name == name).ok_or_else(|| format!("no initializer {name}"));
+        let conv1a = find("conv1a.w")?;
+        let conv_db = find("convDb.w")?;
+        let (Some(&c1), Some(&k1), Some(&d)) = (conv1a.dims.first(), conv1a.dims.get(2), conv_db.dims.first()) else {
+            return Err("conv1a.w and convDb.w must be 4-d".into());
+        };
+        let stem = match k1 {
+            3 => Stem::FullResolution,
+            6 => Stem::Strided,
+            k => return Err(format!("conv1a.w has a {k}×{k} kernel, neither stem's")),
+        };
+        let arch = Architecture { width: c1 as f32 / 64.0, descriptor_dim: d as usize, stem };
+        let weights = arch
+            .layers()
+            .iter()
+            .map(|(name, i, o, k)| {
+                let (w, b) = (find(&format!("{name}.w"))?, find(&format!("{name}.b"))?);
+                let expected = [*o as i64, *i as i64, *k as i64, *k as i64];
+                if w.dims != expected || b.dims != [*o as i64] {
+                    return Err(format!(
+                        "{name}: shapes {:?} / {:?}, {} expects {expected:?}",
+                        w.dims,
+                        b.dims,
+                        arch.describe()
+                    ));
+                }
+                Ok((w.data.clone(), b.data.clone()))
+            })
+            .collect::<Result<_, String>>()?;
+        Ok((arch, weights))
     }
 
     /// Number of weights.
@@ -98,14 +222,21 @@ impl Architecture {
             g.initializer(&format!("{name}.w"), &[*o as i64, *i as i64, *k as i64, *k as i64], w.clone());
             g.initializer(&format!("{name}.b"), &[*o as i64], b.clone());
         }
+        let strided_conv =
+            |g: &mut OnnxGraph, name: &str, input: &str, output: &str, k: usize, stride: usize, pad: usize| {
+                g.node(
+                    "Conv",
+                    &[input, &format!("{name}.w"), &format!("{name}.b")],
+                    &[output],
+                    vec![
+                        ("kernel_shape", Attr::Ints(vec![k as i64; 2])),
+                        ("strides", Attr::Ints(vec![stride as i64; 2])),
+                        ("pads", Attr::Ints(vec![pad as i64; 4])),
+                    ],
+                );
+            };
         let conv = |g: &mut OnnxGraph, name: &str, input: &str, output: &str, k: usize| {
-            let pad = (k / 2) as i64;
-            g.node(
-                "Conv",
-                &[input, &format!("{name}.w"), &format!("{name}.b")],
-                &[output],
-                vec![("kernel_shape", Attr::Ints(vec![k as i64; 2])), ("pads", Attr::Ints(vec![pad; 4]))],
-            );
+            strided_conv(g, name, input, output, k, 1, k / 2)
         };
         let pool = vec![("kernel_shape", Attr::Ints(vec![2, 2])), ("strides", Attr::Ints(vec![2, 2]))];
         let mut x = "image".to_string();
@@ -113,11 +244,18 @@ impl Architecture {
             [["conv1a", "conv1b"], ["conv2a", "conv2b"], ["conv3a", "conv3b"], ["conv4a", "conv4b"]].iter().enumerate()
         {
             for n in names {
-                conv(&mut g, n, &x, &format!("{n}.pre"), 3);
+                if *n == "conv1a" {
+                    let stem = self.stem;
+                    let k = stem.conv1a_kernel();
+                    strided_conv(&mut g, n, &x, "conv1a.pre", k, stem.conv1a_stride(), stem.conv1a_padding());
+                } else {
+                    let k = if *n == "conv1b" { self.stem.conv1b_kernel() } else { 3 };
+                    conv(&mut g, n, &x, &format!("{n}.pre"), k);
+                }
                 g.node("Relu", &[&format!("{n}.pre")], &[n], vec![]);
                 x = n.to_string();
             }
-            if block < 3 {
+            if block < 3 && (block > 0 || self.stem.pools()) {
                 let p = format!("pool{}", block + 1);
                 g.node("MaxPool", &[&x], &[&p], pool.clone());
                 x = p;

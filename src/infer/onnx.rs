@@ -1,7 +1,8 @@
 //! A small writer of ONNX model files (the protobuf wire format, by hand): enough to
 //! build graphs of standard operators with float initializers, typed inputs and outputs,
 //! and metadata. Tests use it to make models with known responses; the training export
-//! can use it where a framework's own exporter falls short.
+//! can use it where a framework's own exporter falls short. Its reading half takes the
+//! float initializers back out of a model (a teacher's weights, for distillation).
 
 /// One dimension of a tensor shape.
 #[derive(Clone, Debug, PartialEq)]
@@ -172,6 +173,177 @@ impl OnnxGraph {
     }
 }
 
+/// A float tensor read back from a model's initializers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FloatInitializer {
+    /// Its name in the graph (`conv1a.w` …).
+    pub name: String,
+    /// Its shape.
+    pub dims: Vec<i64>,
+    /// Its values, row-major.
+    pub data: Vec<f32>,
+}
+
+/// Why a model's initializers could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("byte {offset}: {what}")]
+pub struct OnnxReadError {
+    /// Where in the file the reader stopped.
+    pub offset: usize,
+    /// What it found there.
+    pub what: String,
+}
+
+/// The float initializers of a serialized `ModelProto` (data in `raw_data` or in
+/// `float_data`), in file order; initializers of other types are skipped.
+pub fn read_float_initializers(model: &[u8]) -> Result<Vec<FloatInitializer>, OnnxReadError> {
+    let mut out = Vec::new();
+    for (field, graph_at, graph) in WireFields::new(model, 0) {
+        if field? != (7, Wire::Bytes) {
+            continue;
+        }
+        for (field, at, tensor) in WireFields::new(graph, graph_at) {
+            if field? == (5, Wire::Bytes)
+                && let Some(init) = read_tensor(tensor, at)?
+            {
+                out.push(init);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// One `TensorProto`, if it holds floats.
+fn read_tensor(bytes: &[u8], base: usize) -> Result<Option<FloatInitializer>, OnnxReadError> {
+    let (mut name, mut dims, mut data_type, mut data) = (String::new(), Vec::new(), 0, Vec::new());
+    for (field, at, value) in WireFields::new(bytes, base) {
+        let error = |what: &str| OnnxReadError { offset: at, what: what.to_string() };
+        match field? {
+            (1, Wire::Varint(d)) => dims.push(d as i64),
+            (1, Wire::Bytes) => dims.extend(packed_varints(value, at)?.into_iter().map(|d| d as i64)),
+            (2, Wire::Varint(t)) => data_type = t,
+            (8, Wire::Bytes) => {
+                name = String::from_utf8(value.to_vec()).map_err(|_| error("a name that is not UTF-8"))?
+            }
+            (4 | 9, Wire::Bytes) => {
+                if value.len() % 4 != 0 {
+                    return Err(error("float data whose length is not a multiple of 4"));
+                }
+                data.extend(value.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])));
+            }
+            _ => {}
+        }
+    }
+    if data_type != FLOAT {
+        return Ok(None);
+    }
+    if dims.iter().product::<i64>() != data.len() as i64 {
+        return Err(OnnxReadError {
+            offset: base,
+            what: format!("initializer {name}: shape {dims:?} but {} values", data.len()),
+        });
+    }
+    Ok(Some(FloatInitializer { name, dims, data }))
+}
+
+/// A protobuf field's wire type, with a varint's value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Wire {
+    Varint(u64),
+    Bytes,
+    Fixed,
+}
+
+/// One field: (field number, wire), offset of its value in the file, the value's bytes
+/// (empty for varints).
+type Field<'a> = ((u64, Wire), usize, &'a [u8]);
+
+/// The fields of one protobuf message, as [`Field`]s.
+struct WireFields<'a> {
+    bytes: &'a [u8],
+    base: usize,
+    at: usize,
+    failed: bool,
+}
+
+impl<'a> WireFields<'a> {
+    fn new(bytes: &'a [u8], base: usize) -> Self {
+        Self { bytes, base, at: 0, failed: false }
+    }
+
+    fn varint(&mut self) -> Result<u64, OnnxReadError> {
+        let mut value = 0u64;
+        for shift in (0..64).step_by(7) {
+            let Some(&b) = self.bytes.get(self.at) else {
+                return Err(OnnxReadError { offset: self.base + self.at, what: "truncated varint".into() });
+            };
+            self.at += 1;
+            value |= u64::from(b & 0x7f) << shift;
+            if b < 0x80 {
+                return Ok(value);
+            }
+        }
+        Err(OnnxReadError { offset: self.base + self.at, what: "varint longer than 10 bytes".into() })
+    }
+
+    fn take(&mut self, n: usize) -> Result<(usize, &'a [u8]), OnnxReadError> {
+        let start = self.at;
+        let end = start.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or_else(|| OnnxReadError {
+            offset: self.base + start,
+            what: format!("a field of {n} bytes runs past the end of its message"),
+        })?;
+        self.at = end;
+        Ok((self.base + start, &self.bytes[start..end]))
+    }
+
+    fn field(&mut self) -> Result<Field<'a>, OnnxReadError> {
+        let key_at = self.base + self.at;
+        let key = self.varint()?;
+        let number = key >> 3;
+        match key & 7 {
+            0 => {
+                let at = self.base + self.at;
+                Ok(((number, Wire::Varint(self.varint()?)), at, &[]))
+            }
+            1 => self.take(8).map(|(at, v)| ((number, Wire::Fixed), at, v)),
+            2 => {
+                let n = self.varint()? as usize;
+                self.take(n).map(|(at, v)| ((number, Wire::Bytes), at, v))
+            }
+            5 => self.take(4).map(|(at, v)| ((number, Wire::Fixed), at, v)),
+            wire => Err(OnnxReadError { offset: key_at, what: format!("wire type {wire} (not protobuf 3)") }),
+        }
+    }
+}
+
+impl<'a> Iterator for WireFields<'a> {
+    type Item = (Result<(u64, Wire), OnnxReadError>, usize, &'a [u8]);
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed || self.at >= self.bytes.len() {
+            return None;
+        }
+        Some(match self.field() {
+            Ok((field, at, value)) => (Ok(field), at, value),
+            Err(e) => {
+                self.failed = true;
+                let at = e.offset;
+                (Err(e), at, &[])
+            }
+        })
+    }
+}
+
+/// A packed repeated varint field.
+fn packed_varints(bytes: &[u8], base: usize) -> Result<Vec<u64>, OnnxReadError> {
+    let mut fields = WireFields::new(bytes, base);
+    let mut out = Vec::new();
+    while fields.at < bytes.len() {
+        out.push(fields.varint()?);
+    }
+    Ok(out)
+}
+
 fn value_info(name: &str, dims: &[Dim]) -> Vec<u8> {
     let mut shape = Vec::new();
     for d in dims {
@@ -231,5 +403,25 @@ mod tests {
         let mut g = OnnxGraph::new();
         g.input("x", vec![Dim::Dynamic("n".into()), Dim::Fixed(3)]).output("x", vec![]);
         assert!(g.to_bytes().windows(10).any(|w| w == b"eventpoint"));
+    }
+
+    #[test]
+    fn float_initializers_read_back_as_written_and_truncation_names_the_byte() {
+        let mut g = OnnxGraph::new();
+        g.initializer("a.w", &[2, 1, 1, 2], vec![1.0, -2.5, 3.0, 1e-7])
+            .initializer_i64("axes", &[1], vec![1])
+            .initializer("a.b", &[2], vec![0.5, 0.25]);
+        let bytes = g.to_bytes();
+        let read = read_float_initializers(&bytes).unwrap();
+        assert_eq!(
+            read,
+            vec![
+                FloatInitializer { name: "a.w".into(), dims: vec![2, 1, 1, 2], data: vec![1.0, -2.5, 3.0, 1e-7] },
+                FloatInitializer { name: "a.b".into(), dims: vec![2], data: vec![0.5, 0.25] },
+            ]
+        );
+        let err = read_float_initializers(&bytes[..bytes.len() / 2]).unwrap_err();
+        assert!(err.offset > 0 && err.offset <= bytes.len(), "{err}");
+        assert!(err.to_string().contains("past the end"), "{err}");
     }
 }

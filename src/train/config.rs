@@ -41,6 +41,21 @@ pub struct TrainConfig {
     /// (Optional for checkpoints written before the key existed: the paper's 0.015.)
     #[serde(default = "paper_test_threshold")]
     pub export_detection_threshold: f32,
+    /// A teacher for stages with `labels = "teacher"` (optional).
+    #[serde(default)]
+    pub distill: Option<DistillConfig>,
+}
+
+/// Distillation: a trained model whose outputs a (cheaper) net learns to reproduce.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistillConfig {
+    /// The teacher, an ONNX model of this project's architecture (its shape is read from
+    /// its weights), path from the working directory.
+    pub teacher: std::path::PathBuf,
+    /// Whether the layers whose shape matches the teacher's start from its weights (a
+    /// run from scratch otherwise starts from the seed's He-normal weights).
+    pub init_from_teacher: bool,
 }
 
 /// The optimizer of every stage.
@@ -86,6 +101,10 @@ pub enum Labels {
     Exact,
     /// Homographic adaptation with the current detector (Stage 1).
     Homographic,
+    /// The outputs of the `[distill]` teacher on the same frames: its detector logits
+    /// (squared error, weighted by `detector_weight`), its descriptors (1 − cosine,
+    /// `descriptor_weight`) and its first block's output (squared error, `stem_weight`).
+    Teacher,
 }
 
 /// One stage of the schedule.
@@ -143,6 +162,11 @@ pub struct StageConfig {
     /// (default: 1 each, the paper's), e.g. to stress the pairs across motion.
     #[serde(default)]
     pub descriptor_pair_weights: Option<[f64; 3]>,
+    /// With `labels = "teacher"`: weight of the squared error between the first block's
+    /// output at H/2 and the teacher's (default 0), which lets a new stem learn to feed
+    /// the teacher's later layers what they were trained on.
+    #[serde(default)]
+    pub stem_weight: Option<f64>,
 }
 
 /// Validation settings.
@@ -266,10 +290,19 @@ impl TrainConfig {
             if s.steps == 0 {
                 return Err(format!("{key}.steps must be > 0"));
             }
-            if !(s.detector_weight >= 0.0 && s.descriptor_weight >= 0.0)
-                || s.detector_weight + s.descriptor_weight <= 0.0
+            let stem = s.stem_weight.unwrap_or(0.0);
+            if !(s.detector_weight >= 0.0 && s.descriptor_weight >= 0.0 && stem >= 0.0 && stem.is_finite())
+                || s.detector_weight + s.descriptor_weight + stem <= 0.0
             {
-                return Err(format!("{key}: detector_weight and descriptor_weight must be >= 0, not both 0"));
+                return Err(format!(
+                    "{key}: detector_weight, descriptor_weight and stem_weight must be >= 0, not all 0"
+                ));
+            }
+            if s.labels != Labels::Teacher && stem > 0.0 {
+                return Err(format!("{key}.stem_weight needs labels = \"teacher\""));
+            }
+            if s.labels == Labels::Teacher && self.distill.is_none() {
+                return Err(format!("{key}: labels = \"teacher\" needs a [distill] section naming the teacher"));
             }
             if s.textures.as_ref().is_some_and(|t| t.is_empty()) && self.stage_data(k).photos.is_empty() {
                 return Err(format!("{key}.textures must not be empty"));

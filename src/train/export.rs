@@ -15,10 +15,7 @@ pub fn onnx_bytes(net: &EventPointNet, config: &TrainConfig, step: usize) -> Vec
         &[
             (META_DETECTION_THRESHOLD, config.export_detection_threshold.to_string()),
             ("eventpoint.training", format!("seed {}, step {step}; stages: {}", config.seed, stages.join(", "))),
-            (
-                "eventpoint.architecture",
-                format!("width {}, descriptor {}", config.model.width, config.model.descriptor_dim),
-            ),
+            ("eventpoint.architecture", config.model.describe()),
         ],
     )
 }

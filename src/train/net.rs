@@ -16,8 +16,10 @@ use crate::infer::architecture::{Architecture, DESCRIPTOR_EPS};
 pub struct EventPointNet {
     /// Encoder convolutions 1a … 4b, in order.
     encoder: Vec<Conv2d>,
-    /// 2×2 max pooling after blocks 1–3.
+    /// 2×2 max pooling after blocks 2 and 3, and after block 1 with Table 1's stem.
     pool: MaxPool2d,
+    /// Whether block 1 pools (Table 1's stem; the strided stem reaches H/2 in conv1a).
+    pool_first_block: bool,
     /// Detector head: 3×3 then 1×1 to 65 channels.
     detector: Vec<Conv2d>,
     /// Descriptor head: 3×3 then 1×1 to D channels.
@@ -43,9 +45,11 @@ impl EventPointNet {
     /// A net of `arch` with `weights` in [`Architecture::layers`] order (kernel
     /// `[out, in, k, k]` row-major, bias `[out]`).
     pub fn from_weights(arch: &Architecture, weights: &[(Vec<f32>, Vec<f32>)], device: &Device) -> Self {
-        let mut convs = arch.layers().into_iter().zip(weights).map(|((_, i, o, k), (w, b))| {
-            let pad = k / 2;
+        let mut convs = arch.layers().into_iter().zip(weights).enumerate().map(|(n, ((_, i, o, k), (w, b)))| {
+            let (stride, pad) =
+                if n == 0 { (arch.stem.conv1a_stride(), arch.stem.conv1a_padding()) } else { (1, k / 2) };
             let mut conv = Conv2dConfig::new([i, o], [k, k])
+                .with_stride([stride, stride])
                 .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
                 .init(device);
             conv.weight = Param::from_tensor(Tensor::from_data(TensorData::new(w.clone(), [o, i, k, k]), device));
@@ -55,23 +59,42 @@ impl EventPointNet {
         let encoder = convs.by_ref().take(8).collect();
         let detector = convs.by_ref().take(2).collect();
         let descriptor = convs.collect();
-        Self { encoder, pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(), detector, descriptor }
+        Self {
+            encoder,
+            pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
+            pool_first_block: arch.stem.pools(),
+            detector,
+            descriptor,
+        }
     }
 
     /// Runs the net on `image` [N, 1, H, W] (H, W multiples of 8).
     pub fn forward(&self, image: Tensor<4>) -> NetOutput {
+        self.forward_with_stem(image).0
+    }
+
+    /// As [`EventPointNet::forward`], with the first block's output at H/2 (after its
+    /// pooling, if it pools): what a strided stem learns to reproduce when distilled.
+    pub fn forward_with_stem(&self, image: Tensor<4>) -> (NetOutput, Tensor<4>) {
         let mut x = image;
+        let mut stem = None;
         for (n, conv) in self.encoder.iter().enumerate() {
             x = relu(conv.forward(x));
-            if n % 2 == 1 && n < 7 {
+            if n == 1 {
+                if self.pool_first_block {
+                    x = self.pool.forward(x);
+                }
+                stem = Some(x.clone());
+            } else if n % 2 == 1 && n < 7 {
                 x = self.pool.forward(x);
             }
         }
+        let stem = stem.expect("the encoder has a first block");
         let semi = self.detector[1].forward(relu(self.detector[0].forward(x.clone())));
         let raw = self.descriptor[1].forward(relu(self.descriptor[0].forward(x)));
         // x·x → sum → + ε → sqrt → div: exactly the exported graph's normalization.
         let norm = raw.clone().mul(raw.clone()).sum_dim(1).add_scalar(DESCRIPTOR_EPS).sqrt();
-        NetOutput { semi, desc: raw.div(norm) }
+        (NetOutput { semi, desc: raw.div(norm) }, stem)
     }
 
     /// The weights in [`Architecture::layers`] order, for [`Architecture::onnx`].

@@ -28,6 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use super::batch::{self, Batch};
 use super::config::{Labels, OptimizerKind, TrainConfig};
+use super::distill::{Teacher, distill_loss};
 use super::loss::{descriptor_loss, focal_loss, one_hot};
 use super::net::EventPointNet;
 use super::plot;
@@ -101,6 +102,7 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         })?;
     }
     let device = Device::flex().autodiff();
+    let teacher = load_teacher(config)?;
     // A crash between the two renames of `save_checkpoint` leaves only the previous one.
     let previous = dir.join("checkpoint.old");
     if !checkpoint_dir.exists() && previous.exists() {
@@ -134,7 +136,15 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let mut log = std::fs::File::create(dir.join("loss.csv"))?;
         writeln!(log, "step,stage,split,loss,detector,descriptor,seconds")?;
-        (EventPointNet::init(&config.model, config.seed, &device), make_optimizer(config), 0, 0.0)
+        let net = match (&teacher, &config.distill) {
+            (Some(teacher), Some(distill)) => EventPointNet::from_weights(
+                &config.model,
+                &teacher.student_weights(&config.model, config.seed, distill),
+                &device,
+            ),
+            _ => EventPointNet::init(&config.model, config.seed, &device),
+        };
+        (net, make_optimizer(config), 0, 0.0)
     };
     let total = config.total_steps();
     let end = options.max_steps.map_or(total, |m| (step + m).min(total));
@@ -161,7 +171,7 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         let batch_samples = samples.recv().context("the sample generator stopped")??;
         sample_wait_s += waiting.elapsed().as_secs_f64();
         let labels: Vec<Vec<u8>> = match stage.labels {
-            Labels::Exact => batch_samples.iter().flat_map(|s| s.labels.iter().cloned()).collect(),
+            Labels::Exact | Labels::Teacher => batch_samples.iter().flat_map(|s| s.labels.iter().cloned()).collect(),
             Labels::Homographic => {
                 let mut rng = Rng::new(config.seed ^ 0x4841).fork(step as u64);
                 batch::homographic_labels(&net.valid(), &batch_samples, &stage.adaptation, &mut rng, &Device::flex())
@@ -172,14 +182,24 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         if stage.labels == Labels::Homographic {
             batch.labelled.fill(true);
         }
-        let (loss, parts) = step_loss(
-            &net,
-            &batch,
-            config,
-            stage.detector_weight,
-            stage.descriptor_weight,
-            stage.hardest_negative_weight,
-        );
+        let (loss, parts) = match (stage.labels, &teacher) {
+            (Labels::Teacher, Some(teacher)) => {
+                let (out, stem) = net.forward_with_stem(batch.images.clone());
+                let weights = [stage.detector_weight, stage.descriptor_weight, stage.stem_weight.unwrap_or(0.0)];
+                let (loss, [detector, descriptor, stem]) =
+                    distill_loss(&out, stem, &teacher.targets(&batch.images), weights);
+                let total = weights[0] * detector + weights[1] * descriptor + weights[2] * stem;
+                (loss, StepLoss { total, detector, descriptor })
+            }
+            _ => step_loss(
+                &net,
+                &batch,
+                config,
+                stage.detector_weight,
+                stage.descriptor_weight,
+                stage.hardest_negative_weight,
+            ),
+        };
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optimizer.step(config.stage_learning_rate(stage_index), net, grads);
         step += 1;
@@ -238,6 +258,24 @@ pub fn train(config: &TrainConfig, options: &TrainOptions) -> anyhow::Result<Tra
         sample_wait_s,
         onnx,
     })
+}
+
+/// The `[distill]` teacher, checked against the student where a stage compares their
+/// first blocks.
+fn load_teacher(config: &TrainConfig) -> anyhow::Result<Option<Teacher>> {
+    let Some(distill) = &config.distill else { return Ok(None) };
+    let teacher = Teacher::load(&distill.teacher).context("[distill] teacher")?;
+    let stem_channels = |a: &crate::infer::architecture::Architecture| a.layers()[1].2;
+    let compares_stems = config.stages.iter().any(|s| s.stem_weight.unwrap_or(0.0) > 0.0);
+    if compares_stems && stem_channels(&teacher.architecture) != stem_channels(&config.model) {
+        bail!(
+            "[distill] teacher {} ({}) has another first-block width than the model ({}): stem_weight needs them equal",
+            distill.teacher.display(),
+            teacher.architecture.describe(),
+            config.model.describe()
+        );
+    }
+    Ok(Some(teacher))
 }
 
 /// The optimizer the configuration names.
