@@ -21,11 +21,11 @@ pub struct TrackerParams {
 }
 
 impl Default for TrackerParams {
-    /// The daemon's defaults: match refinement off, since beside the model it does not
-    /// fit 20 frames/s at 640×480 on a 2-core machine (about 5.5 µs a match with AVX2
-    /// on two pairs a frame; README, Performance); offline replays turn it on.
+    /// The daemon's defaults: match refinement on (about 4–9 ms a pair of 1000 matches
+    /// with AVX2), which with the shipped strided-stem model fits 20 frames/s at 640×480
+    /// on a 2-core machine (README, Performance).
     fn default() -> Self {
-        Self { pair: PairParams { refine: None, ..PairParams::default() }, min_keyframe_inliers: 20 }
+        Self { pair: PairParams::default(), min_keyframe_inliers: 20 }
     }
 }
 

@@ -256,8 +256,9 @@ impl Default for TrackerSection {
         Self {
             min_keyframe_inliers: 20,
             max_keypoints: 1000,
-            // Off: too slow beside the model at 20 frames/s on 2 cores (see TrackerParams).
-            refine: false,
+            // On: what lifts the learned features above classical ones; with the shipped
+            // strided-stem model it fits beside inference at 20 frames/s on 2 AVX2 cores.
+            refine: true,
             refine_patch_radius: refine.patch_radius,
             refine_search_radius: refine.search_radius,
         }
