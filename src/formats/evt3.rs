@@ -190,23 +190,14 @@ impl Evt3Decoder {
         let y_at_start = self.registers.y as u16;
         let (n, tally) = decode_words(&mut self.registers, &mut self.scratch, block, self.chunk_offers.as_mut());
         let s = &mut *self.scratch;
-        // Unpack addresses and polarity (a vectorizable pass).
-        for i in 0..n {
-            let v = s.xyp[i];
-            s.x[i] = (v & 0x7ff) as u16;
-            s.y[i] = (v >> 12 & 0x7ff) as u16;
-            s.p[i] = (v >> 11 & 1) as u8;
-        }
+        let (x_max, y_max) = unpack_addresses(&s.xyp[..n], &mut s.x[..n], &mut s.y[..n], &mut s.p[..n]);
         self.report.time_rollovers += ((self.registers.epoch - epoch_at_start) / ROLLOVER_US) as u64;
         self.report.trigger_events += tally & 0xffff;
         self.skipped_by_type[0xe] += tally >> 16 & 0xffff;
         self.skipped_by_type[0xf] += tally >> 32 & 0xffff;
         self.skipped_by_type[0x1] += tally >> 48;
         if let Some(sensor) = self.sensor {
-            // Bounds are checked over the decoded columns (vectorized), not per word.
-            let s = &self.scratch;
-            let x_max = s.x[..n].iter().copied().max().unwrap_or(0);
-            let y_max = s.y[..n].iter().copied().max().unwrap_or(0);
+            // Bounds are checked over the decoded columns' maxima, not per word.
             if x_max >= sensor.width || y_max >= sensor.height {
                 return self.drop_outside(n, block, offset, path, y_at_start);
             }
@@ -271,6 +262,26 @@ impl Evt3Decoder {
         self.report.out_of_sensor_dropped += (n - kept) as u64;
         Ok(kept)
     }
+}
+
+crate::simd::multiversion! {
+    /// Splits the packed addresses into the x, y and polarity columns and returns the
+    /// largest x and y (for the sensor-bounds check): one pass, built per SIMD level so
+    /// that it vectorizes at the width the CPU has.
+    fn unpack_addresses(xyp: &[u32], x: &mut [u16], y: &mut [u16], p: &mut [u8]) -> (u16, u16) = unpack_addresses_impl;
+}
+
+#[inline(always)]
+fn unpack_addresses_impl(xyp: &[u32], x: &mut [u16], y: &mut [u16], p: &mut [u8]) -> (u16, u16) {
+    let (mut x_max, mut y_max) = (0u16, 0u16);
+    for (((&v, x), y), p) in xyp.iter().zip(x.iter_mut()).zip(y.iter_mut()).zip(p.iter_mut()) {
+        *x = (v & 0x7ff) as u16;
+        *y = (v >> 12 & 0x7ff) as u16;
+        *p = (v >> 11 & 1) as u8;
+        x_max = x_max.max(*x);
+        y_max = y_max.max(*y);
+    }
+    (x_max, y_max)
 }
 
 /// The decoder state a word reads and changes.
@@ -757,23 +768,29 @@ mod x86 {
         table
     };
 
+    /// Lane i of 8 32-bit lanes: lanes 0..=i combined by `op` (an associative operation
+    /// with 0 as identity: unsigned maximum, sum), in log steps.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn prefix_8(v: __m256i, op: impl Fn(__m256i, __m256i) -> __m256i) -> __m256i {
+        let v = op(v, _mm256_slli_si256::<4>(v));
+        let v = op(v, _mm256_slli_si256::<8>(v));
+        // Lane 3 of the low half into every lane of the high half.
+        op(v, _mm256_shuffle_epi32::<0xff>(_mm256_permute2x128_si256::<0x08>(v, v)))
+    }
+
     /// Lane i of 8 32-bit lanes: the maximum of lanes 0..=i.
     #[target_feature(enable = "avx2")]
     #[inline]
     fn prefix_max_8(v: __m256i) -> __m256i {
-        let v = _mm256_max_epu32(v, _mm256_slli_si256::<4>(v));
-        let v = _mm256_max_epu32(v, _mm256_slli_si256::<8>(v));
-        // Lane 3 of the low half into every lane of the high half.
-        _mm256_max_epu32(v, _mm256_shuffle_epi32::<0xff>(_mm256_permute2x128_si256::<0x08>(v, v)))
+        prefix_8(v, |a, b| _mm256_max_epu32(a, b))
     }
 
     /// Lane i of 8 32-bit lanes: the sum of lanes 0..=i.
     #[target_feature(enable = "avx2")]
     #[inline]
     fn prefix_sum_8(v: __m256i) -> __m256i {
-        let v = _mm256_add_epi32(v, _mm256_slli_si256::<4>(v));
-        let v = _mm256_add_epi32(v, _mm256_slli_si256::<8>(v));
-        _mm256_add_epi32(v, _mm256_shuffle_epi32::<0xff>(_mm256_permute2x128_si256::<0x08>(v, v)))
+        prefix_8(v, |a, b| _mm256_add_epi32(a, b))
     }
 
     /// Lane 7 of `v` in every lane.
