@@ -297,7 +297,8 @@ fn eval_planar_takes_the_refinement_settings() {
     let dir = tempfile::tempdir().unwrap();
     let run = |extra: &[&str]| -> serde_json::Value {
         let out = dir.path().join("eval");
-        let mut args = vec!["eval", "planar", "--baselines", "orb", "--sequences", "1", "--sensor", "160x120"];
+        let mut args =
+            vec!["eval", "planar", "--baselines", "orb", "--sequences", "1", "--sensor", "160x120", "--no-model"];
         args.extend_from_slice(&["--out", out.to_str().unwrap()]);
         args.extend_from_slice(extra);
         ok(&args);
@@ -310,6 +311,25 @@ fn eval_planar_takes_the_refinement_settings() {
     let none = run(&["--no-refine"]);
     assert_ne!(default, small, "the settings reach the evaluation");
     assert!(precision(&default) > precision(&none), "{} vs {}", precision(&default), precision(&none));
+    // Without --model (and without --no-model) the shipped model is evaluated first.
+    let out = dir.path().join("eval-default");
+    ok(&[
+        "eval",
+        "planar",
+        "--baselines",
+        "orb",
+        "--sequences",
+        "1",
+        "--sensor",
+        "160x120",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("planar.json")).unwrap()).unwrap();
+    let methods: Vec<&str> = json.as_array().unwrap().iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(methods, ["eventpoint", "orb"]);
+    let (success, _, stderr) = eventpoint(&["eval", "planar", "--no-model"]);
+    assert!(!success && stderr.contains("--no-model needs --baselines"), "{stderr}");
     let (success, _, stderr) = eventpoint(&["eval", "planar", "--baselines", "orb", "--refine-search-radius", "7"]);
     assert!(!success && stderr.contains("--refine-search-radius") && stderr.contains("0..=6"), "{stderr}");
 }

@@ -29,9 +29,12 @@ enum Protocol {
 /// Arguments of `eventpoint eval rpg`.
 #[derive(clap::Args)]
 struct RpgArgs {
-    /// Models to show (ONNX).
+    /// Models to show (ONNX; default: the shipped model, built into the binary).
     #[arg(long, num_args = 1..)]
     model: Vec<PathBuf>,
+    /// Show no model when no `--model` is given (baselines only).
+    #[arg(long, conflicts_with = "model")]
+    no_model: bool,
     /// Classical baselines to show, through OpenCV.
     #[arg(long, value_enum, value_delimiter = ',')]
     baselines: Vec<Baseline>,
@@ -46,9 +49,13 @@ struct RpgArgs {
 /// Arguments of `eventpoint eval planar`.
 #[derive(clap::Args)]
 struct PlanarArgs {
-    /// Models to evaluate (ONNX); each is a row group of the table.
+    /// Models to evaluate (ONNX; default: the shipped model, built into the binary); each
+    /// is a row group of the table.
     #[arg(long, num_args = 1..)]
     model: Vec<PathBuf>,
+    /// Evaluate no model when no `--model` is given (baselines only).
+    #[arg(long, conflicts_with = "model")]
+    no_model: bool,
     /// Classical baselines on the same Tencode frames, through OpenCV.
     #[arg(long, value_enum, value_delimiter = ',')]
     baselines: Vec<Baseline>,
@@ -117,6 +124,20 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
+/// The models an evaluation runs, each with its name in the tables: those of `--model`,
+/// else the shipped one (named `eventpoint`, as its file) unless `no_model`.
+fn models_to_run(paths: &[PathBuf], no_model: bool) -> Result<Vec<(Model, String)>> {
+    let name = |path: &std::path::Path| path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+    if paths.is_empty() {
+        if no_model {
+            return Ok(Vec::new());
+        }
+        let (model, _) = Model::load_or_shipped(None, SessionOptions::default())?;
+        return Ok(vec![(model, "eventpoint".to_string())]);
+    }
+    paths.iter().map(|path| Ok((Model::load(path, SessionOptions::default())?, name(path)))).collect()
+}
+
 fn planar(args: PlanarArgs) -> Result<()> {
     let mut scene = match &args.scene {
         Some(p) => SceneConfig::from_toml_file(p)?,
@@ -136,13 +157,11 @@ fn planar(args: PlanarArgs) -> Result<()> {
         })
         .collect();
     let params = args.matching(PairParams::default());
-    if args.model.is_empty() && args.baselines.is_empty() {
-        anyhow::bail!("nothing to evaluate: give --model and/or --baselines");
+    if args.no_model && args.baselines.is_empty() {
+        anyhow::bail!("nothing to evaluate: --no-model needs --baselines");
     }
     let mut results = Vec::new();
-    for path in &args.model {
-        let mut model = Model::load(path, SessionOptions::default())?;
-        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+    for (mut model, name) in models_to_run(&args.model, args.no_model)? {
         let mut params = args.matching(PairParams::for_model(model.info()));
         if let Some(r) = args.nms_radius {
             params.detector.nms_radius = r;
@@ -172,15 +191,13 @@ fn planar(args: PlanarArgs) -> Result<()> {
 }
 
 fn rpg(args: RpgArgs) -> Result<()> {
-    if args.model.is_empty() && args.baselines.is_empty() {
-        anyhow::bail!("nothing to show: give --model and/or --baselines");
+    if args.no_model && args.baselines.is_empty() {
+        anyhow::bail!("nothing to show: --no-model needs --baselines");
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let params = PairParams::default();
     let mut all = Vec::new();
-    for path in &args.model {
-        let mut model = Model::load(path, SessionOptions::default())?;
-        let tag = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+    for (mut model, tag) in models_to_run(&args.model, args.no_model)? {
         let own = PairParams::for_model(model.info());
         all.push((tag.clone(), pictures(&mut Method::Model(&mut model), &tag, &args.data, &args.out, &own)?));
     }
