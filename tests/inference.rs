@@ -109,6 +109,32 @@ fn the_paper_architecture_runs_with_unit_descriptors() {
     assert_eq!(Architecture::PAPER.parameter_count(), 1_300_865);
 }
 
+/// Both shipped models read back into this project's architecture (the default with the
+/// strided stem, its teacher with Table 1's), and written again from the weights read,
+/// give the shipped files' outputs exactly: the reader, the writer and the models agree.
+#[test]
+fn the_shipped_models_read_back_as_their_architectures() {
+    use eventpoint::infer::architecture::{Architecture, Stem};
+    use eventpoint::infer::onnx::read_float_initializers;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut frame = GrayFrame::zeros(SensorSize::new(96, 64));
+    frame.data.iter_mut().enumerate().for_each(|(i, v)| *v = if (i * 7919) % 17 < 2 { 0.8 } else { 0.0 });
+    let options = || SessionOptions { intra_threads: 1, ..Default::default() };
+    for (file, stem) in
+        [("models/eventpoint.onnx", Stem::Strided), ("models/eventpoint-table1.onnx", Stem::FullResolution)]
+    {
+        let bytes = std::fs::read(root.join(file)).unwrap();
+        let (arch, weights) = Architecture::from_initializers(&read_float_initializers(&bytes).unwrap()).unwrap();
+        assert_eq!(arch, Architecture { stem, ..Architecture::table1(0.25, 128) }, "{file}");
+        let values: usize = weights.iter().map(|(w, b)| w.len() + b.len()).sum();
+        assert_eq!(values, arch.parameter_count(), "{file}");
+        let shipped = Model::from_bytes(&bytes, Path::new(file), options()).unwrap().run(&frame).unwrap();
+        let rewritten = arch.onnx(&weights, 10_000);
+        let again = Model::from_bytes(&rewritten, Path::new("rewritten.onnx"), options()).unwrap().run(&frame).unwrap();
+        assert_eq!((shipped.semi, shipped.desc), (again.semi, again.desc), "{file}");
+    }
+}
+
 /// Match refinement on the frames' patches, with the shipped model on simulated planar
 /// scenes (exact ground truth): the homographies come out nearer the truth than from the
 /// keypoints alone, and more matches land within 3 px.
