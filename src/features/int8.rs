@@ -1,40 +1,68 @@
 //! 8-bit descriptor similarities for matching.
 //!
-//! Each descriptor is quantized to `round(v · 127 / max|v|)` (its own scale, so the
-//! bytes use their whole range) and pairs are compared by exact integer dot products,
-//! rescaled to a cosine as `(dot · 1/s_b) · 1/s_a` in f32. The integers, and so the
-//! similarities, are the same on every CPU; the AMX and AVX-512 VNNI kernels only
-//! compute them faster than the portable loop. Quantization moves a cosine by a few
-//! 1e-4, and it makes the 1000 × 1000 product several times cheaper than f32 here.
+//! Each descriptor is quantized twice, with its own scale (so the bytes use their whole
+//! range): to `round(v · 127 / max|v|)` for use as the first operand `a` and to
+//! `round(v · 64 / max|v|)` for use as the second operand `b`. Pairs are compared by
+//! exact integer dot products `Σ a·b`, rescaled to a cosine as `(dot · 1/s_b) · 1/s_a`
+//! in f32. The integers, and so the similarities, are the same on every CPU; the AMX,
+//! AVX-512 VNNI and AVX2 kernels only compute them faster than the portable loop.
+//!
+//! Why the second operand has fewer levels: AVX2's one byte multiply, `vpmaddubsw`,
+//! takes unsigned by signed bytes and saturates pairs to 16 bits. With `a + 128`
+//! (1…255) as the unsigned side and `b` (−64…64) as the signed side a pair is at most
+//! 2 · 255 · 64 = 32640, so the exact sum needs no `vpsignb` and no second broadcast:
+//! a third fewer instructions a product than two 8-bit operands, which fit only with
+//! a sign trick. Quantization moves a cosine by about 1e-3, far below the gap between
+//! a descriptor's best and second-best neighbour, and it makes the 1000 × 1000 product
+//! several times cheaper than f32.
 
 use ndarray::ArrayView2;
 
 use crate::simd::multiversion;
 
-/// The largest code: a descriptor's largest component maps to ±127.
-const CODE_MAX: f32 = 127.0;
+/// The largest code of the first operand: a descriptor's largest component maps to ±127.
+const FIRST_CODE_MAX: f32 = 127.0;
 
-/// Descriptors quantized to signed bytes, rows padded with zeros to a multiple of 64,
-/// and the same codes in the panel layout the vector kernels read them in as the
-/// second operand. A frame's descriptors are quantized once and matched as either
-/// operand (the tracker matches each frame to the previous frame and to a keyframe).
+/// The largest code of the second operand, small enough that AVX2 multiplies it by an
+/// unsigned byte without saturating (see the module documentation).
+const SECOND_CODE_MAX: f32 = 64.0;
+
+/// Descriptors quantized to signed bytes, rows padded with zeros to a multiple of 64:
+/// as the first operand (row-major) and as the second (row-major for the portable loop,
+/// and in the panel layout the vector kernels read). A frame's descriptors are
+/// quantized once and matched as either operand (the tracker matches each frame to the
+/// previous frame and to a keyframe).
 #[derive(Clone, Debug, PartialEq)]
 pub struct QuantizedDescriptors {
-    codes: Vec<i8>,
-    /// Per row, `max|v| / 127`: a code times this is the component.
-    inverse_scale: Vec<f32>,
+    first: Codes,
+    second: Codes,
     rows: usize,
     stride: usize,
     panels: Panels,
 }
 
+/// One quantization of the rows: `rows` × `stride` codes and, per row, the factor that
+/// turns a code back into the component.
+#[derive(Clone, Debug, PartialEq)]
+struct Codes {
+    codes: Vec<i8>,
+    /// Per row, `max|v| / code_max`.
+    inverse_scale: Vec<f32>,
+}
+
+impl Codes {
+    fn row(&self, i: usize, stride: usize) -> &[i8] {
+        &self.codes[i * stride..(i + 1) * stride]
+    }
+}
+
 /// Rows per panel: one AVX-512 register of 32-bit sums, two AVX2 registers.
 const PANEL: usize = 16;
 
-/// The rows in panels (padded with zero rows to an even number of panels): for each
-/// group of 4 components, the panel's 16 rows' 4 bytes side by side (64 bytes: one
-/// AVX-512 register, two AVX2 registers, or one row of an AMX tile); and `128 · Σ b`
-/// per row for VNNI.
+/// The second operand's rows in panels (padded with zero rows to an even number of
+/// panels): for each group of 4 components, the panel's 16 rows' 4 bytes side by side
+/// (64 bytes: one AVX-512 register, two AVX2 registers, or one row of an AMX tile); and
+/// `128 · Σ b` per row, taken off the sums of the kernels that read `a` as `a + 128`.
 #[derive(Clone, Debug, PartialEq)]
 struct Panels {
     bytes: Vec<i8>,
@@ -45,15 +73,15 @@ struct Panels {
 }
 
 impl Panels {
-    fn new(codes: &[i8], inverse_scale: &[f32], rows: usize, stride: usize) -> Self {
+    fn new(second: &Codes, rows: usize, stride: usize) -> Self {
         let count = rows.div_ceil(2 * PANEL) * 2;
         let mut bytes = vec![0i8; count * PANEL * stride];
         let mut offsets = vec![0i32; count * PANEL];
         let mut padded_scale = vec![0f32; count * PANEL];
-        padded_scale[..rows].copy_from_slice(inverse_scale);
+        padded_scale[..rows].copy_from_slice(&second.inverse_scale);
         for (j, offset) in offsets.iter_mut().enumerate().take(rows) {
             let (panel, lane) = (j / PANEL, j % PANEL);
-            let row = &codes[j * stride..(j + 1) * stride];
+            let row = second.row(j, stride);
             for (g, quad) in row.chunks_exact(4).enumerate() {
                 let at = panel * PANEL * stride + g * PANEL * 4 + lane * 4;
                 bytes[at..at + 4].copy_from_slice(quad);
@@ -72,9 +100,13 @@ impl QuantizedDescriptors {
         let stride = dim.div_ceil(64) * 64;
         let descriptors = descriptors.as_standard_layout();
         let values = descriptors.as_slice().expect("standard layout");
-        let (codes, inverse_scale) = quantize_rows(values, rows, dim, stride);
-        let panels = Panels::new(&codes, &inverse_scale, rows, stride);
-        Self { codes, inverse_scale, rows, stride, panels }
+        let quantize = |code_max| {
+            let (codes, inverse_scale) = quantize_rows(values, rows, dim, stride, code_max);
+            Codes { codes, inverse_scale }
+        };
+        let (first, second) = (quantize(FIRST_CODE_MAX), quantize(SECOND_CODE_MAX));
+        let panels = Panels::new(&second, rows, stride);
+        Self { first, second, rows, stride, panels }
     }
 
     /// Number of descriptors.
@@ -82,19 +114,23 @@ impl QuantizedDescriptors {
         self.rows
     }
 
-    fn row(&self, i: usize) -> &[i8] {
-        &self.codes[i * self.stride..(i + 1) * self.stride]
+    /// The first operand's bytes as `a + 128`, the unsigned side of `vpdpbusd` and
+    /// `vpmaddubsw`.
+    #[cfg(target_arch = "x86_64")]
+    fn first_unsigned(&self) -> Vec<u8> {
+        self.first.codes.iter().map(|&q| (q as u8) ^ 0x80).collect()
     }
 }
 
 multiversion! {
     /// The codes (`rows` × `stride`, zero-padded) and `1/s` of each row of `values`
-    /// (`rows` × `dim`, row-major): halves round to even, an all-zero row stays zero.
-    fn quantize_rows(values: &[f32], rows: usize, dim: usize, stride: usize) -> (Vec<i8>, Vec<f32>) = quantize_rows_impl;
+    /// (`rows` × `dim`, row-major), the largest component mapped to ±`code_max`: halves
+    /// round to even, an all-zero row stays zero.
+    fn quantize_rows(values: &[f32], rows: usize, dim: usize, stride: usize, code_max: f32) -> (Vec<i8>, Vec<f32>) = quantize_rows_impl;
 }
 
 #[inline(always)]
-fn quantize_rows_impl(values: &[f32], rows: usize, dim: usize, stride: usize) -> (Vec<i8>, Vec<f32>) {
+fn quantize_rows_impl(values: &[f32], rows: usize, dim: usize, stride: usize, code_max: f32) -> (Vec<i8>, Vec<f32>) {
     let mut codes = vec![0i8; rows * stride];
     let mut inverse_scale = vec![0f32; rows];
     // 1.5 · 2^23: adding it rounds to an integer (ties to even) held in the low
@@ -113,10 +149,10 @@ fn quantize_rows_impl(values: &[f32], rows: usize, dim: usize, stride: usize) ->
         if !(largest > 0.0 && largest.is_finite()) {
             continue;
         }
-        let scale = CODE_MAX / largest;
-        *inverse = largest / CODE_MAX;
+        let scale = code_max / largest;
+        *inverse = largest / code_max;
         for (o, &v) in out.iter_mut().zip(row) {
-            let shifted = (v * scale).clamp(-CODE_MAX, CODE_MAX) + ROUND;
+            let shifted = (v * scale).clamp(-code_max, code_max) + ROUND;
             *o = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i8;
         }
     }
@@ -173,11 +209,11 @@ fn portable_nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Neare
     let mut col_best = vec![(f32::NEG_INFINITY, 0usize); b.rows];
     let mut rows = Vec::with_capacity(a.rows);
     for i in 0..a.rows {
-        let x = a.row(i);
+        let x = a.first.row(i, a.stride);
         let mut row = RowNearest { j: 0, best: f32::NEG_INFINITY, second: f32::NEG_INFINITY };
         for (j, col) in col_best.iter_mut().enumerate() {
-            let dot: i32 = x.iter().zip(b.row(j)).map(|(&p, &q)| p as i32 * q as i32).sum();
-            let s = (dot as f32 * b.inverse_scale[j]) * a.inverse_scale[i];
+            let dot: i32 = x.iter().zip(b.second.row(j, b.stride)).map(|(&p, &q)| p as i32 * q as i32).sum();
+            let s = (dot as f32 * b.second.inverse_scale[j]) * a.first.inverse_scale[i];
             if s > row.best {
                 (row.second, row.best, row.j) = (row.best, s, j);
             } else if s > row.second {
@@ -219,9 +255,8 @@ mod x86 {
     /// Which kernel computes the sums.
     #[derive(Clone, Copy, Debug, PartialEq, Eq)]
     pub(super) enum Kernel {
-        /// AVX2: `vpsignb` moves each sign of `a` onto `b`, `vpmaddubsw` multiplies
-        /// `|a|` by those bytes in pairs (at most 2 · 127² = 32258: never saturates)
-        /// and `vpmaddwd` widens the pairs to 32-bit sums, 8 rows of `b` a register.
+        /// AVX2: `vpmaddubsw` multiplies `a + 128` by `b` in pairs and `vpmaddwd`
+        /// widens the pairs to 32-bit sums, 8 rows of `b` a register.
         Avx2,
         /// AVX-512 VNNI: one `vpdpbusd` multiplies 16 × 4 byte pairs.
         Vnni,
@@ -390,7 +425,7 @@ mod x86 {
         const ROWS: usize = 8;
         let (n, stride) = (a.rows, a.stride);
         let groups = stride / 4;
-        let a_unsigned: Vec<u8> = a.codes.iter().map(|&q| (q as u8) ^ 0x80).collect();
+        let a_unsigned = a.first_unsigned();
         let lane_index = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
         let mut out = Vec::with_capacity(n);
         for i0 in (0..n).step_by(ROWS) {
@@ -421,7 +456,7 @@ mod x86 {
                 };
                 columns.with_panel(p, |cmax, carg| {
                     for (r, sum) in acc.iter().enumerate().take(block_rows) {
-                        let s = similarities(_mm512_sub_epi32(*sum, offset), inverse_b, a.inverse_scale[i0 + r]);
+                        let s = similarities(_mm512_sub_epi32(*sum, offset), inverse_b, a.first.inverse_scale[i0 + r]);
                         fold(s, valid, col_index, &mut lanes, r, (i0 + r) as i32, cmax, carg);
                     }
                 });
@@ -433,6 +468,9 @@ mod x86 {
 
     /// The AVX2 kernel: blocks of 4 rows of `a` against one panel (16 rows of `b`, two
     /// registers of 8), the neighbour state in 8 lanes per row (columns `8q + lane`).
+    /// `vpmaddubsw` multiplies `a + 128` by `b` in pairs (never saturating, see the
+    /// module documentation), `vpmaddwd` widens the pairs to 32-bit sums and
+    /// `128 · Σ b` is taken off per column at the end.
     mod avx2 {
         use std::arch::x86_64::*;
 
@@ -459,21 +497,18 @@ mod x86 {
             let ones = _mm256_set1_epi16(1);
             let lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
             let min = _mm256_set1_ps(f32::NEG_INFINITY);
-            // |a| once, rather than once per panel.
-            let magnitudes: Vec<u8> = a.codes.iter().map(|&q| q.unsigned_abs()).collect();
+            let a_unsigned = a.first_unsigned();
             let mut out = Vec::with_capacity(n);
             for i0 in (0..n).step_by(ROWS) {
                 let block_rows = ROWS.min(n - i0);
                 // Rows past the end repeat the last one; they update nothing.
-                let row_ptrs: [*const i8; ROWS] =
-                    std::array::from_fn(|r| a.codes[(i0 + r.min(block_rows - 1)) * stride..].as_ptr());
-                let magnitude_ptrs: [*const u8; ROWS] =
-                    std::array::from_fn(|r| magnitudes[(i0 + r.min(block_rows - 1)) * stride..].as_ptr());
+                let row_ptrs: [*const u8; ROWS] =
+                    std::array::from_fn(|r| a_unsigned[(i0 + r.min(block_rows - 1)) * stride..].as_ptr());
                 let (mut best, mut second, mut arg) = ([min; ROWS], [min; ROWS], [_mm256_setzero_si256(); ROWS]);
                 for p in 0..m.div_ceil(PANEL) {
                     let mut acc = [[_mm256_setzero_si256(); 2]; ROWS];
                     // SAFETY: reads stay inside the panel (groups × 64 bytes) and the
-                    // `stride` bytes of each row of `a` and of its magnitudes.
+                    // `stride` bytes of each row of `a_unsigned`.
                     unsafe {
                         let b_ptr = panels.bytes.as_ptr().add(p * PANEL * stride);
                         for g in 0..groups {
@@ -481,12 +516,10 @@ mod x86 {
                             let high = _mm256_loadu_si256(b_ptr.add(g * 64 + 32) as *const __m256i);
                             for (r, sums) in acc.iter_mut().enumerate() {
                                 let quad = _mm256_set1_epi32((row_ptrs[r].add(g * 4) as *const i32).read_unaligned());
-                                let magnitude =
-                                    _mm256_set1_epi32((magnitude_ptrs[r].add(g * 4) as *const i32).read_unaligned());
-                                let products_low = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(low, quad));
-                                let products_high = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(high, quad));
-                                sums[0] = _mm256_add_epi32(sums[0], _mm256_madd_epi16(products_low, ones));
-                                sums[1] = _mm256_add_epi32(sums[1], _mm256_madd_epi16(products_high, ones));
+                                let pairs_low = _mm256_maddubs_epi16(quad, low);
+                                let pairs_high = _mm256_maddubs_epi16(quad, high);
+                                sums[0] = _mm256_add_epi32(sums[0], _mm256_madd_epi16(pairs_low, ones));
+                                sums[1] = _mm256_add_epi32(sums[1], _mm256_madd_epi16(pairs_high, ones));
                             }
                         }
                     }
@@ -497,16 +530,19 @@ mod x86 {
                         let columns_here = _mm256_add_epi32(_mm256_set1_epi32(start as i32), lane_index);
                         // Lanes past the end of `b` read as −∞: never chosen.
                         let valid = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(m as i32), columns_here));
-                        // SAFETY: the column state and scales are padded to whole panels.
+                        // SAFETY: the column state, offsets and scales are padded to
+                        // whole panels.
                         unsafe {
+                            let offset = _mm256_loadu_si256(panels.offsets.as_ptr().add(start) as *const __m256i);
                             let inverse_b = _mm256_loadu_ps(panels.inverse_scale.as_ptr().add(start));
                             let mut cmax = _mm256_loadu_ps(columns.max.as_ptr().add(start));
                             let mut carg = _mm256_loadu_si256(columns.arg.as_ptr().add(start) as *const __m256i);
                             for r in 0..block_rows {
                                 // As the portable loop: (dot · 1/s_b) · 1/s_a.
+                                let dot = _mm256_sub_epi32(acc[r][half], offset);
                                 let s = _mm256_mul_ps(
-                                    _mm256_mul_ps(_mm256_cvtepi32_ps(acc[r][half]), inverse_b),
-                                    _mm256_set1_ps(a.inverse_scale[i0 + r]),
+                                    _mm256_mul_ps(_mm256_cvtepi32_ps(dot), inverse_b),
+                                    _mm256_set1_ps(a.first.inverse_scale[i0 + r]),
                                 );
                                 let s = _mm256_blendv_ps(min, s, valid);
                                 let better = _mm256_cmp_ps::<_CMP_GT_OQ>(s, best[r]);
@@ -616,7 +652,7 @@ mod x86 {
         ) -> Vec<RowNearest> {
             let (n, stride) = (a.rows, a.stride);
             // `a` padded with zero rows to whole blocks, so every tile load is in bounds.
-            let mut a_padded = a.codes.clone();
+            let mut a_padded = a.first.codes.clone();
             a_padded.resize(n.div_ceil(ROWS) * ROWS * stride, 0);
             let chunks = stride / 64;
             let panel_bytes = PANEL * stride;
@@ -692,7 +728,7 @@ mod x86 {
                                 // SAFETY: 16 lanes of row r of the block.
                                 let dot =
                                     unsafe { _mm512_loadu_si512(block.0[r][half * 16..].as_ptr() as *const __m512i) };
-                                let s = similarities(dot, inverse_b, a.inverse_scale[i0 + r]);
+                                let s = similarities(dot, inverse_b, a.first.inverse_scale[i0 + r]);
                                 fold(s, valid, col_index, &mut lanes, r, (i0 + r) as i32, cmax, carg);
                             }
                         });

@@ -158,10 +158,16 @@ pub fn refine_point(
     Some(correlate(&a.fine, at, &b.fine, [start.x, start.y], params.patch_radius, 0).unwrap_or(start))
 }
 
-/// The whole-pixel offset within ±`search` of `guess` where `b`'s patch correlates best
-/// with `a`'s around `at`, stepped to sub-pixel by a parabola through the neighbours;
-/// near a border the patch, then the window, shrink to fit.
-fn correlate(
+multiversion! {
+    /// The whole-pixel offset within ±`search` of `guess` where `b`'s patch correlates
+    /// best with `a`'s around `at`, stepped to sub-pixel by a parabola through the
+    /// neighbours; near a border the patch, then the window, shrink to fit. Built per
+    /// vector width for the template's copy and sums.
+    fn correlate(a: &Plane, at: [f32; 2], b: &Plane, guess: [f32; 2], patch_radius: usize, search: usize) -> Option<Refined> = correlate_impl;
+}
+
+#[inline(always)]
+fn correlate_impl(
     a: &Plane,
     at: [f32; 2],
     b: &Plane,
@@ -188,15 +194,15 @@ fn correlate(
     let template = Template::new(pixels, side);
     let span = 2 * s as usize + 3;
     let origin = ((gx - s - 1) as usize - r, (gy - s - 1) as usize - r);
-    let scores = zncc_scores(&template, b, origin, span)?;
-    // A score the grid left out (NaN) is computed on its own.
-    let score = |ox: isize, oy: isize| {
+    let mut scores = zncc_scores(&template, b, origin, span)?;
+    // A score the grid left out (NaN) is computed on its own, once.
+    let mut score = |ox: isize, oy: isize| {
         let (col, row) = ((ox + s + 1) as usize, (oy + s + 1) as usize);
-        let v = scores[row * span + col];
-        if !v.is_nan() {
-            return v;
+        let v = &mut scores[row * span + col];
+        if v.is_nan() {
+            *v = zncc_one(&template, b, (origin.0 + col, origin.1 + row));
         }
-        zncc_one(&template, b, (origin.0 + col, origin.1 + row))
+        *v
     };
     // The best whole-pixel offset; ties go to the one nearest the guess, then raster order.
     let mut best = (0, 0, score(0, 0));
@@ -267,6 +273,8 @@ struct Template {
 }
 
 impl Template {
+    /// Inlined into [`correlate`]'s builds, so that the sums vectorize at their width.
+    #[inline(always)]
     fn new(pixels: Vec<u8>, side: usize) -> Self {
         let n = pixels.len() as i64;
         // 32-bit sums, which vectorize: at most 33² · 255² < 2³².
@@ -434,16 +442,12 @@ mod x86 {
     ) {
         let side = template.side;
         let pairs = side.div_ceil(2);
-        // Template pairs as two 16-bit values in one 32-bit word; an odd side's last
-        // pair is (t, 0), so the pixel past the patch adds nothing.
-        let mut template_pairs = vec![0i32; side * pairs];
-        for (row, out) in template.pixels.chunks_exact(side).zip(template_pairs.chunks_exact_mut(pairs)) {
-            for q in 0..side / 2 {
-                out[q] = row[2 * q] as i32 | (row[2 * q + 1] as i32) << 16;
-            }
-            if side % 2 == 1 {
-                out[pairs - 1] = row[side - 1] as i32;
-            }
+        // Template rows widened to 16 bits and padded to whole pairs, so that a pair is
+        // one 32-bit word; an odd side's last pair is (t, 0), so the pixel past the
+        // patch adds nothing.
+        let mut template_pairs = vec![0u16; side * 2 * pairs];
+        for (row, out) in template.pixels.chunks_exact(side).zip(template_pairs.chunks_exact_mut(2 * pairs)) {
+            out.iter_mut().zip(row).for_each(|(o, &t)| *o = t as u16);
         }
         let rows = INNER + side - 1;
         let groups = SPAN / LANES + usize::from(SPAN % LANES > 1);
@@ -496,7 +500,8 @@ mod x86 {
                 let weights = template_pairs.as_ptr();
                 for k in 0..side {
                     for q in 0..pairs {
-                        let weight = _mm256_set1_epi32(*weights.add(k * pairs + q));
+                        let weight =
+                            _mm256_set1_epi32((weights.add(2 * (k * pairs + q)) as *const i32).read_unaligned());
                         let column = registers.add(k * pairs + q);
                         for (oy, c) in cross.iter_mut().enumerate() {
                             *c = _mm256_add_epi32(*c, _mm256_madd_epi16(*column.add(oy * pairs), weight));
@@ -531,8 +536,9 @@ mod x86 {
         }
     }
 
-    /// One patch's score: 16 pixels of a row at a time in 16-bit lanes, the rest of
-    /// the row (under 16 pixels) one by one.
+    /// One patch's score: 16 pixels of a row at a time in 16-bit lanes; a row's last
+    /// pixels (under 16) by one more load that ends where the row does, its lanes that
+    /// the loads before it covered masked off (rows under 16 pixels one by one).
     ///
     /// # Safety
     /// The CPU must have AVX2.
@@ -541,6 +547,13 @@ mod x86 {
         let side = template.side;
         let full = side / 16 * 16;
         let ones = _mm256_set1_epi16(1);
+        // 16-bit lanes at or past `16 − (side − full)` are the row's last pixels.
+        let tail_from = (16 - (side - full)) as i16;
+        let tail = _mm256_cmpgt_epi16(
+            _mm256_setr_epi16(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16),
+            _mm256_set1_epi16(tail_from),
+        );
+        let tail_ones = _mm256_and_si256(tail, ones);
         let (mut cross_v, mut sum_v, mut energy_v) =
             (_mm256_setzero_si256(), _mm256_setzero_si256(), _mm256_setzero_si256());
         let (mut cross, mut sum, mut energy) = (0i64, 0i64, 0i64);
@@ -556,9 +569,24 @@ mod x86 {
                     energy_v = _mm256_add_epi32(energy_v, _mm256_madd_epi16(v, v));
                 }
             }
-            for (&v, &t) in row[full..].iter().zip(&t_row[full..]) {
-                let (v, t) = (v as i64, t as i64);
-                (cross, sum, energy) = (cross + v * t, sum + v, energy + v * v);
+            if full == side {
+                continue;
+            }
+            if full == 0 {
+                for (&v, &t) in row.iter().zip(t_row) {
+                    let (v, t) = (v as i64, t as i64);
+                    (cross, sum, energy) = (cross + v * t, sum + v, energy + v * v);
+                }
+                continue;
+            }
+            // SAFETY: 16 bytes ending at the end (side ≥ 16) of both rows.
+            unsafe {
+                let v = _mm256_cvtepu8_epi16(_mm_loadu_si128(row.as_ptr().add(side - 16) as *const __m128i));
+                let t = _mm256_cvtepu8_epi16(_mm_loadu_si128(t_row.as_ptr().add(side - 16) as *const __m128i));
+                let v_tail = _mm256_and_si256(v, tail);
+                cross_v = _mm256_add_epi32(cross_v, _mm256_madd_epi16(v_tail, t));
+                sum_v = _mm256_add_epi32(sum_v, _mm256_madd_epi16(v, tail_ones));
+                energy_v = _mm256_add_epi32(energy_v, _mm256_madd_epi16(v_tail, v));
             }
         }
         let lanes = |v: __m256i| {
