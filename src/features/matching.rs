@@ -33,13 +33,15 @@ pub struct MatchParams {
 #[derive(Clone, Debug, PartialEq)]
 pub struct FloatDescriptors {
     values: Array2<f32>,
-    quantized: QuantizedDescriptors,
+    /// Boxed: two quantizations and a panel layout make it several times the size
+    /// of the other [`Descriptors`] variant.
+    quantized: Box<QuantizedDescriptors>,
 }
 
 impl FloatDescriptors {
     /// `values` [N, D], rows of unit length.
     pub fn new(values: Array2<f32>) -> Self {
-        let quantized = QuantizedDescriptors::new(values.view());
+        let quantized = Box::new(QuantizedDescriptors::new(values.view()));
         Self { values, quantized }
     }
 
