@@ -34,6 +34,43 @@ impl Default for ReplayConfig {
     }
 }
 
+/// A match as the tracker used it: keypoint `i` of the earlier frame (the previous frame
+/// or the keyframe) is at `(x, y)` in this one, where this frame's keypoint `j` lies,
+/// moved by the match refinement when that is on.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FrameMatch {
+    /// Keypoint index in the earlier frame.
+    pub i: u32,
+    /// Keypoint index in this frame.
+    pub j: u32,
+    /// Where the match lies in this frame, pixels (the homography is fitted to these).
+    pub x: f32,
+    /// Where the match lies in this frame, pixels.
+    pub y: f32,
+    /// Whether the homography keeps it as an inlier (false without a homography).
+    pub inlier: bool,
+}
+
+impl FrameMatch {
+    /// The matches of a tracker pair.
+    fn all_of(pair: &Option<crate::features::pair::PairResult>) -> Vec<FrameMatch> {
+        let Some(pair) = pair else { return Vec::new() };
+        let inliers = pair.homography.as_ref().ok().map(|h| &h.inliers);
+        pair.matches
+            .iter()
+            .zip(&pair.points_b)
+            .enumerate()
+            .map(|(k, (m, q))| FrameMatch {
+                i: m.i as u32,
+                j: m.j as u32,
+                x: q[0] as f32,
+                y: q[1] as f32,
+                inlier: inliers.is_some_and(|v| v[k]),
+            })
+            .collect()
+    }
+}
+
 /// What one frame gave.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FrameResult {
@@ -53,6 +90,11 @@ pub struct FrameResult {
     pub homography_to_keyframe: Option<[[f64; 3]; 3]>,
     /// The keyframe's window end.
     pub keyframe_t_us: i64,
+    /// The matches to the previous frame.
+    pub matches_to_previous: Vec<FrameMatch>,
+    /// The matches to the keyframe (the same as to the previous frame when that is the
+    /// keyframe).
+    pub matches_to_keyframe: Vec<FrameMatch>,
 }
 
 impl FrameResult {
@@ -78,6 +120,8 @@ impl FrameResult {
             inliers_to_previous: previous.map_or(0, |x| x.1),
             homography_to_keyframe: keyframe.map(|x| x.0),
             keyframe_t_us: update.keyframe_t_us,
+            matches_to_previous: FrameMatch::all_of(&update.to_previous),
+            matches_to_keyframe: FrameMatch::all_of(&update.to_keyframe),
         }
     }
 }

@@ -393,3 +393,77 @@ fn a_forced_simd_level_is_checked_before_the_command_runs() {
         assert!(stderr.contains(&format!("this CPU cannot run {level}")), "{stderr}");
     }
 }
+
+/// `eval track` runs the daemon on each sequence and scores what it publishes: the
+/// shipped model tracks slow translation and rotation of the shapes scene, every pair
+/// is in the summaries, and bad input names the file.
+#[test]
+fn eval_track_scores_every_published_homography() {
+    let dir = tempfile::tempdir().unwrap();
+    // The daemon's defaults, except that the source waits for the model rather than
+    // dropping frames and is read as fast as it goes: a debug build is slower than real
+    // time, and every frame must be scored here.
+    let config = dir.path().join("daemon.toml");
+    std::fs::write(
+        &config,
+        "[source]\npath = \"replaced\"\nspeed = \"max\"\n[inference]\nmodel = \"models/eventpoint.onnx\"\noverload = \"block\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("track");
+    let args = |extra: &[&str]| {
+        let mut a = vec!["eval", "track", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        a.extend_from_slice(extra);
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let run = args(&[
+        "--texture",
+        "shapes",
+        "--motion",
+        "translation,rotation",
+        "--speed",
+        "250",
+        "--sensor",
+        "240x180",
+        "--duration-ms",
+        "400",
+    ]);
+    let table = ok(&run.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(table.contains("| previous frame | 50 ms |"), "{table}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("track.json")).unwrap()).unwrap();
+    let sequences = json["sequences"].as_array().unwrap();
+    assert_eq!(sequences.len(), 2);
+    let pairs = json["pairs"].as_array().unwrap();
+    for (k, s) in sequences.iter().enumerate() {
+        assert_eq!(s["frames_due"], 8, "{s}");
+        assert_eq!(s["daemon"]["dropped_overload"], 0, "the source waits: {s}");
+        let frames = s["daemon"]["frames"].as_u64().unwrap();
+        assert!(frames >= 7, "{s}");
+        let to_previous = pairs.iter().filter(|p| p["sequence"] == k && p["reference"] == "previous").count();
+        assert_eq!(to_previous as u64, frames - 1, "every frame after the first is scored");
+    }
+    // Slow motion of the shapes: the daemon's defaults track it (the demo's scene).
+    let motions = json["by_motion"].as_array().unwrap();
+    assert_eq!(motions.len(), 2);
+    for m in motions {
+        assert!(m["success_rate"].as_f64().unwrap() >= 0.9, "{m}");
+        assert!(m["match_precision"].as_f64().unwrap() >= 0.8, "{m}");
+    }
+    // The per-gap summaries cover every pair once.
+    let by_gap: u64 = json["by_gap"].as_array().unwrap().iter().map(|g| g[1]["pairs"].as_u64().unwrap()).sum();
+    assert_eq!(by_gap as usize, pairs.len());
+    for p in pairs {
+        let below = p["corner_error_px"].as_f64().is_some_and(|e| e < 5.0);
+        assert_eq!(p["success"].as_bool().unwrap(), below, "{p}");
+    }
+    let svg = std::fs::read_to_string(out.join("track.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("translation") && svg.contains("peak speed"), "{svg}");
+    assert!(!out.join("sequence.raw").exists(), "the scratch sequence is removed");
+
+    // Bad input: a missing texture file, a configuration whose model is missing.
+    let (success, _, stderr) =
+        eventpoint(&args(&["--texture", "no/such.png"]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!success && stderr.contains("no/such.png"), "{stderr}");
+    let (success, _, stderr) =
+        eventpoint(&args(&["--model", "no/such.onnx"]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!success && stderr.contains("no/such.onnx") && stderr.contains("daemon.toml"), "{stderr}");
+}

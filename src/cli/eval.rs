@@ -4,9 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use eventpoint::SensorSize;
+use eventpoint::daemon::DaemonConfig;
 use eventpoint::eval::baseline::{Baseline, CvWorker};
 use eventpoint::eval::planar::{Method, PlanarProtocol, evaluate, markdown_table};
 use eventpoint::eval::rpg::pictures;
+use eventpoint::eval::track::{MotionKind, TrackProtocol};
 use eventpoint::features::pair::PairParams;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{SceneConfig, TextureSource};
@@ -24,6 +26,46 @@ enum Protocol {
     Planar(PlanarArgs),
     /// Pictures of keypoints and matches on the real RPG slices (no ground truth).
     Rpg(RpgArgs),
+    /// The daemon itself (its config file, pacing, slicer, model, tracker) over simulated
+    /// sequences; every published homography scored against the truth.
+    Track(TrackArgs),
+}
+
+/// Arguments of `eventpoint eval track`.
+#[derive(clap::Args)]
+struct TrackArgs {
+    /// The daemon's configuration (its source, recording and zenoh are replaced by the
+    /// sequences, nothing and off).
+    #[arg(long, default_value = "config/default.toml")]
+    config: PathBuf,
+    /// Model instead of the configuration's `inference.model`.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Textures: procedural kinds or image files (e.g. `out/textures/*.png` from
+    /// `tools/eval-textures`); default: blobs, the procedural kind no training uses.
+    #[arg(long, num_args = 1.., default_value = "blobs")]
+    texture: Vec<String>,
+    /// Kinds of motion.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "translation,rotation,zoom,mixed")]
+    motion: Vec<MotionKind>,
+    /// Peak speeds, pixels per second.
+    #[arg(long, value_delimiter = ',', default_value = "250,450,700")]
+    speed: Vec<f64>,
+    /// Sensor size.
+    #[arg(long, default_value = "480x360")]
+    sensor: SensorSize,
+    /// Length of each sequence, milliseconds.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(i64).range(100..))]
+    duration_ms: i64,
+    /// Scene seed of the first sequence (the next ones count up).
+    #[arg(long, default_value_t = 9000)]
+    seed: u64,
+    /// Correct-match threshold of the precision measure, pixels.
+    #[arg(long, default_value_t = 3.0)]
+    precision_px: f64,
+    /// Folder for `track.md`, `track.json`, the chart `track.svg` and the scratch sequence.
+    #[arg(long, default_value = "out/eval/track")]
+    out: PathBuf,
 }
 
 /// Arguments of `eventpoint eval rpg`.
@@ -121,7 +163,78 @@ pub fn run(args: Args) -> Result<()> {
     match args.protocol {
         Protocol::Planar(a) => planar(a),
         Protocol::Rpg(a) => rpg(a),
+        Protocol::Track(a) => track(a),
     }
+}
+
+/// Textures named on the command line: procedural kinds, else image files.
+fn textures(names: &[String]) -> Vec<TextureSource> {
+    names
+        .iter()
+        .map(|t| match clap::ValueEnum::from_str(t, true) {
+            Ok(kind) => TextureSource::Procedural(kind),
+            Err(_) => TextureSource::Image(PathBuf::from(t)),
+        })
+        .collect()
+}
+
+fn track(args: TrackArgs) -> Result<()> {
+    let mut config = DaemonConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
+    if let Some(model) = &args.model {
+        config.inference.model = model.clone();
+    }
+    anyhow::ensure!(
+        config.inference.model.is_file(),
+        "{}: inference.model {} is not a file",
+        args.config.display(),
+        config.inference.model.display()
+    );
+    let textures = textures(&args.texture);
+    for t in &textures {
+        if let TextureSource::Image(p) = t {
+            anyhow::ensure!(
+                p.is_file(),
+                "texture {}: no such file (tools/eval-textures fetches the evaluation photos)",
+                p.display()
+            );
+        }
+    }
+    let protocol = TrackProtocol {
+        sensor: args.sensor,
+        textures,
+        motions: args.motion.clone(),
+        speeds_px_s: args.speed.clone(),
+        duration_ms: args.duration_ms,
+        seed: args.seed,
+        precision_px: args.precision_px,
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let scratch = args.out.join("sequence.raw");
+    let total = protocol.textures.len() * protocol.motions.len() * protocol.speeds_px_s.len();
+    let bar = indicatif::ProgressBar::new(total as u64).with_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} sequences, {elapsed} {msg}").expect("template"),
+    );
+    let result = eventpoint::eval::track::evaluate(&config, &protocol, &scratch, |_, record| {
+        bar.set_message(format!(
+            "last: {} {} px/s, {} frames, {} dropped",
+            record.motion.name(),
+            record.speed_px_s,
+            record.daemon.frames,
+            record.daemon.dropped_overload
+        ));
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    let _ = std::fs::remove_file(&scratch);
+    let result = result?;
+    let table = eventpoint::eval::track::markdown(&result, args.precision_px);
+    print!("{table}");
+    std::fs::write(args.out.join("track.md"), &table)?;
+    std::fs::write(args.out.join("track.json"), serde_json::to_string_pretty(&result)?)?;
+    let svg = eventpoint::eval::plot::track_svg(&result, args.precision_px).map_err(anyhow::Error::msg)?;
+    std::fs::write(args.out.join("track.svg"), svg)?;
+    println!("saved {}", args.out.join("track.{md,json,svg}").display());
+    Ok(())
 }
 
 /// The models an evaluation runs, each with its name in the tables: those of `--model`,
@@ -148,14 +261,7 @@ fn planar(args: PlanarArgs) -> Result<()> {
     }
     let mut protocol = PlanarProtocol::paper(scene, args.sequences);
     protocol.precision_px = args.precision_px;
-    protocol.textures = args
-        .texture
-        .iter()
-        .map(|t| match clap::ValueEnum::from_str(t, true) {
-            Ok(kind) => TextureSource::Procedural(kind),
-            Err(_) => TextureSource::Image(PathBuf::from(t)),
-        })
-        .collect();
+    protocol.textures = textures(&args.texture);
     let params = args.matching(PairParams::default());
     if args.no_model && args.baselines.is_empty() {
         anyhow::bail!("nothing to evaluate: --no-model needs --baselines");

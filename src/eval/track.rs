@@ -1,0 +1,544 @@
+//! `eventpoint eval track`: the daemon itself — its config file, file source paced as the
+//! config says, slicer, model, tracker — run over simulated sequences, every homography
+//! it publishes (to the previous frame and to the keyframe) scored against the
+//! simulator's truth. What users get in the daemon's real-time configuration, with its
+//! frame drops and per-frame times, rather than the planar protocol's chosen frame pairs.
+//!
+//! Each sequence is one texture, one kind of motion and one speed; pairs are summarized
+//! per reference (previous frame or keyframe) and gap, per motion kind and per speed.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use serde::Serialize;
+
+use super::metrics::{SUCCESS_CORNER_ERROR_PX, corner_error, match_precision, mean};
+use crate::daemon::{self, DaemonConfig, DaemonError, DaemonStats};
+use crate::events::SensorSize;
+use crate::features::{Keypoint, Match};
+use crate::formats::{Format, WriteError, open_writer};
+use crate::geometry::Homography;
+use crate::pipeline::{FrameMatch, FrameResult};
+use crate::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, SimError, TextureSource};
+
+/// How the camera moves in a sequence; each at a peak speed of the fastest-moving part of
+/// the view (`speed_px_s`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum MotionKind {
+    /// Translation only (the simulator's sweep and sway; its peak speed).
+    Translation,
+    /// Rotation about the sensor centre only, ±30°; the speed is at the corners.
+    Rotation,
+    /// Zoom only, ±20 %; the speed is at the corners.
+    Zoom,
+    /// The simulator's default mix: translation at the speed, with rotation ±10°, zoom
+    /// ±10 % and perspective on the same clock.
+    Mixed,
+}
+
+/// Rotation amplitude of [`MotionKind::Rotation`], degrees.
+const ROTATION_DEG: f64 = 30.0;
+
+/// Zoom amplitude of [`MotionKind::Zoom`]: the scale swings within [1/1.2, 1.2].
+const ZOOM: f64 = 0.2;
+
+/// Translation amplitude of the rotation and zoom sequences, as a share of the sensor's
+/// larger side: small enough to add under 1 % to their speed (the simulator derives its
+/// clock from the translation, so it cannot be zero).
+const STILL_AMPLITUDE: f64 = 0.001;
+
+impl MotionKind {
+    /// Every kind, in table order.
+    pub const ALL: [MotionKind; 4] =
+        [MotionKind::Translation, MotionKind::Rotation, MotionKind::Zoom, MotionKind::Mixed];
+
+    /// The simulator's motion for this kind at a peak speed of `speed_px_s` on `sensor`.
+    /// The trajectory's components are sinusoids on one clock ω ([`crate::sim::trajectory`]):
+    /// rotation `A sin(0.9 ωt)` moves a corner at radius r by up to `0.9 ω A r`, zoom
+    /// `(1 + z)^sin(1.1 ωt)` by up to about `1.1 ω ln(1 + z) r`; ω is set so that this
+    /// is the speed, and the translation amplitude so that its own speed `ω · amplitude`
+    /// adds almost nothing.
+    pub fn motion(self, speed_px_s: f64, sensor: SensorSize) -> MotionConfig {
+        let side = sensor.width.max(sensor.height) as f64;
+        let corner_radius = 0.5 * (sensor.width as f64).hypot(sensor.height as f64);
+        let still = |omega_rad_s: f64| MotionConfig {
+            speed_px_s: omega_rad_s * STILL_AMPLITUDE * side,
+            translation_amplitude: STILL_AMPLITUDE,
+            rotation_deg: 0.0,
+            zoom: 0.0,
+            perspective: 0.0,
+        };
+        match self {
+            MotionKind::Translation => {
+                MotionConfig { speed_px_s, rotation_deg: 0.0, zoom: 0.0, perspective: 0.0, ..MotionConfig::default() }
+            }
+            MotionKind::Rotation => {
+                let omega = speed_px_s / (0.9 * ROTATION_DEG.to_radians() * corner_radius);
+                MotionConfig { rotation_deg: ROTATION_DEG, ..still(omega) }
+            }
+            MotionKind::Zoom => {
+                // d/dt (1 + z)^sin φ = 1.1 ω a e^(a sin φ) cos φ with a = ln(1 + z), largest
+                // where sin φ = a cos² φ.
+                let a = (1.0 + ZOOM).ln();
+                let sin = ((1.0 + 4.0 * a * a).sqrt() - 1.0) / (2.0 * a);
+                let peak_rate = a * (a * sin).exp() * (1.0 - sin * sin).sqrt();
+                let omega = speed_px_s / (1.1 * peak_rate * corner_radius);
+                MotionConfig { zoom: ZOOM, ..still(omega) }
+            }
+            MotionKind::Mixed => MotionConfig { speed_px_s, ..MotionConfig::default() },
+        }
+    }
+
+    /// Its name in tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            MotionKind::Translation => "translation",
+            MotionKind::Rotation => "rotation",
+            MotionKind::Zoom => "zoom",
+            MotionKind::Mixed => "mixed",
+        }
+    }
+}
+
+/// What to run the daemon over.
+#[derive(Clone, Debug)]
+pub struct TrackProtocol {
+    /// Sensor of every sequence.
+    pub sensor: SensorSize,
+    /// Textures, each run with every motion and speed.
+    pub textures: Vec<TextureSource>,
+    /// Kinds of motion.
+    pub motions: Vec<MotionKind>,
+    /// Peak speeds, pixels per second.
+    pub speeds_px_s: Vec<f64>,
+    /// Length of each sequence, milliseconds.
+    pub duration_ms: i64,
+    /// Scene seed of the first sequence; each next one adds 1.
+    pub seed: u64,
+    /// Correct-match threshold, pixels.
+    pub precision_px: f64,
+}
+
+/// Which earlier frame a pair's homography maps from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reference {
+    /// The frame published before.
+    Previous,
+    /// The tracker's keyframe, where it is older than the previous frame.
+    Keyframe,
+}
+
+/// One scored homography.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrackPair {
+    /// Index of the sequence in [`TrackResult::sequences`].
+    pub sequence: usize,
+    /// Which earlier frame.
+    pub reference: Reference,
+    /// The frame's window end, milliseconds after the sequence start.
+    pub t_ms: f64,
+    /// Time since the earlier frame's window end, milliseconds.
+    pub gap_ms: f64,
+    /// Mean corner error of the published homography, pixels (`None`: none published).
+    pub corner_error_px: Option<f64>,
+    /// Whether the corner error is under [`SUCCESS_CORNER_ERROR_PX`].
+    pub success: bool,
+    /// Share of the published matches within the precision threshold of the truth.
+    pub match_precision: Option<f64>,
+    /// Matches published.
+    pub matches: usize,
+    /// Their inliers.
+    pub inliers: usize,
+}
+
+/// One sequence: what it was and how the daemon ran it.
+#[derive(Clone, Debug, Serialize)]
+pub struct SequenceRecord {
+    /// Its texture.
+    pub texture: TextureSource,
+    /// Its motion.
+    pub motion: MotionKind,
+    /// Its peak speed, pixels per second.
+    pub speed_px_s: f64,
+    /// Its scene seed (`eventpoint simulate --seed` makes it again).
+    pub seed: u64,
+    /// Events simulated.
+    pub events: u64,
+    /// Frames due in its duration at the slicer's period.
+    pub frames_due: u64,
+    /// The daemon's counters and latencies.
+    pub daemon: DaemonStats,
+}
+
+/// Averages over a group of pairs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TrackSummary {
+    /// What the group is (a gap, a motion kind, a speed).
+    pub group: String,
+    /// Pairs in it.
+    pub pairs: usize,
+    /// Share with a corner error under 5 px (no homography counts as failure).
+    pub success_rate: f64,
+    /// Mean match precision over pairs with matches.
+    pub match_precision: Option<f64>,
+    /// Median corner error over pairs with a homography, pixels.
+    pub median_corner_error_px: Option<f64>,
+    /// Mean matches.
+    pub matches: f64,
+    /// Mean inliers.
+    pub inliers: f64,
+}
+
+impl TrackSummary {
+    fn of<'a>(group: String, pairs: impl Iterator<Item = &'a TrackPair>) -> Self {
+        let pairs: Vec<&TrackPair> = pairs.collect();
+        let n = pairs.len().max(1) as f64;
+        let mut errors: Vec<f64> = pairs.iter().filter_map(|p| p.corner_error_px).collect();
+        errors.sort_by(f64::total_cmp);
+        Self {
+            group,
+            pairs: pairs.len(),
+            success_rate: pairs.iter().filter(|p| p.success).count() as f64 / n,
+            match_precision: mean(pairs.iter().filter_map(|p| p.match_precision)),
+            median_corner_error_px: (!errors.is_empty()).then(|| errors[errors.len() / 2]),
+            matches: pairs.iter().map(|p| p.matches as f64).sum::<f64>() / n,
+            inliers: pairs.iter().map(|p| p.inliers as f64).sum::<f64>() / n,
+        }
+    }
+}
+
+/// Frames and time over all sequences.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TrackTiming {
+    /// Frames due at the slicer's period.
+    pub frames_due: u64,
+    /// Frames that reached the tracker.
+    pub frames_tracked: u64,
+    /// Frames dropped at the inference queue (overload).
+    pub frames_dropped: u64,
+    /// Windows the slicer skipped as too sparse.
+    pub windows_skipped: u64,
+    /// Median over sequences of the per-sequence latency median, ms.
+    pub latency_p50_ms: f64,
+    /// Largest per-sequence 99th percentile latency, ms.
+    pub latency_p99_ms: f64,
+    /// Medians over sequences of each stage's per-sequence median, ms: encode, infer,
+    /// post-process, track.
+    pub stage_p50_ms: [f64; 4],
+}
+
+/// Everything one run gave.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrackResult {
+    /// The model the daemon ran.
+    pub model: PathBuf,
+    /// The slicer period, ms (the frame-to-frame gap when nothing is dropped).
+    pub period_ms: f64,
+    /// Per reference and gap.
+    pub by_gap: Vec<(Reference, TrackSummary)>,
+    /// Frame-to-previous pairs per motion kind.
+    pub by_motion: Vec<TrackSummary>,
+    /// Frame-to-previous pairs per motion kind and speed: `(kind, speed, summary)`.
+    pub by_motion_speed: Vec<(MotionKind, f64, TrackSummary)>,
+    /// Frames and time.
+    pub timing: TrackTiming,
+    /// Every sequence.
+    pub sequences: Vec<SequenceRecord>,
+    /// Every scored pair.
+    pub pairs: Vec<TrackPair>,
+}
+
+/// Why `eval track` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// A scene could not be made.
+    #[error(transparent)]
+    Scene(#[from] SimError),
+    /// The sequence file could not be written.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    /// The daemon failed.
+    #[error("daemon on {path}: {source}")]
+    Daemon {
+        /// The sequence file.
+        path: PathBuf,
+        /// What failed.
+        source: DaemonError,
+    },
+}
+
+/// Runs the daemon configured by `config` (its source, recording and publishing replaced
+/// by each sequence's file, nothing and nothing) over every sequence of `protocol`,
+/// writing each sequence to `scratch` first. `progress` is called after each sequence
+/// with its index and record.
+pub fn evaluate(
+    config: &DaemonConfig,
+    protocol: &TrackProtocol,
+    scratch: &Path,
+    mut progress: impl FnMut(usize, &SequenceRecord),
+) -> Result<TrackResult, TrackError> {
+    let mut config = config.clone();
+    config.source.kind = daemon::config::SourceKind::File;
+    config.source.path = scratch.to_path_buf();
+    config.source.format = Some(Format::Evt3);
+    config.source.looped = false;
+    config.record.mcap = None;
+    #[cfg(feature = "zenoh")]
+    {
+        config.zenoh.enabled = false;
+    }
+    // One summary at the end rather than log lines while the progress bar runs.
+    config.stats.period_s = 3600.0;
+    let period_ms = config.slicer.period_ms;
+    let runs = protocol.textures.iter().flat_map(|texture| {
+        protocol.motions.iter().flat_map(move |&motion| protocol.speeds_px_s.iter().map(move |&s| (texture, motion, s)))
+    });
+    let (mut sequences, mut pairs) = (Vec::new(), Vec::new());
+    for (index, (texture, motion, speed_px_s)) in runs.enumerate() {
+        let scene = Scene::new(SceneConfig {
+            sensor: protocol.sensor,
+            texture: texture.clone(),
+            motion: motion.motion(speed_px_s, protocol.sensor),
+            camera: CameraConfig::default(),
+            seed: protocol.seed + index as u64,
+            t_start_us: 0,
+        })?;
+        let duration_us = protocol.duration_ms * 1000;
+        let mut writer = open_writer(scratch, Format::Evt3, Some(protocol.sensor))?;
+        let mut events = 0u64;
+        scene.simulate_into(duration_us, 10_000, |batch, _| {
+            events += batch.len() as u64;
+            writer.write_batch(batch)
+        })?;
+        writer.finish()?;
+        let mut results = Vec::new();
+        let stats = daemon::run(&config, Arc::new(AtomicBool::new(false)), |r| results.push(r.clone()))
+            .map_err(|source| TrackError::Daemon { path: scratch.to_path_buf(), source })?;
+        pairs.extend(score(&scene, &results, index, protocol.precision_px));
+        let record = SequenceRecord {
+            texture: texture.clone(),
+            motion,
+            speed_px_s,
+            seed: scene.config.seed,
+            events,
+            frames_due: (protocol.duration_ms as f64 / period_ms).floor() as u64,
+            daemon: stats,
+        };
+        progress(index, &record);
+        sequences.push(record);
+    }
+    Ok(summarize(config.inference.model.clone(), period_ms, sequences, pairs, protocol))
+}
+
+/// Scores each published homography of one sequence: to the previous frame, and to the
+/// keyframe where that is an older frame.
+fn score(scene: &Scene, results: &[FrameResult], sequence: usize, precision_px: f64) -> Vec<TrackPair> {
+    let sensor = scene.config.sensor;
+    let t0_us = scene.config.t_start_us;
+    let by_time: HashMap<i64, &FrameResult> = results.iter().map(|r| (r.window.t1_us, r)).collect();
+    let mut pairs = Vec::new();
+    for (previous, current) in results.iter().zip(results.iter().skip(1)) {
+        let t_us = current.window.t1_us;
+        let mut add = |reference, earlier: &FrameResult, homography: Option<[[f64; 3]; 3]>, found: &[FrameMatch]| {
+            let Some(truth) = scene.sensor_homography(earlier.window.t1_us, t_us) else { return };
+            let corner_error_px = homography
+                .and_then(|h| corner_error(&Homography(h), &truth, sensor.width as f64, sensor.height as f64));
+            pairs.push(TrackPair {
+                sequence,
+                reference,
+                t_ms: (t_us - t0_us) as f64 / 1e3,
+                gap_ms: (t_us - earlier.window.t1_us) as f64 / 1e3,
+                corner_error_px,
+                success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
+                match_precision: precision(&earlier.keypoints, found, &truth, precision_px),
+                matches: found.len(),
+                inliers: found.iter().filter(|m| m.inlier).count(),
+            });
+        };
+        add(Reference::Previous, previous, current.homography_to_previous, &current.matches_to_previous);
+        if current.keyframe_t_us < previous.window.t1_us
+            && let Some(keyframe) = by_time.get(&current.keyframe_t_us)
+        {
+            add(Reference::Keyframe, keyframe, current.homography_to_keyframe, &current.matches_to_keyframe);
+        }
+    }
+    pairs
+}
+
+/// [`match_precision`] of published matches.
+fn precision(earlier: &[Keypoint], found: &[FrameMatch], truth: &Homography, eps_px: f64) -> Option<f64> {
+    let matches: Vec<Match> =
+        found.iter().map(|m| Match { i: m.i as usize, j: m.j as usize, similarity: 0.0 }).collect();
+    let points: Vec<[f64; 2]> = found.iter().map(|m| [m.x as f64, m.y as f64]).collect();
+    match_precision(earlier, &matches, &points, truth, eps_px)
+}
+
+/// Gap classes: whole slicer periods up to 3, then "4 or more".
+const GAP_CLASSES: i64 = 4;
+
+fn summarize(
+    model: PathBuf,
+    period_ms: f64,
+    sequences: Vec<SequenceRecord>,
+    pairs: Vec<TrackPair>,
+    protocol: &TrackProtocol,
+) -> TrackResult {
+    let class = |p: &TrackPair| ((p.gap_ms / period_ms).round() as i64).clamp(1, GAP_CLASSES);
+    let label = |c: i64| {
+        let ms = c as f64 * period_ms;
+        if c < GAP_CLASSES { format!("{ms} ms") } else { format!("≥ {ms} ms") }
+    };
+    let mut by_gap = Vec::new();
+    for reference in [Reference::Previous, Reference::Keyframe] {
+        for c in 1..=GAP_CLASSES {
+            let group: Vec<&TrackPair> = pairs.iter().filter(|p| p.reference == reference && class(p) == c).collect();
+            if !group.is_empty() {
+                by_gap.push((reference, TrackSummary::of(label(c), group.into_iter())));
+            }
+        }
+    }
+    let to_previous = |p: &&TrackPair| p.reference == Reference::Previous;
+    let by_motion = protocol
+        .motions
+        .iter()
+        .map(|&kind| {
+            let group = pairs.iter().filter(to_previous).filter(|p| sequences[p.sequence].motion == kind);
+            TrackSummary::of(kind.name().to_string(), group)
+        })
+        .collect();
+    let by_motion_speed = protocol
+        .motions
+        .iter()
+        .flat_map(|&kind| protocol.speeds_px_s.iter().map(move |&speed| (kind, speed)))
+        .map(|(kind, speed)| {
+            let group = pairs.iter().filter(to_previous).filter(|p| {
+                let s = &sequences[p.sequence];
+                s.motion == kind && s.speed_px_s == speed
+            });
+            (kind, speed, TrackSummary::of(format!("{} {speed} px/s", kind.name()), group))
+        })
+        .collect();
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let stats = |f: fn(&DaemonStats) -> f64| median(sequences.iter().map(|s| f(&s.daemon)).collect());
+    let timing = TrackTiming {
+        frames_due: sequences.iter().map(|s| s.frames_due).sum(),
+        frames_tracked: sequences.iter().map(|s| s.daemon.frames).sum(),
+        frames_dropped: sequences.iter().map(|s| s.daemon.dropped_overload).sum(),
+        windows_skipped: sequences.iter().map(|s| s.daemon.slicer.skipped_sparse).sum(),
+        latency_p50_ms: stats(|d| d.latency_p50_ms),
+        latency_p99_ms: sequences.iter().map(|s| s.daemon.latency_p99_ms).fold(0.0, f64::max),
+        stage_p50_ms: [
+            stats(|d| d.stages.encode_ms[0]),
+            stats(|d| d.stages.infer_ms[0]),
+            stats(|d| d.stages.postprocess_ms[0]),
+            stats(|d| d.stages.track_ms[0]),
+        ],
+    };
+    TrackResult { model, period_ms, by_gap, by_motion, by_motion_speed, timing, sequences, pairs }
+}
+
+/// The summaries as markdown: per gap, per motion kind, and the frames and times.
+pub fn markdown(result: &TrackResult, precision_px: f64) -> String {
+    let f = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |x| format!("{x:.digits$}"));
+    let header =
+        format!("| pairs | success | precision@{precision_px}px | median corner error px | matches | inliers |\n");
+    let row = |s: &TrackSummary| {
+        format!(
+            "| {} | {:.0} % | {} | {} | {:.0} | {:.0} |\n",
+            s.pairs,
+            100.0 * s.success_rate,
+            f(s.match_precision, 2),
+            f(s.median_corner_error_px, 2),
+            s.matches,
+            s.inliers
+        )
+    };
+    let mut md = format!("model `{}`, a frame every {} ms\n\n", result.model.display(), result.period_ms);
+    md += &format!("| reference | gap {header}|---|---|---|---|---|---|---|---|\n");
+    for (reference, s) in &result.by_gap {
+        let name = match reference {
+            Reference::Previous => "previous frame",
+            Reference::Keyframe => "keyframe",
+        };
+        md += &format!("| {name} | {} {}", s.group, row(s));
+    }
+    md += &format!("\n| motion (to previous) {header}|---|---|---|---|---|---|---|\n");
+    for s in result.by_motion.iter().chain(result.by_motion_speed.iter().map(|(_, _, s)| s)) {
+        md += &format!("| {} {}", s.group, row(s));
+    }
+    let t = &result.timing;
+    md += &format!(
+        "\nframes: {} due, {} tracked, {} dropped (overload), {} windows skipped (sparse); latency p50 {:.1} ms \
+         (median over sequences), p99 {:.1} ms (worst sequence); stage medians: encode {:.1}, infer {:.1}, \
+         post-process {:.1}, track {:.1} ms\n",
+        t.frames_due,
+        t.frames_tracked,
+        t.frames_dropped,
+        t.windows_skipped,
+        t.latency_p50_ms,
+        t.latency_p99_ms,
+        t.stage_p50_ms[0],
+        t.stage_p50_ms[1],
+        t.stage_p50_ms[2],
+        t.stage_p50_ms[3],
+    );
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use crate::sim::Trajectory;
+
+    /// Fastest a sensor corner or the centre moves over the texture, px/s, over 4 s.
+    fn peak_speed(motion: MotionConfig, sensor: SensorSize) -> f64 {
+        let size = Trajectory::texture_size_for(&motion, sensor);
+        let trajectory = Trajectory::new(motion, sensor, size, &mut Rng::new(3));
+        let (w, h) = (sensor.width as f64 - 1.0, sensor.height as f64 - 1.0);
+        let points = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h), (w / 2.0, h / 2.0)];
+        let mut peak = 0.0f64;
+        for k in 0..4000 {
+            let t = k as f64 * 1e-3;
+            let (a, b) = (trajectory.homography_at(t), trajectory.homography_at(t + 1e-4));
+            for &(x, y) in &points {
+                let (p, q) = (a.apply(x, y).unwrap(), b.apply(x, y).unwrap());
+                peak = peak.max((q.0 - p.0).hypot(q.1 - p.1) / 1e-4);
+            }
+        }
+        peak
+    }
+
+    #[test]
+    fn each_motion_kind_reaches_its_speed_and_only_its_own_motion() {
+        let sensor = SensorSize::new(480, 360);
+        for kind in MotionKind::ALL {
+            for speed in [250.0, 700.0] {
+                let motion = kind.motion(speed, sensor);
+                motion.validate().unwrap();
+                let peak = peak_speed(motion, sensor);
+                // Translation's perpendicular sway and the mix's other components add to
+                // the sweep's speed; rotation and zoom reach theirs at the corners.
+                let (low, high) = match kind {
+                    MotionKind::Rotation | MotionKind::Zoom => (0.9, 1.05),
+                    MotionKind::Translation | MotionKind::Mixed => (0.95, 1.6),
+                };
+                assert!(peak > low * speed && peak < high * speed, "{kind:?} at {speed}: peak {peak}");
+                let still = |v: f64| v == 0.0;
+                match kind {
+                    MotionKind::Translation => assert!(still(motion.rotation_deg) && still(motion.zoom)),
+                    MotionKind::Rotation => assert!(still(motion.zoom) && motion.speed_px_s < 0.01 * speed),
+                    MotionKind::Zoom => assert!(still(motion.rotation_deg) && motion.speed_px_s < 0.01 * speed),
+                    MotionKind::Mixed => assert!(motion.rotation_deg > 0.0 && motion.zoom > 0.0),
+                }
+            }
+        }
+    }
+}
