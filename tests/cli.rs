@@ -426,9 +426,11 @@ fn eval_track_scores_every_published_homography() {
         "240x180",
         "--duration-ms",
         "400",
+        "--baselines",
+        "orb,ecc",
     ]);
     let table = ok(&run.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(table.contains("| previous frame | 50 ms |"), "{table}");
+    assert!(table.contains("| eventpoint | previous frame | 50 ms |"), "{table}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("track.json")).unwrap()).unwrap();
     let sequences = json["sequences"].as_array().unwrap();
     assert_eq!(sequences.len(), 2);
@@ -438,25 +440,39 @@ fn eval_track_scores_every_published_homography() {
         assert_eq!(s["daemon"]["dropped_overload"], 0, "the source waits: {s}");
         let frames = s["daemon"]["frames"].as_u64().unwrap();
         assert!(frames >= 7, "{s}");
-        let to_previous = pairs.iter().filter(|p| p["sequence"] == k && p["reference"] == "previous").count();
+        let to_previous = pairs
+            .iter()
+            .filter(|p| p["method"] == "eventpoint" && p["sequence"] == k && p["reference"] == "previous")
+            .count();
         assert_eq!(to_previous as u64, frames - 1, "every frame after the first is scored");
     }
+    // The baselines see the same windows: one pair per published frame after the first.
+    let daemon_pairs = pairs.iter().filter(|p| p["method"] == "eventpoint" && p["reference"] == "previous").count();
+    for method in ["orb", "ecc"] {
+        let of: Vec<_> = pairs.iter().filter(|p| p["method"] == method).collect();
+        assert_eq!(of.len(), daemon_pairs, "{method}");
+        assert!(of.iter().all(|p| p["reference"] == "previous"));
+        let succeeded = of.iter().filter(|p| p["success"].as_bool().unwrap()).count();
+        assert!(succeeded * 2 > of.len(), "{method} aligns most slow shapes pairs: {succeeded} of {}", of.len());
+    }
+    assert!(pairs.iter().filter(|p| p["method"] == "ecc").all(|p| p["matches"] == 0 && p["match_precision"].is_null()));
     // Slow motion of the shapes: the daemon's defaults track it (the demo's scene).
-    let motions = json["by_motion"].as_array().unwrap();
+    let motions: Vec<_> = json["by_motion"].as_array().unwrap().iter().filter(|m| m[0] == "eventpoint").collect();
     assert_eq!(motions.len(), 2);
     for m in motions {
-        assert!(m["success_rate"].as_f64().unwrap() >= 0.9, "{m}");
-        assert!(m["match_precision"].as_f64().unwrap() >= 0.8, "{m}");
+        assert_eq!(m[0], "eventpoint");
+        assert!(m[1]["success_rate"].as_f64().unwrap() >= 0.9, "{m}");
+        assert!(m[1]["match_precision"].as_f64().unwrap() >= 0.8, "{m}");
     }
     // The per-gap summaries cover every pair once.
-    let by_gap: u64 = json["by_gap"].as_array().unwrap().iter().map(|g| g[1]["pairs"].as_u64().unwrap()).sum();
+    let by_gap: u64 = json["by_gap"].as_array().unwrap().iter().map(|g| g[2]["pairs"].as_u64().unwrap()).sum();
     assert_eq!(by_gap as usize, pairs.len());
     for p in pairs {
         let below = p["corner_error_px"].as_f64().is_some_and(|e| e < 5.0);
         assert_eq!(p["success"].as_bool().unwrap(), below, "{p}");
     }
     let svg = std::fs::read_to_string(out.join("track.svg")).unwrap();
-    assert!(svg.starts_with("<svg") && svg.contains("translation") && svg.contains("peak speed"), "{svg}");
+    assert!(svg.starts_with("<svg") && svg.contains("ecc") && svg.contains("peak speed"), "{svg}");
     assert!(!out.join("sequence.raw").exists(), "the scratch sequence is removed");
 
     // Bad input: a missing texture file, a configuration whose model is missing.

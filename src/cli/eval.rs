@@ -41,6 +41,10 @@ struct TrackArgs {
     /// Model instead of the configuration's `inference.model`.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Classical methods on the Tencode frames of the windows the daemon published, each
+    /// to the previous one, through OpenCV (ecc: dense alignment, no matches).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    baselines: Vec<Baseline>,
     /// Textures: procedural kinds or image files (e.g. `out/textures/*.png` from
     /// `tools/eval-textures`); default: blobs, the procedural kind no training uses.
     #[arg(long, num_args = 1.., default_value = "blobs")]
@@ -214,7 +218,9 @@ fn track(args: TrackArgs) -> Result<()> {
     let bar = indicatif::ProgressBar::new(total as u64).with_style(
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} sequences, {elapsed} {msg}").expect("template"),
     );
-    let result = eventpoint::eval::track::evaluate(&config, &protocol, &scratch, |_, record| {
+    let mut worker = if args.baselines.is_empty() { None } else { Some(CvWorker::start()?) };
+    let baselines = worker.as_mut().map(|w| (args.baselines.as_slice(), w));
+    let result = eventpoint::eval::track::evaluate(&config, &protocol, &scratch, baselines, |_, record| {
         bar.set_message(format!(
             "last: {} {} px/s, {} frames, {} dropped",
             record.motion.name(),

@@ -1,7 +1,7 @@
-//! ORB and SIFT baselines through OpenCV (the `opencv-python-headless` wheel, which
+//! ORB, SIFT and ECC baselines through OpenCV (the `opencv-python-headless` wheel, which
 //! `scripts/setup` installs), run on the same Tencode frames as EventPoint. A persistent
-//! python3 worker (`cv_features.py`, embedded in the binary) answers one frame at a time
-//! over pipes, so OpenCV starts once per evaluation.
+//! python3 worker (`cv_features.py`, embedded in the binary) answers one frame (or, for
+//! ECC, one frame pair) at a time over pipes, so OpenCV starts once per evaluation.
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
@@ -12,10 +12,11 @@ use crate::encode::GrayFrame;
 use crate::features::Keypoint;
 use crate::features::matching::{Descriptors, FloatDescriptors};
 use crate::features::pair::Features;
+use crate::geometry::Homography;
 
 const WORKER: &str = include_str!("cv_features.py");
 
-/// A classical detector-descriptor.
+/// A classical method: a detector-descriptor, or a dense aligner.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Baseline {
@@ -23,7 +24,19 @@ pub enum Baseline {
     Orb,
     /// SIFT (float descriptors, L2-normalized, matched like EventPoint's).
     Sift,
+    /// Dense homography alignment: OpenCV's `findTransformECC` (enhanced correlation
+    /// coefficient) coarse to fine over a pyramid of the blurred frames, from the
+    /// identity. No keypoints or matches: only its homography is scored.
+    Ecc,
 }
+
+/// Pyramid levels of [`Baseline::Ecc`]: the coarsest is an eighth of the frame, where a
+/// 50 ms step at 700 px/s is a few pixels.
+pub const ECC_LEVELS: usize = 4;
+
+/// Gaussian blur of the Tencode frames before [`Baseline::Ecc`], pixels: a 10 ms frame
+/// is a sparse sample of its edges, and ECC needs a smooth image to descend on.
+pub const ECC_BLUR_SIGMA_PX: f64 = 2.0;
 
 impl Baseline {
     /// Lowercase name.
@@ -31,7 +44,13 @@ impl Baseline {
         match self {
             Baseline::Orb => "orb",
             Baseline::Sift => "sift",
+            Baseline::Ecc => "ecc",
         }
+    }
+
+    /// Whether it aligns frame pairs directly instead of giving features per frame.
+    pub fn is_dense(self) -> bool {
+        self == Baseline::Ecc
     }
 }
 
@@ -86,17 +105,19 @@ impl CvWorker {
         Ok(Self { child, stdin, stdout })
     }
 
-    /// Keypoints and descriptors of `method` on `frame` (converted to 8-bit gray).
-    pub fn features(
+    /// Sends `request` and `frames` (as 8-bit gray) and reads the reply, which is an
+    /// error when it says so.
+    fn ask(
         &mut self,
         method: Baseline,
-        frame: &GrayFrame,
-        max_keypoints: usize,
-    ) -> Result<Features, BaselineError> {
+        request: serde_json::Value,
+        frames: &[&GrayFrame],
+    ) -> Result<serde_json::Value, BaselineError> {
         let died = |e: std::io::Error| BaselineError::Worker(format!("worker pipe: {e}"));
-        let request = serde_json::json!({"method": method.name(), "width": frame.width, "height": frame.height, "max_keypoints": max_keypoints});
         writeln!(self.stdin, "{request}").map_err(died)?;
-        self.stdin.write_all(&frame.to_u8()).map_err(died)?;
+        for frame in frames {
+            self.stdin.write_all(&frame.to_u8()).map_err(died)?;
+        }
         self.stdin.flush().map_err(died)?;
         let mut line = String::new();
         if self.stdout.read_line(&mut line).map_err(died)? == 0 {
@@ -104,10 +125,44 @@ impl CvWorker {
         }
         let reply: serde_json::Value =
             serde_json::from_str(&line).map_err(|e| BaselineError::Worker(format!("bad reply: {e}")))?;
-        let bad = |message: String| BaselineError::Frame { method: method.name(), message };
-        if let Some(e) = reply.get("error") {
-            return Err(bad(e.to_string()));
+        match reply.get("error") {
+            Some(e) => Err(BaselineError::Frame { method: method.name(), message: e.to_string() }),
+            None => Ok(reply),
         }
+    }
+
+    /// The homography from `first`'s pixels to `second`'s that [`Baseline::Ecc`] finds
+    /// (frames of the same size); `None` when it does not converge.
+    pub fn align(&mut self, first: &GrayFrame, second: &GrayFrame) -> Result<Option<Homography>, BaselineError> {
+        let method = Baseline::Ecc;
+        let request = serde_json::json!({"method": method.name(), "width": first.width, "height": first.height, "levels": ECC_LEVELS, "blur_sigma": ECC_BLUR_SIGMA_PX});
+        let reply = self.ask(method, request, &[first, second])?;
+        let h = &reply["homography"];
+        if h.is_null() {
+            return Ok(None);
+        }
+        let value = |r: usize, c: usize| h[r][c].as_f64();
+        let rows: Option<Vec<[f64; 3]>> = (0..3).map(|r| Some([value(r, 0)?, value(r, 1)?, value(r, 2)?])).collect();
+        let rows =
+            rows.ok_or_else(|| BaselineError::Frame { method: method.name(), message: format!("bad homography {h}") })?;
+        Ok(Some(Homography([rows[0], rows[1], rows[2]])))
+    }
+
+    /// Keypoints and descriptors of `method` on `frame` (converted to 8-bit gray).
+    pub fn features(
+        &mut self,
+        method: Baseline,
+        frame: &GrayFrame,
+        max_keypoints: usize,
+    ) -> Result<Features, BaselineError> {
+        let bad = |message: String| BaselineError::Frame { method: method.name(), message };
+        let descriptor_bytes = match method {
+            Baseline::Orb => 32,
+            Baseline::Sift => 512,
+            Baseline::Ecc => return Err(bad("a dense aligner gives no keypoints".into())),
+        };
+        let request = serde_json::json!({"method": method.name(), "width": frame.width, "height": frame.height, "max_keypoints": max_keypoints});
+        let reply = self.ask(method, request, &[frame])?;
         let keypoints: Vec<Keypoint> = reply["keypoints"]
             .as_array()
             .ok_or_else(|| bad("no keypoints in the reply".into()))?
@@ -122,26 +177,20 @@ impl CvWorker {
         let bytes: Vec<u8> =
             (0..hex.len() / 2).filter_map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
         let n = keypoints.len();
-        let descriptors = match method {
-            Baseline::Orb => {
-                if bytes.len() != 32 * n {
-                    return Err(bad(format!("{} descriptor bytes for {n} ORB keypoints", bytes.len())));
-                }
-                Descriptors::Binary(bytes.chunks_exact(32).map(|c| c.try_into().expect("32 bytes")).collect())
+        if bytes.len() != descriptor_bytes * n {
+            return Err(bad(format!("{} descriptor bytes for {n} keypoints", bytes.len())));
+        }
+        let descriptors = if method == Baseline::Orb {
+            Descriptors::Binary(bytes.chunks_exact(32).map(|c| c.try_into().expect("32 bytes")).collect())
+        } else {
+            let v: Vec<f32> =
+                bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+            let mut d = Array2::from_shape_vec((n, 128), v).expect("n x 128");
+            for mut row in d.rows_mut() {
+                let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
+                row.mapv_inplace(|x| x / norm);
             }
-            Baseline::Sift => {
-                if bytes.len() != 512 * n {
-                    return Err(bad(format!("{} descriptor bytes for {n} SIFT keypoints", bytes.len())));
-                }
-                let v: Vec<f32> =
-                    bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
-                let mut d = Array2::from_shape_vec((n, 128), v).expect("n x 128");
-                for mut row in d.rows_mut() {
-                    let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
-                    row.mapv_inplace(|x| x / norm);
-                }
-                Descriptors::Float(FloatDescriptors::new(d))
-            }
+            Descriptors::Float(FloatDescriptors::new(d))
         };
         Ok(Features { keypoints, descriptors, patches: None })
     }

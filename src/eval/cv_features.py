@@ -1,11 +1,16 @@
-# OpenCV ORB and SIFT for EventPoint's evaluation baselines, run as a worker by
+# OpenCV ORB, SIFT and ECC for EventPoint's evaluation baselines, run as a worker by
 # `eventpoint::eval::baseline` (embedded in the binary; needs `opencv-python-headless`,
-# which scripts/setup installs). Protocol, one request per frame on stdin:
+# which scripts/setup installs). Protocol, one request per frame (ORB, SIFT) or frame
+# pair (ECC) on stdin:
 #   a JSON line {"method": "orb"|"sift", "width": W, "height": H, "max_keypoints": K}
-#   then W*H bytes of 8-bit gray pixels, row-major;
+#   then W*H bytes of 8-bit gray pixels, row-major; or
+#   a JSON line {"method": "ecc", "width": W, "height": H, "levels": L, "blur_sigma": S}
+#   then two such frames;
 # one JSON line per reply on stdout:
 #   {"keypoints": [[x, y, response], ...], "descriptor_bytes": D, "descriptors": "<hex>"}
-# (ORB: 32 bytes each; SIFT: 128 little-endian f32 each), or {"error": "..."}.
+# (ORB: 32 bytes each; SIFT: 128 little-endian f32 each), or for ECC
+#   {"homography": [[h11, h12, h13], [h21, h22, h23], [h31, h32, h33]] | null}
+# (frame-1 pixels to frame-2 pixels; null when ECC does not converge), or {"error": "..."}.
 import json
 import sys
 
@@ -27,6 +32,35 @@ def detector(method, k):
     return detectors[key]
 
 
+def ecc(first, second, levels, blur_sigma):
+    """Coarse-to-fine ECC homography alignment: blurred frames, a pyramid of `levels`,
+    the estimate of each level scaled up to start the next; None if a level fails."""
+    blur = lambda img: cv2.GaussianBlur(img.astype(np.float32) / 255.0, (0, 0), blur_sigma)
+    pyramid = [(blur(first), blur(second))]
+    for _ in range(levels - 1):
+        a, b = pyramid[-1]
+        pyramid.append((cv2.pyrDown(a), cv2.pyrDown(b)))
+    warp = np.eye(3, dtype=np.float32)
+    up = np.diag([2.0, 2.0, 1.0]).astype(np.float32)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-5)
+    for level, (a, b) in enumerate(reversed(pyramid)):
+        if level > 0:
+            warp = up @ warp @ np.linalg.inv(up)
+        try:
+            # Template a, input b: b(W x) ~ a(x), so W maps frame-1 pixels to frame-2 pixels.
+            _, warp = cv2.findTransformECC(a, b, warp, cv2.MOTION_HOMOGRAPHY, criteria, None, 1)
+        except cv2.error:
+            return None
+    return (warp / warp[2, 2]).astype(float).tolist()
+
+
+def read_frame(w, h):
+    pixels = stdin.read(w * h)
+    if len(pixels) != w * h:
+        raise ValueError("short frame: %d of %d bytes" % (len(pixels), w * h))
+    return np.frombuffer(pixels, dtype=np.uint8).reshape(h, w)
+
+
 stdin, stdout = sys.stdin.buffer, sys.stdout
 while True:
     line = stdin.readline()
@@ -35,20 +69,22 @@ while True:
     try:
         req = json.loads(line)
         w, h = int(req["width"]), int(req["height"])
-        pixels = stdin.read(w * h)
-        if len(pixels) != w * h:
-            raise ValueError("short frame: %d of %d bytes" % (len(pixels), w * h))
-        img = np.frombuffer(pixels, dtype=np.uint8).reshape(h, w)
-        kps, desc = detector(req["method"], int(req["max_keypoints"])).detectAndCompute(img, None)
-        if desc is None:
-            desc = np.zeros((0, 32 if req["method"] == "orb" else 128), np.uint8 if req["method"] == "orb" else np.float32)
-        if desc.dtype != np.uint8:
-            desc = desc.astype("<f4")
-        reply = {
-            "keypoints": [[k.pt[0], k.pt[1], k.response] for k in kps],
-            "descriptor_bytes": int(desc.shape[1] * desc.itemsize) if len(kps) else 0,
-            "descriptors": desc.tobytes().hex(),
-        }
+        if req["method"] == "ecc":
+            first, second = read_frame(w, h), read_frame(w, h)
+            reply = {"homography": ecc(first, second, int(req["levels"]), float(req["blur_sigma"]))}
+        else:
+            img = read_frame(w, h)
+            kps, desc = detector(req["method"], int(req["max_keypoints"])).detectAndCompute(img, None)
+            if desc is None:
+                orb = req["method"] == "orb"
+                desc = np.zeros((0, 32 if orb else 128), np.uint8 if orb else np.float32)
+            if desc.dtype != np.uint8:
+                desc = desc.astype("<f4")
+            reply = {
+                "keypoints": [[k.pt[0], k.pt[1], k.response] for k in kps],
+                "descriptor_bytes": int(desc.shape[1] * desc.itemsize) if len(kps) else 0,
+                "descriptors": desc.tobytes().hex(),
+            }
     except Exception as e:  # the caller turns this into a typed error
         reply = {"error": str(e)}
     stdout.write(json.dumps(reply) + "\n")

@@ -16,6 +16,7 @@ use super::metrics::{
 use crate::encode::GrayFrame;
 use crate::encode::{Window, tencode};
 use crate::features::pair::{Features, PairParams, extract, match_pair};
+use crate::geometry::Homography;
 use crate::infer::{Model, ModelError};
 use crate::sim::{Scene, SceneConfig, SimError, TextureSource};
 
@@ -115,6 +116,9 @@ pub enum EvalError {
     /// A baseline failed.
     #[error(transparent)]
     Baseline(#[from] BaselineError),
+    /// Frame-pair alignment asked of a method that gives features.
+    #[error("only a dense aligner (ecc) aligns frame pairs")]
+    NotDense,
 }
 
 /// Keypoints kept per frame by the baselines (OpenCV's `nfeatures`).
@@ -124,11 +128,29 @@ pub const BASELINE_MAX_KEYPOINTS: usize = 1000;
 pub enum Method<'a> {
     /// An ONNX model through the inference path.
     Model(&'a mut Model),
-    /// ORB or SIFT through OpenCV.
+    /// ORB, SIFT or ECC through OpenCV.
     Baseline(Baseline, &'a mut CvWorker),
 }
 
 impl Method<'_> {
+    /// Keypoints and descriptors of `frame`, or `None` for a dense aligner (which scores
+    /// frame pairs through [`Method::align`]).
+    pub fn frame_features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Option<Features>, EvalError> {
+        match self {
+            Method::Baseline(b, _) if b.is_dense() => Ok(None),
+            _ => self.features(frame, params).map(Some),
+        }
+    }
+
+    /// The homography a dense aligner finds from `first`'s pixels to `second`'s (`None`:
+    /// it did not converge); an error for the other methods.
+    pub fn align(&mut self, first: &GrayFrame, second: &GrayFrame) -> Result<Option<Homography>, EvalError> {
+        match self {
+            Method::Baseline(b, worker) if b.is_dense() => Ok(worker.align(first, second)?),
+            _ => Err(EvalError::NotDense),
+        }
+    }
+
     /// Keypoints and descriptors of `frame`.
     pub fn features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Features, EvalError> {
         Ok(match self {
@@ -176,19 +198,39 @@ pub fn evaluate(
         let scene = Scene::new(config)?;
         let t0 = scene.config.t_start_us;
         let (events, _) = scene.simulate(end_us + 1);
-        let mut frame_features = |start_us: i64| -> Result<_, EvalError> {
+        let frame = |start_us: i64| {
             let w = Window::starting_at(t0 + start_us, protocol.window_us);
             let range = events.window(w.t0_us, w.t1_us);
-            let gray = tencode::gray(&events, range, w, sensor);
-            Ok((method.features(&gray, params)?, w.t1_us))
+            (tencode::gray(&events, range, w, sensor), w.t1_us)
         };
+        let (w, h) = (sensor.width as f64, sensor.height as f64);
         for &t1 in &protocol.t1_us {
-            let (f1, at1) = frame_features(t1)?;
+            let (g1, at1) = frame(t1);
+            let f1 = method.frame_features(&g1, params)?;
             for &gap in &protocol.gaps_us {
-                let (f2, at2) = frame_features(t1 + gap)?;
+                let (g2, at2) = frame(t1 + gap);
                 let Some(truth) = scene.sensor_homography(at1, at2) else { continue };
-                let pair = match_pair(&f1, &f2, params);
-                let (w, h) = (sensor.width as f64, sensor.height as f64);
+                let record = |metrics| PairRecord {
+                    texture: texture.clone(),
+                    sequence: k,
+                    seed,
+                    t1_ms: ms(t1),
+                    gap_ms: ms(gap),
+                    metrics,
+                };
+                let Some(f1) = &f1 else {
+                    // A dense aligner: its homography is all there is to score.
+                    let estimate = method.align(&g1, &g2)?;
+                    let corner_error_px = estimate.and_then(|e| corner_error(&e, &truth, w, h));
+                    records.push(record(PairMetrics {
+                        corner_error_px,
+                        success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
+                        ..PairMetrics::default()
+                    }));
+                    continue;
+                };
+                let f2 = method.features(&g2, params)?;
+                let pair = match_pair(f1, &f2, params);
                 let mut m = PairMetrics {
                     match_precision: match_precision(
                         &f1.keypoints,
@@ -218,14 +260,7 @@ pub fn evaluate(
                     m.corner_error_px = corner_error(&est.homography, &truth, w, h);
                     m.success = m.corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX);
                 }
-                records.push(PairRecord {
-                    texture: texture.clone(),
-                    sequence: k,
-                    seed,
-                    t1_ms: ms(t1),
-                    gap_ms: ms(gap),
-                    metrics: m,
-                });
+                records.push(record(m));
             }
         }
     }

@@ -62,28 +62,37 @@ pub fn planar_svg(rows: &[(String, Vec<GapSummary>)]) -> String {
 }
 
 /// `eval track`'s chart: homography success and match precision (frame to previous)
-/// against the peak speed, one line per motion kind, drawn with plotters.
+/// against the peak speed, one line per method over every motion kind when baselines
+/// ran beside the daemon, else one line per motion kind; drawn with plotters.
 pub fn track_svg(result: &super::track::TrackResult, precision_px: f64) -> Result<String, String> {
+    use super::track::TrackSummary;
     use plotters::prelude::*;
-    let speeds: Vec<f64> = {
-        let mut v: Vec<f64> = result.by_motion_speed.iter().map(|(_, s, _)| *s).collect();
-        v.sort_by(f64::total_cmp);
-        v.dedup();
-        v
+    let several_methods = result.by_speed.iter().any(|(m, _, _)| m != super::track::DAEMON);
+    // (line name, [(speed, summary)]) in drawing order.
+    let mut lines: Vec<(String, Vec<(f64, &TrackSummary)>)> = Vec::new();
+    let mut add = |name: String, speed: f64, summary| match lines.iter_mut().find(|(n, _)| *n == name) {
+        Some((_, points)) => points.push((speed, summary)),
+        None => lines.push((name, vec![(speed, summary)])),
     };
-    let (low, high) = match (speeds.first(), speeds.last()) {
-        (Some(&a), Some(&b)) if b > a => (a - 0.05 * (b - a), b + 0.05 * (b - a)),
-        (Some(&a), _) => (a - 50.0, a + 50.0),
+    if several_methods {
+        result.by_speed.iter().for_each(|(m, speed, s)| add(m.clone(), *speed, s));
+    } else {
+        result.by_motion_speed.iter().for_each(|(_, kind, speed, s)| add(kind.name().to_string(), *speed, s));
+    }
+    let speeds: Vec<f64> = lines.iter().flat_map(|(_, p)| p.iter().map(|(s, _)| *s)).collect();
+    let (low, high) = match (speeds.iter().copied().reduce(f64::min), speeds.iter().copied().reduce(f64::max)) {
+        (Some(a), Some(b)) if b > a => (a - 0.05 * (b - a), b + 0.05 * (b - a)),
+        (Some(a), _) => (a - 50.0, a + 50.0),
         _ => (0.0, 1.0),
     };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (960, 380)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let title = format!("eval track: the daemon's published homographies, a frame every {} ms", result.period_ms);
+        let title = format!("eval track: homographies to the previous frame, a frame every {} ms", result.period_ms);
         let root = root.titled(&title, ("sans-serif", 18)).map_err(|e| e.to_string())?;
         let panels = root.split_evenly((1, 2));
-        type Measure = fn(&super::track::TrackSummary) -> Option<f64>;
+        type Measure = fn(&TrackSummary) -> Option<f64>;
         let measures: [(String, Measure); 2] = [
             ("homography success (corner error < 5 px)".to_string(), |s| (s.pairs > 0).then_some(s.success_rate)),
             (format!("match precision at {precision_px} px"), |s| s.match_precision),
@@ -102,33 +111,33 @@ pub fn track_svg(result: &super::track::TrackResult, precision_px: f64) -> Resul
                 .y_desc("share of frame pairs / matches")
                 .draw()
                 .map_err(|e| e.to_string())?;
-            for (k, &kind) in super::track::MotionKind::ALL.iter().enumerate() {
-                let points: Vec<(f64, f64)> = result
-                    .by_motion_speed
-                    .iter()
-                    .filter(|(m, _, _)| *m == kind)
-                    .filter_map(|(_, speed, s)| measure(s).map(|v| (*speed, v)))
-                    .collect();
+            let mut drawn = 0;
+            for (k, (name, summaries)) in lines.iter().enumerate() {
+                let points: Vec<(f64, f64)> =
+                    summaries.iter().filter_map(|(speed, s)| measure(s).map(|v| (*speed, v))).collect();
                 if points.is_empty() {
                     continue;
                 }
+                drawn += 1;
                 let colour = Palette99::pick(k).to_rgba();
                 chart
                     .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
                     .map_err(|e| e.to_string())?
-                    .label(kind.name())
+                    .label(name.as_str())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
                 chart
                     .draw_series(points.into_iter().map(|p| Circle::new(p, 3, colour.filled())))
                     .map_err(|e| e.to_string())?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerLeft)
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| e.to_string())?;
+            if drawn > 0 {
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::LowerLeft)
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+            }
         }
         root.present().map_err(|e| e.to_string())?;
     }

@@ -14,11 +14,15 @@ use std::sync::atomic::AtomicBool;
 
 use serde::Serialize;
 
+use super::baseline::{Baseline, BaselineError, CvWorker};
 use super::metrics::{SUCCESS_CORNER_ERROR_PX, corner_error, match_precision, mean};
+use super::planar::BASELINE_MAX_KEYPOINTS;
 use crate::daemon::{self, DaemonConfig, DaemonError, DaemonStats};
-use crate::events::SensorSize;
+use crate::encode::{GrayFrame, tencode};
+use crate::events::{EventBatch, SensorSize};
+use crate::features::pair::{Features, PairParams, match_pair};
 use crate::features::{Keypoint, Match};
-use crate::formats::{Format, WriteError, open_writer};
+use crate::formats::{EventReader, Format, ReadOptions, WriteError, open_writer};
 use crate::geometry::Homography;
 use crate::pipeline::{FrameMatch, FrameResult};
 use crate::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, SimError, TextureSource};
@@ -122,6 +126,9 @@ pub struct TrackProtocol {
     pub precision_px: f64,
 }
 
+/// The method name of the daemon's own pairs.
+pub const DAEMON: &str = "eventpoint";
+
 /// Which earlier frame a pair's homography maps from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -135,6 +142,8 @@ pub enum Reference {
 /// One scored homography.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TrackPair {
+    /// Who made the homography: [`DAEMON`], or a baseline's name.
+    pub method: String,
     /// Index of the sequence in [`TrackResult::sequences`].
     pub sequence: usize,
     /// Which earlier frame.
@@ -238,13 +247,15 @@ pub struct TrackResult {
     pub model: PathBuf,
     /// The slicer period, ms (the frame-to-frame gap when nothing is dropped).
     pub period_ms: f64,
-    /// Per reference and gap.
-    pub by_gap: Vec<(Reference, TrackSummary)>,
-    /// Frame-to-previous pairs per motion kind.
-    pub by_motion: Vec<TrackSummary>,
-    /// Frame-to-previous pairs per motion kind and speed: `(kind, speed, summary)`.
-    pub by_motion_speed: Vec<(MotionKind, f64, TrackSummary)>,
-    /// Frames and time.
+    /// Per method, reference and gap: `(method, reference, summary)`.
+    pub by_gap: Vec<(String, Reference, TrackSummary)>,
+    /// Frame-to-previous pairs per method and motion kind.
+    pub by_motion: Vec<(String, TrackSummary)>,
+    /// Frame-to-previous pairs per method, motion kind and speed.
+    pub by_motion_speed: Vec<(String, MotionKind, f64, TrackSummary)>,
+    /// Frame-to-previous pairs per method and speed, over every motion kind.
+    pub by_speed: Vec<(String, f64, TrackSummary)>,
+    /// The daemon's frames and time.
     pub timing: TrackTiming,
     /// Every sequence.
     pub sequences: Vec<SequenceRecord>,
@@ -261,6 +272,12 @@ pub enum TrackError {
     /// The sequence file could not be written.
     #[error(transparent)]
     Write(#[from] WriteError),
+    /// The sequence file could not be read back for the baselines.
+    #[error(transparent)]
+    Read(#[from] crate::formats::ReadError),
+    /// A baseline failed.
+    #[error(transparent)]
+    Baseline(#[from] BaselineError),
     /// The daemon failed.
     #[error("daemon on {path}: {source}")]
     Daemon {
@@ -273,12 +290,14 @@ pub enum TrackError {
 
 /// Runs the daemon configured by `config` (its source, recording and publishing replaced
 /// by each sequence's file, nothing and nothing) over every sequence of `protocol`,
-/// writing each sequence to `scratch` first. `progress` is called after each sequence
-/// with its index and record.
+/// writing each sequence to `scratch` first; then each of `baselines` on the Tencode
+/// frames of the windows the daemon published, frame to previous frame. `progress` is
+/// called after each sequence with its index and record.
 pub fn evaluate(
     config: &DaemonConfig,
     protocol: &TrackProtocol,
     scratch: &Path,
+    mut baselines: Option<(&[Baseline], &mut CvWorker)>,
     mut progress: impl FnMut(usize, &SequenceRecord),
 ) -> Result<TrackResult, TrackError> {
     let mut config = config.clone();
@@ -319,6 +338,13 @@ pub fn evaluate(
         let stats = daemon::run(&config, Arc::new(AtomicBool::new(false)), |r| results.push(r.clone()))
             .map_err(|source| TrackError::Daemon { path: scratch.to_path_buf(), source })?;
         pairs.extend(score(&scene, &results, index, protocol.precision_px));
+        if let Some((methods, worker)) = baselines.as_mut() {
+            let events = EventReader::open(scratch, &ReadOptions::default())?.read_all()?;
+            let params = baseline_params(&config);
+            for &method in methods.iter() {
+                pairs.extend(score_baseline(&scene, &events, &results, index, method, worker, &params, protocol)?);
+            }
+        }
         let record = SequenceRecord {
             texture: texture.clone(),
             motion,
@@ -348,6 +374,7 @@ fn score(scene: &Scene, results: &[FrameResult], sequence: usize, precision_px: 
             let corner_error_px = homography
                 .and_then(|h| corner_error(&Homography(h), &truth, sensor.width as f64, sensor.height as f64));
             pairs.push(TrackPair {
+                method: DAEMON.to_string(),
                 sequence,
                 reference,
                 t_ms: (t_us - t0_us) as f64 / 1e3,
@@ -377,6 +404,76 @@ fn precision(earlier: &[Keypoint], found: &[FrameMatch], truth: &Homography, eps
     match_precision(earlier, &matches, &points, truth, eps_px)
 }
 
+/// The daemon's matching and refinement settings (its tracker section), for the
+/// baselines' matches.
+fn baseline_params(config: &DaemonConfig) -> PairParams {
+    PairParams { refine: config.tracker.refine_params(), ..PairParams::default() }
+}
+
+/// Scores `method` on the frames the daemon published in one sequence, each to the one
+/// before: the same windows, Tencode frames of the same events.
+#[allow(clippy::too_many_arguments)]
+fn score_baseline(
+    scene: &Scene,
+    events: &EventBatch,
+    results: &[FrameResult],
+    sequence: usize,
+    method: Baseline,
+    worker: &mut CvWorker,
+    params: &PairParams,
+    protocol: &TrackProtocol,
+) -> Result<Vec<TrackPair>, TrackError> {
+    let sensor = scene.config.sensor;
+    let (w, h) = (sensor.width as f64, sensor.height as f64);
+    let gray = |r: &FrameResult| tencode::gray(events, events.window(r.window.t0_us, r.window.t1_us), r.window, sensor);
+    let features = |worker: &mut CvWorker, frame: &GrayFrame| -> Result<Option<Features>, TrackError> {
+        if method.is_dense() {
+            return Ok(None);
+        }
+        let mut f = worker.features(method, frame, BASELINE_MAX_KEYPOINTS)?;
+        f.patches = params.patches(frame);
+        Ok(Some(f))
+    };
+    let mut pairs = Vec::new();
+    let mut earlier: Option<(GrayFrame, Option<Features>)> = None;
+    for (k, current) in results.iter().enumerate() {
+        let frame = gray(current);
+        let found = features(worker, &frame)?;
+        if let (Some((previous_frame, previous_features)), Some(previous)) =
+            (&earlier, k.checked_sub(1).map(|p| &results[p]))
+        {
+            let t_us = current.window.t1_us;
+            if let Some(truth) = scene.sensor_homography(previous.window.t1_us, t_us) {
+                let (estimate, precision, matches, inliers) = match (previous_features, &found) {
+                    (Some(a), Some(b)) => {
+                        let pair = match_pair(a, b, params);
+                        let precision =
+                            match_precision(&a.keypoints, &pair.matches, &pair.points_b, &truth, protocol.precision_px);
+                        let inliers = pair.homography.as_ref().map_or(0, |e| e.inlier_count);
+                        (pair.homography.ok().map(|e| e.homography), precision, pair.matches.len(), inliers)
+                    }
+                    _ => (worker.align(previous_frame, &frame)?, None, 0, 0),
+                };
+                let corner_error_px = estimate.and_then(|e| corner_error(&e, &truth, w, h));
+                pairs.push(TrackPair {
+                    method: method.name().to_string(),
+                    sequence,
+                    reference: Reference::Previous,
+                    t_ms: (t_us - scene.config.t_start_us) as f64 / 1e3,
+                    gap_ms: (t_us - previous.window.t1_us) as f64 / 1e3,
+                    corner_error_px,
+                    success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
+                    match_precision: precision,
+                    matches,
+                    inliers,
+                });
+            }
+        }
+        earlier = Some((frame, found));
+    }
+    Ok(pairs)
+}
+
 /// Gap classes: whole slicer periods up to 3, then "4 or more".
 const GAP_CLASSES: i64 = 4;
 
@@ -392,36 +489,49 @@ fn summarize(
         let ms = c as f64 * period_ms;
         if c < GAP_CLASSES { format!("{ms} ms") } else { format!("≥ {ms} ms") }
     };
+    let mut methods: Vec<String> = vec![DAEMON.to_string()];
+    for p in &pairs {
+        if !methods.contains(&p.method) {
+            methods.push(p.method.clone());
+        }
+    }
     let mut by_gap = Vec::new();
-    for reference in [Reference::Previous, Reference::Keyframe] {
-        for c in 1..=GAP_CLASSES {
-            let group: Vec<&TrackPair> = pairs.iter().filter(|p| p.reference == reference && class(p) == c).collect();
-            if !group.is_empty() {
-                by_gap.push((reference, TrackSummary::of(label(c), group.into_iter())));
+    for method in &methods {
+        for reference in [Reference::Previous, Reference::Keyframe] {
+            for c in 1..=GAP_CLASSES {
+                let group: Vec<&TrackPair> =
+                    pairs.iter().filter(|p| &p.method == method && p.reference == reference && class(p) == c).collect();
+                if !group.is_empty() {
+                    by_gap.push((method.clone(), reference, TrackSummary::of(label(c), group.into_iter())));
+                }
             }
         }
     }
-    let to_previous = |p: &&TrackPair| p.reference == Reference::Previous;
-    let by_motion = protocol
-        .motions
-        .iter()
-        .map(|&kind| {
-            let group = pairs.iter().filter(to_previous).filter(|p| sequences[p.sequence].motion == kind);
-            TrackSummary::of(kind.name().to_string(), group)
-        })
-        .collect();
-    let by_motion_speed = protocol
-        .motions
-        .iter()
-        .flat_map(|&kind| protocol.speeds_px_s.iter().map(move |&speed| (kind, speed)))
-        .map(|(kind, speed)| {
-            let group = pairs.iter().filter(to_previous).filter(|p| {
-                let s = &sequences[p.sequence];
-                s.motion == kind && s.speed_px_s == speed
-            });
-            (kind, speed, TrackSummary::of(format!("{} {speed} px/s", kind.name()), group))
-        })
-        .collect();
+    let to_previous = |method: &str| {
+        let method = method.to_string();
+        pairs.iter().filter(move |p| p.method == method && p.reference == Reference::Previous)
+    };
+    let mut by_motion = Vec::new();
+    let mut by_motion_speed = Vec::new();
+    let mut by_speed = Vec::new();
+    for method in &methods {
+        for &kind in &protocol.motions {
+            let group = to_previous(method).filter(|p| sequences[p.sequence].motion == kind);
+            by_motion.push((method.clone(), TrackSummary::of(kind.name().to_string(), group)));
+            for &speed in &protocol.speeds_px_s {
+                let group = to_previous(method).filter(|p| {
+                    let s = &sequences[p.sequence];
+                    s.motion == kind && s.speed_px_s == speed
+                });
+                let summary = TrackSummary::of(format!("{} {speed} px/s", kind.name()), group);
+                by_motion_speed.push((method.clone(), kind, speed, summary));
+            }
+        }
+        for &speed in &protocol.speeds_px_s {
+            let group = to_previous(method).filter(|p| sequences[p.sequence].speed_px_s == speed);
+            by_speed.push((method.clone(), speed, TrackSummary::of(format!("{speed} px/s"), group)));
+        }
+    }
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(0.0)
@@ -441,7 +551,7 @@ fn summarize(
             stats(|d| d.stages.track_ms[0]),
         ],
     };
-    TrackResult { model, period_ms, by_gap, by_motion, by_motion_speed, timing, sequences, pairs }
+    TrackResult { model, period_ms, by_gap, by_motion, by_motion_speed, by_speed, timing, sequences, pairs }
 }
 
 /// The summaries as markdown: per gap, per motion kind, and the frames and times.
@@ -461,21 +571,27 @@ pub fn markdown(result: &TrackResult, precision_px: f64) -> String {
         )
     };
     let mut md = format!("model `{}`, a frame every {} ms\n\n", result.model.display(), result.period_ms);
-    md += &format!("| reference | gap {header}|---|---|---|---|---|---|---|---|\n");
-    for (reference, s) in &result.by_gap {
+    md += &format!("| method | reference | gap {header}|---|---|---|---|---|---|---|---|---|\n");
+    for (method, reference, s) in &result.by_gap {
         let name = match reference {
             Reference::Previous => "previous frame",
             Reference::Keyframe => "keyframe",
         };
-        md += &format!("| {name} | {} {}", s.group, row(s));
+        md += &format!("| {method} | {name} | {} {}", s.group, row(s));
     }
-    md += &format!("\n| motion (to previous) {header}|---|---|---|---|---|---|---|\n");
-    for s in result.by_motion.iter().chain(result.by_motion_speed.iter().map(|(_, _, s)| s)) {
-        md += &format!("| {} {}", s.group, row(s));
+    md += &format!("\n| method | to previous {header}|---|---|---|---|---|---|---|---|\n");
+    let groups = result
+        .by_motion
+        .iter()
+        .map(|(m, s)| (m, s))
+        .chain(result.by_speed.iter().map(|(m, _, s)| (m, s)))
+        .chain(result.by_motion_speed.iter().map(|(m, _, _, s)| (m, s)));
+    for (method, s) in groups {
+        md += &format!("| {method} | {} {}", s.group, row(s));
     }
     let t = &result.timing;
     md += &format!(
-        "\nframes: {} due, {} tracked, {} dropped (overload), {} windows skipped (sparse); latency p50 {:.1} ms \
+        "\nthe daemon's frames: {} due, {} tracked, {} dropped (overload), {} windows skipped (sparse); latency p50 {:.1} ms \
          (median over sequences), p99 {:.1} ms (worst sequence); stage medians: encode {:.1}, infer {:.1}, \
          post-process {:.1}, track {:.1} ms\n",
         t.frames_due,
