@@ -5,27 +5,55 @@
 //! A keypoint inherits the id of the previous-frame keypoint it matches (an inlier of
 //! the previous-frame homography when there is one, any mutual match otherwise); others
 //! start new tracks. The keyframe is replaced by the current frame when its homography
-//! fails or keeps fewer than `min_keyframe_inliers` inliers.
+//! fails or keeps fewer than `min_keyframe_inliers` inliers, or fewer than
+//! `min_keyframe_inlier_share` of the previous-frame pair's.
+//!
+//! With `guided_radius_px`, both pairs are matched where the motion so far predicts
+//! ([`match_pair_guided`]): the previous frame by the last frame-to-frame homography
+//! (constant velocity), the keyframe by that step after the keyframe's last homography.
+//! A guided pair that keeps fewer than `min_keyframe_inliers` inliers (the prediction
+//! was wrong: a jolt, a dropped frame) is matched again over the whole frame.
 
 use serde::Serialize;
 
-use crate::features::pair::{Features, PairParams, PairResult, match_pair};
+use crate::features::pair::{Features, PairParams, PairResult, match_pair, match_pair_guided};
+use crate::geometry::Homography;
 
 /// Tracker settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackerParams {
     /// Matching and estimation.
     pub pair: PairParams,
-    /// Fewest keyframe inliers before the keyframe is replaced.
+    /// Fewest keyframe inliers before the keyframe is replaced (and fewest inliers of a
+    /// guided pair before it is matched again over the whole frame).
     pub min_keyframe_inliers: usize,
+    /// How far from its predicted position a match may lie, pixels (0: no guided
+    /// matching, every pair over the whole frame).
+    pub guided_radius_px: f32,
+    /// The keyframe is also replaced when its pair keeps fewer inliers than this share
+    /// of the previous-frame pair's: a keyframe seen that much worse than the last frame
+    /// gives a homography too loose to publish.
+    pub min_keyframe_inlier_share: f32,
 }
 
+/// [`TrackerParams::min_keyframe_inlier_share`] by default.
+pub const MIN_KEYFRAME_INLIER_SHARE: f32 = 0.5;
+
+/// [`TrackerParams::guided_radius_px`] by default: at 700 px/s a constant-velocity
+/// prediction 50 ms ahead is off by up to about 10 px where the motion turns.
+pub const GUIDED_RADIUS_PX: f32 = 24.0;
+
 impl Default for TrackerParams {
-    /// The daemon's defaults: match refinement on (about 4–9 ms a pair of 1000 matches
+    /// The daemon's defaults: match refinement on (about 4 ms a pair of 1000 matches
     /// with AVX2), which with the shipped strided-stem model fits 20 frames/s at 640×480
-    /// on a 2-core machine (README, Performance).
+    /// on a 2-core machine (README, Performance), and guided matching.
     fn default() -> Self {
-        Self { pair: PairParams::default(), min_keyframe_inliers: 20 }
+        Self {
+            pair: PairParams::default(),
+            min_keyframe_inliers: 20,
+            guided_radius_px: GUIDED_RADIUS_PX,
+            min_keyframe_inlier_share: MIN_KEYFRAME_INLIER_SHARE,
+        }
     }
 }
 
@@ -71,6 +99,10 @@ pub struct Tracker {
     params: TrackerParams,
     previous: Option<TrackedFrame>,
     keyframe: Option<TrackedFrame>,
+    /// The last frame-to-previous homography: the constant-velocity prediction.
+    step: Option<Homography>,
+    /// The keyframe's homography to the previous frame.
+    keyframe_to_previous: Option<Homography>,
     next_id: u64,
     stats: TrackerStats,
 }
@@ -89,23 +121,40 @@ impl Tracker {
     /// Adds the frame of time `t_us`.
     pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
         self.stats.frames += 1;
-        let p = &self.params.pair;
+        let (p, radius, min_inliers) =
+            (&self.params.pair, self.params.guided_radius_px, self.params.min_keyframe_inliers);
         let current = &features;
+        let pair_with = |earlier: &Features, prediction: Option<Homography>| match prediction.filter(|_| radius > 0.0) {
+            Some(predicted) => {
+                let guided = match_pair_guided(earlier, current, p, &predicted, radius);
+                if guided.homography.as_ref().is_ok_and(|h| h.inlier_count >= min_inliers) {
+                    guided
+                } else {
+                    match_pair(earlier, current, p)
+                }
+            }
+            None => match_pair(earlier, current, p),
+        };
+        let (pair_with, step) = (&pair_with, self.step);
+        let keyed_prediction = self.step.zip(self.keyframe_to_previous).map(|(s, k)| s.compose(&k));
         let (to_previous, to_keyframe) = match (&self.previous, &self.keyframe) {
             (None, _) => (None, None),
             // Right after a keyframe change the keyframe is the previous frame: match once.
             (Some(prev), Some(key)) if key.t_us == prev.t_us => {
-                let pair = match_pair(&prev.features, current, p);
+                let pair = pair_with(&prev.features, step);
                 (Some(pair.clone()), Some(pair))
             }
             // Two independent pairs: the keyframe's on a second thread, so the frame's
             // latency is the slower of the two rather than their sum.
             (Some(prev), key) => std::thread::scope(|scope| {
-                let keyed = key.as_ref().map(|key| scope.spawn(move || match_pair(&key.features, current, p)));
-                let to_previous = match_pair(&prev.features, current, p);
+                let keyed = key.as_ref().map(|key| scope.spawn(move || pair_with(&key.features, keyed_prediction)));
+                let to_previous = pair_with(&prev.features, step);
                 (Some(to_previous), keyed.map(|h| h.join().expect("keyframe matching thread")))
             }),
         };
+        let estimate =
+            |pair: &Option<PairResult>| pair.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| h.homography);
+        self.step = estimate(&to_previous);
         let mut track_ids = vec![u64::MAX; features.keypoints.len()];
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
             for (k, m) in pair.matches.iter().enumerate() {
@@ -120,9 +169,14 @@ impl Tracker {
             self.next_id += 1;
             self.stats.tracks_started += 1;
         }
-        let keyframe_ok = to_keyframe.as_ref().is_some_and(|pair| {
-            pair.homography.as_ref().is_ok_and(|h| h.inlier_count >= self.params.min_keyframe_inliers)
-        });
+        let inliers = |pair: &Option<PairResult>| {
+            pair.as_ref().and_then(|p| p.homography.as_ref().ok()).map_or(0, |h| h.inlier_count)
+        };
+        let needed = self
+            .params
+            .min_keyframe_inliers
+            .max((self.params.min_keyframe_inlier_share * inliers(&to_previous) as f32).ceil() as usize);
+        let keyframe_ok = to_keyframe.is_some() && inliers(&to_keyframe) >= needed;
         let frame = TrackedFrame { t_us, features, track_ids: track_ids.clone() };
         let new_keyframe = !keyframe_ok;
         let keyframe_t_us = if new_keyframe { t_us } else { self.keyframe.as_ref().map_or(t_us, |k| k.t_us) };
@@ -130,6 +184,8 @@ impl Tracker {
             self.keyframe = Some(frame.clone());
             self.stats.keyframes += 1;
         }
+        // A new keyframe is this frame, the previous one of the next: matched once then.
+        self.keyframe_to_previous = if new_keyframe { None } else { estimate(&to_keyframe) };
         self.previous = Some(frame);
         TrackUpdate { t_us, track_ids, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
     }

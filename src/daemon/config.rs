@@ -220,12 +220,18 @@ impl Default for InferenceSection {
     }
 }
 
+/// Largest `tracker.guided_radius_px`: past this a prediction constrains little.
+const MAX_GUIDED_RADIUS_PX: usize = 256;
+
 /// `[tracker]`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerSection {
     /// Fewest keyframe inliers before the keyframe is replaced.
     pub min_keyframe_inliers: usize,
+    /// The keyframe is also replaced when it keeps fewer inliers than this percentage of
+    /// the previous-frame pair's.
+    pub min_keyframe_inlier_percent: usize,
     /// Keypoints kept per frame, strongest first (0: all): matching cost grows with
     /// the square of the count.
     pub max_keypoints: usize,
@@ -238,6 +244,9 @@ pub struct TrackerSection {
     /// Farthest refinement moves a match along each axis, half-resolution pixels
     /// (twice that in frame pixels).
     pub refine_search_radius: usize,
+    /// How far from where the motion so far predicts a match may lie, pixels (0: every
+    /// pair matched over the whole frame); see [`crate::track`].
+    pub guided_radius_px: usize,
 }
 
 impl TrackerSection {
@@ -255,12 +264,14 @@ impl Default for TrackerSection {
         let refine = crate::features::RefineParams::default();
         Self {
             min_keyframe_inliers: 20,
+            min_keyframe_inlier_percent: (crate::track::MIN_KEYFRAME_INLIER_SHARE * 100.0).round() as usize,
             max_keypoints: 1000,
             // On: what lifts the learned features above classical ones; with the shipped
             // strided-stem model it fits beside inference at 20 frames/s on 2 AVX2 cores.
             refine: true,
             refine_patch_radius: refine.patch_radius,
             refine_search_radius: refine.search_radius,
+            guided_radius_px: crate::track::GUIDED_RADIUS_PX as usize,
         }
     }
 }
@@ -341,6 +352,18 @@ impl DaemonConfig {
             return Err("tracker.refine_patch_radius must be at least 1".into());
         }
         let max_search = crate::features::refine::MAX_SEARCH_RADIUS;
+        if self.tracker.min_keyframe_inlier_percent > 100 {
+            return Err(format!(
+                "tracker.min_keyframe_inlier_percent = {} must be at most 100",
+                self.tracker.min_keyframe_inlier_percent
+            ));
+        }
+        if self.tracker.guided_radius_px > MAX_GUIDED_RADIUS_PX {
+            return Err(format!(
+                "tracker.guided_radius_px = {} must be at most {MAX_GUIDED_RADIUS_PX} (0 turns guided matching off)",
+                self.tracker.guided_radius_px
+            ));
+        }
         if self.tracker.refine_search_radius > max_search {
             return Err(format!(
                 "tracker.refine_search_radius = {} must be at most {max_search}",

@@ -233,7 +233,12 @@ pub fn run(
     let mut pair = PairParams::for_model(models[0].info());
     pair.detector.top_k = (config.tracker.max_keypoints > 0).then_some(config.tracker.max_keypoints);
     pair.refine = config.tracker.refine_params();
-    let tracker_params = TrackerParams { pair, min_keyframe_inliers: config.tracker.min_keyframe_inliers };
+    let tracker_params = TrackerParams {
+        pair,
+        min_keyframe_inliers: config.tracker.min_keyframe_inliers,
+        guided_radius_px: config.tracker.guided_radius_px as f32,
+        min_keyframe_inlier_share: config.tracker.min_keyframe_inlier_percent as f32 / 100.0,
+    };
     let wall_per_event_s = config.source.speed.wall_per_event_s().map_err(DaemonError::Config)?;
     let wall_clock = config.slicer.wall_clock(config.source.kind);
     let tick_period = Duration::from_secs_f64(config.slicer.period_ms * 1e-3);

@@ -1,12 +1,17 @@
 //! Descriptor matching: mutual nearest neighbours on cosine similarity (8-bit
 //! similarities), with an optional ratio test and minimum
-//! similarity; and mutual nearest neighbours on Hamming distance for binary descriptors
-//! (ORB baselines).
+//! similarity; the same among the pairs a predicted motion allows (guided matching, f32);
+//! and mutual nearest neighbours on Hamming distance for binary descriptors (ORB
+//! baselines).
+
+use std::collections::HashMap;
 
 use ndarray::{Array2, ArrayView2};
 use serde::Serialize;
 
+use super::Keypoint;
 use super::int8::{self, QuantizedDescriptors};
+use crate::geometry::Homography;
 
 /// A correspondence between row `i` of the first set and row `j` of the second.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -130,6 +135,80 @@ pub fn match_binary(a: &[[u8; 32]], b: &[[u8; 32]], params: &MatchParams) -> Vec
         .collect()
 }
 
+/// Mutual nearest neighbours among the pairs a predicted motion allows: keypoint `i` of
+/// `a` may match keypoint `j` of `b` only when `j` lies within `radius_px` of where
+/// `predicted` maps `i`. Float descriptors only (the tracker's); the similarity is the
+/// exact f32 cosine, and the ratio test and minimum similarity apply as in
+/// [`match_descriptors`] (the ratio among the allowed candidates). Ties go to the lower
+/// index.
+///
+/// Why: over long gaps (the tracker's keyframe) a structure's descriptor drifts and its
+/// nearest neighbour in the whole frame is often elsewhere, while its true match is the
+/// best one near where the motion so far puts it.
+pub fn match_guided(
+    a_keypoints: &[Keypoint],
+    a: &FloatDescriptors,
+    b_keypoints: &[Keypoint],
+    b: &FloatDescriptors,
+    predicted: &Homography,
+    radius_px: f32,
+    params: &MatchParams,
+) -> Vec<Match> {
+    if a_keypoints.is_empty() || b_keypoints.is_empty() || a.values.ncols() != b.values.ncols() || radius_px <= 0.0 {
+        return Vec::new();
+    }
+    // b's keypoints in square cells of the radius: the candidates of a point lie in the
+    // 3 × 3 cells around it.
+    let cell = |v: f32| (v / radius_px).floor() as i64;
+    let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for (j, k) in b_keypoints.iter().enumerate() {
+        cells.entry((cell(k.x), cell(k.y))).or_default().push(j);
+    }
+    let radius_sq = radius_px * radius_px;
+    // Per row of a: best j, its similarity, the second best; per row of b: best i.
+    let mut rows: Vec<Option<(usize, f32, f32)>> = vec![None; a_keypoints.len()];
+    let mut cols: Vec<Option<(f32, usize)>> = vec![None; b_keypoints.len()];
+    for (i, k) in a_keypoints.iter().enumerate() {
+        let Some((px, py)) = predicted.apply(k.x as f64, k.y as f64) else { continue };
+        let (px, py) = (px as f32, py as f32);
+        let (cx, cy) = (cell(px), cell(py));
+        let (mut best, mut second) = (None::<(usize, f32)>, f32::NEG_INFINITY);
+        let da = a.values.row(i);
+        for (x, y) in (cx - 1..=cx + 1).flat_map(|x| (cy - 1..=cy + 1).map(move |y| (x, y))) {
+            for &j in cells.get(&(x, y)).map_or(&[][..], Vec::as_slice) {
+                let q = &b_keypoints[j];
+                if (q.x - px).powi(2) + (q.y - py).powi(2) > radius_sq {
+                    continue;
+                }
+                let s = da.dot(&b.values.row(j));
+                match best {
+                    Some((bj, bs)) if s < bs || (s == bs && j > bj) => second = second.max(s),
+                    Some((_, bs)) => {
+                        second = second.max(bs);
+                        best = Some((j, s));
+                    }
+                    None => best = Some((j, s)),
+                }
+                if cols[j].is_none_or(|(cs, ci)| s > cs || (s == cs && i < ci)) {
+                    cols[j] = Some((s, i));
+                }
+            }
+        }
+        rows[i] = best.map(|(j, s)| (j, s, second));
+    }
+    let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();
+    rows.iter()
+        .enumerate()
+        .filter_map(|(i, row)| row.map(|r| (i, r)))
+        .filter(|&(i, (j, _, _))| cols[j].is_some_and(|(_, ci)| ci == i))
+        .filter(|&(_, (_, s, second))| {
+            params.ratio.is_none_or(|r| second == f32::NEG_INFINITY || dist(s) < r * dist(second))
+        })
+        .filter(|&(_, (_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
+        .map(|(i, (j, s, _))| Match { i, j, similarity: s })
+        .collect()
+}
+
 /// Mutual nearest neighbours between unit descriptors `a` [N, D] and `b` [M, D].
 ///
 /// Nearest neighbours are found on 8-bit similarities ([`super::int8`]), ties going to
@@ -198,6 +277,35 @@ mod tests {
         let tight = MatchParams { min_similarity: Some(0.99), ..Default::default() };
         assert_eq!(pairs(match_descriptors(a.view(), b.view(), &tight)), vec![(1, 0)]);
         assert!(match_descriptors(a.view(), array![[1.0, 0.0, 0.0]].view(), &MatchParams::default()).is_empty());
+    }
+
+    #[test]
+    fn guided_matching_takes_the_best_candidate_near_the_prediction() {
+        let kp = |x: f32, y: f32| Keypoint { x, y, score: 1.0 };
+        let unit = |v: [f32; 3]| {
+            let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            [v[0] / n, v[1] / n, v[2] / n]
+        };
+        let rows = |v: &[[f32; 3]]| FloatDescriptors::new(Array2::from_shape_fn((v.len(), 3), |(r, c)| v[r][c]));
+        // a0 at (10, 10) moves by (+30, 0); its descriptor drifted, so b's decoy at
+        // (200, 100) is the nearest in the whole frame, and its true match b1 at (40, 10)
+        // only the best near the prediction. a1 at (100, 50) -> b2 at (130, 50).
+        let a_kp = [kp(10.0, 10.0), kp(100.0, 50.0)];
+        let a = rows(&[unit([1.0, 0.0, 0.0]), unit([0.0, 1.0, 0.0])]);
+        let b_kp = [kp(200.0, 100.0), kp(40.0, 10.0), kp(130.0, 50.0)];
+        let b = rows(&[unit([1.0, 0.0, 0.0]), unit([0.8, 0.0, 0.6]), unit([0.0, 1.0, 0.1])]);
+        let pairs = |m: Vec<Match>| m.iter().map(|m| (m.i, m.j)).collect::<Vec<_>>();
+        assert_eq!(pairs(match_float(&a, &b, &MatchParams::default())), vec![(0, 0), (1, 2)]);
+        let shift = Homography([[1.0, 0.0, 30.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
+        let guided = match_guided(&a_kp, &a, &b_kp, &b, &shift, 8.0, &MatchParams::default());
+        assert_eq!(pairs(guided.clone()), vec![(0, 1), (1, 2)]);
+        assert!((guided[0].similarity - 0.8).abs() < 1e-6, "the exact cosine");
+        // Nothing within the radius of a wrong prediction: no match.
+        let wrong = Homography([[1.0, 0.0, -60.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
+        assert!(match_guided(&a_kp, &a, &b_kp, &b, &wrong, 8.0, &MatchParams::default()).is_empty());
+        // A minimum similarity drops the drifted match.
+        let strict = MatchParams { min_similarity: Some(0.9), ..Default::default() };
+        assert_eq!(pairs(match_guided(&a_kp, &a, &b_kp, &b, &shift, 8.0, &strict)), vec![(1, 2)]);
     }
 
     #[test]

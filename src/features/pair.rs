@@ -6,13 +6,13 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::matching::{Descriptors, FloatDescriptors, match_any};
+use super::matching::{Descriptors, FloatDescriptors, match_any, match_guided};
 use super::refine::refine_point;
 use super::{
     DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
 };
 use crate::encode::GrayFrame;
-use crate::geometry::{HomographyEstimate, NoHomography, RansacParams, estimate_homography};
+use crate::geometry::{Homography, HomographyEstimate, NoHomography, RansacParams, estimate_homography};
 use crate::infer::{Model, ModelError};
 
 /// Keypoints and their descriptors (one each, in the same order).
@@ -127,7 +127,39 @@ pub struct PairResult {
 /// nowhere near the matched keypoint (ZNCC ≤ 0 over the whole search window).
 pub fn match_pair(a: &Features, b: &Features, params: &PairParams) -> PairResult {
     let t0 = Instant::now();
-    let mut matches = match_any(&a.descriptors, &b.descriptors, &params.matching);
+    let matches = match_any(&a.descriptors, &b.descriptors, &params.matching);
+    refine_and_estimate(a, b, params, matches, t0)
+}
+
+/// [`match_pair`] with the matches restricted to keypoints of `b` within `radius_px` of
+/// where `predicted` maps those of `a` ([`match_guided`]; binary descriptors are matched
+/// over the whole frame).
+pub fn match_pair_guided(
+    a: &Features,
+    b: &Features,
+    params: &PairParams,
+    predicted: &Homography,
+    radius_px: f32,
+) -> PairResult {
+    let t0 = Instant::now();
+    let matches = match (&a.descriptors, &b.descriptors) {
+        (Descriptors::Float(da), Descriptors::Float(db)) => {
+            match_guided(&a.keypoints, da, &b.keypoints, db, predicted, radius_px, &params.matching)
+        }
+        _ => match_any(&a.descriptors, &b.descriptors, &params.matching),
+    };
+    refine_and_estimate(a, b, params, matches, t0)
+}
+
+/// The rest of a pair from its matches (found since `t0`): refinement when on, then the
+/// homography.
+fn refine_and_estimate(
+    a: &Features,
+    b: &Features,
+    params: &PairParams,
+    mut matches: Vec<Match>,
+    t0: Instant,
+) -> PairResult {
     let t1 = Instant::now();
     let point = |k: &Keypoint| [k.x as f64, k.y as f64];
     let mut pb: Vec<[f64; 2]> = matches.iter().map(|m| point(&b.keypoints[m.j])).collect();
