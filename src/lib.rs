@@ -4,13 +4,15 @@
 //! [`buffer`] (the daemon's ring buffer) → [`encode`] (Tencode and other frames) →
 //! [`features`] (keypoints, descriptors, matching) → [`geometry`] (homographies), with
 //! [`sim`] (the event simulator that provides ground truth), [`dataset`] (training
-//! samples from it) and [`eval`] (protocols with ground truth) beside them.
+//! samples from it) and [`eval`] (protocols with ground truth) beside them; [`charts`]
+//! draws what evaluation and training report.
 
 // `!(x > limit)` is how the code rejects NaN together with small values; the
 // `partial_cmp` spelling clippy suggests reads worse.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod buffer;
+pub mod charts;
 pub mod daemon;
 pub mod dataset;
 pub mod encode;

@@ -286,7 +286,10 @@ fn eval_planar_tabulates_every_gap() {
     assert_eq!(seeds.into_iter().collect::<Vec<_>>(), vec![0, 1]);
     assert!(std::fs::read_to_string(out.join("planar.md")).unwrap().starts_with("| method |"));
     let svg = std::fs::read_to_string(out.join("planar.svg")).unwrap();
-    assert_eq!(svg.matches("<polyline").count(), 6, "two panels, three methods");
+    for method in ["probe", "orb", "sift"] {
+        assert_eq!(svg.matches(&format!("\n{method}\n")).count(), 2, "{method} in the legend of both panels");
+    }
+    assert!(svg.contains("gap between the frames, ms") && svg.contains("match precision at 3 px"), "axis and titles");
     let well_formed =
         svg.match_indices('<').all(|(i, _)| svg[i + 1..].starts_with(|c: char| c.is_ascii_alphabetic() || c == '/'));
     assert!(well_formed, "every `<` opens a tag: {svg}");
@@ -482,4 +485,21 @@ fn eval_track_scores_every_published_homography() {
     let (success, _, stderr) =
         eventpoint(&args(&["--model", "no/such.onnx"]).iter().map(String::as_str).collect::<Vec<_>>());
     assert!(!success && stderr.contains("no/such.onnx") && stderr.contains("daemon.toml"), "{stderr}");
+}
+
+/// `chart loss` draws a training run's loss log with axes, a legend and its stages; a
+/// malformed line is an error naming the file and line.
+#[test]
+fn chart_loss_draws_the_shipped_models_loss_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("loss.svg");
+    ok(&["chart", "loss", "models/eventpoint.loss.csv", "--out", out.to_str().unwrap()]);
+    let svg = std::fs::read_to_string(&out).unwrap();
+    for text in ["training step", "loss (log scale)", "validation", "\nstem\n", "\noutputs-fine\n"] {
+        assert!(svg.contains(text), "{text:?} missing");
+    }
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "step,stage,split,loss\n1,a,train,0.5\n2,a,train,lots\n").unwrap();
+    let (success, _, stderr) = eventpoint(&["chart", "loss", bad.to_str().unwrap()]);
+    assert!(!success && stderr.contains("bad.csv:3") && stderr.contains("lots"), "{stderr}");
 }

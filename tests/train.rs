@@ -290,7 +290,7 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
         log.lines().map(|l| l.rsplit_once(',').map_or(l, |(head, _)| head).to_string()).collect()
     };
     assert_eq!(losses(&log), losses(&std::fs::read_to_string(straight.path().join("loss.csv")).unwrap()));
-    for file in ["model.onnx", "loss.png", "checkpoint/optimizer.bpk", "checkpoint/state.json"] {
+    for file in ["model.onnx", "loss.svg", "checkpoint/optimizer.bpk", "checkpoint/state.json"] {
         assert!(split.path().join(file).is_file(), "{file} written");
     }
     // The exported model runs and its outputs have the contract's shapes.

@@ -297,7 +297,8 @@ fn planar(args: PlanarArgs) -> Result<()> {
     let json: Vec<_> =
         results.iter().map(|(m, r)| serde_json::json!({"method": m, "gaps": r.gaps, "pairs": r.pairs})).collect();
     std::fs::write(args.out.join("planar.json"), serde_json::to_string_pretty(&json)?)?;
-    std::fs::write(args.out.join("planar.svg"), eventpoint::eval::plot::planar_svg(&rows))?;
+    let svg = eventpoint::eval::plot::planar_svg(&rows, protocol.precision_px).map_err(anyhow::Error::msg)?;
+    std::fs::write(args.out.join("planar.svg"), svg)?;
     println!("saved {}", args.out.join("planar.{md,json,svg}").display());
     Ok(())
 }

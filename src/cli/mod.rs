@@ -1,5 +1,6 @@
 //! Subcommands of the `eventpoint` tool, one module each.
 
+mod chart;
 mod convert;
 mod demo;
 mod encode;
@@ -48,6 +49,8 @@ enum Command {
     Match(pair::Args),
     /// Evaluate models on a protocol with ground truth.
     Eval(eval::Args),
+    /// Draw a chart again from saved numbers (a training run's loss curve).
+    Chart(chart::Args),
     /// Run a file through the processing chain (slicer, model, tracker); record MCAP.
     Replay(replay::Args),
     /// The streaming daemon: source, ring buffer, slicer, inference, tracker, sinks.
@@ -126,6 +129,7 @@ pub fn run() -> ExitCode {
         Command::Convert(a) => convert::run(a),
         Command::Match(a) => pair::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Chart(a) => chart::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Run(a) => run::run(a),
         #[cfg(feature = "zenoh")]

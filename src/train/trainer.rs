@@ -5,7 +5,7 @@
 //! A run lives in one directory:
 //! - `checkpoint/` — `model.bpk`, `optimizer.bpk` (burnpack) and `state.json` (step,
 //!   configuration), replaced as a whole at each checkpoint so a crash leaves the last one;
-//! - `loss.csv` — one row per step (and validation rows), `loss.png` — the curve;
+//! - `loss.csv` — one row per step (and validation rows), `loss.svg` — the curve;
 //! - `model.onnx` — the exported net of the last checkpoint.
 //!
 //! Every random choice (initial weights, each step's samples, pseudo-label warps) is drawn
@@ -31,7 +31,6 @@ use super::config::{Labels, OptimizerKind, TrainConfig};
 use super::distill::{Teacher, distill_loss};
 use super::loss::{descriptor_loss, focal_loss, one_hot};
 use super::net::EventPointNet;
-use super::plot;
 use crate::dataset::{FRAMES, Sample};
 use crate::rng::Rng;
 
@@ -432,7 +431,7 @@ fn save_checkpoint(
     let tmp = dir.join("model.onnx.new");
     std::fs::write(&tmp, onnx)?;
     std::fs::rename(&tmp, dir.join("model.onnx"))?;
-    plot::loss_curve(&dir.join("loss.csv"), &dir.join("loss.png"))?;
+    std::fs::write(dir.join("loss.svg"), crate::charts::loss_svg(&dir.join("loss.csv"))?)?;
     Ok(())
 }
 
