@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::matching::{Descriptors, FloatDescriptors, match_any, match_guided};
-use super::refine::refine_point;
+use super::refine::{refine_point, refine_point_shaped};
 use super::{
     DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
 };
@@ -128,12 +128,13 @@ pub struct PairResult {
 pub fn match_pair(a: &Features, b: &Features, params: &PairParams) -> PairResult {
     let t0 = Instant::now();
     let matches = match_any(&a.descriptors, &b.descriptors, &params.matching);
-    refine_and_estimate(a, b, params, matches, t0)
+    refine_and_estimate(a, b, params, matches, None, t0)
 }
 
 /// [`match_pair`] with the matches restricted to keypoints of `b` within `radius_px` of
 /// where `predicted` maps those of `a` ([`match_guided`]; binary descriptors are matched
-/// over the whole frame).
+/// over the whole frame), and each refined with frame 1's patch shaped by `predicted`
+/// there ([`refine_point_shaped`]: zoom and rotation between the frames).
 pub fn match_pair_guided(
     a: &Features,
     b: &Features,
@@ -148,16 +149,17 @@ pub fn match_pair_guided(
         }
         _ => match_any(&a.descriptors, &b.descriptors, &params.matching),
     };
-    refine_and_estimate(a, b, params, matches, t0)
+    refine_and_estimate(a, b, params, matches, Some(predicted), t0)
 }
 
-/// The rest of a pair from its matches (found since `t0`): refinement when on, then the
-/// homography.
+/// The rest of a pair from its matches (found since `t0`): refinement when on (with the
+/// patches shaped by `predicted` where given), then the homography.
 fn refine_and_estimate(
     a: &Features,
     b: &Features,
     params: &PairParams,
     mut matches: Vec<Match>,
+    predicted: Option<&Homography>,
     t0: Instant,
 ) -> PairResult {
     let t1 = Instant::now();
@@ -167,7 +169,13 @@ fn refine_and_estimate(
         let mut kept = 0;
         for k in 0..matches.len() {
             let (p, q) = (&a.keypoints[matches[k].i], &b.keypoints[matches[k].j]);
-            match refine_point(patches_a, [p.x, p.y], patches_b, [q.x, q.y], refine) {
+            let shape =
+                predicted.and_then(|h| h.jacobian(p.x as f64, p.y as f64)).map(|j| j.map(|r| r.map(|v| v as f32)));
+            let refined = match shape {
+                Some(shape) => refine_point_shaped(patches_a, [p.x, p.y], patches_b, [q.x, q.y], refine, shape),
+                None => refine_point(patches_a, [p.x, p.y], patches_b, [q.x, q.y], refine),
+            };
+            match refined {
                 Some(r) if r.zncc <= 0.0 => continue,
                 Some(r) => pb[k] = [r.x as f64, r.y as f64],
                 None => {}

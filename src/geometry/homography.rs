@@ -77,6 +77,18 @@ impl Homography {
         Some(((m[0][0] * x + m[0][1] * y + m[0][2]) / w, (m[1][0] * x + m[1][1] * y + m[1][2]) / w))
     }
 
+    /// The derivative of [`Homography::apply`] at (x, y): how a small offset there maps,
+    /// `[[∂u/∂x, ∂u/∂y], [∂v/∂x, ∂v/∂y]]`; `None` where the point does not map.
+    pub fn jacobian(&self, x: f64, y: f64) -> Option<[[f64; 2]; 2]> {
+        let m = &self.0;
+        let (u, v) = self.apply(x, y)?;
+        let w = m[2][0] * x + m[2][1] * y + m[2][2];
+        Some([
+            [(m[0][0] - m[2][0] * u) / w, (m[0][1] - m[2][1] * u) / w],
+            [(m[1][0] - m[2][0] * v) / w, (m[1][1] - m[2][1] * v) / w],
+        ])
+    }
+
     /// Maps a point for any sign of `w'` (the projective map, for estimated homographies
     /// whose overall sign is arbitrary); `None` only at infinity.
     #[inline]
@@ -93,6 +105,22 @@ impl Homography {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_jacobian_is_the_derivative_of_the_map() {
+        let h = Homography([[1.1, 0.05, 3.0], [-0.04, 0.95, -2.0], [1e-4, -2e-4, 1.0]]);
+        let (x, y, e) = (120.0, 80.0, 1e-4);
+        let j = h.jacobian(x, y).unwrap();
+        let (u, v) = h.apply(x, y).unwrap();
+        let (ux, vx) = h.apply(x + e, y).unwrap();
+        let (uy, vy) = h.apply(x, y + e).unwrap();
+        let numeric = [[(ux - u) / e, (uy - u) / e], [(vx - v) / e, (vy - v) / e]];
+        for r in 0..2 {
+            for c in 0..2 {
+                assert!((j[r][c] - numeric[r][c]).abs() < 1e-5, "{j:?} vs {numeric:?}");
+            }
+        }
+    }
 
     #[test]
     fn inverse_undoes_and_compose_chains() {
