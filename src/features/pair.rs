@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::matching::{Descriptors, FloatDescriptors, match_any, match_guided};
-use super::refine::{refine_point, refine_point_shaped};
+use super::refine::refine_point;
 use super::{
     DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
 };
@@ -104,6 +104,16 @@ pub fn extract(
     ))
 }
 
+/// Whether `h` departs from a translation by more than [`WARP_FROM_DEFORMATION`] at the
+/// centre of the matched keypoints of `a`.
+fn deforms(h: &Homography, a: &[Keypoint], matches: &[Match]) -> bool {
+    let n = matches.len().max(1) as f64;
+    let (x, y) = matches.iter().fold((0.0, 0.0), |(x, y), m| (x + a[m.i].x as f64 / n, y + a[m.i].y as f64 / n));
+    h.jacobian(x, y).is_some_and(|j| {
+        (j[0][0] - 1.0).abs().max((j[1][1] - 1.0).abs()).max(j[0][1].abs()).max(j[1][0].abs()) > WARP_FROM_DEFORMATION
+    })
+}
+
 /// Matches between two frames and the homography mapping frame-1 pixels to frame-2 pixels.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairResult {
@@ -133,8 +143,8 @@ pub fn match_pair(a: &Features, b: &Features, params: &PairParams) -> PairResult
 
 /// [`match_pair`] with the matches restricted to keypoints of `b` within `radius_px` of
 /// where `predicted` maps those of `a` ([`match_guided`]; binary descriptors are matched
-/// over the whole frame), and each refined with frame 1's patch shaped by `predicted`
-/// there ([`refine_point_shaped`]: zoom and rotation between the frames).
+/// over the whole frame), refined from `a`'s patches warped by `predicted` where it
+/// zooms, rotates or shears by more than [`WARP_FROM_DEFORMATION`].
 pub fn match_pair_guided(
     a: &Features,
     b: &Features,
@@ -152,8 +162,13 @@ pub fn match_pair_guided(
     refine_and_estimate(a, b, params, matches, Some(predicted), t0)
 }
 
-/// The rest of a pair from its matches (found since `t0`): refinement when on (with the
-/// patches shaped by `predicted` where given), then the homography.
+/// Largest departure of a predicted motion's local linear part from the identity (any
+/// entry of its Jacobian at the matches' centre) below which refinement uses frame 1's
+/// own patches: warping a frame costs about a millisecond at 640×480.
+pub const WARP_FROM_DEFORMATION: f64 = 0.02;
+
+/// The rest of a pair from its matches (found since `t0`): refinement when on (from
+/// frame 1 warped by `predicted` where that deforms it), then the homography.
 fn refine_and_estimate(
     a: &Features,
     b: &Features,
@@ -166,13 +181,14 @@ fn refine_and_estimate(
     let point = |k: &Keypoint| [k.x as f64, k.y as f64];
     let mut pb: Vec<[f64; 2]> = matches.iter().map(|m| point(&b.keypoints[m.j])).collect();
     if let (Some(refine), Some(patches_a), Some(patches_b)) = (&params.refine, &a.patches, &b.patches) {
+        let warp = predicted.filter(|h| deforms(h, &a.keypoints, &matches));
+        let warped = warp.and_then(|h| patches_a.warped(h).map(|w| (h, w)));
         let mut kept = 0;
         for k in 0..matches.len() {
             let (p, q) = (&a.keypoints[matches[k].i], &b.keypoints[matches[k].j]);
-            let shape =
-                predicted.and_then(|h| h.jacobian(p.x as f64, p.y as f64)).map(|j| j.map(|r| r.map(|v| v as f32)));
-            let refined = match shape {
-                Some(shape) => refine_point_shaped(patches_a, [p.x, p.y], patches_b, [q.x, q.y], refine, shape),
+            let from = warped.as_ref().and_then(|(h, w)| h.apply(p.x as f64, p.y as f64).map(|at| (w, at)));
+            let refined = match from {
+                Some((w, at)) => refine_point(w, [at.0 as f32, at.1 as f32], patches_b, [q.x, q.y], refine),
                 None => refine_point(patches_a, [p.x, p.y], patches_b, [q.x, q.y], refine),
             };
             match refined {

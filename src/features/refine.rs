@@ -17,6 +17,7 @@
 //! costs one integer pass over the patch, which the compiler vectorizes.
 
 use crate::encode::GrayFrame;
+use crate::geometry::Homography;
 use crate::simd::multiversion;
 
 /// Refinement settings.
@@ -60,15 +61,34 @@ impl Plane {
         &self.values[y * self.width + x..y * self.width + x + side]
     }
 
-    /// The value at (x, y) interpolated from its four neighbours (inside the plane).
-    #[inline(always)]
-    fn bilinear(&self, x: f32, y: f32) -> u8 {
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let at = |dx: usize, dy: usize| self.values[(y0 as usize + dy) * self.width + x0 as usize + dx] as f32;
-        let top = at(0, 0) + fx * (at(1, 0) - at(0, 0));
-        let bottom = at(0, 1) + fx * (at(1, 1) - at(0, 1));
-        (top + fy * (bottom - top)).round() as u8
+    /// The plane resampled: output pixel q takes the bilinear value at `back(q)` (0
+    /// outside the plane).
+    fn warped(&self, back: &Homography) -> Plane {
+        let (w, h) = (self.width, self.height);
+        let mut values = vec![0u8; w * h];
+        let m = back.0;
+        for y in 0..h {
+            let yf = y as f64;
+            // The numerators and denominator are linear along a row.
+            let (mut u, mut v, mut d) = (m[0][1] * yf + m[0][2], m[1][1] * yf + m[1][2], m[2][1] * yf + m[2][2]);
+            for out in &mut values[y * w..(y + 1) * w] {
+                if d > 1e-12 {
+                    let (sx, sy) = (u / d, v / d);
+                    if sx >= 0.0 && sy >= 0.0 && sx <= (w - 1) as f64 && sy <= (h - 1) as f64 {
+                        let (x0, y0) = (sx as usize, sy as usize);
+                        let (fx, fy) = ((sx - x0 as f64) as f32, (sy - y0 as f64) as f32);
+                        // On the last column or row the far neighbour is the pixel itself.
+                        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                        let at = |dx: usize, dy: usize| self.values[[y0, y1][dy] * w + [x0, x1][dx]] as f32;
+                        let top = at(0, 0) + fx * (at(1, 0) - at(0, 0));
+                        let bottom = at(0, 1) + fx * (at(1, 1) - at(0, 1));
+                        *out = (top + fy * (bottom - top)).round() as u8;
+                    }
+                }
+                (u, v, d) = (u + m[0][0], v + m[1][0], d + m[2][0]);
+            }
+        }
+        Plane { width: w, height: h, values }
     }
 
     /// How many pixels the plane extends past integer pixel (x, y) on its nearest side
@@ -90,6 +110,20 @@ impl PatchFrame {
     /// Both levels of `frame` (values in [0, 1]).
     pub fn from_gray(frame: &GrayFrame) -> Self {
         patch_levels(frame)
+    }
+
+    /// This frame as a later frame would see it if `motion` (this frame's pixels to the
+    /// later one's) were exact: each level resampled (bilinear; 0 where this frame saw
+    /// nothing). Refining a match from the warped frame at `motion(p)` instead of from
+    /// this one at `p` lines the patches up under zoom and rotation, which otherwise
+    /// decorrelate them: at 11 % zoom a 33-pixel patch at half resolution is off by 7 px
+    /// at its edge. `None` when the motion cannot be inverted.
+    pub fn warped(&self, motion: &Homography) -> Option<PatchFrame> {
+        let back = motion.inverse()?;
+        // Half-resolution pixel i is full-resolution 2i + 0.5: the same map on that grid.
+        let half = Homography([[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [0.0, 0.0, 1.0]]);
+        let coarse_back = half.inverse()?.compose(&back).compose(&half);
+        Some(PatchFrame { fine: self.fine.warped(&back), coarse: self.coarse.warped(&coarse_back) })
     }
 }
 
@@ -155,50 +189,18 @@ pub fn refine_point(
     guess: [f32; 2],
     params: &RefineParams,
 ) -> Option<Refined> {
-    refine_with(a, at, b, guess, params, None)
-}
-
-/// How the frames differ around a point: the linear map from frame-1 offsets to frame-2
-/// offsets (the Jacobian of a predicted homography there), row-major.
-pub type LocalShape = [[f32; 2]; 2];
-
-/// [`refine_point`] with frame 1's patch resampled by `shape` first, so that zoom and
-/// rotation between the frames (known from a predicted motion) do not decorrelate the
-/// patches: at 11 % zoom a 33-pixel patch at half resolution is off by 7 px at its edge.
-/// A shape within 1 % of the identity is ignored (the plain patch, bit for bit).
-pub fn refine_point_shaped(
-    a: &PatchFrame,
-    at: [f32; 2],
-    b: &PatchFrame,
-    guess: [f32; 2],
-    params: &RefineParams,
-    shape: LocalShape,
-) -> Option<Refined> {
-    let near_identity =
-        (shape[0][0] - 1.0).abs().max((shape[1][1] - 1.0).abs()).max(shape[0][1].abs()).max(shape[1][0].abs()) < 0.01;
-    refine_with(a, at, b, guess, params, (!near_identity).then_some(shape))
-}
-
-fn refine_with(
-    a: &PatchFrame,
-    at: [f32; 2],
-    b: &PatchFrame,
-    guess: [f32; 2],
-    params: &RefineParams,
-    shape: Option<LocalShape>,
-) -> Option<Refined> {
     // Half-resolution pixel i averages full-resolution pixels 2i and 2i + 1.
     let down = |p: [f32; 2]| [(p[0] - 0.5) / 2.0, (p[1] - 0.5) / 2.0];
     let search = params.search_radius.min(MAX_SEARCH_RADIUS);
-    let start = match correlate(&a.coarse, down(at), &b.coarse, down(guess), params.patch_radius, search, shape) {
+    let start = match correlate(&a.coarse, down(at), &b.coarse, down(guess), params.patch_radius, search) {
         Some(r) if r.zncc <= 0.0 => return Some(Refined { x: guess[0], y: guess[1], zncc: r.zncc }),
         Some(r) => Refined { x: 2.0 * r.x + 0.5, y: 2.0 * r.y + 0.5, zncc: r.zncc },
         None => {
             let search = (2 * search).min(MAX_SEARCH_RADIUS);
-            return correlate(&a.fine, at, &b.fine, guess, params.patch_radius, search, shape);
+            return correlate(&a.fine, at, &b.fine, guess, params.patch_radius, search);
         }
     };
-    Some(correlate(&a.fine, at, &b.fine, [start.x, start.y], params.patch_radius, 0, shape).unwrap_or(start))
+    Some(correlate(&a.fine, at, &b.fine, [start.x, start.y], params.patch_radius, 0).unwrap_or(start))
 }
 
 multiversion! {
@@ -206,7 +208,7 @@ multiversion! {
     /// best with `a`'s around `at`, stepped to sub-pixel by a parabola through the
     /// neighbours; near a border the patch, then the window, shrink to fit. Built per
     /// vector width for the template's copy and sums.
-    fn correlate(a: &Plane, at: [f32; 2], b: &Plane, guess: [f32; 2], patch_radius: usize, search: usize, shape: Option<LocalShape>) -> Option<Refined> = correlate_impl;
+    fn correlate(a: &Plane, at: [f32; 2], b: &Plane, guess: [f32; 2], patch_radius: usize, search: usize) -> Option<Refined> = correlate_impl;
 }
 
 #[inline(always)]
@@ -217,20 +219,18 @@ fn correlate_impl(
     guess: [f32; 2],
     patch_radius: usize,
     search: usize,
-    shape: Option<LocalShape>,
 ) -> Option<Refined> {
     let (ax, ay) = (at[0].round() as isize, at[1].round() as isize);
-    let (gx, gy) = (guess[0].round() as isize, guess[1].round() as isize);
-    // Frame-2 offsets to frame-1 offsets, and how far the resampled patch reaches in
-    // frame 1 per pixel of radius (plus one pixel for the bilinear neighbours).
-    let inverse = shape.and_then(invert);
-    let (reach, extra) =
-        inverse.map_or((1.0, 0), |n| ((n[0][0].abs() + n[0][1].abs()).max(n[1][0].abs() + n[1][1].abs()), 1));
+    // The template is centred on the whole pixel nearest `at`, a remainder away from the
+    // point; the search is centred where that pixel should be, the remainder away from
+    // the guess (else a half-pixel remainder would put the true offset past the
+    // sub-pixel step's ±1 reach).
+    let remainder = [at[0] - ax as f32, at[1] - ay as f32];
+    let (gx, gy) = ((guess[0] - remainder[0]).round() as isize, (guess[1] - remainder[1]).round() as isize);
     // The window reaches one pixel past the search radius, for the parabola: a patch of
     // radius r searched ±s needs r + s + 1 pixels of frame 2 around the guess.
     let room_b = b.room(gx, gy);
-    let room_a = ((a.room(ax, ay) - extra) as f32 / reach).floor() as isize;
-    let r = (patch_radius as isize).min(room_a).min(room_b - 1 - (search as isize).min(1));
+    let r = (patch_radius as isize).min(a.room(ax, ay)).min(room_b - 1 - (search as isize).min(1));
     if r < MIN_PATCH_RADIUS.min(patch_radius) as isize {
         return None;
     }
@@ -238,22 +238,8 @@ fn correlate_impl(
     let r = r as usize;
     let side = 2 * r + 1;
     let mut pixels = Vec::with_capacity(side * side);
-    match inverse {
-        None => {
-            for y in ay as usize - r..=ay as usize + r {
-                pixels.extend_from_slice(a.row(ax as usize - r, y, side));
-            }
-        }
-        Some(n) => {
-            for v in -(r as isize)..=r as isize {
-                for u in -(r as isize)..=r as isize {
-                    let (u, v) = (u as f32, v as f32);
-                    let x = ax as f32 + n[0][0] * u + n[0][1] * v;
-                    let y = ay as f32 + n[1][0] * u + n[1][1] * v;
-                    pixels.push(a.bilinear(x, y));
-                }
-            }
-        }
+    for y in ay as usize - r..=ay as usize + r {
+        pixels.extend_from_slice(a.row(ax as usize - r, y, side));
     }
     let template = Template::new(pixels, side);
     let span = 2 * s as usize + 3;
@@ -287,21 +273,10 @@ fn correlate_impl(
         let curvature = low - 2.0 * peak + high;
         if curvature < 0.0 { (0.5 * (low - high) / curvature).clamp(-0.5, 0.5) } else { 0.0 }
     };
-    // The template is centred on the whole pixel nearest `at`: carry the remainder over
-    // (as frame 2 sees it).
-    let remainder = [at[0] - ax as f32, at[1] - ay as f32];
-    let remainder = shape.filter(|_| inverse.is_some()).map_or(remainder, |m| {
-        [m[0][0] * remainder[0] + m[0][1] * remainder[1], m[1][0] * remainder[0] + m[1][1] * remainder[1]]
-    });
+    // Where the template's centre landed, plus the remainder: the point.
     let dx = step(score(bx - 1, by), score(bx + 1, by)) + remainder[0];
     let dy = step(score(bx, by - 1), score(bx, by + 1)) + remainder[1];
     Some(Refined { x: (gx + bx) as f32 + dx, y: (gy + by) as f32 + dy, zncc: peak })
-}
-
-/// The inverse of a 2 × 2 map, `None` when (nearly) singular.
-fn invert(m: LocalShape) -> Option<LocalShape> {
-    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-    (det.abs() > 1e-3).then(|| [[m[1][1] / det, -m[0][1] / det], [-m[1][0] / det, m[0][0] / det]])
 }
 
 /// ZNCC of `template` (`side` × `side`) against the patches of `b` whose top-left pixel
@@ -836,31 +811,32 @@ mod tests {
     }
 
     #[test]
-    fn a_shaped_patch_matches_across_a_zoom_better_than_the_plain_one() {
+    fn from_the_warped_frame_a_match_is_refined_across_a_zoom() {
         // Frame 2 is frame 1 zoomed by 1.15 about (60, 45): (70, 55) moves to
         // (71.5, 56.5). Guess 2 px off.
-        let (w, h, zoom) = (120usize, 90usize, 1.15f32);
+        let (w, h, zoom) = (120usize, 90usize, 1.15);
         let a = PatchFrame::from_gray(&texture(w, h, (0.0, 0.0)));
         let mut zoomed = GrayFrame::zeros(SensorSize::new(w as u16, h as u16));
         for y in 0..h {
             for x in 0..w {
-                let (u, v) = ((x as f32 - 60.0) / zoom + 60.0, (y as f32 - 45.0) / zoom + 45.0);
+                let (u, v) = ((x as f32 - 60.0) / zoom as f32 + 60.0, (y as f32 - 45.0) / zoom as f32 + 45.0);
                 zoomed.data[y * w + x] =
                     0.5 + 0.25 * (u * 0.31).sin() * (v * 0.23).cos() + 0.2 * ((u + 2.0 * v) * 0.17).sin();
             }
         }
         let b = PatchFrame::from_gray(&zoomed);
+        let motion = Homography([[zoom, 0.0, 60.0 * (1.0 - zoom)], [0.0, zoom, 45.0 * (1.0 - zoom)], [0.0, 0.0, 1.0]]);
+        let warped = a.warped(&motion).unwrap();
         let params = RefineParams::default();
-        let (at, guess, truth) = ([70.0, 55.0], [73.0, 58.0], [71.5, 56.5]);
-        let shaped = refine_point_shaped(&a, at, &b, guess, &params, [[zoom, 0.0], [0.0, zoom]]).unwrap();
+        let (at, guess) = ([70.0f32, 55.0f32], [73.0, 58.0]);
+        let (px, py) = motion.apply(at[0] as f64, at[1] as f64).unwrap();
+        let shaped = refine_point(&warped, [px as f32, py as f32], &b, guess, &params).unwrap();
         let plain = refine_point(&a, at, &b, guess, &params).unwrap();
-        let error = |r: &Refined| (r.x - truth[0]).hypot(r.y - truth[1]);
-        assert!(error(&shaped) < 0.3, "{shaped:?}");
+        assert!((shaped.x - 71.5).abs() < 0.3 && (shaped.y - 56.5).abs() < 0.3, "{shaped:?}");
         // On this smooth texture the plain patch finds the point too, at a lower peak.
-        assert!(shaped.zncc > 0.95 && shaped.zncc > plain.zncc + 0.05, "shaped {shaped:?}, plain {plain:?}");
-        // Within 1 % of the identity the plain patch is used, bit for bit.
-        let near = refine_point_shaped(&a, at, &b, guess, &params, [[1.005, 0.0], [0.0, 0.995]]);
-        assert_eq!(near, Some(plain));
+        assert!(shaped.zncc > 0.95 && shaped.zncc > plain.zncc + 0.05, "warped {shaped:?}, plain {plain:?}");
+        // The identity warp is the frame itself.
+        assert_eq!(a.warped(&Homography([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])), Some(a.clone()));
     }
 
     #[test]
