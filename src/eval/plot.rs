@@ -31,28 +31,50 @@ fn share_panel(caption: String, x_desc: &str, x: (f64, f64), lines: Vec<(String,
     }
 }
 
-/// Two panels (success rate, precision at `precision_px`) over the gaps, one line per
-/// method.
-pub fn planar_svg(rows: &[(String, Vec<GapSummary>)], precision_px: f64) -> Result<String, String> {
-    let gaps = padded(rows.iter().flat_map(|(_, g)| g.iter().map(|s| s.gap_ms)), 10.0);
-    type Measure = fn(&GapSummary) -> Option<f64>;
-    let measures: [(String, Measure); 2] = [
-        ("homography success (corner error < 5 px)".into(), |g| Some(g.success_rate)),
-        (format!("match precision at {precision_px} px"), |g| g.match_precision),
+/// Two panels, homography success and match precision at `precision_px`, over `x`, one
+/// line per named list of `(x, summary)` (lines without points are left out).
+fn success_and_precision<S>(
+    title: &str,
+    x_desc: &str,
+    lines: &[(String, Vec<(f64, &S)>)],
+    success: fn(&S) -> Option<f64>,
+    precision: fn(&S) -> Option<f64>,
+    precision_px: f64,
+) -> Result<String, String> {
+    let x = padded(lines.iter().flat_map(|(_, p)| p.iter().map(|(x, _)| *x)), 10.0);
+    let measures = [
+        ("homography success (corner error < 5 px)".to_string(), success),
+        (format!("match precision at {precision_px} px"), precision),
     ];
     let panels: Vec<Panel> = measures
         .into_iter()
         .map(|(caption, measure)| {
-            let lines = rows
+            let points = lines
                 .iter()
-                .map(|(name, gaps)| {
-                    (name.clone(), gaps.iter().filter_map(|g| measure(g).map(|v| (g.gap_ms, v))).collect())
+                .map(|(name, summaries)| {
+                    (name.clone(), summaries.iter().filter_map(|(x, s)| measure(s).map(|v| (*x, v))).collect())
                 })
+                .filter(|(_, p): &(String, Vec<(f64, f64)>)| !p.is_empty())
                 .collect();
-            share_panel(caption, "gap between the frames, ms", gaps, lines)
+            share_panel(caption, x_desc, x, points)
         })
         .collect();
-    svg("eval planar: frame pairs of simulated scenes", (960, 380), &panels)
+    svg(title, (960, 380), &panels)
+}
+
+/// Two panels (success rate, precision at `precision_px`) over the gaps, one line per
+/// method.
+pub fn planar_svg(rows: &[(String, Vec<GapSummary>)], precision_px: f64) -> Result<String, String> {
+    let lines: Vec<(String, Vec<(f64, &GapSummary)>)> =
+        rows.iter().map(|(name, gaps)| (name.clone(), gaps.iter().map(|g| (g.gap_ms, g)).collect())).collect();
+    success_and_precision(
+        "eval planar: frame pairs of simulated scenes",
+        "gap between the frames, ms",
+        &lines,
+        |g| Some(g.success_rate),
+        |g| g.match_precision,
+        precision_px,
+    )
 }
 
 /// `eval track`'s chart: homography success and match precision (frame to previous)
@@ -70,25 +92,13 @@ pub fn track_svg(result: &TrackResult, precision_px: f64) -> Result<String, Stri
     } else {
         result.by_motion_speed.iter().for_each(|(_, kind, speed, s)| add(kind.name().to_string(), *speed, s));
     }
-    let speeds = padded(lines.iter().flat_map(|(_, p)| p.iter().map(|(s, _)| *s)), 50.0);
-    type Measure = fn(&TrackSummary) -> Option<f64>;
-    let measures: [(String, Measure); 2] = [
-        ("homography success (corner error < 5 px)".into(), |s| (s.pairs > 0).then_some(s.success_rate)),
-        (format!("match precision at {precision_px} px"), |s| s.match_precision),
-    ];
-    let panels: Vec<Panel> = measures
-        .into_iter()
-        .map(|(caption, measure)| {
-            let points = lines
-                .iter()
-                .map(|(name, summaries)| {
-                    (name.clone(), summaries.iter().filter_map(|(speed, s)| measure(s).map(|v| (*speed, v))).collect())
-                })
-                .filter(|(_, p): &(String, Vec<(f64, f64)>)| !p.is_empty())
-                .collect();
-            share_panel(caption, "peak speed, px/s", speeds, points)
-        })
-        .collect();
     let title = format!("eval track: homographies to the previous frame, a frame every {} ms", result.period_ms);
-    svg(&title, (960, 380), &panels)
+    success_and_precision(
+        &title,
+        "peak speed, px/s",
+        &lines,
+        |s| (s.pairs > 0).then_some(s.success_rate),
+        |s| s.match_precision,
+        precision_px,
+    )
 }
