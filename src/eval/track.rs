@@ -435,13 +435,12 @@ fn score_baseline(
         Ok(Some(f))
     };
     let mut pairs = Vec::new();
-    let mut earlier: Option<(GrayFrame, Option<Features>)> = None;
-    for (k, current) in results.iter().enumerate() {
+    // The frame before, with its Tencode frame and features.
+    let mut earlier: Option<(&FrameResult, GrayFrame, Option<Features>)> = None;
+    for current in results {
         let frame = gray(current);
         let found = features(worker, &frame)?;
-        if let (Some((previous_frame, previous_features)), Some(previous)) =
-            (&earlier, k.checked_sub(1).map(|p| &results[p]))
-        {
+        if let Some((previous, previous_frame, previous_features)) = &earlier {
             let t_us = current.window.t1_us;
             if let Some(truth) = scene.sensor_homography(previous.window.t1_us, t_us) {
                 let (estimate, precision, matches, inliers) = match (previous_features, &found) {
@@ -469,7 +468,7 @@ fn score_baseline(
                 });
             }
         }
-        earlier = Some((frame, found));
+        earlier = Some((current, frame, found));
     }
     Ok(pairs)
 }
