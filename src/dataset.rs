@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use serde::{Deserialize, Serialize};
 
 use crate::encode::triplet::{self, TripletSpec};
-use crate::encode::{GrayFrame, Window, tencode};
+use crate::encode::{GrayFrame, NetworkInput, Window};
 use crate::events::SensorSize;
 use crate::geometry::Homography;
 use crate::rng::Rng;
@@ -66,6 +66,9 @@ pub struct SampleConfig {
     /// the photo itself, [`Texture::strong_corners`]), carried into every frame by the
     /// simulator's exact homographies like the drawn corners of synthetic shapes.
     pub photo_corners: bool,
+    /// What the frames are encoded as (Tencode gray; the other inputs for the paper's
+    /// Table 2 ablation). The exported model's metadata names it.
+    pub representation: NetworkInput,
 }
 
 impl Default for SampleConfig {
@@ -86,6 +89,7 @@ impl Default for SampleConfig {
             textures: vec![Procedural::Shapes],
             photos: Vec::new(),
             photo_corners: false,
+            representation: NetworkInput::TencodeGray,
         }
     }
 }
@@ -100,7 +104,7 @@ pub const PARTNER: usize = 3;
 /// One training sample.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
-    /// F_h, F_m, F_l (Tencode gray) and the partner frame (a window like F_l's, later).
+    /// F_h, F_m, F_l (as [`SampleConfig::representation`]) and the partner frame (a window like F_l's, later).
     pub frames: [GrayFrame; FRAMES],
     /// Per frame: corners at its window's end, as (corner id, x, y) inside the crop.
     pub corners: [Vec<(usize, f32, f32)>; FRAMES],
@@ -218,8 +222,9 @@ impl SampleConfig {
         let windows = [wh, wm, wl, wp];
         let end_us = windows.iter().map(|w| w.t1_us).max().unwrap_or(0);
         let (events, _) = scene.simulate(end_us + 1);
-        let [fh, fm, fl] = triplet::encode(&events, t_base_us, &spec, self.crop);
-        let fp = tencode::gray(&events, events.window(wp.t0_us, wp.t1_us), wp, self.crop);
+        let input = self.representation;
+        let [fh, fm, fl] = triplet::encode(&events, t_base_us, &spec, input, self.crop);
+        let fp = input.encode(&events, events.window(wp.t0_us, wp.t1_us), wp, self.crop);
         let corners = windows.map(|w| {
             scene.corners_at(w.t1_us).into_iter().map(|(id, x, y)| (id, x as f32, y as f32)).collect::<Vec<_>>()
         });

@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::buffer::{EventRing, RingStats};
-use crate::encode::{GrayFrame, Window, tencode};
+use crate::encode::{GrayFrame, Window};
 use crate::events::EventBatch;
 use crate::features::Keypoint;
 use crate::features::pair::extract;
@@ -170,12 +170,12 @@ pub fn replay(
     let mut tracker = Tracker::new(config.tracker);
     let (mut batch, mut window_events) = (EventBatch::default(), EventBatch::default());
     let mut gray = GrayFrame::zeros(sensor);
+    let input = model.info().input;
     while reader.next_batch(&mut batch)? {
         ring.append(&batch);
         let newest = ring.newest_t_us().unwrap_or(i64::MIN);
         while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
-            gray.data.fill(0.0);
-            tencode::gray_into(&window_events, 0..window_events.len(), window, &mut gray);
+            input.encode_into(&window_events, 0..window_events.len(), window, &mut gray);
             let (features, _) = extract(model, &gray, &config.tracker.pair)?;
             let result = FrameResult::track(&mut tracker, window, window_events.len(), features);
             sink(result, &window_events).map_err(ReplayError::Sink)?;

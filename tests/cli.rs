@@ -295,6 +295,40 @@ fn eval_planar_tabulates_every_gap() {
     assert!(well_formed, "every `<` opens a tag: {svg}");
 }
 
+/// The paper's event-corner baselines run in the planar protocol on the events of the
+/// same windows: each finds the moving shapes' corners, ORB describes them on the time
+/// surface, and their homographies are scored beside the paper's reprojection error.
+#[test]
+fn eval_planar_runs_the_event_corner_baselines() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("eval");
+    let detectors = ["evharris", "evfast", "arcstar", "luvharris"];
+    let table = ok(&[
+        "eval",
+        "planar",
+        "--no-model",
+        "--baselines",
+        &detectors.join(","),
+        "--sequences",
+        "1",
+        "--sensor",
+        "320x240",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("planar.json")).unwrap()).unwrap();
+    let methods: Vec<&str> = json.as_array().unwrap().iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(methods, detectors);
+    for m in json.as_array().unwrap() {
+        let at_25_ms = &m["gaps"][0];
+        assert_eq!(at_25_ms["gap_ms"], 25.0, "{m}");
+        assert!(at_25_ms["matches"].as_f64().unwrap() >= 10.0, "{table}");
+        assert!(at_25_ms["match_precision"].as_f64().unwrap() > 0.5, "{table}");
+        assert!(at_25_ms["success_rate"].as_f64().unwrap() > 0.5, "{table}");
+        assert!(at_25_ms["reprojection_error_px"].as_f64().is_some(), "{table}");
+    }
+}
+
 #[test]
 fn eval_planar_takes_the_refinement_settings() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use eventpoint::encode::GrayFrame;
+use eventpoint::encode::{GrayFrame, NetworkInput};
 use eventpoint::infer::architecture::{Architecture, Stem};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
@@ -72,6 +72,9 @@ fn the_shipped_configurations_are_valid() {
     assert_eq!(names(&strided), ["stem", "outputs", "outputs-fine"]);
     assert_eq!(strided.model.stem, Stem::Strided);
     assert!(strided.distill.is_some());
+    let ablation = read("config/train-ablation.toml");
+    assert_eq!(names(&ablation), ["bootstrap", "hard-negatives", "photos"]);
+    assert_eq!(ablation.model.stem, Stem::Strided, "the shipped architecture");
     let cpu = read("config/train.toml");
     assert_eq!(
         names(&cpu),
@@ -141,6 +144,33 @@ fn photographs_train_the_descriptor_and_a_missing_one_is_named() {
     config.stages[0].photos = Some(vec![dir.path().join("absent.png")]);
     let err = format!("{:#}", train(&config, &options(&dir.path().join("other"), false, None)).unwrap_err());
     assert!(err.contains("stages[0] (bootstrap)") && err.contains("absent.png"), "{err}");
+}
+
+/// The Table 2 ablation's inputs go through training, the exported metadata and
+/// loading: a model trained on time surfaces says so, and every tool feeds it time
+/// surfaces (`ModelInfo::input`).
+#[test]
+fn a_model_trained_on_another_representation_names_it_and_is_fed_it() {
+    let dir = tempfile::tempdir().unwrap();
+    for input in NetworkInput::ALL {
+        let mut config = tiny_config(1);
+        config.stages.truncate(1);
+        config.data.representation = input;
+        let out = dir.path().join(input.name());
+        let summary = train(&config, &options(&out, false, None)).unwrap();
+        let model = Model::load(&summary.onnx, SessionOptions::default()).unwrap();
+        assert_eq!(model.info().representation.as_deref(), Some(input.name()));
+        assert_eq!(model.info().input, input);
+    }
+    // The samples differ by representation alone: same seed, same scenes.
+    let sample = |input| {
+        let config = eventpoint::dataset::SampleConfig { representation: input, ..Default::default() };
+        config.sample(3).unwrap()
+    };
+    let (surface, window) = (sample(NetworkInput::TimeSurface), sample(NetworkInput::TimeWindow));
+    assert_eq!(surface.corners, window.corners);
+    assert_ne!(surface.frames, window.frames);
+    assert!(window.frames[0].data.contains(&0.5), "time windows are 0.5 where no event fell");
 }
 
 #[test]

@@ -41,8 +41,9 @@ struct TrackArgs {
     /// Model instead of the configuration's `inference.model`.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Classical methods on the Tencode frames of the windows the daemon published, each
-    /// to the previous one, through OpenCV (ecc: dense alignment, no matches).
+    /// Classical methods on the windows the daemon published, each to the previous one:
+    /// OpenCV's on the Tencode frames (ecc: dense alignment, no matches), the event-corner
+    /// detectors on the events.
     #[arg(long, value_enum, value_delimiter = ',')]
     baselines: Vec<Baseline>,
     /// Textures: procedural kinds or image files (e.g. `out/textures/*.png` from
@@ -81,7 +82,7 @@ struct RpgArgs {
     /// Show no model when no `--model` is given (baselines only).
     #[arg(long, conflicts_with = "model")]
     no_model: bool,
-    /// Classical baselines to show, through OpenCV.
+    /// Classical baselines to show (OpenCV's, or the event-corner detectors).
     #[arg(long, value_enum, value_delimiter = ',')]
     baselines: Vec<Baseline>,
     /// Folder of `<scene>/events.txt` slices.
@@ -102,7 +103,9 @@ struct PlanarArgs {
     /// Evaluate no model when no `--model` is given (baselines only).
     #[arg(long, conflicts_with = "model")]
     no_model: bool,
-    /// Classical baselines on the same Tencode frames, through OpenCV.
+    /// Classical baselines on the same windows: OpenCV's on the Tencode frames, the
+    /// event-corner detectors (evharris, evfast, arcstar, luvharris) on the events,
+    /// described by ORB on the time surface.
     #[arg(long, value_enum, value_delimiter = ',')]
     baselines: Vec<Baseline>,
     /// Scene file (TOML, as for `simulate --config`); default: 320x240 shapes.

@@ -30,11 +30,19 @@ pub struct Args {
     /// export settings (window, detector threshold).
     #[arg(long)]
     pub export: bool,
+    /// Encode the samples as this input instead of the configuration's
+    /// `data.representation` (the paper's Table 2 ablation; give it again to `--resume`
+    /// and `--export`, the exported model's metadata names it).
+    #[arg(long, value_enum)]
+    pub representation: Option<eventpoint::encode::NetworkInput>,
 }
 
 /// Runs `eventpoint train`.
 pub fn run(args: Args) -> Result<()> {
-    let config = TrainConfig::from_file(&args.config)?;
+    let mut config = TrainConfig::from_file(&args.config)?;
+    if let Some(input) = args.representation {
+        config.data.representation = input;
+    }
     if args.export {
         let path = eventpoint::train::export_checkpoint(&config, &args.out)?;
         println!("exported {}", path.display());

@@ -379,6 +379,7 @@ pub fn run(
                     (drop_rx.clone(), block_rx.clone(), feat_tx.clone(), stop.clone());
                 scope.spawn(move || -> Result<(), DaemonError> {
                     let mut gray = GrayFrame::zeros(sensor);
+                    let input = model.info().input;
                     loop {
                         let frame = match overload {
                             Overload::DropOldest => drop_rx.recv(),
@@ -386,8 +387,7 @@ pub fn run(
                         };
                         let Some(frame) = frame else { break };
                         let started = Instant::now();
-                        gray.data.fill(0.0);
-                        tencode::gray_into(&frame.events, 0..frame.events.len(), frame.window, &mut gray);
+                        input.encode_into(&frame.events, 0..frame.events.len(), frame.window, &mut gray);
                         let encoded = Instant::now();
                         let (features, extract_timing) = match extract(&mut model, &gray, &pair) {
                             Ok(out) => out,

@@ -59,6 +59,61 @@ pub enum Representation {
     TimeWindow,
 }
 
+/// The one-channel frames a network takes as input: what a model's
+/// `eventpoint.representation` metadata names, and what training encodes its samples as
+/// (the paper's Table 2 compares the three).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum NetworkInput {
+    /// Tencode as luma ([`tencode::gray`]): the paper's, and the shipped model's.
+    #[default]
+    TencodeGray,
+    /// Latest timestamp per pixel over the window, in (0, 1], polarity ignored
+    /// ([`time_surface::normalized`]).
+    TimeSurface,
+    /// Polarity of the latest event per pixel, 0.5 where there was none
+    /// ([`time_window::polarity`]).
+    TimeWindow,
+}
+
+impl NetworkInput {
+    /// Every kind, in the order of the paper's table.
+    pub const ALL: [NetworkInput; 3] = [NetworkInput::TimeSurface, NetworkInput::TimeWindow, NetworkInput::TencodeGray];
+
+    /// The metadata name (`tencode-gray`, `time-surface`, `time-window`).
+    pub fn name(self) -> &'static str {
+        match self {
+            NetworkInput::TencodeGray => "tencode-gray",
+            NetworkInput::TimeSurface => "time-surface",
+            NetworkInput::TimeWindow => "time-window",
+        }
+    }
+
+    /// The kind a metadata name names.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// The frame of the events `range` of `events` in `window`, as this input.
+    pub fn encode(self, events: &EventBatch, range: std::ops::Range<usize>, window: Window, sensor: SensorSize) -> GrayFrame {
+        let mut frame = GrayFrame::zeros(sensor);
+        self.encode_into(events, range, window, &mut frame);
+        frame
+    }
+
+    /// As [`NetworkInput::encode`], into an existing frame (every pixel is written).
+    pub fn encode_into(self, events: &EventBatch, range: std::ops::Range<usize>, window: Window, frame: &mut GrayFrame) {
+        match self {
+            NetworkInput::TencodeGray => {
+                frame.data.fill(0.0);
+                tencode::gray_into(events, range, window, frame);
+            }
+            NetworkInput::TimeSurface => time_surface::normalized_into(events, range, window, frame),
+            NetworkInput::TimeWindow => time_window::polarity_into(events, range, frame),
+        }
+    }
+}
+
 /// Options shared by the representations.
 #[derive(Clone, Copy, Debug)]
 pub struct EncodeParams {
@@ -108,5 +163,29 @@ pub fn encode(
             AnyFrame::Gray(time_surface::exponential(events, range, window, sensor, params.decay_tau_us))
         }
         Representation::TimeWindow => AnyFrame::Gray(time_window::polarity(events, range, sensor)),
+    }
+}
+
+#[cfg(test)]
+mod network_input_tests {
+    use super::*;
+
+    #[test]
+    fn each_input_names_itself_and_overwrites_a_reused_frame() {
+        let sensor = SensorSize::new(6, 4);
+        let mut events = EventBatch::with_capacity(4);
+        for (t_us, x, y, on) in [(100, 0, 0, true), (400, 1, 2, false), (900, 5, 3, true)] {
+            events.push_raw(t_us, x, y, on);
+        }
+        let window = Window { t0_us: 0, t1_us: 1000 };
+        for input in NetworkInput::ALL {
+            assert_eq!(NetworkInput::from_name(input.name()), Some(input));
+            let fresh = input.encode(&events, 0..3, window, sensor);
+            let mut reused = GrayFrame::filled(sensor, 0.7);
+            input.encode_into(&events, 0..3, window, &mut reused);
+            assert_eq!(fresh, reused, "{input:?}");
+            assert_ne!(fresh.data[3 * 6 + 5], fresh.data[1], "{input:?}: an event's pixel is not an empty one's");
+        }
+        assert_eq!(NetworkInput::from_name("tencode"), None, "RGB Tencode is not a network input");
     }
 }

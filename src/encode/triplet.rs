@@ -1,10 +1,11 @@
-//! The network input of Sec. 3.2: Tencode frames of three temporal resolutions
-//! Δt_h > Δt_m > Δt_l, each over the window of its length centred on a base time.
+//! The network input of Sec. 3.2: frames of three temporal resolutions Δt_h > Δt_m >
+//! Δt_l, each over the window of its length centred on a base time (Tencode in the paper;
+//! any [`NetworkInput`] for its Table 2).
 
 use serde::{Deserialize, Serialize};
 
 use super::frame::GrayFrame;
-use super::{Window, tencode};
+use super::{NetworkInput, Window};
 use crate::events::{EventBatch, SensorSize};
 
 /// The three window lengths, in microseconds.
@@ -45,9 +46,15 @@ impl TripletSpec {
     }
 }
 
-/// F_h, F_m, F_l as gray Tencode frames around `t_base_us`, from sorted `events`.
-pub fn encode(events: &EventBatch, t_base_us: i64, spec: &TripletSpec, sensor: SensorSize) -> [GrayFrame; 3] {
-    spec.windows(t_base_us).map(|w| tencode::gray(events, events.window(w.t0_us, w.t1_us), w, sensor))
+/// F_h, F_m, F_l as `input` frames around `t_base_us`, from sorted `events`.
+pub fn encode(
+    events: &EventBatch,
+    t_base_us: i64,
+    spec: &TripletSpec,
+    input: NetworkInput,
+    sensor: SensorSize,
+) -> [GrayFrame; 3] {
+    spec.windows(t_base_us).map(|w| input.encode(events, events.window(w.t0_us, w.t1_us), w, sensor))
 }
 
 #[cfg(test)]

@@ -1,14 +1,18 @@
-//! ORB, SIFT and ECC baselines through OpenCV (the `opencv-python-headless` wheel, which
-//! `scripts/setup` installs), run on the same Tencode frames as EventPoint. A persistent
-//! python3 worker (`cv_features.py`, embedded in the binary) answers one frame (or, for
-//! ECC, one frame pair) at a time over pipes, so OpenCV starts once per evaluation.
+//! The classical baselines: ORB, SIFT and ECC through OpenCV (the `opencv-python-headless`
+//! wheel, which `scripts/setup` installs), run on the same Tencode frames as EventPoint,
+//! and the paper's event-corner detectors ([`super::corners`]) on the same events, their
+//! corners described by ORB on the window's time surface. A persistent python3 worker
+//! (`cv_features.py`, embedded in the binary) answers one frame (or, for ECC, one frame
+//! pair) at a time over pipes, so OpenCV starts once per evaluation.
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use ndarray::Array2;
 
-use crate::encode::GrayFrame;
+use super::EvalFrame;
+use super::corners::{self, CornerDetector};
+use crate::encode::{GrayFrame, time_surface};
 use crate::features::Keypoint;
 use crate::features::matching::{Descriptors, FloatDescriptors};
 use crate::features::pair::Features;
@@ -16,7 +20,8 @@ use crate::geometry::Homography;
 
 const WORKER: &str = include_str!("cv_features.py");
 
-/// A classical method: a detector-descriptor, or a dense aligner.
+/// A classical method: a detector-descriptor on Tencode frames, an event-corner detector
+/// (its corners described by ORB on the time surface), or a dense aligner.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Baseline {
@@ -28,6 +33,22 @@ pub enum Baseline {
     /// coefficient) coarse to fine over a pyramid of the blurred frames, from the
     /// identity. No keypoints or matches: only its homography is scored.
     Ecc,
+    /// evHarris (Vasco et al. 2016): Harris on the binary patch of each event's 25 newest
+    /// neighbours of its polarity.
+    #[value(name = "evharris")]
+    EvHarris,
+    /// evFAST (Mueggler et al. 2017): the newest timestamps around each event form a
+    /// corner-length arc on two circles.
+    #[value(name = "evfast")]
+    EvFast,
+    /// Arc* (Alzugaray & Chli 2018): evFAST's circles searched from the newest element,
+    /// on a surface that skips a pixel's repeated events.
+    #[value(name = "arcstar")]
+    ArcStar,
+    /// luvHarris (Glover et al. 2021): Harris over a threshold ordinal surface, computed
+    /// every millisecond and looked up per event.
+    #[value(name = "luvharris")]
+    LuvHarris,
 }
 
 /// Pyramid levels of [`Baseline::Ecc`]: the coarsest is an eighth of the frame, where a
@@ -45,6 +66,21 @@ impl Baseline {
             Baseline::Orb => "orb",
             Baseline::Sift => "sift",
             Baseline::Ecc => "ecc",
+            Baseline::EvHarris => "evharris",
+            Baseline::EvFast => "evfast",
+            Baseline::ArcStar => "arcstar",
+            Baseline::LuvHarris => "luvharris",
+        }
+    }
+
+    /// The event-corner detector behind it, if it is one.
+    pub fn corner_detector(self) -> Option<CornerDetector> {
+        match self {
+            Baseline::EvHarris => Some(CornerDetector::EvHarris),
+            Baseline::EvFast => Some(CornerDetector::EvFast),
+            Baseline::ArcStar => Some(CornerDetector::ArcStar),
+            Baseline::LuvHarris => Some(CornerDetector::LuvHarris),
+            Baseline::Orb | Baseline::Sift | Baseline::Ecc => None,
         }
     }
 
@@ -148,52 +184,103 @@ impl CvWorker {
         Ok(Some(Homography([rows[0], rows[1], rows[2]])))
     }
 
-    /// Keypoints and descriptors of `method` on `frame` (converted to 8-bit gray).
+    /// Keypoints and descriptors of `method` on `frame`: OpenCV's detectors on its
+    /// Tencode frame, the event-corner detectors on its events (at most `max_keypoints`).
+    pub fn frame_features(
+        &mut self,
+        method: Baseline,
+        frame: &EvalFrame,
+        max_keypoints: usize,
+    ) -> Result<Features, BaselineError> {
+        let Some(detector) = method.corner_detector() else {
+            return self.features(method, &frame.tencode, max_keypoints);
+        };
+        let found = corners::corner_events(detector, frame.events, frame.window, frame.sensor);
+        let keypoints = corners::keypoints(&found, frame.window, frame.sensor, CORNER_NMS_RADIUS_PX, max_keypoints);
+        let range = frame.events.window(frame.window.t0_us, frame.window.t1_us);
+        let surface = time_surface::normalized(frame.events, range, frame.window, frame.sensor);
+        let request = serde_json::json!({
+            "method": "describe",
+            "width": surface.width,
+            "height": surface.height,
+            "keypoints": keypoints.iter().map(|k| [k.x, k.y, k.score]).collect::<Vec<_>>(),
+        });
+        let reply = self.ask(method, request, &[&surface])?;
+        parse_features(method, &reply, DescriptorKind::Binary)
+    }
+
+    /// Keypoints and descriptors of OpenCV's detector `method` (ORB or SIFT) on `frame`
+    /// (converted to 8-bit gray).
     pub fn features(
         &mut self,
         method: Baseline,
         frame: &GrayFrame,
         max_keypoints: usize,
     ) -> Result<Features, BaselineError> {
-        let bad = |message: String| BaselineError::Frame { method: method.name(), message };
-        let descriptor_bytes = match method {
-            Baseline::Orb => 32,
-            Baseline::Sift => 512,
-            Baseline::Ecc => return Err(bad("a dense aligner gives no keypoints".into())),
+        let kind = match method {
+            Baseline::Orb => DescriptorKind::Binary,
+            Baseline::Sift => DescriptorKind::Sift,
+            _ => {
+                let message = "not an OpenCV detector: a dense aligner gives no keypoints, an event-corner detector needs the events";
+                return Err(BaselineError::Frame { method: method.name(), message: message.into() });
+            }
         };
         let request = serde_json::json!({"method": method.name(), "width": frame.width, "height": frame.height, "max_keypoints": max_keypoints});
         let reply = self.ask(method, request, &[frame])?;
-        let keypoints: Vec<Keypoint> = reply["keypoints"]
-            .as_array()
-            .ok_or_else(|| bad("no keypoints in the reply".into()))?
-            .iter()
-            .map(|k| Keypoint {
-                x: k[0].as_f64().unwrap_or(0.0) as f32,
-                y: k[1].as_f64().unwrap_or(0.0) as f32,
-                score: k[2].as_f64().unwrap_or(0.0) as f32,
-            })
-            .collect();
-        let hex = reply["descriptors"].as_str().unwrap_or("");
-        let bytes: Vec<u8> =
-            (0..hex.len() / 2).filter_map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
-        let n = keypoints.len();
-        if bytes.len() != descriptor_bytes * n {
-            return Err(bad(format!("{} descriptor bytes for {n} keypoints", bytes.len())));
-        }
-        let descriptors = if method == Baseline::Orb {
-            Descriptors::Binary(bytes.chunks_exact(32).map(|c| c.try_into().expect("32 bytes")).collect())
-        } else {
-            let v: Vec<f32> =
-                bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
-            let mut d = Array2::from_shape_vec((n, 128), v).expect("n x 128");
-            for mut row in d.rows_mut() {
-                let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
-                row.mapv_inplace(|x| x / norm);
-            }
-            Descriptors::Float(FloatDescriptors::new(d))
-        };
-        Ok(Features { keypoints, descriptors, patches: None })
+        parse_features(method, &reply, kind)
     }
+}
+
+/// Pixels apart (in both axes) that the event-corner baselines' keypoints are kept, as
+/// the model's non-maximum suppression keeps its own.
+pub const CORNER_NMS_RADIUS_PX: usize = 4;
+
+/// What the worker's descriptors are.
+#[derive(Clone, Copy, PartialEq)]
+enum DescriptorKind {
+    /// 32 bytes (ORB), matched by Hamming distance.
+    Binary,
+    /// 128 little-endian f32 (SIFT), L2-normalized here.
+    Sift,
+}
+
+/// The keypoints and descriptors of a worker's reply.
+fn parse_features(
+    method: Baseline,
+    reply: &serde_json::Value,
+    kind: DescriptorKind,
+) -> Result<Features, BaselineError> {
+    let bad = |message: String| BaselineError::Frame { method: method.name(), message };
+    let keypoints: Vec<Keypoint> = reply["keypoints"]
+        .as_array()
+        .ok_or_else(|| bad("no keypoints in the reply".into()))?
+        .iter()
+        .map(|k| Keypoint {
+            x: k[0].as_f64().unwrap_or(0.0) as f32,
+            y: k[1].as_f64().unwrap_or(0.0) as f32,
+            score: k[2].as_f64().unwrap_or(0.0) as f32,
+        })
+        .collect();
+    let hex = reply["descriptors"].as_str().unwrap_or("");
+    let bytes: Vec<u8> =
+        (0..hex.len() / 2).filter_map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
+    let n = keypoints.len();
+    let descriptor_bytes = if kind == DescriptorKind::Binary { 32 } else { 512 };
+    if bytes.len() != descriptor_bytes * n {
+        return Err(bad(format!("{} descriptor bytes for {n} keypoints", bytes.len())));
+    }
+    let descriptors = if kind == DescriptorKind::Binary {
+        Descriptors::Binary(bytes.chunks_exact(32).map(|c| c.try_into().expect("32 bytes")).collect())
+    } else {
+        let v: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        let mut d = Array2::from_shape_vec((n, 128), v).expect("n x 128");
+        for mut row in d.rows_mut() {
+            let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
+            row.mapv_inplace(|x| x / norm);
+        }
+        Descriptors::Float(FloatDescriptors::new(d))
+    };
+    Ok(Features { keypoints, descriptors, patches: None })
 }
 
 impl Drop for CvWorker {

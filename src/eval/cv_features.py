@@ -5,10 +5,13 @@
 #   a JSON line {"method": "orb"|"sift", "width": W, "height": H, "max_keypoints": K}
 #   then W*H bytes of 8-bit gray pixels, row-major; or
 #   a JSON line {"method": "ecc", "width": W, "height": H, "levels": L, "blur_sigma": S}
-#   then two such frames;
+#   then two such frames; or
+#   a JSON line {"method": "describe", "width": W, "height": H, "keypoints": [[x, y, score], ...]}
+#   then one frame: ORB descriptors of the given keypoints (the event-corner baselines);
 # one JSON line per reply on stdout:
 #   {"keypoints": [[x, y, response], ...], "descriptor_bytes": D, "descriptors": "<hex>"}
-# (ORB: 32 bytes each; SIFT: 128 little-endian f32 each), or for ECC
+# (ORB and describe: 32 bytes each, only for the keypoints ORB keeps, away from the border;
+# SIFT: 128 little-endian f32 each), or for ECC
 #   {"homography": [[h11, h12, h13], [h21, h22, h23], [h31, h32, h33]] | null}
 # (frame-1 pixels to frame-2 pixels; null when ECC does not converge), or {"error": "..."}.
 import json
@@ -54,6 +57,26 @@ def ecc(first, second, levels, blur_sigma):
     return (warp / warp[2, 2]).astype(float).tolist()
 
 
+def describe(img, points):
+    """ORB descriptors of given keypoints at one scale, each oriented as ORB orients its
+    own (the intensity centroid of its disc of radius 15), since ORB's `compute` takes the
+    angle it is given."""
+    radius = 15
+    dy, dx = np.mgrid[-radius : radius + 1, -radius : radius + 1]
+    disc = dx * dx + dy * dy <= radius * radius
+    padded = np.pad(img.astype(np.float64), radius)
+    kps = []
+    for i, (x, y, score) in enumerate(points):
+        cx, cy = int(round(x)) + radius, int(round(y)) + radius
+        patch = padded[cy - radius : cy + radius + 1, cx - radius : cx + radius + 1] * disc
+        angle = np.degrees(np.arctan2((patch * dy).sum(), (patch * dx).sum())) % 360.0
+        kps.append(cv2.KeyPoint(float(x), float(y), 31.0, float(angle), float(score), 0, i))
+    if "describe" not in detectors:
+        detectors["describe"] = cv2.ORB_create(nlevels=1)
+    kps, desc = detectors["describe"].compute(img, kps)
+    return kps, desc
+
+
 def read_frame(w, h):
     pixels = stdin.read(w * h)
     if len(pixels) != w * h:
@@ -74,9 +97,12 @@ while True:
             reply = {"homography": ecc(first, second, int(req["levels"]), float(req["blur_sigma"]))}
         else:
             img = read_frame(w, h)
-            kps, desc = detector(req["method"], int(req["max_keypoints"])).detectAndCompute(img, None)
+            if req["method"] == "describe":
+                kps, desc = describe(img, req["keypoints"])
+            else:
+                kps, desc = detector(req["method"], int(req["max_keypoints"])).detectAndCompute(img, None)
             if desc is None:
-                orb = req["method"] == "orb"
+                orb = req["method"] in ("orb", "describe")
                 desc = np.zeros((0, 32 if orb else 128), np.uint8 if orb else np.float32)
             if desc.dtype != np.uint8:
                 desc = desc.astype("<f4")

@@ -9,12 +9,12 @@
 
 use serde::Serialize;
 
+use super::EvalFrame;
 use super::baseline::{Baseline, BaselineError, CvWorker};
 use super::metrics::{
     PairMetrics, SUCCESS_CORNER_ERROR_PX, corner_error, match_precision, repeatability, reprojection_error,
 };
-use crate::encode::GrayFrame;
-use crate::encode::{Window, tencode};
+use crate::encode::{GrayFrame, NetworkInput, Window};
 use crate::features::pair::{Features, PairParams, extract, match_pair};
 use crate::geometry::Homography;
 use crate::infer::{Model, ModelError};
@@ -128,14 +128,14 @@ pub const BASELINE_MAX_KEYPOINTS: usize = 1000;
 pub enum Method<'a> {
     /// An ONNX model through the inference path.
     Model(&'a mut Model),
-    /// ORB, SIFT or ECC through OpenCV.
+    /// A classical baseline (OpenCV's, or an event-corner detector described by ORB).
     Baseline(Baseline, &'a mut CvWorker),
 }
 
 impl Method<'_> {
     /// Keypoints and descriptors of `frame`, or `None` for a dense aligner (which scores
     /// frame pairs through [`Method::align`]).
-    pub fn frame_features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Option<Features>, EvalError> {
+    pub fn frame_features(&mut self, frame: &EvalFrame, params: &PairParams) -> Result<Option<Features>, EvalError> {
         match self {
             Method::Baseline(b, _) if b.is_dense() => Ok(None),
             _ => self.features(frame, params).map(Some),
@@ -152,13 +152,20 @@ impl Method<'_> {
     }
 
     /// Keypoints and descriptors of `frame`.
-    pub fn features(&mut self, frame: &GrayFrame, params: &PairParams) -> Result<Features, EvalError> {
+    pub fn features(&mut self, frame: &EvalFrame, params: &PairParams) -> Result<Features, EvalError> {
         Ok(match self {
-            Method::Model(model) => extract(model, frame, params)?.0,
+            Method::Model(model) => match model.info().input {
+                NetworkInput::TencodeGray => extract(model, &frame.tencode, params)?.0,
+                // The Table 2 ablation's models, on their own frames of the same events.
+                input => {
+                    let range = frame.events.window(frame.window.t0_us, frame.window.t1_us);
+                    extract(model, &input.encode(frame.events, range, frame.window, frame.sensor), params)?.0
+                }
+            },
             Method::Baseline(b, worker) => {
-                let mut features = worker.features(*b, frame, BASELINE_MAX_KEYPOINTS)?;
-                // The same refinement as the model's matches get.
-                features.patches = params.patches(frame);
+                let mut features = worker.frame_features(*b, frame, BASELINE_MAX_KEYPOINTS)?;
+                // The same refinement as the model's matches get, on the same frame.
+                features.patches = params.patches(&frame.tencode);
                 features
             }
         })
@@ -198,18 +205,15 @@ pub fn evaluate(
         let scene = Scene::new(config)?;
         let t0 = scene.config.t_start_us;
         let (events, _) = scene.simulate(end_us + 1);
-        let frame = |start_us: i64| {
-            let w = Window::starting_at(t0 + start_us, protocol.window_us);
-            let range = events.window(w.t0_us, w.t1_us);
-            (tencode::gray(&events, range, w, sensor), w.t1_us)
-        };
+        let frame =
+            |start_us: i64| EvalFrame::new(&events, Window::starting_at(t0 + start_us, protocol.window_us), sensor);
         let (w, h) = (sensor.width as f64, sensor.height as f64);
         for &t1 in &protocol.t1_us {
-            let (g1, at1) = frame(t1);
-            let f1 = method.frame_features(&g1, params)?;
+            let frame1 = frame(t1);
+            let f1 = method.frame_features(&frame1, params)?;
             for &gap in &protocol.gaps_us {
-                let (g2, at2) = frame(t1 + gap);
-                let Some(truth) = scene.sensor_homography(at1, at2) else { continue };
+                let frame2 = frame(t1 + gap);
+                let Some(truth) = scene.sensor_homography(frame1.window.t1_us, frame2.window.t1_us) else { continue };
                 let record = |metrics| PairRecord {
                     texture: texture.clone(),
                     sequence: k,
@@ -220,7 +224,7 @@ pub fn evaluate(
                 };
                 let Some(f1) = &f1 else {
                     // A dense aligner: its homography is all there is to score.
-                    let estimate = method.align(&g1, &g2)?;
+                    let estimate = method.align(&frame1.tencode, &frame2.tencode)?;
                     let corner_error_px = estimate.and_then(|e| corner_error(&e, &truth, w, h));
                     records.push(record(PairMetrics {
                         corner_error_px,
@@ -229,7 +233,7 @@ pub fn evaluate(
                     }));
                     continue;
                 };
-                let f2 = method.features(&g2, params)?;
+                let f2 = method.features(&frame2, params)?;
                 let pair = match_pair(f1, &f2, params);
                 let mut m = PairMetrics {
                     match_precision: match_precision(

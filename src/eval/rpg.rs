@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use super::EvalFrame;
 use super::planar::{EvalError, Method};
 use crate::encode::{Window, tencode};
 use crate::events::SensorSize;
@@ -81,8 +82,13 @@ pub fn pictures(
         let window_us = ((last - first) / 3).clamp(1, 10_000);
         let windows = [Window::starting_at(first, window_us), Window::starting_at(last + 1 - window_us, window_us)];
         let frames = windows.map(|w| tencode::rgb(&events, events.window(w.t0_us, w.t1_us), w, DAVIS240));
-        let a = method.features(&frames[0].to_gray(), params)?;
-        let b = method.features(&frames[1].to_gray(), params)?;
+        let [a, b] = [0, 1].map(|k| EvalFrame {
+            events: &events,
+            window: windows[k],
+            sensor: DAVIS240,
+            tencode: frames[k].to_gray(),
+        });
+        let (a, b) = (method.features(&a, params)?, method.features(&b, params)?);
         let pair = match_pair(&a, &b, params);
         let scene = dir.file_name().and_then(|n| n.to_str()).unwrap_or("scene").to_string();
         let png = out.join(format!("{scene}_{tag}.png"));

@@ -14,11 +14,11 @@ use std::sync::atomic::AtomicBool;
 
 use serde::Serialize;
 
+use super::EvalFrame;
 use super::baseline::{Baseline, BaselineError, CvWorker};
 use super::metrics::{SUCCESS_CORNER_ERROR_PX, corner_error, match_precision, mean};
 use super::planar::BASELINE_MAX_KEYPOINTS;
 use crate::daemon::{self, DaemonConfig, DaemonError, DaemonStats};
-use crate::encode::{GrayFrame, tencode};
 use crate::events::{EventBatch, SensorSize};
 use crate::features::pair::{Features, PairParams, match_pair};
 use crate::features::{Keypoint, Match};
@@ -425,20 +425,19 @@ fn score_baseline(
 ) -> Result<Vec<TrackPair>, TrackError> {
     let sensor = scene.config.sensor;
     let (w, h) = (sensor.width as f64, sensor.height as f64);
-    let gray = |r: &FrameResult| tencode::gray(events, events.window(r.window.t0_us, r.window.t1_us), r.window, sensor);
-    let features = |worker: &mut CvWorker, frame: &GrayFrame| -> Result<Option<Features>, TrackError> {
+    let features = |worker: &mut CvWorker, frame: &EvalFrame| -> Result<Option<Features>, TrackError> {
         if method.is_dense() {
             return Ok(None);
         }
-        let mut f = worker.features(method, frame, BASELINE_MAX_KEYPOINTS)?;
-        f.patches = params.patches(frame);
+        let mut f = worker.frame_features(method, frame, BASELINE_MAX_KEYPOINTS)?;
+        f.patches = params.patches(&frame.tencode);
         Ok(Some(f))
     };
     let mut pairs = Vec::new();
-    // The frame before, with its Tencode frame and features.
-    let mut earlier: Option<(&FrameResult, GrayFrame, Option<Features>)> = None;
+    // The frame before, with its events, Tencode frame and features.
+    let mut earlier: Option<(&FrameResult, EvalFrame, Option<Features>)> = None;
     for current in results {
-        let frame = gray(current);
+        let frame = EvalFrame::new(events, current.window, sensor);
         let found = features(worker, &frame)?;
         if let Some((previous, previous_frame, previous_features)) = &earlier {
             let t_us = current.window.t1_us;
@@ -451,7 +450,7 @@ fn score_baseline(
                         let inliers = pair.homography.as_ref().map_or(0, |e| e.inlier_count);
                         (pair.homography.ok().map(|e| e.homography), precision, pair.matches.len(), inliers)
                     }
-                    _ => (worker.align(previous_frame, &frame)?, None, 0, 0),
+                    _ => (worker.align(&previous_frame.tencode, &frame.tencode)?, None, 0, 0),
                 };
                 let corner_error_px = estimate.and_then(|e| corner_error(&e, &truth, w, h));
                 pairs.push(TrackPair {

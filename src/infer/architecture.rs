@@ -4,7 +4,8 @@
 //! block at full resolution as the paper, or strided). Written as an ONNX graph with
 //! given or seeded He-initialized weights, so benchmarks and exports share one definition.
 
-use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION, REPRESENTATION};
+use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION};
+use crate::encode::NetworkInput;
 use super::onnx::{Attr, Dim, FloatInitializer, OnnxGraph};
 use crate::rng::Rng;
 
@@ -196,18 +197,21 @@ impl Architecture {
             .collect()
     }
 
-    /// As [`Architecture::onnx_with_metadata`] with the contract's metadata only.
+    /// As [`Architecture::onnx_with_metadata`] for Tencode gray input, with the
+    /// contract's metadata only.
     pub fn onnx(&self, weights: &[(Vec<f32>, Vec<f32>)], window_us: i64) -> Vec<u8> {
-        self.onnx_with_metadata(weights, window_us, &[])
+        self.onnx_with_metadata(weights, NetworkInput::TencodeGray, window_us, &[])
     }
 
     /// The ONNX graph with `weights` (kernel `[out, in, k, k]` row-major, bias `[out]`) for
-    /// each of [`Architecture::layers`], the contract's metadata and `extra` entries. The descriptor output is L2-normalized per cell
+    /// each of [`Architecture::layers`], the contract's metadata (its input `input`) and
+    /// `extra` entries. The descriptor output is L2-normalized per cell
     /// as x·x → sum → + ε → sqrt → div, which every ONNX Runtime build supports (ε inside
     /// the root keeps the training gradient finite where a cell's raw descriptor is 0).
     pub fn onnx_with_metadata(
         &self,
         weights: &[(Vec<f32>, Vec<f32>)],
+        input: NetworkInput,
         window_us: i64,
         extra: &[(&str, String)],
     ) -> Vec<u8> {
@@ -274,7 +278,7 @@ impl Architecture {
             .node("Add", &["desc.sum", "eps"], &["desc.sum_eps"], vec![])
             .node("Sqrt", &["desc.sum_eps"], &["desc.norm"], vec![])
             .node("Div", &["desc.raw", "desc.norm"], &["desc"], vec![])
-            .metadata(META_REPRESENTATION, REPRESENTATION)
+            .metadata(META_REPRESENTATION, input.name())
             .metadata(META_NORMALIZATION, NORMALIZATION)
             .metadata(META_WINDOW_US, &window_us.to_string());
         for (key, value) in extra {

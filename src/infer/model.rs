@@ -7,12 +7,12 @@
 //!
 //! | key | meaning | accepted |
 //! |---|---|---|
-//! | `eventpoint.representation` | input frames | `tencode-gray` |
+//! | `eventpoint.representation` | input frames | `tencode-gray`, `time-surface`, `time-window` ([`NetworkInput`]) |
 //! | `eventpoint.input_normalization` | pixel values | `unit` (gray in [0, 1], BT.601 luma) |
 //! | `eventpoint.window_us` | window length Δt it was trained for | a positive integer |
 //!
-//! A model without these keys (e.g. a SuperPoint export) is accepted with a warning and
-//! fed `tencode-gray` frames. Frames whose sides are not multiples of 8 are cropped at
+//! Every tool feeds a model the frames its metadata names. A model without these keys
+//! (e.g. a SuperPoint export) is accepted with a warning and fed `tencode-gray` frames. Frames whose sides are not multiples of 8 are cropped at
 //! the right and bottom (keypoint coordinates are unchanged).
 
 use std::path::{Path, PathBuf};
@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use ndarray::{Array3, Array4, Ix4};
 
 use super::runtime::{self, RuntimeError};
-use crate::encode::GrayFrame;
+use crate::encode::{GrayFrame, NetworkInput};
 
 /// Metadata key of the input representation.
 pub const META_REPRESENTATION: &str = "eventpoint.representation";
@@ -31,8 +31,6 @@ pub const META_WINDOW_US: &str = "eventpoint.window_us";
 /// Metadata key of the detector threshold τ the model is calibrated for (optional; the
 /// paper's 0.015 otherwise).
 pub const META_DETECTION_THRESHOLD: &str = "eventpoint.detection_threshold";
-/// The representation our frames are in.
-pub const REPRESENTATION: &str = "tencode-gray";
 /// The normalization our frames have.
 pub const NORMALIZATION: &str = "unit";
 
@@ -61,6 +59,8 @@ impl Default for SessionOptions {
 pub struct ModelInfo {
     /// `eventpoint.representation`, if present.
     pub representation: Option<String>,
+    /// The frames the model takes (its representation; Tencode gray when it names none).
+    pub input: NetworkInput,
     /// `eventpoint.input_normalization`, if present.
     pub input_normalization: Option<String>,
     /// `eventpoint.window_us`, if present.
@@ -276,18 +276,20 @@ fn check_contract(session: &ort::session::Session, path: &Path) -> Result<ModelI
             bad(format!("metadata {META_DETECTION_THRESHOLD} = `{v}` is not a probability in (0, 1)"))
         })?),
     };
-    if let Some(r) = representation.as_deref().filter(|r| *r != REPRESENTATION) {
-        return Err(bad(format!(
-            "the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint feeds `{REPRESENTATION}`"
-        )));
-    }
+    let input = match representation.as_deref() {
+        None => NetworkInput::default(),
+        Some(r) => NetworkInput::from_name(r).ok_or_else(|| {
+            let known: Vec<&str> = NetworkInput::ALL.iter().map(|k| k.name()).collect();
+            bad(format!("the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint makes {}", known.join(", ")))
+        })?,
+    };
     if let Some(n) = input_normalization.as_deref().filter(|n| *n != NORMALIZATION) {
         return Err(bad(format!(
             "the model expects `{n}` input ({META_NORMALIZATION}); EventPoint feeds `{NORMALIZATION}`"
         )));
     }
     if representation.is_none() {
-        tracing::warn!(model = %path.display(), "no EventPoint metadata; feeding {REPRESENTATION} frames in [0, 1]");
+        tracing::warn!(model = %path.display(), "no EventPoint metadata; feeding {} frames in [0, 1]", input.name());
     }
-    Ok(ModelInfo { representation, input_normalization, window_us, descriptor_dim, detection_threshold })
+    Ok(ModelInfo { representation, input, input_normalization, window_us, descriptor_dim, detection_threshold })
 }

@@ -2,7 +2,8 @@
 //! exactly at isolated bright pixels, so the expected keypoints of any frame are known.
 //! It is not a trained model and is never used as one.
 
-use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION, REPRESENTATION};
+use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION};
+use crate::encode::NetworkInput;
 use super::onnx::{Attr, Dim, OnnxGraph};
 use crate::rng::Rng;
 
@@ -35,7 +36,7 @@ pub fn corner_probe(descriptor_dim: usize, window_us: i64) -> Vec<u8> {
         .initializer("desc_w", &[descriptor_dim as i64, 1, 8, 8], desc_w)
         .node("Conv", &["image", "semi_w", "semi_b"], &["semi"], conv())
         .node("Conv", &["image", "desc_w"], &["desc"], conv())
-        .metadata(META_REPRESENTATION, REPRESENTATION)
+        .metadata(META_REPRESENTATION, NetworkInput::TencodeGray.name())
         .metadata(META_NORMALIZATION, NORMALIZATION)
         .metadata(META_WINDOW_US, &window_us.to_string());
     g.to_bytes()

@@ -11,6 +11,7 @@ pub fn onnx_bytes(net: &EventPointNet, config: &TrainConfig, step: usize) -> Vec
     let stages: Vec<String> = config.stages.iter().map(|s| format!("{} {}", s.name, s.steps)).collect();
     config.model.onnx_with_metadata(
         &net.weights(),
+        config.data.representation,
         config.export_window_us,
         &[
             (META_DETECTION_THRESHOLD, config.export_detection_threshold.to_string()),
