@@ -41,7 +41,15 @@ fn ring(c: &mut Criterion) {
     let ring = EventRing::new(1 << 22);
     let mut g = c.benchmark_group("ring_insert");
     g.throughput(Throughput::Elements(ev.len() as u64));
-    g.bench_function("append_64k_batches", |b| b.iter(|| chunks.iter().for_each(|c| ring.append(c))));
+    // Each pass starts the recording's clock again: one reset a pass, as a looped replay
+    // without time shifting would give.
+    g.bench_function("append_64k_batches", |b| {
+        b.iter(|| {
+            chunks.iter().for_each(|c| {
+                ring.append(c);
+            })
+        })
+    });
     g.finish();
     let mut g = c.benchmark_group("ring_read");
     let mut out = EventBatch::default();

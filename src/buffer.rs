@@ -7,11 +7,65 @@
 //! Timestamps must not decrease for the time index to work. An event older than the
 //! newest one already stored is stored with the newest time instead (clamped): this
 //! documented repair is counted in [`RingStats::clamped`]. Real EVT3 files step back by a
-//! few microseconds now and then, which this absorbs.
+//! few microseconds now and then, which this absorbs. A step back of more than
+//! [`CLOCK_RESET_BACK_US`] is a new clock instead (a replayed log restarted, a camera
+//! reset): the stored events are discarded and the ring starts again from that event; a
+//! step ahead of more than [`CLOCK_JUMP_AHEAD_US`] is a jump. Both are counted and
+//! returned by [`EventRing::append`], so that the slicer and tracker restart too.
 
 use std::sync::{Arc, RwLock};
 
 use crate::events::EventBatch;
+
+/// A step back of the event clock beyond this is a new clock, not jitter: two slicer
+/// periods, far beyond the microseconds real sensors step back.
+pub const CLOCK_RESET_BACK_US: i64 = 100_000;
+
+/// A step ahead of the event clock beyond this is a jump (a corrupt timestamp, a camera
+/// reset to a later time), from which the slicer resumes rather than walk the empty gap
+/// one window at a time. A minute: longer than any pause of a live sensor, which sends
+/// noise events even when nothing moves.
+pub const CLOCK_JUMP_AHEAD_US: i64 = 60_000_000;
+
+/// How the event clock moved in one append.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ClockChange {
+    /// Forward, or back by jitter only.
+    Steady,
+    /// Back by more than [`CLOCK_RESET_BACK_US`]: the ring restarted at `to_us`.
+    Reset {
+        /// The newest time before.
+        from_us: i64,
+        /// The first time of the new clock.
+        to_us: i64,
+    },
+    /// Ahead by more than [`CLOCK_JUMP_AHEAD_US`].
+    JumpedAhead {
+        /// The newest time before.
+        from_us: i64,
+        /// The first time after the jump.
+        to_us: i64,
+    },
+}
+
+impl ClockChange {
+    /// Where a slicer must restart after this change (`None`: it goes on).
+    pub fn restart_at_us(self) -> Option<i64> {
+        match self {
+            ClockChange::Steady => None,
+            ClockChange::Reset { to_us, .. } | ClockChange::JumpedAhead { to_us, .. } => Some(to_us),
+        }
+    }
+}
+
+/// What [`EventRing::append_part`] took.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AppendedPart {
+    /// Where the next part starts (the batch's length when it is used up).
+    pub end: usize,
+    /// The change of the event clock at the part's first event.
+    pub change: ClockChange,
+}
 
 /// Counters of a ring buffer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -24,6 +78,13 @@ pub struct RingStats {
     pub clamped: u64,
     /// Window queries that asked for events already overwritten.
     pub late_queries: u64,
+    /// Steps back beyond [`CLOCK_RESET_BACK_US`]: new clocks.
+    pub clock_resets: u64,
+    /// Events discarded at those resets (stored before the clock went back; sliced
+    /// already when appended by [`EventRing::append_part`]).
+    pub discarded_at_reset: u64,
+    /// Steps ahead beyond [`CLOCK_JUMP_AHEAD_US`].
+    pub clock_jumps: u64,
 }
 
 /// What a window query found.
@@ -42,6 +103,9 @@ struct Ring {
     p: Vec<u8>,
     /// Total events ever written; the newest is at logical index `written - 1`.
     written: u64,
+    /// Logical index of the first event of the current clock (events before it were
+    /// discarded at a reset).
+    clock_start: u64,
     last_t_us: i64,
     stats: RingStats,
 }
@@ -52,7 +116,7 @@ impl Ring {
     }
 
     fn oldest(&self) -> u64 {
-        self.written.saturating_sub(self.capacity() as u64)
+        self.written.saturating_sub(self.capacity() as u64).max(self.clock_start)
     }
 
     fn t_at(&self, logical: u64) -> i64 {
@@ -70,6 +134,42 @@ impl Ring {
             }
         }
         lo
+    }
+    /// Stores the events `from..to` of `batch` (see [`EventRing::append`]).
+    fn append_range(&mut self, batch: &EventBatch, from: usize, to: usize) {
+        let cap = self.capacity();
+        let n = to - from;
+        // Only the newest `cap` events of a range can survive.
+        let skip = n.saturating_sub(cap);
+        let mut src = from + skip;
+        let start_written = self.written + skip as u64;
+        let mut pos = (start_written % cap as u64) as usize;
+        let oldest_before = self.oldest();
+        while src < to {
+            let k = (to - src).min(cap - pos);
+            self.t_us[pos..pos + k].copy_from_slice(&batch.t_us[src..src + k]);
+            self.x[pos..pos + k].copy_from_slice(&batch.x[src..src + k]);
+            self.y[pos..pos + k].copy_from_slice(&batch.y[src..src + k]);
+            self.p[pos..pos + k].copy_from_slice(&batch.p[src..src + k]);
+            // Keep time non-decreasing (see the module doc).
+            let mut last = self.last_t_us;
+            let mut clamped = 0u64;
+            for t in &mut self.t_us[pos..pos + k] {
+                if *t < last {
+                    *t = last;
+                    clamped += 1;
+                }
+                last = *t;
+            }
+            self.last_t_us = last;
+            self.stats.clamped += clamped;
+            src += k;
+            pos = (pos + k) % cap;
+        }
+        self.written += n as u64;
+        // Evicted: what left the valid range, and the range's own events beyond `cap`.
+        self.stats.overwritten += self.oldest() - oldest_before;
+        self.stats.appended += n as u64;
     }
 }
 
@@ -90,48 +190,72 @@ impl EventRing {
                 y: vec![0; capacity],
                 p: vec![0; capacity],
                 written: 0,
+                clock_start: 0,
                 last_t_us: i64::MIN,
                 stats: RingStats::default(),
             })),
         }
     }
 
-    /// Appends a batch, overwriting the oldest events when full.
-    pub fn append(&self, batch: &EventBatch) {
-        let mut r = self.inner.write().unwrap_or_else(|e| e.into_inner());
-        let cap = r.capacity();
-        let n = batch.len();
-        // Only the newest `cap` events of a batch can survive.
-        let skip = n.saturating_sub(cap);
-        let mut src = skip;
-        let start_written = r.written + skip as u64;
-        let mut pos = (start_written % cap as u64) as usize;
-        while src < n {
-            let k = (n - src).min(cap - pos);
-            r.t_us[pos..pos + k].copy_from_slice(&batch.t_us[src..src + k]);
-            r.x[pos..pos + k].copy_from_slice(&batch.x[src..src + k]);
-            r.y[pos..pos + k].copy_from_slice(&batch.y[src..src + k]);
-            r.p[pos..pos + k].copy_from_slice(&batch.p[src..src + k]);
-            // Keep time non-decreasing (see the module doc).
-            let mut last = r.last_t_us;
-            let mut clamped = 0u64;
-            for t in &mut r.t_us[pos..pos + k] {
-                if *t < last {
-                    *t = last;
-                    clamped += 1;
-                }
-                last = *t;
+    /// Appends a batch, overwriting the oldest events when full; returns the last change
+    /// of the event clock in it (each one counted). A caller that slices the ring appends
+    /// with [`EventRing::append_part`] instead, so that the old clock's windows are
+    /// sliced before a reset discards them.
+    pub fn append(&self, batch: &EventBatch) -> ClockChange {
+        let (mut from, mut last_change) = (0, ClockChange::Steady);
+        while from < batch.len() {
+            let part = self.append_part(batch, from);
+            if part.change != ClockChange::Steady {
+                last_change = part.change;
             }
-            r.last_t_us = last;
-            r.stats.clamped += clamped;
-            src += k;
-            pos = (pos + k) % cap;
+            from = part.end;
         }
-        let before = r.written;
-        r.written = before + n as u64;
-        let overwritten = r.written.saturating_sub(cap as u64).saturating_sub(before.saturating_sub(cap as u64));
-        r.stats.overwritten += overwritten;
-        r.stats.appended += n as u64;
+        last_change
+    }
+
+    /// Appends the events of `batch` from `from` on, up to where the event clock goes
+    /// back or jumps again: the change at `from` itself, if any, is applied first (a reset
+    /// discards what is stored) and returned. Call again from [`AppendedPart::end`] until
+    /// the batch is used up, slicing between calls.
+    pub fn append_part(&self, batch: &EventBatch, from: usize) -> AppendedPart {
+        let mut r = self.inner.write().unwrap_or_else(|e| e.into_inner());
+        let mut change = ClockChange::Steady;
+        let mut last = r.last_t_us;
+        let mut end = batch.len();
+        for (i, &t) in batch.t_us.iter().enumerate().skip(from) {
+            let step = if last == i64::MIN {
+                ClockChange::Steady
+            } else if t < last - CLOCK_RESET_BACK_US {
+                ClockChange::Reset { from_us: last, to_us: t }
+            } else if t > last + CLOCK_JUMP_AHEAD_US {
+                ClockChange::JumpedAhead { from_us: last, to_us: t }
+            } else {
+                ClockChange::Steady
+            };
+            if step != ClockChange::Steady {
+                if i > from {
+                    // The next part starts here.
+                    end = i;
+                    break;
+                }
+                change = step;
+                if let ClockChange::Reset { .. } = step {
+                    // A new clock: what is stored belongs to the old one.
+                    let discarded = r.written - r.oldest();
+                    r.clock_start = r.written;
+                    r.last_t_us = i64::MIN;
+                    r.stats.clock_resets += 1;
+                    r.stats.discarded_at_reset += discarded;
+                } else {
+                    r.stats.clock_jumps += 1;
+                }
+                last = t;
+                continue;
+            }
+            last = last.max(t);
+        }
+        r.append_range(batch, from, end);
+        AppendedPart { end, change }
     }
 
     /// Clears `out` and copies into it the stored events with `t0_us <= t < t1_us`.
@@ -145,8 +269,9 @@ impl EventRing {
             }
             let start = r.lower_bound(t0_us, lo, hi);
             let end = r.lower_bound(t1_us, start, hi);
-            // Events before t0 may have been overwritten if the oldest kept one is inside.
-            let truncated = start == lo && lo > 0 && r.t_at(lo) > t0_us;
+            // Events before t0 may have been overwritten if the oldest kept one is inside
+            // (not at a clock reset: the events before it belong to another clock).
+            let truncated = start == lo && lo > r.clock_start && r.t_at(lo) > t0_us;
             let cap = r.capacity() as u64;
             out.reserve((end - start) as usize);
             let mut i = start;
@@ -232,6 +357,31 @@ mod tests {
         ring.read_window(i64::MIN, i64::MAX, &mut out);
         assert_eq!(out.t_us, vec![6, 7, 8, 9]);
         assert_eq!(ring.stats().overwritten, 6);
+    }
+
+    #[test]
+    fn a_clock_that_goes_back_restarts_the_ring_and_one_that_jumps_is_reported() {
+        let ring = EventRing::new(64);
+        let step = CLOCK_RESET_BACK_US / 4;
+        assert_eq!(ring.append(&batch((0..8).map(|k| 10 * CLOCK_RESET_BACK_US + k * step))), ClockChange::Steady);
+        // A replay restarted mid-batch: the events up to the step are stored, then dropped.
+        let restarted = batch([12 * CLOCK_RESET_BACK_US, 100, 200, 300]);
+        let change = ring.append(&restarted);
+        assert_eq!(change, ClockChange::Reset { from_us: 12 * CLOCK_RESET_BACK_US, to_us: 100 });
+        assert_eq!(change.restart_at_us(), Some(100));
+        let s = ring.stats();
+        assert_eq!((s.clock_resets, s.discarded_at_reset, s.clamped, s.appended), (1, 9, 0, 12));
+        assert_eq!((ring.oldest_t_us(), ring.newest_t_us(), ring.len()), (Some(100), Some(300), 3));
+        let mut out = EventBatch::default();
+        let read = ring.read_window(0, 1000, &mut out);
+        assert_eq!(out.t_us, vec![100, 200, 300]);
+        assert!(!read.truncated, "nothing of the new clock was lost");
+        // A small step back is still jitter, clamped.
+        assert_eq!(ring.append(&batch([250])), ClockChange::Steady);
+        assert_eq!(ring.stats().clamped, 1);
+        let jump = ring.append(&batch([300 + CLOCK_JUMP_AHEAD_US + 1]));
+        assert_eq!(jump, ClockChange::JumpedAhead { from_us: 300, to_us: 301 + CLOCK_JUMP_AHEAD_US });
+        assert_eq!((ring.stats().clock_jumps, ring.len()), (1, 5), "a jump keeps what is stored");
     }
 
     #[test]

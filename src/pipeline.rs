@@ -172,13 +172,25 @@ pub fn replay(
     let mut gray = GrayFrame::zeros(sensor);
     let input = model.info().input;
     while reader.next_batch(&mut batch)? {
-        ring.append(&batch);
-        let newest = ring.newest_t_us().unwrap_or(i64::MIN);
-        while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
-            input.encode_into(&window_events, 0..window_events.len(), window, &mut gray);
-            let (features, _) = extract(model, &gray, &config.tracker.pair)?;
-            let result = FrameResult::track(&mut tracker, window, window_events.len(), features);
-            sink(result, &window_events).map_err(ReplayError::Sink)?;
+        // One event clock at a time, sliced before a reset discards it.
+        let mut from = 0;
+        while from < batch.len() {
+            let part = ring.append_part(&batch, from);
+            from = part.end;
+            if let Some(t_us) = part.change.restart_at_us() {
+                // A new event clock (a log restarted, a camera reset): its frames are
+                // unrelated to the ones before.
+                tracing::warn!(source = %path.display(), t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
+                slicer.restart_at(t_us);
+                tracker.restart();
+            }
+            let newest = ring.newest_t_us().unwrap_or(i64::MIN);
+            while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
+                input.encode_into(&window_events, 0..window_events.len(), window, &mut gray);
+                let (features, _) = extract(model, &gray, &config.tracker.pair)?;
+                let result = FrameResult::track(&mut tracker, window, window_events.len(), features);
+                sink(result, &window_events).map_err(ReplayError::Sink)?;
+            }
         }
     }
     Ok(ReplayStats { ring: ring.stats(), slicer: slicer.stats(), tracker: tracker.stats() })

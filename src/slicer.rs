@@ -61,6 +61,15 @@ impl Slicer {
         self.stats
     }
 
+    /// Starts the schedule again at `t_us`, the first event of a new event clock (see
+    /// [`crate::buffer::ClockChange`]): the next event-clock window ends one window
+    /// length after it, and the next wall-clock frame shows it even if its time is older
+    /// than the last frame's.
+    pub fn restart_at(&mut self, t_us: i64) {
+        self.next_end_us = Some(t_us + self.config.window_us);
+        self.last_end_us = None;
+    }
+
     /// The next due window whose end is at or before `newest_t_us`, with its events
     /// copied from `ring` into `out`; `None` when no window is due. Sparse windows are
     /// skipped (counted) and the next one is tried.
@@ -125,6 +134,35 @@ mod tests {
         }
         assert_eq!(ends, vec![10_000, 60_000, 210_000, 260_000]);
         assert_eq!(s.stats(), SlicerStats { frames: 4, skipped_sparse: 2, truncated: 0, skipped_idle: 0 });
+    }
+
+    #[test]
+    fn after_a_clock_reset_both_clocks_slice_the_new_events() {
+        let events = |range: std::ops::Range<i64>| range.step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true });
+        let config = SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100 };
+        let mut out = EventBatch::default();
+        for wall_clock in [false, true] {
+            let ring = EventRing::new(100_000);
+            let mut s = Slicer::new(config);
+            ring.append(&events(500_000..600_000).collect());
+            let before = if wall_clock {
+                s.frame_ending_at(&ring, 599_980, &mut out)
+            } else {
+                s.next_frame(&ring, 599_980, &mut out)
+            };
+            assert!(before.is_some());
+            // The log starts again at 0.
+            let change = ring.append(&events(0..100_000).collect());
+            s.restart_at(change.restart_at_us().expect("a reset"));
+            let after = if wall_clock {
+                s.frame_ending_at(&ring, 99_980, &mut out)
+            } else {
+                s.next_frame(&ring, 99_980, &mut out)
+            };
+            let after = after.expect("frames resume");
+            assert!(after.t1_us <= 100_000, "{after:?}");
+            assert_eq!(out.len(), 500, "wall clock {wall_clock}");
+        }
     }
 
     #[test]

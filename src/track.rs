@@ -118,6 +118,12 @@ impl Tracker {
         self.stats
     }
 
+    /// Forgets the previous frame, the keyframe and the motion, keeping the counters and
+    /// track ids counting: the next frame is of a new event clock, unrelated to them.
+    pub fn restart(&mut self) {
+        *self = Self { params: self.params, next_id: self.next_id, stats: self.stats, ..Self::default() };
+    }
+
     /// Adds the frame of time `t_us`.
     pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
         self.stats.frames += 1;

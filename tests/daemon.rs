@@ -100,6 +100,42 @@ fn a_looped_file_continues_its_clock_without_gaps() {
     assert!(ends.windows(2).all(|w| w[1] - w[0] <= 60_000), "a gap between passes: {ends:?}");
 }
 
+/// A log that starts again (its event clock goes back, as a restarted replay or a camera
+/// reset does) is sliced and tracked again from there: the reset is counted, the first
+/// frame of the new clock has no earlier frame to match, and the replay agrees.
+#[test]
+fn a_clock_that_goes_back_restarts_slicing_and_tracking() {
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(160, 120);
+    let scene = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 8)).unwrap();
+    let (once, _) = scene.simulate(300_000);
+    let mut twice = once.clone();
+    twice.extend_from(&once);
+    // A text log stores each event's own time, so the second copy's clock really starts
+    // again (EVT3 would read a smaller time as a rollover of its 24-bit clock).
+    let source = dir.path().join("restarted.csv");
+    eventpoint::formats::write_file(&source, eventpoint::formats::Format::Csv, Some(sensor), &twice).unwrap();
+    // The shipped model, which tracks these scenes (the probe model matches nothing).
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
+    let mut c = config(&source, &model);
+    c.inference.overload = Overload::Block;
+    let mut online = Vec::new();
+    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
+    assert_eq!(stats.ring.clock_resets, 1, "{:?}", stats.ring);
+    let reset =
+        online.windows(2).position(|w| w[1].window.t1_us < w[0].window.t1_us).expect("a frame of the new clock");
+    let (before, after) = (&online[..=reset], &online[reset + 1..]);
+    assert!(before.len() >= 12 && after.len() + 1 >= before.len(), "{} then {} frames", before.len(), after.len());
+    let first = &after[0];
+    assert!(first.homography_to_previous.is_none() && first.keyframe_t_us == first.window.t1_us, "{first:?}");
+    assert!(after[1].homography_to_previous.is_some(), "tracking resumes on the new clock");
+    // The replay restarts alike (its own defaults: compared by windows, not features).
+    let offline = common::replay_results(&source, &model, 20_000);
+    let windows = |r: &[eventpoint::pipeline::FrameResult]| r.iter().map(|f| f.window).collect::<Vec<_>>();
+    assert_eq!(windows(&offline), windows(&online));
+    assert!(offline[reset + 1].homography_to_previous.is_none());
+}
+
 #[test]
 fn overload_drops_frames_and_counts_every_one() {
     let dir = tempfile::tempdir().unwrap();

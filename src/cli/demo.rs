@@ -139,8 +139,13 @@ pub fn run(args: Args) -> Result<()> {
     let spec = TripletSpec::default();
     let t_base = duration_us / 2;
     ring.read_window(t_base - spec.high_us, t_base + spec.high_us, &mut window_events);
-    let triplet =
-        eventpoint::encode::triplet::encode(&window_events, t_base, &spec, eventpoint::encode::NetworkInput::TencodeGray, sensor);
+    let triplet = eventpoint::encode::triplet::encode(
+        &window_events,
+        t_base,
+        &spec,
+        eventpoint::encode::NetworkInput::TencodeGray,
+        sensor,
+    );
     let mut triplet_pngs = Vec::new();
     for (f, tag) in triplet.iter().zip(["h", "m", "l"]) {
         let p = args.out.join(format!("triplet_{tag}.png"));

@@ -76,7 +76,8 @@ pub fn run(args: Args) -> Result<()> {
         Some(l) => {
             let spec = TripletSpec { high_us: us(l[0] * 1e-3), mid_us: us(l[1] * 1e-3), low_us: us(l[2] * 1e-3) };
             spec.validate().map_err(anyhow::Error::msg)?;
-            let frames = triplet::encode(&events, t_start, &spec, eventpoint::encode::NetworkInput::TencodeGray, sensor);
+            let frames =
+                triplet::encode(&events, t_start, &spec, eventpoint::encode::NetworkInput::TencodeGray, sensor);
             for (frame, tag) in frames.iter().zip(["h", "m", "l"]) {
                 let path = suffixed(&args.out, tag);
                 frame.save_png(&path).with_context(|| format!("writing {}", path.display()))?;

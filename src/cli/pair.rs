@@ -161,7 +161,8 @@ pub fn run(args: Args) -> Result<()> {
     // The model's own input (Tencode gray, the luma of the pictures' RGB, unless its
     // metadata names another).
     let input = model.info().input;
-    let grays: Vec<_> = windows.iter().zip(&read.windows).map(|(w, ev)| input.encode(ev, 0..ev.len(), *w, sensor)).collect();
+    let grays: Vec<_> =
+        windows.iter().zip(&read.windows).map(|(w, ev)| input.encode(ev, 0..ev.len(), *w, sensor)).collect();
     timing.encode = t.elapsed().as_secs_f64() * 1e3;
     let params = PairParams {
         detector: DetectorParams {

@@ -28,7 +28,7 @@ use serde::Serialize;
 
 pub use config::{DaemonConfig, Overload};
 
-use crate::buffer::{EventRing, RingStats};
+use crate::buffer::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US, EventRing, RingStats};
 use crate::encode::{GrayFrame, Window, tencode};
 use crate::events::{EventBatch, SensorSize};
 use crate::features::pair::{Features, PairParams, extract};
@@ -48,6 +48,10 @@ struct Frame {
     events: EventBatch,
     /// When the slicer emitted it (its window had ended).
     emitted: Instant,
+    /// Which event clock it is of: counts up at each reset or jump of the clock, where
+    /// the tracker starts again (a count rather than a flag on the next frame, which an
+    /// overload may drop).
+    clock: u64,
 }
 
 /// A worker's result for one frame.
@@ -266,47 +270,74 @@ pub fn run(
                 let ring = EventRing::new(ring_capacity);
                 let mut slicer = Slicer::new(slicer_config);
                 let (mut batch, mut window_events) = (EventBatch::default(), EventBatch::default());
-                let (wall0, mut t0) = (Instant::now(), None::<i64>);
+                let mut t0 = None::<i64>;
+                let mut paced_from = None::<(Instant, i64)>;
                 let mut shift_us = 0i64;
                 // Shared by `feed` and the zenoh loop's wait (a Cell: both hold it).
                 let next_tick = std::cell::Cell::new(Instant::now() + tick_period);
                 let mut newest_seen = None::<i64>;
                 let mut next_seq = 0u64;
+                let mut clock = 0u64;
                 // Appends a batch (if any), slices due windows and queues their frames;
                 // false once the consumer is gone.
-                let mut feed = |batch: Option<&EventBatch>, window_events: &mut EventBatch| -> bool {
-                    if let Some(batch) = batch {
-                        ring.append(batch);
-                        stats.lock().expect("stats lock").events += batch.len() as u64;
-                        newest_seen = batch.t_us.last().copied().or(newest_seen);
-                    }
-                    let Some(newest) = newest_seen else { return true };
-                    let mut queue = |window: Window, events: EventBatch| {
-                        let frame = Frame { seq: next_seq, window, events, emitted: Instant::now() };
-                        next_seq += 1;
-                        match overload {
-                            Overload::DropOldest => {
-                                drop_tx.push_with(frame, |f| {
-                                    dropped_frames.lock().expect("dropped frames lock").insert(f.seq);
-                                });
-                                true
+                // Slices the windows due by `newest` and queues their frames; false once
+                // the consumer is gone.
+                let mut slice =
+                    |slicer: &mut Slicer, clock: u64, newest: i64, window_events: &mut EventBatch| -> bool {
+                        let mut queue = |window: Window, events: EventBatch| {
+                            let frame = Frame { seq: next_seq, window, events, emitted: Instant::now(), clock };
+                            next_seq += 1;
+                            match overload {
+                                Overload::DropOldest => {
+                                    drop_tx.push_with(frame, |f| {
+                                        dropped_frames.lock().expect("dropped frames lock").insert(f.seq);
+                                    });
+                                    true
+                                }
+                                Overload::Block => block_tx.send(frame).is_ok(),
                             }
-                            Overload::Block => block_tx.send(frame).is_ok(),
+                        };
+                        if wall_clock {
+                            let now = Instant::now();
+                            if now >= next_tick.get() {
+                                // Ticks missed while busy are not made up: one frame, then on.
+                                next_tick.set((next_tick.get() + tick_period).max(now));
+                                if let Some(window) = slicer.frame_ending_at(&ring, newest, window_events) {
+                                    return queue(window, window_events.clone());
+                                }
+                            }
+                            return true;
                         }
+                        while let Some(window) = slicer.next_frame(&ring, newest, window_events) {
+                            if !queue(window, window_events.clone()) {
+                                return false;
+                            }
+                        }
+                        true
                     };
-                    if wall_clock {
-                        let now = Instant::now();
-                        if now >= next_tick.get() {
-                            // Ticks missed while busy are not made up: one frame, then on.
-                            next_tick.set((next_tick.get() + tick_period).max(now));
-                            if let Some(window) = slicer.frame_ending_at(&ring, newest, window_events) {
-                                return queue(window, window_events.clone());
-                            }
+                // Appends a batch (if any) one event clock at a time, slicing after each
+                // part, so that a clock reset discards only windows already sliced.
+                let mut feed = |batch: Option<&EventBatch>, window_events: &mut EventBatch| -> bool {
+                    let Some(batch) = batch else {
+                        return newest_seen.is_none_or(|newest| slice(&mut slicer, clock, newest, window_events));
+                    };
+                    stats.lock().expect("stats lock").events += batch.len() as u64;
+                    let mut from = 0;
+                    while from < batch.len() {
+                        let part = ring.append_part(batch, from);
+                        from = part.end;
+                        if let Some(t_us) = part.change.restart_at_us() {
+                            tracing::warn!(
+                                t_us,
+                                "the event clock went back or jumped ahead; slicing and tracking start again"
+                            );
+                            slicer.restart_at(t_us);
+                            clock += 1;
                         }
-                        return true;
-                    }
-                    while let Some(window) = slicer.next_frame(&ring, newest, window_events) {
-                        if !queue(window, window_events.clone()) {
+                        newest_seen = ring.newest_t_us();
+                        if let Some(newest) = newest_seen
+                            && !slice(&mut slicer, clock, newest, window_events)
+                        {
                             return false;
                         }
                     }
@@ -343,13 +374,21 @@ pub fn run(
                         }
                         batch.shift_time(shift_us);
                         let newest = *batch.t_us.last().expect("non-empty batch");
-                        let first = *t0.get_or_insert(batch.t_us[0]);
+                        t0.get_or_insert(batch.t_us[0]);
+                        // Pacing starts at the first event, and again where the file's
+                        // clock goes back or jumps (the ring restarts there too).
+                        let new_clock = last.is_some_and(|l: i64| {
+                            batch.t_us[0] < l - CLOCK_RESET_BACK_US || batch.t_us[0] > l + CLOCK_JUMP_AHEAD_US
+                        });
+                        if new_clock || paced_from.is_none() {
+                            paced_from = Some((Instant::now(), batch.t_us[0]));
+                        }
                         last = Some(newest);
-                        if wall_per_event_s > 0.0 {
+                        if let Some((wall, first)) = paced_from.filter(|_| wall_per_event_s > 0.0) {
                             // Pace on the event clock: this batch is due when its last event is.
                             let due =
                                 Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * wall_per_event_s).max(0.0));
-                            if let Some(wait) = due.checked_sub(wall0.elapsed()) {
+                            if let Some(wait) = due.checked_sub(wall.elapsed()) {
                                 std::thread::sleep(wait);
                             }
                         }
@@ -439,12 +478,17 @@ pub fn run(
 
         // Tracker and publishing, on this thread; stats every period.
         let mut tracker = Tracker::new(tracker_params);
+        let mut tracker_clock = 0u64;
         let mut recent = RecentLatencies::default();
         let mut last_stats = Instant::now();
         let stats_period = Duration::from_secs_f64(config.stats.period_s);
         let mut track = |inferred: Inferred| {
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();
+            if frame.clock != tracker_clock {
+                tracker.restart();
+                tracker_clock = frame.clock;
+            }
             let result = FrameResult::track(&mut tracker, frame.window, frame.events.len(), features);
             #[cfg(feature = "zenoh")]
             if let Some(p) = &publisher

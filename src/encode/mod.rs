@@ -95,14 +95,26 @@ impl NetworkInput {
     }
 
     /// The frame of the events `range` of `events` in `window`, as this input.
-    pub fn encode(self, events: &EventBatch, range: std::ops::Range<usize>, window: Window, sensor: SensorSize) -> GrayFrame {
+    pub fn encode(
+        self,
+        events: &EventBatch,
+        range: std::ops::Range<usize>,
+        window: Window,
+        sensor: SensorSize,
+    ) -> GrayFrame {
         let mut frame = GrayFrame::zeros(sensor);
         self.encode_into(events, range, window, &mut frame);
         frame
     }
 
     /// As [`NetworkInput::encode`], into an existing frame (every pixel is written).
-    pub fn encode_into(self, events: &EventBatch, range: std::ops::Range<usize>, window: Window, frame: &mut GrayFrame) {
+    pub fn encode_into(
+        self,
+        events: &EventBatch,
+        range: std::ops::Range<usize>,
+        window: Window,
+        frame: &mut GrayFrame,
+    ) {
         match self {
             NetworkInput::TencodeGray => {
                 frame.data.fill(0.0);

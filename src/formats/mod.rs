@@ -549,8 +549,8 @@ pub fn open_writer(
         Ok(BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?))
     };
     Ok(match format {
-        Format::Rpg => Box::new(text::TextWriter::new(file()?, path, text::Dialect::Rpg)?),
-        Format::Csv => Box::new(text::TextWriter::new(file()?, path, text::Dialect::Csv)?),
+        Format::Rpg => Box::new(text::TextWriter::new(file()?, path, text::Dialect::Rpg, sensor)?),
+        Format::Csv => Box::new(text::TextWriter::new(file()?, path, text::Dialect::Csv, sensor)?),
         Format::Npy => Box::new(npy::NpyWriter::new(File::create(path).map_err(io)?, path)?),
         Format::Evt3 => Box::new(evt3::Evt3Writer::new(file()?, path, sensor)?),
         other => return Err(WriteError::Unsupported { path: path.to_path_buf(), format: other }),

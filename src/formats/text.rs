@@ -539,10 +539,15 @@ pub struct TextWriter<W: Write> {
 }
 
 impl<W: Write> TextWriter<W> {
-    /// A writer on `out`; CSV gets its header at once.
-    pub fn new(mut out: W, path: &Path, dialect: Dialect) -> Result<Self, WriteError> {
+    /// A writer on `out`; the sensor size (as the `# sensor WxH` line the reader takes)
+    /// and CSV's header are written at once.
+    pub fn new(mut out: W, path: &Path, dialect: Dialect, sensor: Option<SensorSize>) -> Result<Self, WriteError> {
+        let io = |source| WriteError::Io { path: path.to_path_buf(), source };
+        if let Some(sensor) = sensor {
+            writeln!(out, "# sensor {sensor}").map_err(io)?;
+        }
         if dialect == Dialect::Csv {
-            out.write_all(b"t_us,x,y,p\n").map_err(|source| WriteError::Io { path: path.to_path_buf(), source })?;
+            out.write_all(b"t_us,x,y,p\n").map_err(io)?;
         }
         Ok(Self { out, path: path.to_path_buf(), dialect, line: Vec::with_capacity(1 << 16) })
     }

@@ -5,8 +5,8 @@
 //! given or seeded He-initialized weights, so benchmarks and exports share one definition.
 
 use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION};
-use crate::encode::NetworkInput;
 use super::onnx::{Attr, Dim, FloatInitializer, OnnxGraph};
+use crate::encode::NetworkInput;
 use crate::rng::Rng;
 
 /// Each layer's (kernel `[out, in, k, k]` row-major, bias `[out]`), in

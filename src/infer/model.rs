@@ -280,7 +280,10 @@ fn check_contract(session: &ort::session::Session, path: &Path) -> Result<ModelI
         None => NetworkInput::default(),
         Some(r) => NetworkInput::from_name(r).ok_or_else(|| {
             let known: Vec<&str> = NetworkInput::ALL.iter().map(|k| k.name()).collect();
-            bad(format!("the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint makes {}", known.join(", ")))
+            bad(format!(
+                "the model expects `{r}` frames ({META_REPRESENTATION}); EventPoint makes {}",
+                known.join(", ")
+            ))
         })?,
     };
     if let Some(n) = input_normalization.as_deref().filter(|n| *n != NORMALIZATION) {

@@ -3,8 +3,8 @@
 //! It is not a trained model and is never used as one.
 
 use super::model::{META_NORMALIZATION, META_REPRESENTATION, META_WINDOW_US, NORMALIZATION};
-use crate::encode::NetworkInput;
 use super::onnx::{Attr, Dim, OnnxGraph};
+use crate::encode::NetworkInput;
 use crate::rng::Rng;
 
 /// Logit gain of a lit pixel and the dustbin's constant logit: a cell with one lit pixel
