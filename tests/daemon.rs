@@ -191,6 +191,33 @@ fn sigterm_mid_stream_drains_and_leaves_a_valid_mcap() {
     assert!((5..55).contains(&frames), "stopped mid-stream after some frames: {frames}");
 }
 
+/// A restarted service records into a new file beside the old one, never over it.
+#[test]
+fn a_restart_never_overwrites_a_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let (source, model) = (recording(dir.path(), 200_000), common::probe_model(dir.path()));
+    let mut c = config(&source, &model);
+    c.record.mcap = Some(dir.path().join("run.mcap"));
+    // Every frame recorded, so that the runs' recordings are alike.
+    c.inference.overload = Overload::Block;
+    let run = || daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}).unwrap();
+    let first = run();
+    assert_eq!(first.recording, Some(dir.path().join("run.mcap")));
+    let recorded = std::fs::read(dir.path().join("run.mcap")).unwrap();
+    let (second, third) = (run(), run());
+    assert_eq!(second.recording, Some(dir.path().join("run.1.mcap")));
+    assert_eq!(third.recording, Some(dir.path().join("run.2.mcap")));
+    assert_eq!(std::fs::read(dir.path().join("run.mcap")).unwrap(), recorded, "the first recording is untouched");
+    for path in [second.recording.unwrap(), third.recording.unwrap()] {
+        let bytes = std::fs::read(&path).unwrap();
+        let frames = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .filter(|m| m.as_ref().is_ok_and(|m| m.channel.topic.ends_with("/features")))
+            .count();
+        assert_eq!(frames as u64, first.frames, "{}", path.display());
+    }
+}
+
 #[test]
 fn bad_configurations_name_the_key() {
     let dir = tempfile::tempdir().unwrap();

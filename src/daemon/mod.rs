@@ -147,6 +147,8 @@ pub struct DaemonStats {
     pub stages: StageLatencies,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
+    /// The MCAP file recorded (`[record] mcap`, or the first free numbered file beside it).
+    pub recording: Option<std::path::PathBuf>,
 }
 
 /// Why the daemon could not run.
@@ -221,7 +223,13 @@ pub fn run(
             )
         })
         .collect::<Result<Vec<Model>, _>>()?;
-    let mut recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create(p, &config.camera.name)).transpose()?;
+    // A new file per run: a restarted service keeps what it recorded before.
+    let mut recorder =
+        config.record.mcap.as_ref().map(|p| McapRecorder::create_new(p, &config.camera.name)).transpose()?;
+    let recording = recorder.as_ref().map(|r| r.path().to_path_buf());
+    if let Some(path) = &recording {
+        tracing::info!(path = %path.display(), "recording");
+    }
     #[cfg(feature = "zenoh")]
     let publisher = config
         .zenoh
@@ -565,6 +573,7 @@ pub fn run(
         s.dropped_overload = overload_counter.dropped();
         ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
         s.wall_s = started.elapsed().as_secs_f64();
+        s.recording = recording;
         Ok(s)
     })
 }

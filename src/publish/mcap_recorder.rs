@@ -35,6 +35,9 @@ pub struct RecordError {
     pub message: String,
 }
 
+/// Numbered files [`McapRecorder::create_new`] tries beside a recording that exists.
+const MAX_NUMBERED_RECORDINGS: usize = 10_000;
+
 /// Writes frame results to an MCAP file; call [`McapRecorder::finish`] to close it.
 pub struct McapRecorder {
     writer: mcap::Writer<BufWriter<File>>,
@@ -45,10 +48,44 @@ pub struct McapRecorder {
 }
 
 impl McapRecorder {
-    /// Creates `path` for the camera named `camera`.
+    /// Creates `path` (replacing a file there) for the camera named `camera`: what a
+    /// command's explicit output does.
     pub fn create(path: &Path, camera: &str) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(|e| RecordError { path: path.into(), message: e.to_string() })?;
+        Self::on(file, path, camera)
+    }
+
+    /// Creates a new file for the camera named `camera`: `path` if nothing is there, else
+    /// the first free `<stem>.1.<ext>`, `<stem>.2.<ext>`, ... — so that a restarted
+    /// service never truncates what it recorded before. [`McapRecorder::path`] says which.
+    pub fn create_new(path: &Path, camera: &str) -> Result<Self, RecordError> {
+        let (stem, ext) = (path.file_stem().unwrap_or_default().to_string_lossy(), path.extension());
+        for n in 0..MAX_NUMBERED_RECORDINGS {
+            let candidate = match (n, ext) {
+                (0, _) => path.to_path_buf(),
+                (n, Some(ext)) => path.with_file_name(format!("{stem}.{n}.{}", ext.to_string_lossy())),
+                (n, None) => path.with_file_name(format!("{stem}.{n}")),
+            };
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&candidate) {
+                Ok(file) => return Self::on(file, &candidate, camera),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+                Err(e) => return Err(RecordError { path: candidate, message: e.to_string() }),
+            }
+        }
+        Err(RecordError {
+            path: path.into(),
+            message: format!("it and {MAX_NUMBERED_RECORDINGS} numbered recordings beside it exist; move some away"),
+        })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// A recorder writing to the opened `file` at `path`.
+    fn on(file: File, path: &Path, camera: &str) -> Result<Self, RecordError> {
         let err = |e: &dyn std::fmt::Display| RecordError { path: path.into(), message: e.to_string() };
-        let file = File::create(path).map_err(|e| err(&e))?;
         let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| err(&e))?;
         let mut channel = |schema: &str, data: &str, topic: &str| -> Result<u16, RecordError> {
             let id = writer.add_schema(schema, "jsonschema", data.as_bytes()).map_err(|e| err(&e))?;
