@@ -11,7 +11,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use eventpoint::SensorSize;
-use eventpoint::daemon::{self, DaemonConfig, Overload, config::Speed};
+use eventpoint::daemon::config::{SourceKind, Speed};
+use eventpoint::daemon::{self, DaemonConfig, Overload};
 use eventpoint::publish::zenoh_publisher::ZenohSection;
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use zenoh::Wait;
@@ -72,8 +73,6 @@ fn a_subscriber_receives_what_the_daemon_computed() {
 
 #[test]
 fn events_published_over_zenoh_give_the_same_results_as_the_file() {
-    use eventpoint::daemon::config::SourceKind;
-
     let dir = tempfile::tempdir().unwrap();
     let sensor = SensorSize::new(160, 120);
     let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 6)).unwrap().simulate(800_000);
@@ -120,6 +119,44 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     let offline = common::replay_results(&file, &model, 50_000);
     assert!(offline.len() >= 10);
     assert_eq!(online, offline, "the daemon fed over zenoh computes what the file replay computes");
+}
+
+/// A zenoh source that has heard nothing yet: a stop (SIGTERM sets the same flag) ends
+/// the daemon within a second, leaving a valid empty recording; with an idle timeout and
+/// no publisher the daemon says that no packet came, naming the key.
+#[test]
+fn a_stop_before_the_first_packet_ends_the_daemon_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (endpoint, _) = free_endpoint();
+    let mut c = DaemonConfig::default();
+    c.source.kind = SourceKind::Zenoh;
+    c.source.key = "eventpoint/silent/events".into();
+    c.source.idle_timeout_s = 0.0;
+    c.inference.model = common::probe_model(dir.path());
+    c.record.mcap = Some(dir.path().join("run.mcap"));
+    c.zenoh = ZenohSection { listen: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
+    let stop = Arc::new(AtomicBool::new(false));
+    let daemon = {
+        let (c, stop) = (c.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let stats = daemon::run(&c, stop, |_| {});
+            (stats, std::time::Instant::now())
+        })
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(!daemon.is_finished(), "it waits for packets");
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let stopped = std::time::Instant::now();
+    let (stats, ended) = daemon.join().unwrap();
+    let stats = stats.unwrap();
+    assert!(ended - stopped < Duration::from_secs(1), "ended {:?} after the stop", ended - stopped);
+    assert_eq!((stats.events, stats.frames), (0, 0));
+    let bytes = std::fs::read(stats.recording.as_ref().unwrap()).unwrap();
+    assert_eq!(mcap::MessageStream::new(&bytes).unwrap().count(), 0, "a valid MCAP, empty");
+    // No publisher and a one-second idle timeout: a clear error, not "no sensor size".
+    c.source.idle_timeout_s = 1.0;
+    let err = daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}).unwrap_err().to_string();
+    assert!(err.contains("no event packet on `eventpoint/silent/events` within 1 s"), "{err}");
 }
 
 /// A daemon of camera `name` replaying a simulated file (seed `seed`) at twice real time,

@@ -151,9 +151,36 @@ pub struct DaemonStats {
     pub recording: Option<std::path::PathBuf>,
 }
 
+/// The run of a daemon stopped while waiting for its first packet: the recording (if
+/// configured) is created and closed valid, with nothing in it.
+#[cfg(feature = "zenoh")]
+fn stopped_before_the_first_packet(config: &DaemonConfig, started: Instant) -> Result<DaemonStats, DaemonError> {
+    let recording = match &config.record.mcap {
+        Some(path) => {
+            let recorder = McapRecorder::create_new(path, &config.camera.name)?;
+            let path = recorder.path().to_path_buf();
+            recorder.finish()?;
+            Some(path)
+        }
+        None => None,
+    };
+    tracing::info!("stopped before the first event packet");
+    Ok(DaemonStats { recording, wall_s: started.elapsed().as_secs_f64(), ..DaemonStats::default() })
+}
+
 /// Why the daemon could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
+    /// A zenoh source heard no event packet before its idle timeout.
+    #[error(
+        "no event packet on `{key}` within {waited_s} s (source.idle_timeout_s): is the publisher running, and on the same zenoh network?"
+    )]
+    NoPackets {
+        /// The key subscribed to.
+        key: String,
+        /// How long it waited, seconds.
+        waited_s: f64,
+    },
     /// A bad configuration.
     #[error("configuration: {0}")]
     Config(String),
@@ -209,7 +236,19 @@ pub fn run(
     let sensor = match config.source.kind {
         config::SourceKind::File => EventReader::open(&config.source.path, &read)?.sensor().or(sensor_override),
         #[cfg(feature = "zenoh")]
-        config::SourceKind::Zenoh => sensor_override.or(subscribed.as_mut().and_then(|z| z.sensor())),
+        config::SourceKind::Zenoh => match (sensor_override, subscribed.as_mut()) {
+            (Some(s), _) => Some(s),
+            (None, Some(z)) => match z.sensor(&stop) {
+                Ok(s) => Some(s),
+                // Stopped before anything came: nothing to run, a valid empty recording.
+                Err(zenoh_source::FirstPacket::Stopped) => return stopped_before_the_first_packet(config, started),
+                Err(zenoh_source::FirstPacket::IdleTimeout(waited_s)) => {
+                    return Err(DaemonError::NoPackets { key: config.source.key.clone(), waited_s });
+                }
+                Err(zenoh_source::FirstPacket::Closed) => None,
+            },
+            (None, None) => None,
+        },
         #[cfg(not(feature = "zenoh"))]
         config::SourceKind::Zenoh => None,
     };

@@ -1,5 +1,6 @@
 //! The daemon's zenoh source: event packets ([`crate::publish::wire`]) from a key.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
@@ -10,6 +11,20 @@ use crate::formats::OutOfSensor;
 use crate::formats::evt3::Evt3Decoder;
 use crate::publish::wire::{self, Packet};
 
+/// How often a wait for packets looks at the stop flag: a stop is obeyed within this.
+const STOP_POLL: Duration = Duration::from_millis(100);
+
+/// Why no first packet came.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum FirstPacket {
+    /// The daemon was told to stop while waiting.
+    Stopped,
+    /// None within `source.idle_timeout_s` (seconds).
+    IdleTimeout(f64),
+    /// The session closed.
+    Closed,
+}
+
 /// A subscriber on the events key, decoding packets into batches.
 pub(super) struct ZenohSource {
     subscriber: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
@@ -17,7 +32,7 @@ pub(super) struct ZenohSource {
     idle: Option<Duration>,
     last_packet: Instant,
     evt3: Option<Evt3Decoder>,
-    /// The first packet, read on open to learn the sensor size.
+    /// The first packet, read by [`ZenohSource::sensor`] to learn the sensor size.
     first: Option<Packet>,
     bad_packets: u64,
 }
@@ -44,19 +59,30 @@ impl ZenohSource {
         })
     }
 
-    /// The sensor size of the first packet (waiting for it up to the idle timeout).
-    pub fn sensor(&mut self) -> Option<SensorSize> {
-        if self.first.is_none() {
-            self.first = loop {
-                match self.receive(Duration::from_millis(200))? {
-                    Some(p) => break Some(p),
-                    None => continue,
+    /// The sensor size of the first packet, waiting for it up to the idle timeout, or
+    /// until `stop` is set (checked every [`STOP_POLL`]).
+    pub fn sensor(&mut self, stop: &AtomicBool) -> Result<SensorSize, FirstPacket> {
+        let packet = match self.first.take() {
+            Some(p) => p,
+            None => loop {
+                if stop.load(Ordering::SeqCst) {
+                    return Err(FirstPacket::Stopped);
                 }
-            };
-        }
-        match self.first.as_ref()? {
-            Packet::Columns(s, _) | Packet::Evt3(s, _) => Some(*s),
-        }
+                match self.receive(STOP_POLL) {
+                    Some(Some(p)) => break p,
+                    Some(None) => continue,
+                    None if self.idle.is_some() => {
+                        return Err(FirstPacket::IdleTimeout(self.idle.unwrap_or_default().as_secs_f64()));
+                    }
+                    None => return Err(FirstPacket::Closed),
+                }
+            },
+        };
+        let sensor = match &packet {
+            Packet::Columns(s, _) | Packet::Evt3(s, _) => *s,
+        };
+        self.first = Some(packet);
+        Ok(sensor)
     }
 
     /// The next packet: `Some(None)` when none came within `max_wait`, `None` once idle
