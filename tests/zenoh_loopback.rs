@@ -121,6 +121,60 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     assert_eq!(online, offline, "the daemon fed over zenoh computes what the file replay computes");
 }
 
+/// With `[zenoh] listen`, a zenoh source and publishing on, the source and the publisher
+/// share the process's one session (two sessions fought over the port: "Address already
+/// in use", 0 frames): the camera's events come in and the features go out on it.
+#[test]
+fn the_source_and_the_publisher_share_one_listening_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(160, 120);
+    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 6)).unwrap().simulate(1_000_000);
+    let file = dir.path().join("camera.raw");
+    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let (endpoint, _) = free_endpoint();
+    let mut c = DaemonConfig::default();
+    c.camera.name = "shared".into();
+    c.source.kind = SourceKind::Zenoh;
+    c.source.key = "eventpoint/shared/events".into();
+    c.source.idle_timeout_s = 3.0;
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
+    c.inference.model = common::probe_model(dir.path());
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.min_events = 50;
+    c.zenoh = ZenohSection {
+        enabled: true,
+        listen: vec![endpoint.clone()],
+        multicast_scouting: false,
+        ..ZenohSection::default()
+    };
+    let daemon = std::thread::spawn(move || daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}));
+    std::thread::sleep(Duration::from_millis(800));
+    // A subscriber and the camera both connect to the daemon's one endpoint.
+    let subscriber_session = zenoh::open(
+        ZenohSection { connect: vec![endpoint.clone()], multicast_scouting: false, ..ZenohSection::default() }
+            .zenoh_config()
+            .unwrap(),
+    )
+    .wait()
+    .unwrap();
+    let subscriber = subscriber_session.declare_subscriber("eventpoint/shared/features").wait().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["publish", file.to_str().unwrap(), "--key", "eventpoint/shared/events", "--connect", &endpoint])
+        .args(["--speed", "0"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stats = daemon.join().unwrap().unwrap();
+    assert_eq!(stats.events as usize, events.len(), "every published event arrived");
+    let mut received = 0;
+    while subscriber.recv_timeout(Duration::from_millis(300)).unwrap().is_some() {
+        received += 1;
+    }
+    assert!(stats.frames >= 10 && received as u64 * 10 >= stats.frames * 9, "{received} of {} frames", stats.frames);
+}
+
 /// A zenoh source that has heard nothing yet: a stop (SIGTERM sets the same flag) ends
 /// the daemon within a second, leaving a valid empty recording; with an idle timeout and
 /// no publisher the daemon says that no packet came, naming the key.

@@ -228,10 +228,17 @@ pub fn run(
         batch_events: if paced { PACED_BATCH_EVENTS } else { ReadOptions::default().batch_events },
         ..ReadOptions::default()
     };
+    // One zenoh session for the process, shared by the source and the publisher: two
+    // would both listen on `[zenoh] listen` and the second would fail.
     #[cfg(feature = "zenoh")]
-    let mut subscribed = match config.source.kind {
-        config::SourceKind::Zenoh => Some(zenoh_source::ZenohSource::open(config)?),
-        config::SourceKind::File => None,
+    let session = (config.zenoh.enabled || config.source.kind == config::SourceKind::Zenoh)
+        .then(|| config.zenoh.open())
+        .transpose()
+        .map_err(DaemonError::Config)?;
+    #[cfg(feature = "zenoh")]
+    let mut subscribed = match (&session, config.source.kind) {
+        (Some(session), config::SourceKind::Zenoh) => Some(zenoh_source::ZenohSource::on(session, config)?),
+        _ => None,
     };
     let sensor = match config.source.kind {
         config::SourceKind::File => EventReader::open(&config.source.path, &read)?.sensor().or(sensor_override),
@@ -270,12 +277,13 @@ pub fn run(
         tracing::info!(path = %path.display(), "recording");
     }
     #[cfg(feature = "zenoh")]
-    let publisher = config
-        .zenoh
-        .enabled
-        .then(|| crate::publish::zenoh_publisher::ZenohPublisher::open(&config.zenoh, &config.camera.name))
-        .transpose()
-        .map_err(DaemonError::Config)?;
+    let publisher = match (&session, config.zenoh.enabled) {
+        (Some(session), true) => Some(
+            crate::publish::zenoh_publisher::ZenohPublisher::on(session, &config.camera.name)
+                .map_err(DaemonError::Config)?,
+        ),
+        _ => None,
+    };
     let slicer_config = SlicerConfig {
         period_us: (config.slicer.period_ms * 1e3).round() as i64,
         window_us: (config.slicer.window_ms * 1e3).round() as i64,

@@ -38,11 +38,9 @@ pub(super) struct ZenohSource {
 }
 
 impl ZenohSource {
-    pub fn open(config: &DaemonConfig) -> Result<Self, DaemonError> {
-        let section = crate::publish::zenoh_publisher::ZenohSection { enabled: true, ..config.zenoh.clone() };
-        let session = zenoh::open(section.zenoh_config().map_err(DaemonError::Config)?)
-            .wait()
-            .map_err(|e| DaemonError::Config(format!("zenoh: {e}")))?;
+    /// Subscribes to `source.key` on `session` (the process's one session, shared with
+    /// the publisher).
+    pub fn on(session: &zenoh::Session, config: &DaemonConfig) -> Result<Self, DaemonError> {
         let subscriber = session
             .declare_subscriber(config.source.key.clone())
             .wait()
@@ -50,7 +48,7 @@ impl ZenohSource {
         let idle = (config.source.idle_timeout_s > 0.0).then(|| Duration::from_secs_f64(config.source.idle_timeout_s));
         Ok(Self {
             subscriber,
-            _session: session,
+            _session: session.clone(),
             idle,
             last_packet: Instant::now(),
             evt3: None,

@@ -1,5 +1,5 @@
-//! Publishing results over zenoh: one session (peer mode by default, or client of a
-//! router), one publisher per key under `eventpoint/<camera>/`: `features`
+//! Publishing results over zenoh: on the process's one session (peer mode by default,
+//! or client of a router; shared with a zenoh source), one publisher per key under `eventpoint/<camera>/`: `features`
 //! ([`super::features_message`]), `homography` ([`super::homography_message`]) and
 //! `stats` (the daemon's counters), each a JSON message with a `version`.
 
@@ -32,6 +32,11 @@ impl Default for ZenohSection {
 }
 
 impl ZenohSection {
+    /// Opens the session these settings describe.
+    pub fn open(&self) -> Result<zenoh::Session, String> {
+        zenoh::open(self.zenoh_config()?).wait().map_err(|e| format!("zenoh: {e}"))
+    }
+
     /// The zenoh configuration these settings give.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, String> {
         let mut c = zenoh::Config::default();
@@ -66,9 +71,9 @@ pub struct ZenohPublisher {
 }
 
 impl ZenohPublisher {
-    /// Opens a session and declares the publishers of `camera`.
-    pub fn open(section: &ZenohSection, camera: &str) -> Result<Self, String> {
-        let session = zenoh::open(section.zenoh_config()?).wait().map_err(|e| format!("zenoh: {e}"))?;
+    /// Declares the publishers of `camera` on `session` (the process's one session,
+    /// shared with a zenoh source).
+    pub fn on(session: &zenoh::Session, camera: &str) -> Result<Self, String> {
         let declare = |topic: &str| {
             session
                 .declare_publisher(format!("eventpoint/{camera}/{topic}"))
@@ -80,7 +85,7 @@ impl ZenohPublisher {
             features: declare("features")?,
             homography: declare("homography")?,
             stats: declare("stats")?,
-            _session: session,
+            _session: session.clone(),
         })
     }
 
