@@ -299,6 +299,43 @@ fn a_router_carries_two_cameras_to_one_subscriber() {
     assert!(router.wait().unwrap().success(), "SIGTERM stops the router cleanly");
 }
 
+/// A client daemon started before its router tries again until the router is up (it
+/// gave up at once before), then publishes through it.
+#[test]
+fn a_client_waits_for_its_router() {
+    let dir = tempfile::tempdir().unwrap();
+    let (endpoint, port) = free_endpoint();
+    let client = ZenohSection {
+        enabled: true,
+        mode: "client".into(),
+        connect: vec![endpoint.clone()],
+        multicast_scouting: false,
+        ..ZenohSection::default()
+    };
+    let daemon = camera_daemon(dir.path(), "late", 13, 1_200_000, client.clone());
+    std::thread::sleep(Duration::from_millis(2500));
+    assert!(!daemon.is_finished(), "the daemon waits for its router");
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/zenoh-router.json5");
+    let mut router = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["router", "--config", config.to_str().unwrap(), "--listen", &endpoint])
+        .spawn()
+        .unwrap();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The subscriber joins at once; the daemon within its next try (at most 8 s later).
+    let session = zenoh::open(client.zenoh_config().unwrap()).wait().unwrap();
+    let subscriber = session.declare_subscriber("eventpoint/late/features").wait().unwrap();
+    let frames = daemon.join().unwrap();
+    let mut received = 0;
+    while subscriber.recv_timeout(Duration::from_millis(500)).unwrap().is_some() {
+        received += 1;
+    }
+    assert!(frames >= 15 && received > 0, "received {received} of {frames} frames once the router was up");
+    std::process::Command::new("kill").arg(router.id().to_string()).status().unwrap();
+    router.wait().unwrap();
+}
+
 #[test]
 fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
     let dir = tempfile::tempdir().unwrap();

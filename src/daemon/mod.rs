@@ -151,10 +151,10 @@ pub struct DaemonStats {
     pub recording: Option<std::path::PathBuf>,
 }
 
-/// The run of a daemon stopped while waiting for its first packet: the recording (if
-/// configured) is created and closed valid, with nothing in it.
+/// The run of a daemon stopped before anything came (waiting for its router or its first
+/// packet): the recording (if configured) is created and closed valid, with nothing in it.
 #[cfg(feature = "zenoh")]
-fn stopped_before_the_first_packet(config: &DaemonConfig, started: Instant) -> Result<DaemonStats, DaemonError> {
+fn stopped_before_starting(config: &DaemonConfig, started: Instant) -> Result<DaemonStats, DaemonError> {
     let recording = match &config.record.mcap {
         Some(path) => {
             let recorder = McapRecorder::create_new(path, &config.camera.name)?;
@@ -164,7 +164,7 @@ fn stopped_before_the_first_packet(config: &DaemonConfig, started: Instant) -> R
         }
         None => None,
     };
-    tracing::info!("stopped before the first event packet");
+    tracing::info!("stopped before the first event");
     Ok(DaemonStats { recording, wall_s: started.elapsed().as_secs_f64(), ..DaemonStats::default() })
 }
 
@@ -231,10 +231,14 @@ pub fn run(
     // One zenoh session for the process, shared by the source and the publisher: two
     // would both listen on `[zenoh] listen` and the second would fail.
     #[cfg(feature = "zenoh")]
-    let session = (config.zenoh.enabled || config.source.kind == config::SourceKind::Zenoh)
-        .then(|| config.zenoh.open())
-        .transpose()
-        .map_err(DaemonError::Config)?;
+    let session = match config.zenoh.enabled || config.source.kind == config::SourceKind::Zenoh {
+        true => match config.zenoh.open(&stop).map_err(DaemonError::Config)? {
+            Some(session) => Some(session),
+            // Stopped while a client waited for its router.
+            None => return stopped_before_starting(config, started),
+        },
+        false => None,
+    };
     #[cfg(feature = "zenoh")]
     let mut subscribed = match (&session, config.source.kind) {
         (Some(session), config::SourceKind::Zenoh) => Some(zenoh_source::ZenohSource::on(session, config)?),
@@ -248,7 +252,7 @@ pub fn run(
             (None, Some(z)) => match z.sensor(&stop) {
                 Ok(s) => Some(s),
                 // Stopped before anything came: nothing to run, a valid empty recording.
-                Err(zenoh_source::FirstPacket::Stopped) => return stopped_before_the_first_packet(config, started),
+                Err(zenoh_source::FirstPacket::Stopped) => return stopped_before_starting(config, started),
                 Err(zenoh_source::FirstPacket::IdleTimeout(waited_s)) => {
                     return Err(DaemonError::NoPackets { key: config.source.key.clone(), waited_s });
                 }

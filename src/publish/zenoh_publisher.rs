@@ -3,11 +3,19 @@
 //! ([`super::features_message`]), `homography` ([`super::homography_message`]) and
 //! `stats` (the daemon's counters), each a JSON message with a `version`.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
 use serde::Serialize;
 use zenoh::Wait;
 
 use super::{features_message, homography_message};
 use crate::pipeline::FrameResult;
+
+/// First wait of a client before it tries its router again.
+const FIRST_ROUTER_RETRY: Duration = Duration::from_millis(500);
+/// Longest wait of a client between tries of its router.
+const MAX_ROUTER_RETRY: Duration = Duration::from_secs(8);
 
 /// How to join zenoh (`[zenoh]` in the daemon's configuration).
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -32,9 +40,35 @@ impl Default for ZenohSection {
 }
 
 impl ZenohSection {
-    /// Opens the session these settings describe.
-    pub fn open(&self) -> Result<zenoh::Session, String> {
-        zenoh::open(self.zenoh_config()?).wait().map_err(|e| format!("zenoh: {e}"))
+    /// Opens the session these settings describe. A client whose router is not up yet
+    /// tries again, after 0.5 s and then twice as long each time up to 8 s, logging each
+    /// failure, until it connects — or until `stop` is set (`Ok(None)`).
+    pub fn open(&self, stop: &AtomicBool) -> Result<Option<zenoh::Session>, String> {
+        let config = self.zenoh_config()?;
+        let mut wait = FIRST_ROUTER_RETRY;
+        for attempt in 1u32.. {
+            match zenoh::open(config.clone()).wait() {
+                Ok(session) => {
+                    if attempt > 1 {
+                        tracing::info!(attempt, endpoints = ?self.connect, "connected to the zenoh router");
+                    }
+                    return Ok(Some(session));
+                }
+                Err(e) if self.mode == "client" => {
+                    tracing::warn!(error = %e, endpoints = ?self.connect, attempt, retry_in_s = wait.as_secs_f64(), "no zenoh router reachable; trying again");
+                    let until = Instant::now() + wait;
+                    while Instant::now() < until {
+                        if stop.load(Ordering::SeqCst) {
+                            return Ok(None);
+                        }
+                        std::thread::sleep(Duration::from_millis(50));
+                    }
+                    wait = (wait * 2).min(MAX_ROUTER_RETRY);
+                }
+                Err(e) => return Err(format!("zenoh: {e}")),
+            }
+        }
+        unreachable!("attempts count up without end")
     }
 
     /// The zenoh configuration these settings give.
