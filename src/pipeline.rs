@@ -12,7 +12,7 @@ use crate::encode::{GrayFrame, Window};
 use crate::events::EventBatch;
 use crate::features::Keypoint;
 use crate::features::pair::extract;
-use crate::formats::{EventReader, ReadError, ReadOptions};
+use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
 use crate::infer::{Model, ModelError};
 use crate::slicer::{Slicer, SlicerConfig, SlicerStats};
 use crate::track::{Tracker, TrackerParams, TrackerStats};
@@ -127,7 +127,7 @@ impl FrameResult {
 }
 
 /// Counters of a replay.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct ReplayStats {
     /// The ring buffer's counters.
     pub ring: RingStats,
@@ -135,6 +135,9 @@ pub struct ReplayStats {
     pub slicer: SlicerStats,
     /// The tracker's counters.
     pub tracker: TrackerStats,
+    /// What the reader repaired or skipped (by kind: e.g. MCAP packets of an encoding
+    /// it does not decode), so that nothing is lost silently.
+    pub decode: DecodeReport,
 }
 
 /// Why a replay stopped.
@@ -152,6 +155,14 @@ pub enum ReplayError {
     /// The file gives no sensor size.
     #[error("{0}: no sensor size in the file; give one in the read options")]
     NoSensor(std::path::PathBuf),
+    /// Nothing in the file decoded to an event.
+    #[error("{}: no events decoded{}", path.display(), report.losses_note())]
+    NoEvents {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What was skipped instead.
+        report: DecodeReport,
+    },
 }
 
 /// Replays `path` through the chain, handing each frame's result (and its window's
@@ -193,5 +204,9 @@ pub fn replay(
             }
         }
     }
-    Ok(ReplayStats { ring: ring.stats(), slicer: slicer.stats(), tracker: tracker.stats() })
+    let (ring, decode) = (ring.stats(), reader.report());
+    if ring.appended == 0 {
+        return Err(ReplayError::NoEvents { path: path.to_path_buf(), report: decode });
+    }
+    Ok(ReplayStats { ring, slicer: slicer.stats(), tracker: tracker.stats(), decode })
 }

@@ -88,3 +88,54 @@ fn replay_records_an_mcap_that_reads_back_with_every_message() {
         .collect()
     );
 }
+
+/// A ROS 2 log whose packets use an encoding we do not decode (libcaer) replays to no
+/// events: an error naming the file and what was skipped, not a silent success with 0
+/// frames; and what a replay skips beside events it decodes is warned about.
+#[test]
+fn a_log_of_an_encoding_we_do_not_decode_is_an_error_that_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = eventpoint::SensorSize::new(64, 48);
+    let scene = eventpoint::sim::Scene::new(eventpoint::sim::SceneConfig::procedural(
+        sensor,
+        eventpoint::sim::Procedural::Shapes,
+        3,
+    ))
+    .unwrap();
+    let (events, _) = scene.simulate(200_000);
+    let write = |name: &str, encodings: &[&str]| {
+        let path = dir.path().join(name);
+        let mut writer = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&path).unwrap())).unwrap();
+        let schema = writer.add_schema(eventpoint::formats::mcap_events::EVENT_PACKET, "ros2msg", b"").unwrap();
+        let channel = writer.add_channel(schema, "/dvs/events", "cdr", &Default::default()).unwrap();
+        let chunk = events.len() / encodings.len();
+        for (k, encoding) in encodings.iter().enumerate() {
+            let range = k * chunk..(k + 1) * chunk;
+            let t_ns = events.t_us[range.start] as u64 * 1000;
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: t_ns,
+                publish_time: t_ns,
+            };
+            writer
+                .write_to_known_channel(&header, &common::event_packet(sensor, k as u64, encoding, &events, range))
+                .unwrap();
+        }
+        writer.finish().unwrap();
+        path
+    };
+    let replay = |path: &std::path::Path| {
+        let out =
+            std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint")).arg("replay").arg(path).output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
+    };
+    let libcaer = write("libcaer.mcap", &["libcaer", "libcaer", "libcaer"]);
+    let (success, stderr) = replay(&libcaer);
+    assert!(!success, "{stderr}");
+    assert!(stderr.contains("libcaer.mcap: no events decoded (skipped 3 packets encoded libcaer)"), "{stderr}");
+    let mixed = write("mixed.mcap", &["mono", "libcaer", "mono", "mono"]);
+    let (success, stderr) = replay(&mixed);
+    assert!(success, "{stderr}");
+    assert!(stderr.contains("warning:") && stderr.contains("skipped 1 packets encoded libcaer"), "{stderr}");
+}

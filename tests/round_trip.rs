@@ -57,40 +57,6 @@ fn imx636_converted_to_evt3_equals_its_dat_twin() {
 }
 
 /// A ROS 2 `event_camera_msgs/msg/EventPacket` in CDR (little-endian), encoding `mono`.
-fn mono_packet(sensor: SensorSize, seq: u64, events: &EventBatch, range: std::ops::Range<usize>) -> Vec<u8> {
-    let time_base_ns = events.t_us[range.start] as u64 * 1000;
-    let mut b = vec![0u8, 1, 0, 0]; // CDR_LE header; alignment counts from after it
-    let align = |b: &mut Vec<u8>, n: usize| {
-        while !(b.len() - 4).is_multiple_of(n) {
-            b.push(0);
-        }
-    };
-    let string = |b: &mut Vec<u8>, s: &str| {
-        b.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
-        b.extend_from_slice(s.as_bytes());
-        b.push(0);
-    };
-    b.extend_from_slice(&0u32.to_le_bytes()); // stamp.sec
-    b.extend_from_slice(&0u32.to_le_bytes()); // stamp.nanosec
-    string(&mut b, "camera");
-    align(&mut b, 4);
-    b.extend_from_slice(&(sensor.height as u32).to_le_bytes());
-    b.extend_from_slice(&(sensor.width as u32).to_le_bytes());
-    align(&mut b, 8);
-    b.extend_from_slice(&seq.to_le_bytes());
-    b.extend_from_slice(&time_base_ns.to_le_bytes());
-    string(&mut b, "mono");
-    b.push(0); // is_bigendian
-    align(&mut b, 4);
-    b.extend_from_slice(&(range.len() as u32 * 8).to_le_bytes());
-    for i in range {
-        let offset_ns = events.t_us[i] as u64 * 1000 - time_base_ns;
-        let word = offset_ns | (events.x[i] as u64) << 32 | (events.y[i] as u64) << 48 | (events.p[i] as u64) << 63;
-        b.extend_from_slice(&word.to_le_bytes());
-    }
-    b
-}
-
 #[test]
 fn ros2_mono_packets_decode_to_the_events_they_encode() {
     let (events, sensor) = read_file(common::real_data().join("mcap/ros2_eventpacket_evt3.mcap")).unwrap();
@@ -110,7 +76,9 @@ fn ros2_mono_packets_decode_to_the_events_they_encode() {
             log_time: events.t_us[start] as u64 * 1000,
             publish_time: events.t_us[start] as u64 * 1000,
         };
-        writer.write_to_known_channel(&header, &mono_packet(sensor, seq, &events, start..end)).unwrap();
+        writer
+            .write_to_known_channel(&header, &common::event_packet(sensor, seq, "mono", &events, start..end))
+            .unwrap();
         start = end;
         seq += 1;
     }

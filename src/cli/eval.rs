@@ -249,7 +249,15 @@ fn track(args: TrackArgs) -> Result<()> {
 /// The models an evaluation runs, each with its name in the tables: those of `--model`,
 /// else the shipped one (named `eventpoint`, as its file) unless `no_model`.
 fn models_to_run(paths: &[PathBuf], no_model: bool) -> Result<Vec<(Model, String)>> {
-    let name = |path: &std::path::Path| path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+    // A model's file name, or for a training run's `model.onnx` its run folder's.
+    let name = |path: &std::path::Path| {
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model");
+        let run = path.parent().and_then(|p| p.file_name()).and_then(|s| s.to_str());
+        match (stem, run) {
+            ("model", Some(run)) => run.to_string(),
+            _ => stem.to_string(),
+        }
+    };
     if paths.is_empty() {
         if no_model {
             return Ok(Vec::new());

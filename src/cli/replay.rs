@@ -19,9 +19,9 @@ use super::InputArgs;
 pub struct Args {
     /// The event file.
     events: PathBuf,
-    /// The ONNX model.
+    /// The ONNX model (default: the shipped one, built into the binary).
     #[arg(long)]
-    model: PathBuf,
+    model: Option<PathBuf>,
     /// Record frames, keypoints and features to this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
@@ -49,7 +49,7 @@ pub fn run(args: Args) -> Result<()> {
     let sensor =
         EventReader::open(&args.events, &options)?.sensor().context("the file gives no sensor size; give --sensor")?;
     let options = eventpoint::formats::ReadOptions { sensor: Some(sensor), ..options };
-    let mut model = Model::load(&args.model, SessionOptions::default())?;
+    let (mut model, _) = Model::load_or_shipped(args.model.as_deref(), SessionOptions::default())?;
     let config = ReplayConfig {
         slicer: SlicerConfig {
             period_us: (args.period_ms * 1e3).round() as i64,
@@ -83,6 +83,9 @@ pub fn run(args: Args) -> Result<()> {
     })?;
     if let Some(r) = recorder {
         r.finish()?;
+    }
+    for loss in stats.decode.losses() {
+        eprintln!("warning: {}: {loss}", args.events.display());
     }
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())

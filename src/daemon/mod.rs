@@ -149,6 +149,8 @@ pub struct DaemonStats {
     pub wall_s: f64,
     /// The MCAP file recorded (`[record] mcap`, or the first free numbered file beside it).
     pub recording: Option<std::path::PathBuf>,
+    /// What a file source's reader repaired or skipped (its last pass, when looped).
+    pub decode: crate::formats::DecodeReport,
 }
 
 /// The run of a daemon stopped before anything came (waiting for its router or its first
@@ -171,6 +173,14 @@ fn stopped_before_starting(config: &DaemonConfig, started: Instant) -> Result<Da
 /// Why the daemon could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
+    /// A file source decoded no event at all.
+    #[error("{}: no events decoded{}", path.display(), report.losses_note())]
+    NoEvents {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What was skipped instead.
+        report: crate::formats::DecodeReport,
+    },
     /// A zenoh source heard no event packet before its idle timeout.
     #[error(
         "no event packet on `{key}` within {waited_s} s (source.idle_timeout_s): is the publisher running, and on the same zenoh network?"
@@ -455,6 +465,7 @@ pub fn run(
                             break 'files;
                         }
                     }
+                    stats.lock().expect("stats lock").decode = reader.report();
                     match (looped, last, t0) {
                         // `end` is already shifted: the next pass starts right after it.
                         (true, Some(end), Some(start)) if !stop.load(Ordering::SeqCst) => shift_us = end - start + 1,
@@ -625,6 +636,12 @@ pub fn run(
         ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
         s.wall_s = started.elapsed().as_secs_f64();
         s.recording = recording;
+        for loss in s.decode.losses() {
+            tracing::warn!(source = %config.source.path.display(), "{loss}");
+        }
+        if config.source.kind == config::SourceKind::File && s.events == 0 {
+            return Err(DaemonError::NoEvents { path: config.source.path.clone(), report: s.decode });
+        }
         Ok(s)
     })
 }

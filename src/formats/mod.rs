@@ -241,6 +241,24 @@ impl DecodeReport {
     pub(crate) fn skip(&mut self, kind: &str, n: u64) {
         *self.skipped.entry(kind.to_string()).or_insert(0) += n;
     }
+
+    /// One line per thing skipped or dropped, for warnings (empty: nothing was).
+    pub fn losses(&self) -> Vec<String> {
+        let mut lines: Vec<String> = self.skipped.iter().map(|(kind, n)| format!("skipped {n} {kind}")).collect();
+        if self.out_of_sensor_dropped > 0 {
+            lines.push(format!("dropped {} events outside the sensor", self.out_of_sensor_dropped));
+        }
+        if self.trigger_events > 0 {
+            lines.push(format!("left out {} external-trigger events", self.trigger_events));
+        }
+        lines
+    }
+
+    /// [`DecodeReport::losses`] as a note to append to a message: ` (a, b)`, or nothing.
+    pub fn losses_note(&self) -> String {
+        let losses = self.losses();
+        if losses.is_empty() { String::new() } else { format!(" ({})", losses.join(", ")) }
+    }
 }
 
 /// Format-specific decoding behind [`EventReader`].

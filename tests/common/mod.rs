@@ -63,3 +63,46 @@ pub fn replay_results(
     assert_eq!(stats.slicer.frames as usize, frames.len());
     frames
 }
+
+/// A ROS 2 `event_camera_msgs/EventPacket` in CDR (little-endian) with the events of
+/// `range` as `mono` words (64 bits: offset ns, x, y, polarity), under `encoding`.
+#[allow(dead_code)]
+pub fn event_packet(
+    sensor: eventpoint::SensorSize,
+    seq: u64,
+    encoding: &str,
+    events: &eventpoint::EventBatch,
+    range: std::ops::Range<usize>,
+) -> Vec<u8> {
+    let time_base_ns = events.t_us[range.start] as u64 * 1000;
+    let mut b = vec![0u8, 1, 0, 0]; // CDR_LE header; alignment counts from after it
+    let align = |b: &mut Vec<u8>, n: usize| {
+        while !(b.len() - 4).is_multiple_of(n) {
+            b.push(0);
+        }
+    };
+    let string = |b: &mut Vec<u8>, s: &str| {
+        b.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+        b.extend_from_slice(s.as_bytes());
+        b.push(0);
+    };
+    b.extend_from_slice(&0u32.to_le_bytes()); // stamp.sec
+    b.extend_from_slice(&0u32.to_le_bytes()); // stamp.nanosec
+    string(&mut b, "camera");
+    align(&mut b, 4);
+    b.extend_from_slice(&(sensor.height as u32).to_le_bytes());
+    b.extend_from_slice(&(sensor.width as u32).to_le_bytes());
+    align(&mut b, 8);
+    b.extend_from_slice(&seq.to_le_bytes());
+    b.extend_from_slice(&time_base_ns.to_le_bytes());
+    string(&mut b, encoding);
+    b.push(0); // is_bigendian
+    align(&mut b, 4);
+    b.extend_from_slice(&(range.len() as u32 * 8).to_le_bytes());
+    for i in range {
+        let offset_ns = events.t_us[i] as u64 * 1000 - time_base_ns;
+        let word = offset_ns | (events.x[i] as u64) << 32 | (events.y[i] as u64) << 48 | (events.p[i] as u64) << 63;
+        b.extend_from_slice(&word.to_le_bytes());
+    }
+    b
+}
