@@ -175,6 +175,36 @@ fn the_source_and_the_publisher_share_one_listening_session() {
     assert!(stats.frames >= 10 && received as u64 * 10 >= stats.frames * 9, "{received} of {} frames", stats.frames);
 }
 
+/// The stats heartbeat comes every period while no frame does (a camera that sends
+/// nothing yet), with every counter at zero, and stops with the daemon.
+#[test]
+fn the_stats_heartbeat_beats_without_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let (endpoint, _) = free_endpoint();
+    let config = dir.path().join("daemon.toml");
+    let model = common::probe_model(dir.path());
+    std::fs::write(
+        &config,
+        format!(
+            "[source]\nkind = \"zenoh\"\nkey = \"eventpoint/quiet/events\"\nsensor = \"160x120\"\n[inference]\nmodel = {model:?}\n[stats]\nperiod_s = 0.5\n[zenoh]\nlisten = [{endpoint:?}]\nmulticast_scouting = false\n"
+        ),
+    )
+    .unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["run", "--config", config.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(3000));
+    std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = String::from_utf8_lossy(&out.stderr);
+    let beats: Vec<&str> = log.lines().filter(|l| l.contains(" stats ") || l.ends_with(" stats")).collect();
+    assert!(beats.len() >= 3, "{log}");
+    assert!(beats.iter().all(|l| l.contains("frames=0") && l.contains("events=0")), "{log}");
+}
+
 /// A zenoh source that has heard nothing yet: a stop (SIGTERM sets the same flag) ends
 /// the daemon within a second, leaving a valid empty recording; with an idle timeout and
 /// no publisher the daemon says that no packet came, naming the key.

@@ -113,6 +113,8 @@ pub fn run() -> ExitCode {
                 .unwrap_or_else(|_| "warn,eventpoint::daemon=info,eventpoint::cli=info".into()),
         )
         .with_writer(std::io::stderr)
+        // Colours for a terminal only: a service's journal or log file gets plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     // A forced SIMD level this CPU cannot run (or a misspelt one) stops every command

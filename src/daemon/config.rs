@@ -288,13 +288,14 @@ pub struct RecordSection {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StatsSection {
-    /// Seconds between statistics log lines.
+    /// Seconds between statistics heartbeats (log line and zenoh `stats`), sent whether or
+    /// not frames come.
     pub period_s: f64,
 }
 
 impl Default for StatsSection {
     fn default() -> Self {
-        Self { period_s: 5.0 }
+        Self { period_s: 1.0 }
     }
 }
 

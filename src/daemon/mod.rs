@@ -404,6 +404,11 @@ pub fn run(
                             clock += 1;
                         }
                         newest_seen = ring.newest_t_us();
+                        {
+                            // Live counters for the heartbeat.
+                            let mut live = stats.lock().expect("stats lock");
+                            (live.ring, live.slicer) = (ring.stats(), slicer.stats());
+                        }
                         if let Some(newest) = newest_seen
                             && !slice(&mut slicer, clock, newest, window_events)
                         {
@@ -552,7 +557,7 @@ pub fn run(
         let mut recent = RecentLatencies::default();
         let mut last_stats = Instant::now();
         let stats_period = Duration::from_secs_f64(config.stats.period_s);
-        let mut track = |inferred: Inferred| {
+        let mut track = |inferred: Inferred, recent: &mut RecentLatencies| {
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();
             if frame.clock != tracker_clock {
@@ -575,25 +580,29 @@ pub fn run(
                 let _ = tx.send((frame, result));
             }
             shared.lock().expect("stats lock").frames += 1;
-            if last_stats.elapsed() >= stats_period {
-                last_stats = Instant::now();
-                let mut s = shared.lock().expect("stats lock").clone();
-                ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
-                s.dropped_overload = overload_counter.dropped();
-                #[cfg(feature = "zenoh")]
-                if let Some(p) = &publisher {
-                    let _ = p.stats(&s);
-                }
-                tracing::info!(
-                    events = s.events,
-                    frames = s.frames,
-                    dropped_overload = s.dropped_overload,
-                    latency_p50_ms = s.latency_p50_ms,
-                    latency_p99_ms = s.latency_p99_ms,
-                    infer_p50_ms = s.stages.infer_ms[0],
-                    "stats"
-                );
+        };
+        // The heartbeat: every counter, every stats period, whether or not frames come.
+        let heartbeat = |recent: &RecentLatencies| {
+            let mut s = shared.lock().expect("stats lock").clone();
+            ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
+            s.dropped_overload = overload_counter.dropped();
+            #[cfg(feature = "zenoh")]
+            if let Some(p) = &publisher {
+                let _ = p.stats(&s);
             }
+            tracing::info!(
+                events = s.events,
+                frames = s.frames,
+                dropped_overload = s.dropped_overload,
+                ring_overwritten = s.ring.overwritten,
+                clock_resets = s.ring.clock_resets,
+                skipped_sparse = s.slicer.skipped_sparse,
+                skipped_idle = s.slicer.skipped_idle,
+                latency_p50_ms = s.latency_p50_ms,
+                latency_p99_ms = s.latency_p99_ms,
+                infer_p50_ms = s.stages.infer_ms[0],
+                "stats"
+            );
         };
         // Results in frame order: a finished frame waits for those before it, unless the
         // queue dropped them.
@@ -608,9 +617,13 @@ pub fn run(
                 Err(crossbeam_channel::RecvTimeoutError::Timeout) => false,
                 Err(crossbeam_channel::RecvTimeoutError::Disconnected) => true,
             };
+            if last_stats.elapsed() >= stats_period {
+                last_stats = Instant::now();
+                heartbeat(&recent);
+            }
             loop {
                 if let Some(inferred) = pending.remove(&next_seq) {
-                    track(inferred);
+                    track(inferred, &mut recent);
                 } else if !dropped_frames.lock().expect("dropped frames lock").remove(&next_seq) {
                     break;
                 }
@@ -618,7 +631,7 @@ pub fn run(
             }
             if ended {
                 // Whatever still waits (behind a frame a failed worker never finished).
-                pending.into_values().for_each(&mut track);
+                pending.into_values().for_each(|inferred| track(inferred, &mut recent));
                 break;
             }
         }
