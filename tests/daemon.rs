@@ -70,12 +70,14 @@ fn the_wall_clock_slicer_keeps_its_frame_rate_whatever_the_replay_speed() {
         windows.len(),
         stats.wall_s
     );
-    // Each frame shows the newest 10 ms of events: ends ~300 ms of event time apart.
-    for w in windows.windows(2) {
-        assert_eq!(w[0].len_us(), 10_000);
-        let step_us = w[1].t1_us - w[0].t1_us;
-        assert!(step_us > 100_000 && step_us < 600_000, "frame ends {step_us} µs apart");
-    }
+    // Each frame shows the newest 10 ms of events: ends ~300 ms of event time apart (the
+    // median; one late tick on a loaded machine stretches a single step, not the rate).
+    assert!(windows.iter().all(|w| w.len_us() == 10_000));
+    let mut steps_us: Vec<i64> = windows.windows(2).map(|w| w[1].t1_us - w[0].t1_us).collect();
+    steps_us.sort_unstable();
+    let median_us = steps_us[steps_us.len() / 2];
+    assert!((200_000..=400_000).contains(&median_us), "frame ends {steps_us:?} µs apart");
+    assert!(steps_us[0] > 100_000, "no tick gave two frames: {steps_us:?}");
 }
 
 #[test]

@@ -190,7 +190,7 @@ fn the_stats_heartbeat_beats_without_frames() {
         ),
     )
     .unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
         .args(["run", "--config", config.to_str().unwrap()])
         .stderr(std::process::Stdio::piped())
         .spawn()
