@@ -147,7 +147,7 @@ fn main() {
         c.source.speed = Speed::Factor(factor);
         c.source.looped = true;
         c.slicer.clock = SlicerClock::Wall;
-        c.inference.model = model.clone();
+        c.inference.model = Some(model.clone());
         c.inference.threads = threads;
         c.inference.workers = workers;
         c.inference.spinning = spinning;

@@ -26,7 +26,7 @@ fn config(source: &Path, model: &Path) -> DaemonConfig {
     let mut c = DaemonConfig::default();
     c.source.path = source.to_path_buf();
     c.source.speed = Speed::Named("max".into());
-    c.inference.model = model.to_path_buf();
+    c.inference.model = Some(model.to_path_buf());
     c.inference.threads = 1;
     c.slicer.period_ms = 20.0;
     c.slicer.min_events = 50;
@@ -246,6 +246,5 @@ fn bad_configurations_name_the_key() {
         DaemonConfig::from_file(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"))).unwrap();
     let mut defaults = DaemonConfig::default();
     defaults.source.path = "out/demo/shapes.raw".into();
-    defaults.inference.model = "models/eventpoint.onnx".into();
     assert_eq!(shipped, defaults, "config/default.toml documents the real defaults");
 }

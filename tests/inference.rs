@@ -67,13 +67,18 @@ fn models_that_break_the_contract_are_refused_with_the_reason() {
         .node("Identity", &["image"], &["semi"], vec![]);
     let e = Model::from_bytes(&g.to_bytes(), Path::new("half.onnx"), opts).err().unwrap();
     assert!(e.to_string().contains("no output `desc`"), "{e}");
-    // A valid graph that declares another representation.
-    let mut bytes = probe::corner_probe(8, 10_000);
-    let needle = b"tencode-gray";
-    let at = bytes.windows(needle.len()).position(|w| w == needle).unwrap();
-    bytes[at..at + needle.len()].copy_from_slice(b"time-surface");
-    let e = Model::from_bytes(&bytes, Path::new("ts.onnx"), opts).err().unwrap();
-    assert!(e.to_string().contains("expects `time-surface` frames"), "{e}");
+    // A valid graph that declares a representation we make (fed it), and one we do not.
+    let declaring = |representation: &[u8; 12]| {
+        let mut bytes = probe::corner_probe(8, 10_000);
+        let needle = b"tencode-gray";
+        let at = bytes.windows(needle.len()).position(|w| w == needle).unwrap();
+        bytes[at..at + needle.len()].copy_from_slice(representation);
+        bytes
+    };
+    let surface = Model::from_bytes(&declaring(b"time-surface"), Path::new("ts.onnx"), opts).unwrap();
+    assert_eq!(surface.info().input, eventpoint::encode::NetworkInput::TimeSurface);
+    let e = Model::from_bytes(&declaring(b"voxel-grid-5"), Path::new("vg.onnx"), opts).err().unwrap();
+    assert!(e.to_string().contains("expects `voxel-grid-5` frames") && e.to_string().contains("time-window"), "{e}");
     // Not a model at all, and no file.
     let e = Model::from_bytes(b"not onnx", Path::new("junk.onnx"), opts).err().unwrap();
     assert!(matches!(e, ModelError::Load { .. }) && e.to_string().contains("junk.onnx"), "{e}");

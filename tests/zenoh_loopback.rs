@@ -32,7 +32,7 @@ fn a_subscriber_receives_what_the_daemon_computed() {
     c.camera.name = "left".into();
     c.source.path = source;
     c.source.speed = Speed::Factor(2.0);
-    c.inference.model = common::probe_model(dir.path());
+    c.inference.model = Some(common::probe_model(dir.path()));
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
     c.slicer.min_events = 50;
@@ -89,7 +89,7 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     c.source.idle_timeout_s = 3.0;
     // The event clock (not the live default, the wall clock) makes the frames comparable.
     c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
-    c.inference.model = model.clone();
+    c.inference.model = Some(model.clone());
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
     c.slicer.min_events = 50;
@@ -138,7 +138,7 @@ fn the_source_and_the_publisher_share_one_listening_session() {
     c.source.key = "eventpoint/shared/events".into();
     c.source.idle_timeout_s = 3.0;
     c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
-    c.inference.model = common::probe_model(dir.path());
+    c.inference.model = Some(common::probe_model(dir.path()));
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
     c.slicer.min_events = 50;
@@ -205,6 +205,52 @@ fn the_stats_heartbeat_beats_without_frames() {
     assert!(beats.iter().all(|l| l.contains("frames=0") && l.contains("events=0")), "{log}");
 }
 
+/// The camera's publisher restarts mid-stream (a new process, its clock from zero
+/// again): the daemon keeps its session, hears the new peer, counts the clock reset and
+/// slices and tracks the second stream too.
+#[test]
+fn a_camera_that_restarts_mid_stream_is_heard_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(160, 120);
+    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 7)).unwrap().simulate(600_000);
+    let file = dir.path().join("camera.raw");
+    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let (endpoint, _) = free_endpoint();
+    let mut c = DaemonConfig::default();
+    c.source.kind = SourceKind::Zenoh;
+    c.source.key = "eventpoint/restarted/events".into();
+    c.source.idle_timeout_s = 3.0;
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
+    c.slicer.min_events = 50;
+    c.inference.model = Some(common::probe_model(dir.path()));
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.zenoh = ZenohSection { listen: vec![endpoint.clone()], multicast_scouting: false, ..ZenohSection::default() };
+    let daemon = std::thread::spawn(move || {
+        let mut windows = Vec::new();
+        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| windows.push(r.window)).unwrap();
+        (windows, stats)
+    });
+    std::thread::sleep(Duration::from_millis(800));
+    let publish = || {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+            .args(["publish", file.to_str().unwrap(), "--key", "eventpoint/restarted/events", "--connect", &endpoint])
+            .args(["--speed", "0"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    publish();
+    std::thread::sleep(Duration::from_millis(1000));
+    publish();
+    let (windows, stats) = daemon.join().unwrap();
+    assert_eq!(stats.events as usize, 2 * events.len(), "both streams arrived");
+    assert_eq!(stats.ring.clock_resets, 1, "{:?}", stats.ring);
+    let restart = windows.windows(2).position(|w| w[1].t1_us < w[0].t1_us).expect("frames of the second stream");
+    let (first, second) = (restart + 1, windows.len() - restart - 1);
+    assert!(second * 2 >= first, "{first} frames of the first stream, {second} of the second");
+}
+
 /// A zenoh source that has heard nothing yet: a stop (SIGTERM sets the same flag) ends
 /// the daemon within a second, leaving a valid empty recording; with an idle timeout and
 /// no publisher the daemon says that no packet came, naming the key.
@@ -216,7 +262,7 @@ fn a_stop_before_the_first_packet_ends_the_daemon_at_once() {
     c.source.kind = SourceKind::Zenoh;
     c.source.key = "eventpoint/silent/events".into();
     c.source.idle_timeout_s = 0.0;
-    c.inference.model = common::probe_model(dir.path());
+    c.inference.model = Some(common::probe_model(dir.path()));
     c.record.mcap = Some(dir.path().join("run.mcap"));
     c.zenoh = ZenohSection { listen: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
     let stop = Arc::new(AtomicBool::new(false));
@@ -261,7 +307,7 @@ fn camera_daemon(
     c.camera.name = name.into();
     c.source.path = source;
     c.source.speed = Speed::Factor(2.0);
-    c.inference.model = common::probe_model(dir);
+    c.inference.model = Some(common::probe_model(dir));
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
     c.slicer.min_events = 50;

@@ -188,14 +188,16 @@ fn textures(names: &[String]) -> Vec<TextureSource> {
 fn track(args: TrackArgs) -> Result<()> {
     let mut config = DaemonConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
     if let Some(model) = &args.model {
-        config.inference.model = model.clone();
+        config.inference.model = Some(model.clone());
     }
-    anyhow::ensure!(
-        config.inference.model.is_file(),
-        "{}: inference.model {} is not a file",
-        args.config.display(),
-        config.inference.model.display()
-    );
+    if let Some(model) = &config.inference.model {
+        anyhow::ensure!(
+            model.is_file(),
+            "{}: inference.model {} is not a file",
+            args.config.display(),
+            model.display()
+        );
+    }
     let textures = textures(&args.texture);
     for t in &textures {
         if let TextureSource::Image(p) = t {

@@ -191,8 +191,8 @@ pub enum Overload {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct InferenceSection {
-    /// The ONNX model.
-    pub model: PathBuf,
+    /// The ONNX model (absent: the shipped one, built into the binary).
+    pub model: Option<PathBuf>,
     /// ONNX Runtime intra-op threads of each worker (0: every core).
     pub threads: usize,
     /// Inference workers, each with its own session; results reach the tracker in frame
@@ -209,14 +209,7 @@ pub struct InferenceSection {
 
 impl Default for InferenceSection {
     fn default() -> Self {
-        Self {
-            model: PathBuf::new(),
-            threads: 0,
-            workers: 1,
-            spinning: false,
-            queue_frames: 2,
-            overload: Overload::DropOldest,
-        }
+        Self { model: None, threads: 0, workers: 1, spinning: false, queue_frames: 2, overload: Overload::DropOldest }
     }
 }
 
@@ -323,8 +316,8 @@ impl DaemonConfig {
         if !(self.source.idle_timeout_s.is_finite() && self.source.idle_timeout_s >= 0.0) {
             return Err(format!("source.idle_timeout_s = {} must be 0 or more", self.source.idle_timeout_s));
         }
-        if self.inference.model.as_os_str().is_empty() {
-            return Err("inference.model is required (e.g. models/eventpoint.onnx, the shipped model)".into());
+        if self.inference.model.as_ref().is_some_and(|m| m.as_os_str().is_empty()) {
+            return Err("inference.model is empty: name a model file, or leave the key out for the built-in one".into());
         }
         self.source.speed.wall_per_event_s()?;
         if let Some(s) = &self.source.sensor {

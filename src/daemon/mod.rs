@@ -277,10 +277,11 @@ pub fn run(
         sensor.ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
     let models = (0..config.inference.workers)
         .map(|_| {
-            Model::load(
-                &config.inference.model,
+            Model::load_or_shipped(
+                config.inference.model.as_deref(),
                 SessionOptions { intra_threads: config.inference.threads, spinning: config.inference.spinning },
             )
+            .map(|(model, _)| model)
         })
         .collect::<Result<Vec<Model>, _>>()?;
     // A new file per run: a restarted service keeps what it recorded before.

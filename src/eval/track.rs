@@ -357,7 +357,8 @@ pub fn evaluate(
         progress(index, &record);
         sequences.push(record);
     }
-    Ok(summarize(config.inference.model.clone(), period_ms, sequences, pairs, protocol))
+    let model = config.inference.model.clone().unwrap_or_else(|| "models/eventpoint.onnx (built in)".into());
+    Ok(summarize(model, period_ms, sequences, pairs, protocol))
 }
 
 /// Scores each published homography of one sequence: to the previous frame, and to the
