@@ -74,46 +74,18 @@ fn a_subscriber_receives_what_the_daemon_computed() {
 #[test]
 fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     let dir = tempfile::tempdir().unwrap();
-    let sensor = SensorSize::new(160, 120);
-    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 6)).unwrap().simulate(800_000);
-    let file = dir.path().join("scene.raw");
-    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let (file, events) = camera_file(dir.path(), 6, 800_000);
     let model = common::probe_model(dir.path());
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (endpoint, _) = free_endpoint();
     // The daemon listens for event packets; `eventpoint publish` connects and sends the file.
-    let mut c = DaemonConfig::default();
-    c.camera.name = "z".into();
-    c.source.kind = SourceKind::Zenoh;
-    c.source.key = "eventpoint/z/events".into();
-    c.source.idle_timeout_s = 3.0;
-    // The event clock (not the live default, the wall clock) makes the frames comparable.
-    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
-    c.inference.model = Some(model.clone());
-    c.inference.threads = 1;
-    c.inference.overload = Overload::Block;
-    c.slicer.min_events = 50;
-    c.zenoh = ZenohSection { listen: vec![endpoint.clone()], multicast_scouting: false, ..ZenohSection::default() };
+    let c = listening_for_events(dir.path(), "z", &endpoint);
     let daemon = std::thread::spawn(move || {
         let mut results = Vec::new();
         let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| results.push(r.clone())).unwrap();
         (results, stats)
     });
     std::thread::sleep(Duration::from_millis(800));
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
-        .args([
-            "publish",
-            file.to_str().unwrap(),
-            "--key",
-            "eventpoint/z/events",
-            "--connect",
-            &endpoint,
-            "--speed",
-            "0",
-        ])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    publish(&file, "z", &endpoint);
     let (online, stats) = daemon.join().unwrap();
     assert_eq!(stats.events as usize, events.len(), "every published event arrived");
     let offline = common::replay_results(&file, &model, 50_000);
@@ -127,27 +99,10 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
 #[test]
 fn the_source_and_the_publisher_share_one_listening_session() {
     let dir = tempfile::tempdir().unwrap();
-    let sensor = SensorSize::new(160, 120);
-    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 6)).unwrap().simulate(1_000_000);
-    let file = dir.path().join("camera.raw");
-    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let (file, events) = camera_file(dir.path(), 6, 1_000_000);
     let (endpoint, _) = free_endpoint();
-    let mut c = DaemonConfig::default();
-    c.camera.name = "shared".into();
-    c.source.kind = SourceKind::Zenoh;
-    c.source.key = "eventpoint/shared/events".into();
-    c.source.idle_timeout_s = 3.0;
-    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
-    c.inference.model = Some(common::probe_model(dir.path()));
-    c.inference.threads = 1;
-    c.inference.overload = Overload::Block;
-    c.slicer.min_events = 50;
-    c.zenoh = ZenohSection {
-        enabled: true,
-        listen: vec![endpoint.clone()],
-        multicast_scouting: false,
-        ..ZenohSection::default()
-    };
+    let mut c = listening_for_events(dir.path(), "shared", &endpoint);
+    c.zenoh.enabled = true;
     let daemon = std::thread::spawn(move || daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}));
     std::thread::sleep(Duration::from_millis(800));
     // A subscriber and the camera both connect to the daemon's one endpoint.
@@ -160,12 +115,7 @@ fn the_source_and_the_publisher_share_one_listening_session() {
     .unwrap();
     let subscriber = subscriber_session.declare_subscriber("eventpoint/shared/features").wait().unwrap();
     std::thread::sleep(Duration::from_millis(500));
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
-        .args(["publish", file.to_str().unwrap(), "--key", "eventpoint/shared/events", "--connect", &endpoint])
-        .args(["--speed", "0"])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    publish(&file, "shared", &endpoint);
     let stats = daemon.join().unwrap().unwrap();
     assert_eq!(stats.events as usize, events.len(), "every published event arrived");
     let mut received = 0;
@@ -211,38 +161,18 @@ fn the_stats_heartbeat_beats_without_frames() {
 #[test]
 fn a_camera_that_restarts_mid_stream_is_heard_again() {
     let dir = tempfile::tempdir().unwrap();
-    let sensor = SensorSize::new(160, 120);
-    let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 7)).unwrap().simulate(600_000);
-    let file = dir.path().join("camera.raw");
-    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let (file, events) = camera_file(dir.path(), 7, 600_000);
     let (endpoint, _) = free_endpoint();
-    let mut c = DaemonConfig::default();
-    c.source.kind = SourceKind::Zenoh;
-    c.source.key = "eventpoint/restarted/events".into();
-    c.source.idle_timeout_s = 3.0;
-    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
-    c.slicer.min_events = 50;
-    c.inference.model = Some(common::probe_model(dir.path()));
-    c.inference.threads = 1;
-    c.inference.overload = Overload::Block;
-    c.zenoh = ZenohSection { listen: vec![endpoint.clone()], multicast_scouting: false, ..ZenohSection::default() };
+    let c = listening_for_events(dir.path(), "restarted", &endpoint);
     let daemon = std::thread::spawn(move || {
         let mut windows = Vec::new();
         let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| windows.push(r.window)).unwrap();
         (windows, stats)
     });
     std::thread::sleep(Duration::from_millis(800));
-    let publish = || {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
-            .args(["publish", file.to_str().unwrap(), "--key", "eventpoint/restarted/events", "--connect", &endpoint])
-            .args(["--speed", "0"])
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    };
-    publish();
+    publish(&file, "restarted", &endpoint);
     std::thread::sleep(Duration::from_millis(1000));
-    publish();
+    publish(&file, "restarted", &endpoint);
     let (windows, stats) = daemon.join().unwrap();
     assert_eq!(stats.events as usize, 2 * events.len(), "both streams arrived");
     assert_eq!(stats.ring.clock_resets, 1, "{:?}", stats.ring);
@@ -317,6 +247,53 @@ fn camera_daemon(
         daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| frames += 1).unwrap();
         frames
     })
+}
+
+/// A simulated 160×120 camera recording (shapes, `seed`) as EVT3 under `dir`, with its
+/// events.
+fn camera_file(dir: &std::path::Path, seed: u64, duration_us: i64) -> (std::path::PathBuf, eventpoint::EventBatch) {
+    let sensor = SensorSize::new(160, 120);
+    let (events, _) =
+        Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, seed)).unwrap().simulate(duration_us);
+    let file = dir.join(format!("camera-{seed}.raw"));
+    eventpoint::formats::write_file(&file, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    (file, events)
+}
+
+/// A daemon of camera `camera` listening on `endpoint` for its event packets (key
+/// `eventpoint/<camera>/events`, 3 s idle timeout), slicing on the event clock (the live
+/// default, the wall clock, would make frames depend on timing) with every frame kept.
+fn listening_for_events(dir: &std::path::Path, camera: &str, endpoint: &str) -> DaemonConfig {
+    let mut c = DaemonConfig::default();
+    c.camera.name = camera.into();
+    c.source.kind = SourceKind::Zenoh;
+    c.source.key = format!("eventpoint/{camera}/events");
+    c.source.idle_timeout_s = 3.0;
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
+    c.slicer.min_events = 50;
+    c.inference.model = Some(common::probe_model(dir));
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.zenoh = ZenohSection { listen: vec![endpoint.to_string()], multicast_scouting: false, ..ZenohSection::default() };
+    c
+}
+
+/// `eventpoint publish` of `file` to camera `camera`'s events key through `endpoint`, as
+/// fast as it reads; it must succeed.
+fn publish(file: &std::path::Path, camera: &str, endpoint: &str) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args([
+            "publish",
+            file.to_str().unwrap(),
+            "--key",
+            &format!("eventpoint/{camera}/events"),
+            "--connect",
+            endpoint,
+        ])
+        .args(["--speed", "0"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 fn free_endpoint() -> (String, u16) {
