@@ -13,6 +13,7 @@
 //! step ahead of more than [`CLOCK_JUMP_AHEAD_US`] is a jump. Both are counted and
 //! returned by [`EventRing::append`], so that the slicer and tracker restart too.
 
+use std::ops::ControlFlow;
 use std::sync::{Arc, RwLock};
 
 use crate::events::EventBatch;
@@ -199,24 +200,40 @@ impl EventRing {
 
     /// Appends a batch, overwriting the oldest events when full; returns the last change
     /// of the event clock in it (each one counted). A caller that slices the ring appends
-    /// with [`EventRing::append_part`] instead, so that the old clock's windows are
+    /// with [`EventRing::append_each_clock`] instead, so that the old clock's windows are
     /// sliced before a reset discards them.
     pub fn append(&self, batch: &EventBatch) -> ClockChange {
-        let (mut from, mut last_change) = (0, ClockChange::Steady);
+        let mut last_change = ClockChange::Steady;
+        let _: ControlFlow<()> = self.append_each_clock(batch, |change| {
+            if change != ClockChange::Steady {
+                last_change = change;
+            }
+            ControlFlow::Continue(())
+        });
+        last_change
+    }
+
+    /// Appends a batch one event clock at a time ([`EventRing::append_part`]), calling
+    /// `after_part` with each part's clock change once the part is stored (and the lock
+    /// released, so that it may slice); stops early when it breaks.
+    pub fn append_each_clock<B>(
+        &self,
+        batch: &EventBatch,
+        mut after_part: impl FnMut(ClockChange) -> ControlFlow<B>,
+    ) -> ControlFlow<B> {
+        let mut from = 0;
         while from < batch.len() {
             let part = self.append_part(batch, from);
-            if part.change != ClockChange::Steady {
-                last_change = part.change;
-            }
             from = part.end;
+            after_part(part.change)?;
         }
-        last_change
+        ControlFlow::Continue(())
     }
 
     /// Appends the events of `batch` from `from` on, up to where the event clock goes
     /// back or jumps again: the change at `from` itself, if any, is applied first (a reset
     /// discards what is stored) and returned. Call again from [`AppendedPart::end`] until
-    /// the batch is used up, slicing between calls.
+    /// the batch is used up, slicing between calls ([`EventRing::append_each_clock`] does).
     pub fn append_part(&self, batch: &EventBatch, from: usize) -> AppendedPart {
         let mut r = self.inner.write().unwrap_or_else(|e| e.into_inner());
         let mut change = ClockChange::Steady;

@@ -3,6 +3,7 @@
 //! daemon's stages run, one after another on one thread, so its outputs are the
 //! reference the streaming daemon must reproduce.
 
+use std::ops::ControlFlow;
 use std::path::Path;
 
 use serde::Serialize;
@@ -184,11 +185,8 @@ pub fn replay(
     let input = model.info().input;
     while reader.next_batch(&mut batch)? {
         // One event clock at a time, sliced before a reset discards it.
-        let mut from = 0;
-        while from < batch.len() {
-            let part = ring.append_part(&batch, from);
-            from = part.end;
-            if let Some(t_us) = part.change.restart_at_us() {
+        let flow = ring.append_each_clock(&batch, |change| -> ControlFlow<ReplayError> {
+            if let Some(t_us) = change.restart_at_us() {
                 // A new event clock (a log restarted, a camera reset): its frames are
                 // unrelated to the ones before.
                 tracing::warn!(source = %path.display(), t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
@@ -198,10 +196,19 @@ pub fn replay(
             let newest = ring.newest_t_us().unwrap_or(i64::MIN);
             while let Some(window) = slicer.next_frame(&ring, newest, &mut window_events) {
                 input.encode_into(&window_events, 0..window_events.len(), window, &mut gray);
-                let (features, _) = extract(model, &gray, &config.tracker.pair)?;
+                let features = match extract(model, &gray, &config.tracker.pair) {
+                    Ok((features, _)) => features,
+                    Err(e) => return ControlFlow::Break(e.into()),
+                };
                 let result = FrameResult::track(&mut tracker, window, window_events.len(), features);
-                sink(result, &window_events).map_err(ReplayError::Sink)?;
+                if let Err(e) = sink(result, &window_events) {
+                    return ControlFlow::Break(ReplayError::Sink(e));
+                }
             }
+            ControlFlow::Continue(())
+        });
+        if let ControlFlow::Break(e) = flow {
+            return Err(e);
         }
     }
     let (ring, decode) = (ring.stats(), reader.report());

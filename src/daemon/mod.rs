@@ -20,6 +20,7 @@ pub mod config;
 #[cfg(feature = "zenoh")]
 mod zenoh_source;
 
+use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -392,11 +393,8 @@ pub fn run(
                         return newest_seen.is_none_or(|newest| slice(&mut slicer, clock, newest, window_events));
                     };
                     stats.lock().expect("stats lock").events += batch.len() as u64;
-                    let mut from = 0;
-                    while from < batch.len() {
-                        let part = ring.append_part(batch, from);
-                        from = part.end;
-                        if let Some(t_us) = part.change.restart_at_us() {
+                    let flow = ring.append_each_clock(batch, |change| {
+                        if let Some(t_us) = change.restart_at_us() {
                             tracing::warn!(
                                 t_us,
                                 "the event clock went back or jumped ahead; slicing and tracking start again"
@@ -410,13 +408,12 @@ pub fn run(
                             let mut live = stats.lock().expect("stats lock");
                             (live.ring, live.slicer) = (ring.stats(), slicer.stats());
                         }
-                        if let Some(newest) = newest_seen
-                            && !slice(&mut slicer, clock, newest, window_events)
-                        {
-                            return false;
+                        match newest_seen {
+                            Some(newest) if !slice(&mut slicer, clock, newest, window_events) => ControlFlow::Break(()),
+                            _ => ControlFlow::Continue(()),
                         }
-                    }
-                    true
+                    });
+                    flow.is_continue()
                 };
                 #[cfg(feature = "zenoh")]
                 if let Some(mut z) = subscribed.take() {
