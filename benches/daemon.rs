@@ -10,17 +10,15 @@
 //! each run 10 minutes, the memory-stability check (`EVENTPOINT_BENCH_SPEED=12` runs
 //! only that speed).
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use eventpoint::SensorSize;
-use eventpoint::buffer::EventRing;
 use eventpoint::daemon::config::{SlicerClock, Speed};
 use eventpoint::daemon::{self, DaemonConfig, Overload};
 use eventpoint::formats::{EventReader, Format, ReadOptions, write_file};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
+use eventpoint::stage::ring::EventRing;
 
 /// A memory figure of this process from `/proc/self/status` (`VmHWM`: peak, `VmRSS`:
 /// now), MiB.
@@ -154,7 +152,7 @@ fn main() {
         c.inference.overload = Overload::DropOldest;
         c.tracker.refine = refine;
         c.stats.period_s = 3600.0;
-        let stop = Arc::new(AtomicBool::new(false));
+        let stop = daemon::Shutdown::new();
         // Stops the run after `seconds`, sampling the resident set ten times on the way.
         let timer = {
             let stop = stop.clone();
@@ -165,11 +163,11 @@ fn main() {
                         status_mib("VmRSS")
                     })
                     .collect();
-                stop.store(true, Ordering::SeqCst);
+                stop.trigger();
                 rss
             })
         };
-        let s = daemon::run(&c, stop, |_| {}).unwrap();
+        let s = daemon::run(&c, &stop, |_| {}).unwrap();
         let rss = timer.join().unwrap();
         let ingested = s.events as f64 / s.wall_s / 1e6;
         let yardstick = frame_ms[usize::from(threads == 1)][0];

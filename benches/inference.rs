@@ -266,7 +266,7 @@ fn whole_frame(
     model: &mut Model,
     params: &eventpoint::features::pair::PairParams,
 ) {
-    use eventpoint::track::{Tracker, TrackerParams};
+    use eventpoint::stage::track::{Tracker, TrackerParams};
     let frames: Vec<GrayFrame> = (0..10)
         .map(|k| {
             let window = eventpoint::encode::Window::starting_at(10_000 + 50_000 * (k % 2) + 5_000 * (k / 2), 10_000);

@@ -4,9 +4,9 @@
 //! `cargo bench --bench pipeline`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use eventpoint::buffer::EventRing;
 use eventpoint::encode::{GrayFrame, RgbFrame, Window, tencode};
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
+use eventpoint::stage::ring::EventRing;
 use eventpoint::{EventBatch, SensorSize};
 
 fn events() -> (EventBatch, SensorSize) {

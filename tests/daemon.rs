@@ -6,8 +6,6 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use eventpoint::SensorSize;
 use eventpoint::daemon::{self, DaemonConfig, Overload, config::Speed};
@@ -45,7 +43,7 @@ fn with_back_pressure_the_daemon_gives_exactly_the_replay() {
         c.inference.overload = Overload::Block;
         c.inference.workers = workers;
         let mut online = Vec::new();
-        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
+        let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| online.push(r.clone())).unwrap();
         assert_eq!(stats.dropped_overload, 0);
         assert_eq!(stats.frames as usize, online.len());
         assert_eq!(online, offline, "{workers} workers");
@@ -62,7 +60,7 @@ fn the_wall_clock_slicer_keeps_its_frame_rate_whatever_the_replay_speed() {
     // Three seconds of events in one second of wall time: 10 frames, not 30.
     c.source.speed = Speed::Factor(3.0);
     let mut windows = Vec::new();
-    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| windows.push(r.window)).unwrap();
+    let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| windows.push(r.window)).unwrap();
     // (The run's wall time also holds start-up: count on the replay's one second.)
     assert!(
         (7..=13).contains(&windows.len()),
@@ -87,13 +85,13 @@ fn a_looped_file_continues_its_clock_without_gaps() {
     let mut c = config(&source, &model);
     c.source.looped = true;
     c.inference.overload = Overload::Block;
-    let stop = Arc::new(AtomicBool::new(false));
+    let stop = daemon::Shutdown::new();
     let mut ends = Vec::new();
     let stopper = stop.clone();
-    daemon::run(&c, stop, |r| {
+    daemon::run(&c, &stop, |r| {
         ends.push(r.window.t1_us);
         if ends.len() == 40 {
-            stopper.store(true, std::sync::atomic::Ordering::SeqCst);
+            stopper.trigger();
         }
     })
     .unwrap();
@@ -122,7 +120,7 @@ fn a_clock_that_goes_back_restarts_slicing_and_tracking() {
     let mut c = config(&source, &model);
     c.inference.overload = Overload::Block;
     let mut online = Vec::new();
-    let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| online.push(r.clone())).unwrap();
+    let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| online.push(r.clone())).unwrap();
     assert_eq!(stats.ring.clock_resets, 1, "{:?}", stats.ring);
     let reset =
         online.windows(2).position(|w| w[1].window.t1_us < w[0].window.t1_us).expect("a frame of the new clock");
@@ -133,7 +131,7 @@ fn a_clock_that_goes_back_restarts_slicing_and_tracking() {
     assert!(after[1].homography_to_previous.is_some(), "tracking resumes on the new clock");
     // The replay restarts alike (its own defaults: compared by windows, not features).
     let offline = common::replay_results(&source, &model, 20_000);
-    let windows = |r: &[eventpoint::pipeline::FrameResult]| r.iter().map(|f| f.window).collect::<Vec<_>>();
+    let windows = |r: &[eventpoint::stage::chain::FrameResult]| r.iter().map(|f| f.window).collect::<Vec<_>>();
     assert_eq!(windows(&offline), windows(&online));
     assert!(offline[reset + 1].homography_to_previous.is_none());
 }
@@ -152,7 +150,7 @@ fn overload_drops_frames_and_counts_every_one() {
         c.inference.queue_frames = 1;
         c.inference.workers = workers;
         let mut ends = Vec::new();
-        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| ends.push(r.window.t1_us)).unwrap();
+        let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| ends.push(r.window.t1_us)).unwrap();
         assert!(stats.dropped_overload > 0, "{workers} workers: {stats:?}");
         assert_eq!(stats.frames, ends.len() as u64);
         assert_eq!(
@@ -202,7 +200,7 @@ fn a_restart_never_overwrites_a_recording() {
     c.record.mcap = Some(dir.path().join("run.mcap"));
     // Every frame recorded, so that the runs' recordings are alike.
     c.inference.overload = Overload::Block;
-    let run = || daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}).unwrap();
+    let run = || daemon::run(&c, &daemon::Shutdown::new(), |_| {}).unwrap();
     let first = run();
     assert_eq!(first.recording, Some(dir.path().join("run.mcap")));
     let recorded = std::fs::read(dir.path().join("run.mcap")).unwrap();

@@ -72,9 +72,15 @@ fn replay_records_an_mcap_that_reads_back_with_every_message() {
         let schema = m.channel.schema.as_ref().unwrap().name.clone();
         let entry = per_topic.entry(m.channel.topic.clone()).or_insert((0, schema));
         entry.0 += 1;
-        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
         if entry.1 == "eventpoint.Features" {
-            assert_eq!((v["version"].as_u64(), v["camera"].as_str()), (Some(1), Some("left")));
+            let f: eventpoint::sink::messages::FeaturesMessage = serde_json::from_slice(&m.data).unwrap();
+            assert_eq!(
+                (f.header.version, f.header.camera.as_str()),
+                (eventpoint::sink::messages::MESSAGES_VERSION, "left")
+            );
+            assert_eq!(m.log_time, f.t_us as u64 * 1000, "logged at the frame's sensor time");
+        } else {
+            serde_json::from_slice::<serde_json::Value>(&m.data).unwrap();
         }
     }
     assert_eq!(
@@ -83,6 +89,8 @@ fn replay_records_an_mcap_that_reads_back_with_every_message() {
             ("/eventpoint/left/annotations".to_string(), (frames, "foxglove.ImageAnnotations".to_string())),
             ("/eventpoint/left/features".to_string(), (frames, "eventpoint.Features".to_string())),
             ("/eventpoint/left/frame".to_string(), (frames, "foxglove.RawImage".to_string())),
+            ("/eventpoint/left/homography".to_string(), (frames, "eventpoint.Homography".to_string())),
+            ("/eventpoint/left/matches".to_string(), (frames, "eventpoint.Matches".to_string())),
         ]
         .into_iter()
         .collect()
@@ -133,9 +141,15 @@ fn a_log_of_an_encoding_we_do_not_decode_is_an_error_that_says_so() {
     let libcaer = write("libcaer.mcap", &["libcaer", "libcaer", "libcaer"]);
     let (success, stderr) = replay(&libcaer);
     assert!(!success, "{stderr}");
-    assert!(stderr.contains("libcaer.mcap: no events decoded (skipped 3 packets encoded libcaer)"), "{stderr}");
+    assert!(
+        stderr.contains("libcaer.mcap: no events decoded (skipped 3 packets encoded libcaer on /dvs/events)"),
+        "{stderr}"
+    );
     let mixed = write("mixed.mcap", &["mono", "libcaer", "mono", "mono"]);
     let (success, stderr) = replay(&mixed);
     assert!(success, "{stderr}");
-    assert!(stderr.contains("warning:") && stderr.contains("skipped 1 packets encoded libcaer"), "{stderr}");
+    assert!(
+        stderr.contains("warning:") && stderr.contains("skipped 1 packets encoded libcaer on /dvs/events"),
+        "{stderr}"
+    );
 }

@@ -6,15 +6,15 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use eventpoint::SensorSize;
 use eventpoint::daemon::config::{SourceKind, Speed};
 use eventpoint::daemon::{self, DaemonConfig, Overload};
-use eventpoint::publish::zenoh_publisher::ZenohSection;
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
+use eventpoint::sink::messages;
+use eventpoint::stage::chain::FrameMatch;
+use eventpoint::zenoh_session::ZenohSection;
 use zenoh::Wait;
 
 #[test]
@@ -39,36 +39,64 @@ fn a_subscriber_receives_what_the_daemon_computed() {
     c.zenoh =
         ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
     let mut computed = BTreeMap::new();
-    daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| {
+    daemon::run(&c, &daemon::Shutdown::new(), |r| {
         computed.insert(r.window.t1_us, r.clone());
     })
     .unwrap();
-    let (mut features, mut homographies) = (0, 0);
+    // What a downstream Rust consumer does: the typed messages, by key, with their encoding.
+    let (mut features, mut matches, mut homographies) = (0, 0, 0);
     while let Some(sample) = subscriber.recv_timeout(Duration::from_millis(500)).unwrap() {
-        let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
-        assert_eq!((v["version"].as_u64(), v["camera"].as_str()), (Some(1), Some("left")));
-        match sample.key_expr().as_str() {
-            "eventpoint/left/features" => {
-                let r = &computed[&v["t1_us"].as_i64().unwrap()];
-                let kps: Vec<[f32; 3]> = serde_json::from_value(v["keypoints"].clone()).unwrap();
-                assert_eq!(kps, r.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect::<Vec<_>>());
-                assert_eq!(serde_json::from_value::<Vec<u64>>(v["track_ids"].clone()).unwrap(), r.track_ids);
+        let key = sample.key_expr().as_str().rsplit('/').next().unwrap().to_string();
+        assert_eq!(
+            sample.encoding().to_string(),
+            format!("application/json;{}", messages::encoding_schema(&key)),
+            "{key}"
+        );
+        let bytes = sample.payload().to_bytes();
+        match key.as_str() {
+            "features" => {
+                let m: messages::FeaturesMessage = serde_json::from_slice(&bytes).unwrap();
+                assert_eq!((m.header.version, m.header.camera.as_str()), (messages::MESSAGES_VERSION, "left"));
+                let r = &computed[&m.t_us];
+                assert_eq!(m.header.seq, r.seq);
+                let kps: Vec<_> = m.keypoints.iter().map(|k| (k.x, k.y, k.score, k.track_id)).collect();
+                let expected: Vec<_> =
+                    r.keypoints.iter().zip(&r.track_ids).map(|(k, &id)| (k.x, k.y, k.score, id)).collect();
+                assert_eq!(kps, expected);
+                assert!(m.descriptors.is_none(), "descriptors are off by default");
                 features += 1;
             }
-            "eventpoint/left/homography" => {
-                let r = &computed[&v["t_us"].as_i64().unwrap()];
-                assert_eq!(
-                    serde_json::from_value::<Option<[[f64; 3]; 3]>>(v["to_previous"].clone()).unwrap(),
-                    r.homography_to_previous
-                );
+            "matches" => {
+                let m: messages::MatchesMessage = serde_json::from_slice(&bytes).unwrap();
+                let r = &computed[&m.t_us];
+                let pairs = |set: &Option<messages::MatchSet>| {
+                    set.as_ref().map(|s| s.matches.iter().map(|m| (m.i, m.j, m.inlier)).collect::<Vec<_>>())
+                };
+                let expected = |f: &Option<eventpoint::stage::chain::FrameRef>, v: &[FrameMatch]| {
+                    f.map(|_| v.iter().map(|m| (m.i, m.j, m.inlier)).collect::<Vec<_>>())
+                };
+                assert_eq!(pairs(&m.to_previous), expected(&r.previous, &r.matches_to_previous));
+                assert_eq!(pairs(&m.to_keyframe), expected(&r.keyframe, &r.matches_to_keyframe));
+                assert_eq!(m.to_previous.map(|s| s.from.seq), r.previous.map(|p| p.seq));
+                matches += 1;
+            }
+            "homography" => {
+                let m: messages::HomographyMessage = serde_json::from_slice(&bytes).unwrap();
+                let r = &computed[&m.t_us];
+                assert_eq!(m.to_previous.as_ref().and_then(|e| e.h), r.homography_to_previous);
+                assert_eq!(m.to_previous.map_or(0, |e| e.inliers), r.inliers_to_previous as u64);
                 homographies += 1;
             }
-            other => assert!(other.ends_with("/stats"), "unexpected key {other}"),
+            "stats" => {
+                let m: messages::StatsMessage = serde_json::from_slice(&bytes).unwrap();
+                assert!(m.stats.events > 0 || m.stats.frames == 0);
+            }
+            other => panic!("unexpected key {other}"),
         }
     }
     assert!(computed.len() >= 20, "{} frames", computed.len());
     assert!(features * 10 >= computed.len() * 9, "received {features} of {} frames", computed.len());
-    assert_eq!(features, homographies);
+    assert_eq!((features, matches), (homographies, homographies));
 }
 
 #[test]
@@ -81,13 +109,30 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     let c = listening_for_events(dir.path(), "z", &endpoint);
     let daemon = std::thread::spawn(move || {
         let mut results = Vec::new();
-        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| results.push(r.clone())).unwrap();
+        let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| results.push(r.clone())).unwrap();
         (results, stats)
     });
     std::thread::sleep(Duration::from_millis(800));
+    // Three samples that are not event packets first: dropped, counted by key, and the
+    // stream goes on.
+    let camera = zenoh::open(
+        ZenohSection { connect: vec![endpoint.clone()], multicast_scouting: false, ..ZenohSection::default() }
+            .zenoh_config()
+            .unwrap(),
+    )
+    .wait()
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    for garbage in [&b"not a packet"[..], b"EPEV\x09", b""] {
+        camera.put("eventpoint/z/events", garbage).wait().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    camera.close().wait().unwrap();
     publish(&file, "z", &endpoint);
     let (online, stats) = daemon.join().unwrap();
     assert_eq!(stats.events as usize, events.len(), "every published event arrived");
+    let packets = &stats.packets["eventpoint/z/events"];
+    assert_eq!(packets.malformed, 3, "{packets:?}");
     let offline = common::replay_results(&file, &model, 50_000);
     assert!(offline.len() >= 10);
     assert_eq!(online, offline, "the daemon fed over zenoh computes what the file replay computes");
@@ -103,7 +148,7 @@ fn the_source_and_the_publisher_share_one_listening_session() {
     let (endpoint, _) = free_endpoint();
     let mut c = listening_for_events(dir.path(), "shared", &endpoint);
     c.zenoh.enabled = true;
-    let daemon = std::thread::spawn(move || daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}));
+    let daemon = std::thread::spawn(move || daemon::run(&c, &daemon::Shutdown::new(), |_| {}));
     std::thread::sleep(Duration::from_millis(800));
     // A subscriber and the camera both connect to the daemon's one endpoint.
     let subscriber_session = zenoh::open(
@@ -166,7 +211,7 @@ fn a_camera_that_restarts_mid_stream_is_heard_again() {
     let c = listening_for_events(dir.path(), "restarted", &endpoint);
     let daemon = std::thread::spawn(move || {
         let mut windows = Vec::new();
-        let stats = daemon::run(&c, Arc::new(AtomicBool::new(false)), |r| windows.push(r.window)).unwrap();
+        let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| windows.push(r.window)).unwrap();
         (windows, stats)
     });
     std::thread::sleep(Duration::from_millis(800));
@@ -195,17 +240,17 @@ fn a_stop_before_the_first_packet_ends_the_daemon_at_once() {
     c.inference.model = Some(common::probe_model(dir.path()));
     c.record.mcap = Some(dir.path().join("run.mcap"));
     c.zenoh = ZenohSection { listen: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
-    let stop = Arc::new(AtomicBool::new(false));
+    let stop = daemon::Shutdown::new();
     let daemon = {
         let (c, stop) = (c.clone(), stop.clone());
         std::thread::spawn(move || {
-            let stats = daemon::run(&c, stop, |_| {});
+            let stats = daemon::run(&c, &stop, |_| {});
             (stats, std::time::Instant::now())
         })
     };
     std::thread::sleep(Duration::from_millis(1500));
     assert!(!daemon.is_finished(), "it waits for packets");
-    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    stop.trigger();
     let stopped = std::time::Instant::now();
     let (stats, ended) = daemon.join().unwrap();
     let stats = stats.unwrap();
@@ -215,7 +260,7 @@ fn a_stop_before_the_first_packet_ends_the_daemon_at_once() {
     assert_eq!(mcap::MessageStream::new(&bytes).unwrap().count(), 0, "a valid MCAP, empty");
     // No publisher and a one-second idle timeout: a clear error, not "no sensor size".
     c.source.idle_timeout_s = 1.0;
-    let err = daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| {}).unwrap_err().to_string();
+    let err = daemon::run(&c, &daemon::Shutdown::new(), |_| {}).unwrap_err().to_string();
     assert!(err.contains("no event packet on `eventpoint/silent/events` within 1 s"), "{err}");
 }
 
@@ -244,7 +289,7 @@ fn camera_daemon(
     c.zenoh = zenoh;
     std::thread::spawn(move || {
         let mut frames = 0;
-        daemon::run(&c, Arc::new(AtomicBool::new(false)), |_| frames += 1).unwrap();
+        daemon::run(&c, &daemon::Shutdown::new(), |_| frames += 1).unwrap();
         frames
     })
 }
@@ -339,8 +384,8 @@ fn a_router_carries_two_cameras_to_one_subscriber() {
     let frames = [left.join().unwrap(), right.join().unwrap()];
     let mut received = BTreeMap::<String, usize>::new();
     while let Some(sample) = subscriber.recv_timeout(Duration::from_millis(500)).unwrap() {
-        let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
-        let camera = v["camera"].as_str().unwrap().to_string();
+        let m: messages::FeaturesMessage = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        let camera = m.header.camera;
         assert_eq!(sample.key_expr().as_str(), format!("eventpoint/{camera}/features"));
         *received.entry(camera).or_default() += 1;
     }
@@ -405,8 +450,8 @@ fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
         ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() },
     );
     let t1 = |s: zenoh::sample::Sample| {
-        let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
-        v["t1_us"].as_i64().unwrap()
+        let m: messages::FeaturesMessage = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+        m.t_us
     };
     let mut before = Vec::new();
     while before.len() < 5 {
@@ -424,4 +469,41 @@ fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
     let frames = daemon.join().expect("the daemon survives the peer leaving");
     assert!(after.len() >= 5, "received {} frames after rejoining ({} in all)", after.len(), frames);
     assert!(after[0] > *before.last().unwrap(), "new frames, not a replay of old ones");
+}
+
+/// The Python subscriber example (PyPI `eclipse-zenoh`, `jsonschema`) against the real
+/// daemon: every message it receives matches the shipped JSON Schemas and its zenoh
+/// encoding, sequence numbers grow, and matches point at keypoints that exist.
+#[test]
+fn the_python_subscriber_validates_what_the_daemon_publishes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (endpoint, port) = free_endpoint();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let subscriber = std::process::Command::new("python3")
+        .arg(root.join("docs/examples/subscriber.py"))
+        .args(["--listen", &endpoint, "--camera", "py", "--frames", "10", "--timeout-s", "60"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3 (scripts/setup installs eclipse-zenoh and jsonschema)");
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(started.elapsed() < Duration::from_secs(30), "the Python subscriber did not start listening");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let published = camera_daemon(
+        dir.path(),
+        "py",
+        21,
+        3_000_000,
+        ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() },
+    )
+    .join()
+    .unwrap();
+    let out = subscriber.wait_with_output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(summary["complete_frames"], 10, "{summary}");
+    assert!(published >= 10, "{published} frames published");
 }

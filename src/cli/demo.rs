@@ -10,7 +10,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
-use eventpoint::buffer::EventRing;
 use eventpoint::encode::triplet::TripletSpec;
 use eventpoint::encode::{Window, tencode};
 use eventpoint::eval::metrics::{SUCCESS_CORNER_ERROR_PX, corner_error};
@@ -18,10 +17,11 @@ use eventpoint::features::pair::PairParams;
 use eventpoint::formats::{EventReader, Format, ReadOptions, open_writer};
 use eventpoint::geometry::Homography;
 use eventpoint::infer::{Model, SessionOptions};
-use eventpoint::pipeline::{ReplayConfig, replay};
-use eventpoint::publish::mcap_recorder::McapRecorder;
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
-use eventpoint::track::TrackerParams;
+use eventpoint::sink::mcap::McapRecorder;
+use eventpoint::stage::chain::{ReplayConfig, replay};
+use eventpoint::stage::ring::EventRing;
+use eventpoint::stage::track::TrackerParams;
 use eventpoint::{EventBatch, SensorSize};
 use serde::Serialize;
 
@@ -221,7 +221,7 @@ fn print_summary(s: &Summary) {
 /// records MCAP and scores each frame-to-previous homography against the scene's truth.
 fn run_pipeline(args: &Args, scene: &Scene, recording: &std::path::Path) -> Result<PipelineSummary> {
     let options = SessionOptions::default();
-    let (mut model, name) = Model::load_or_shipped(args.model.as_deref(), options)?;
+    let (model, name) = Model::load_or_shipped(args.model.as_deref(), options)?;
     let config = ReplayConfig {
         tracker: TrackerParams { pair: PairParams::for_model(model.info()), ..TrackerParams::default() },
         ..ReplayConfig::default()
@@ -233,7 +233,7 @@ fn run_pipeline(args: &Args, scene: &Scene, recording: &std::path::Path) -> Resu
     let mut results = Vec::new();
     let mut previous_end = None::<i64>;
     let mut errors = Vec::new();
-    replay(recording, &ReadOptions::default(), &mut model, &config, |result, events| {
+    replay(recording, &ReadOptions::default(), model, &config, |result, events| {
         let frame = tencode::rgb(events, 0..events.len(), result.window, sensor);
         recorder.record(&frame, &result).map_err(|e| e.to_string())?;
         if let Some(t_prev) = previous_end {

@@ -13,6 +13,7 @@ mod replay;
 #[cfg(feature = "zenoh")]
 mod router;
 mod run;
+mod schema;
 mod simulate;
 #[cfg(feature = "zenoh")]
 mod subscribe;
@@ -55,6 +56,8 @@ enum Command {
     Replay(replay::Args),
     /// The streaming daemon: source, ring buffer, slicer, inference, tracker, sinks.
     Run(run::Args),
+    /// Write the JSON Schemas of the messages the daemon publishes and records.
+    Schema(schema::Args),
     /// Print what is published under a zenoh key (feature `zenoh`).
     #[cfg(feature = "zenoh")]
     Subscribe(subscribe::Args),
@@ -105,13 +108,14 @@ fn file_progress(path: &std::path::Path) -> indicatif::ProgressBar {
     bar
 }
 
+/// What is logged unless `RUST_LOG` says otherwise: warnings, and the daemon's
+/// components and the commands at info (the stats heartbeat, sources starting and ending).
+const DEFAULT_LOG: &str = "warn,eventpoint::cli=info,eventpoint::daemon=info,eventpoint::source=info,eventpoint::stage=info,eventpoint::sink=info,eventpoint::zenoh_session=info";
+
 /// Parses and runs the command line.
 pub fn run() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "warn,eventpoint::daemon=info,eventpoint::cli=info".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| DEFAULT_LOG.into()))
         .with_writer(std::io::stderr)
         // Colours for a terminal only: a service's journal or log file gets plain text.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -134,6 +138,7 @@ pub fn run() -> ExitCode {
         Command::Chart(a) => chart::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Run(a) => run::run(a),
+        Command::Schema(a) => schema::run(a),
         #[cfg(feature = "zenoh")]
         Command::Subscribe(a) => subscribe::run(a),
         #[cfg(feature = "zenoh")]

@@ -1,5 +1,5 @@
 //! `eventpoint publish`: sends a file's events to a zenoh key as event packets
-//! (`eventpoint::publish::wire`), paced like the daemon's file source.
+//! (`eventpoint::source::wire`), paced like the daemon's file source.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use eventpoint::EventBatch;
 use eventpoint::formats::EventReader;
-use eventpoint::publish::wire;
-use eventpoint::publish::zenoh_publisher::ZenohSection;
+use eventpoint::source::wire;
+use eventpoint::zenoh_session::ZenohSection;
 use zenoh::Wait;
 
 use super::InputArgs;

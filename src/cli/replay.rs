@@ -8,9 +8,9 @@ use anyhow::{Context, Result};
 use eventpoint::encode::tencode;
 use eventpoint::formats::EventReader;
 use eventpoint::infer::{Model, SessionOptions};
-use eventpoint::pipeline::{ReplayConfig, replay};
-use eventpoint::publish::mcap_recorder::McapRecorder;
-use eventpoint::slicer::SlicerConfig;
+use eventpoint::sink::mcap::McapRecorder;
+use eventpoint::stage::chain::{ReplayConfig, replay};
+use eventpoint::stage::slicer::SlicerConfig;
 
 use super::InputArgs;
 
@@ -49,21 +49,21 @@ pub fn run(args: Args) -> Result<()> {
     let sensor =
         EventReader::open(&args.events, &options)?.sensor().context("the file gives no sensor size; give --sensor")?;
     let options = eventpoint::formats::ReadOptions { sensor: Some(sensor), ..options };
-    let (mut model, _) = Model::load_or_shipped(args.model.as_deref(), SessionOptions::default())?;
+    let (model, _) = Model::load_or_shipped(args.model.as_deref(), SessionOptions::default())?;
     let config = ReplayConfig {
         slicer: SlicerConfig {
             period_us: (args.period_ms * 1e3).round() as i64,
             window_us: (args.window_ms * 1e3).round() as i64,
             min_events: args.min_events,
         },
-        tracker: eventpoint::track::TrackerParams {
+        tracker: eventpoint::stage::track::TrackerParams {
             pair: eventpoint::features::pair::PairParams::for_model(model.info()),
             ..Default::default()
         },
         ..ReplayConfig::default()
     };
     let mut recorder = args.record.as_ref().map(|p| McapRecorder::create(p, &args.camera)).transpose()?;
-    let stats = replay(&args.events, &options, &mut model, &config, |result, events| {
+    let stats = replay(&args.events, &options, model, &config, |result, events| {
         if let Some(r) = recorder.as_mut() {
             let frame = tencode::rgb(events, 0..events.len(), result.window, sensor);
             r.record(&frame, &result).map_err(|e| e.to_string())?;

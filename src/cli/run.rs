@@ -1,10 +1,8 @@
 //! `eventpoint run`: the streaming daemon (see `eventpoint::daemon`).
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use eventpoint::daemon::{self, DaemonConfig};
 
 /// Arguments of `eventpoint run`.
@@ -20,13 +18,9 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let config = DaemonConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
-    // SIGINT and SIGTERM stop the source; the pipeline drains and files are closed.
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
-    }
     tracing::info!(camera = %config.camera.name, source = %config.source.path.display(), "starting");
-    let stats = daemon::run(&config, stop, |result| {
+    // SIGINT and SIGTERM stop the source; the stages drain and files are closed.
+    let stats = daemon::run_until_signal(&config, |result| {
         if args.json {
             println!("{}", serde_json::to_string(result).expect("results serialize"));
         }

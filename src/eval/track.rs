@@ -9,8 +9,6 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use serde::Serialize;
 
@@ -24,8 +22,8 @@ use crate::features::pair::{Features, PairParams, match_pair};
 use crate::features::{Keypoint, Match};
 use crate::formats::{EventReader, Format, ReadOptions, WriteError, open_writer};
 use crate::geometry::Homography;
-use crate::pipeline::{FrameMatch, FrameResult};
 use crate::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, SimError, TextureSource};
+use crate::stage::chain::{FrameMatch, FrameResult};
 
 /// How the camera moves in a sequence; each at a peak speed of the fastest-moving part of
 /// the view (`speed_px_s`).
@@ -335,7 +333,7 @@ pub fn evaluate(
         })?;
         writer.finish()?;
         let mut results = Vec::new();
-        let stats = daemon::run(&config, Arc::new(AtomicBool::new(false)), |r| results.push(r.clone()))
+        let stats = daemon::run(&config, &daemon::Shutdown::new(), |r| results.push(r.clone()))
             .map_err(|source| TrackError::Daemon { path: scratch.to_path_buf(), source })?;
         pairs.extend(score(&scene, &results, index, protocol.precision_px));
         if let Some((methods, worker)) = baselines.as_mut() {

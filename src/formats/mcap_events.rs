@@ -199,7 +199,7 @@ impl McapDecoder {
     fn is_event_packet(&mut self, m: &mcap::Message) -> bool {
         let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
         if schema != EVENT_PACKET || m.channel.message_encoding != "cdr" {
-            self.report.skip(&format!("messages {schema}"), 1);
+            self.report.skip(&format!("messages {schema} on {}", m.channel.topic), 1);
             return false;
         }
         let topic = self.topic.get_or_insert_with(|| m.channel.topic.clone());
@@ -233,7 +233,7 @@ impl Decoder for McapDecoder {
                 continue;
             }
             if packet.encoding != "evt3" {
-                self.report.skip(&format!("packets encoded {}", packet.encoding), 1);
+                self.report.skip(&format!("packets encoded {} on {}", packet.encoding, m.channel.topic), 1);
                 self.packets += 1;
                 continue;
             }

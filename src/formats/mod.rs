@@ -223,7 +223,7 @@ impl Default for ReadOptions {
 }
 
 /// Counted repairs and skipped content of one read, so that nothing is lost silently.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct DecodeReport {
     /// Events dropped because they lay outside the sensor (policy [`OutOfSensor::Drop`]).
     pub out_of_sensor_dropped: u64,

@@ -37,25 +37,25 @@ pub fn probe_model(dir: &std::path::Path) -> PathBuf {
     path
 }
 
-/// The results of `eventpoint::pipeline::replay` over `events` with `model` (one
+/// The results of `eventpoint::stage::chain::replay` over `events` with `model` (one
 /// thread), frames every `period_us` of 10 ms windows with at least 50 events.
 #[allow(dead_code)] // not every test binary uses it
 pub fn replay_results(
     events: &std::path::Path,
     model: &std::path::Path,
     period_us: i64,
-) -> Vec<eventpoint::pipeline::FrameResult> {
-    let mut model = eventpoint::infer::Model::load(
+) -> Vec<eventpoint::stage::chain::FrameResult> {
+    let model = eventpoint::infer::Model::load(
         model,
         eventpoint::infer::SessionOptions { intra_threads: 1, ..Default::default() },
     )
     .unwrap();
-    let config = eventpoint::pipeline::ReplayConfig {
-        slicer: eventpoint::slicer::SlicerConfig { period_us, window_us: 10_000, min_events: 50 },
+    let config = eventpoint::stage::chain::ReplayConfig {
+        slicer: eventpoint::stage::slicer::SlicerConfig { period_us, window_us: 10_000, min_events: 50 },
         ..Default::default()
     };
     let mut frames = Vec::new();
-    let stats = eventpoint::pipeline::replay(events, &Default::default(), &mut model, &config, |f, _| {
+    let stats = eventpoint::stage::chain::replay(events, &Default::default(), model, &config, |f, _| {
         frames.push(f);
         Ok(())
     })

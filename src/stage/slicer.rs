@@ -6,9 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::buffer::EventRing;
 use crate::encode::Window;
 use crate::events::EventBatch;
+use crate::stage::ring::EventRing;
 
 /// Slicer settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -28,7 +28,7 @@ impl Default for SlicerConfig {
 }
 
 /// Counters of a slicer.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SlicerStats {
     /// Windows handed on as frames.
     pub frames: u64,
@@ -62,7 +62,7 @@ impl Slicer {
     }
 
     /// Starts the schedule again at `t_us`, the first event of a new event clock (see
-    /// [`crate::buffer::ClockChange`]): the next event-clock window ends one window
+    /// [`crate::stage::ring::ClockChange`]): the next event-clock window ends one window
     /// length after it, and the next wall-clock frame shows it even if its time is older
     /// than the last frame's.
     pub fn restart_at(&mut self, t_us: i64) {
@@ -111,6 +111,72 @@ impl Slicer {
         }
         self.stats.frames += 1;
         Some(window)
+    }
+}
+
+/// `[slicer]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlicerSection {
+    /// Time between frames, milliseconds.
+    pub period_ms: f64,
+    /// Window length Δt, milliseconds.
+    pub window_ms: f64,
+    /// Windows with fewer events are skipped.
+    pub min_events: usize,
+    /// Which clock paces frames.
+    pub clock: SlicerClock,
+}
+
+impl Default for SlicerSection {
+    fn default() -> Self {
+        Self { period_ms: 50.0, window_ms: 10.0, min_events: 100, clock: SlicerClock::Auto }
+    }
+}
+
+/// The clock frames are emitted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SlicerClock {
+    /// `event` for file sources, `wall` for live (zenoh) sources.
+    Auto,
+    /// A window ends every period of event time: replays give the same frames at any
+    /// speed (deterministic).
+    Event,
+    /// A frame every period of wall time, of the newest Δt of events received: live
+    /// sources keep their frame rate whatever the events' timestamps do.
+    Wall,
+}
+
+impl SlicerSection {
+    /// Whether frames follow the wall clock for a source of `kind`.
+    pub fn wall_clock(&self, kind: crate::source::SourceKind) -> bool {
+        match self.clock {
+            SlicerClock::Auto => kind == crate::source::SourceKind::Zenoh,
+            SlicerClock::Event => false,
+            SlicerClock::Wall => true,
+        }
+    }
+}
+
+impl SlicerSection {
+    /// The slicer's settings in microseconds.
+    pub fn config(&self) -> SlicerConfig {
+        SlicerConfig {
+            period_us: (self.period_ms * 1e3).round() as i64,
+            window_us: (self.window_ms * 1e3).round() as i64,
+            min_events: self.min_events,
+        }
+    }
+
+    /// Checks the times, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        for (key, v) in [("slicer.period_ms", self.period_ms), ("slicer.window_ms", self.window_ms)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} = {v} must be positive"));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -69,7 +69,7 @@ pub struct AppendedPart {
 }
 
 /// Counters of a ring buffer.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct RingStats {
     /// Events ever appended.
     pub appended: u64,
@@ -336,6 +336,30 @@ impl EventRing {
     /// The counters.
     pub fn stats(&self) -> RingStats {
         self.inner.read().unwrap_or_else(|e| e.into_inner()).stats
+    }
+}
+
+/// `[ring]`.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RingSection {
+    /// Capacity, events.
+    pub capacity_events: usize,
+}
+
+impl Default for RingSection {
+    fn default() -> Self {
+        Self { capacity_events: 4 << 20 }
+    }
+}
+
+impl RingSection {
+    /// Checks the capacity, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.capacity_events == 0 {
+            return Err("ring.capacity_events must be at least 1".into());
+        }
+        Ok(())
     }
 }
 

@@ -1,27 +1,43 @@
-//! Publishing results over zenoh: on the process's one session (peer mode by default,
-//! or client of a router; shared with a zenoh source), one publisher per key under `eventpoint/<camera>/`: `features`
-//! ([`super::features_message`]), `homography` ([`super::homography_message`]) and
-//! `stats` (the daemon's counters), each a JSON message with a `version`.
+//! The process's one zenoh session and the `[zenoh]` section that says how to join:
+//! shared by the zenoh source and the zenoh sink (two sessions would both listen on
+//! `[zenoh] listen` and the second would fail).
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use serde::Serialize;
-use zenoh::Wait;
+use zenoh::qos::CongestionControl;
 
-use super::{features_message, homography_message};
-use crate::pipeline::FrameResult;
+use crate::daemon::Shutdown;
 
 /// First wait of a client before it tries its router again.
 const FIRST_ROUTER_RETRY: Duration = Duration::from_millis(500);
 /// Longest wait of a client between tries of its router.
 const MAX_ROUTER_RETRY: Duration = Duration::from_secs(8);
 
-/// How to join zenoh (`[zenoh]` in the daemon's configuration).
+/// What a publisher does when the network cannot take a sample now.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Congestion {
+    /// Drop the sample (zenoh counts it): a slow subscriber never slows the tracker.
+    #[default]
+    Drop,
+    /// Wait until it can be sent: every sample reaches every subscriber.
+    Block,
+}
+
+impl From<Congestion> for CongestionControl {
+    fn from(c: Congestion) -> Self {
+        match c {
+            Congestion::Drop => CongestionControl::Drop,
+            Congestion::Block => CongestionControl::Block,
+        }
+    }
+}
+
+/// How to join zenoh and what to publish there (`[zenoh]` in the daemon's configuration).
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ZenohSection {
-    /// Publish at all.
+    /// Publish results at all (the zenoh sink).
     pub enabled: bool,
     /// `"peer"`, `"client"` (through a router) or `"router"`.
     pub mode: String,
@@ -31,23 +47,40 @@ pub struct ZenohSection {
     pub connect: Vec<String>,
     /// Find peers by multicast scouting (off: only `connect`/`listen`).
     pub multicast_scouting: bool,
+    /// What the sink's publishers do under congestion.
+    pub congestion_control: Congestion,
+    /// Send each keypoint's descriptor in `features` (D floats a keypoint: 0.5 MB a
+    /// frame at 1000 keypoints, so off unless a subscriber matches on its own).
+    pub descriptors: bool,
 }
 
 impl Default for ZenohSection {
     fn default() -> Self {
-        Self { enabled: false, mode: "peer".into(), listen: vec![], connect: vec![], multicast_scouting: true }
+        Self {
+            enabled: false,
+            mode: "peer".into(),
+            listen: vec![],
+            connect: vec![],
+            multicast_scouting: true,
+            congestion_control: Congestion::Drop,
+            descriptors: false,
+        }
     }
 }
 
 impl ZenohSection {
     /// Opens the session these settings describe. A client whose router is not up yet
     /// tries again, after 0.5 s and then twice as long each time up to 8 s, logging each
-    /// failure, until it connects — or until `stop` is set (`Ok(None)`).
-    pub fn open(&self, stop: &AtomicBool) -> Result<Option<zenoh::Session>, String> {
+    /// failure, until it connects — or until `shutdown` (`Ok(None)`).
+    pub async fn open(&self, shutdown: &Shutdown) -> Result<Option<zenoh::Session>, String> {
         let config = self.zenoh_config()?;
         let mut wait = FIRST_ROUTER_RETRY;
         for attempt in 1u32.. {
-            match zenoh::open(config.clone()).wait() {
+            let opened = tokio::select! {
+                opened = zenoh::open(config.clone()) => opened,
+                _ = shutdown.triggered() => return Ok(None),
+            };
+            match opened {
                 Ok(session) => {
                     if attempt > 1 {
                         tracing::info!(attempt, endpoints = ?self.connect, "connected to the zenoh router");
@@ -56,12 +89,9 @@ impl ZenohSection {
                 }
                 Err(e) if self.mode == "client" => {
                     tracing::warn!(error = %e, endpoints = ?self.connect, attempt, retry_in_s = wait.as_secs_f64(), "no zenoh router reachable; trying again");
-                    let until = Instant::now() + wait;
-                    while Instant::now() < until {
-                        if stop.load(Ordering::SeqCst) {
-                            return Ok(None);
-                        }
-                        std::thread::sleep(Duration::from_millis(50));
+                    tokio::select! {
+                        _ = tokio::time::sleep(wait) => {}
+                        _ = shutdown.triggered() => return Ok(None),
                     }
                     wait = (wait * 2).min(MAX_ROUTER_RETRY);
                 }
@@ -92,51 +122,5 @@ impl ZenohSection {
             r#"{"period_init_ms": 500, "period_max_ms": 1000, "period_increase_factor": 2}"#.into(),
         )?;
         Ok(c)
-    }
-}
-
-/// Publishes each frame's results and the periodic stats.
-pub struct ZenohPublisher {
-    camera: String,
-    features: zenoh::pubsub::Publisher<'static>,
-    homography: zenoh::pubsub::Publisher<'static>,
-    stats: zenoh::pubsub::Publisher<'static>,
-    _session: zenoh::Session,
-}
-
-impl ZenohPublisher {
-    /// Declares the publishers of `camera` on `session` (the process's one session,
-    /// shared with a zenoh source).
-    pub fn on(session: &zenoh::Session, camera: &str) -> Result<Self, String> {
-        let declare = |topic: &str| {
-            session
-                .declare_publisher(format!("eventpoint/{camera}/{topic}"))
-                .wait()
-                .map_err(|e| format!("zenoh publisher {topic}: {e}"))
-        };
-        Ok(Self {
-            camera: camera.into(),
-            features: declare("features")?,
-            homography: declare("homography")?,
-            stats: declare("stats")?,
-            _session: session.clone(),
-        })
-    }
-
-    /// Publishes one frame's features and homographies.
-    pub fn frame(&self, result: &FrameResult) -> Result<(), String> {
-        for (publisher, message) in [
-            (&self.features, features_message(&self.camera, result)),
-            (&self.homography, homography_message(&self.camera, result)),
-        ] {
-            publisher.put(serde_json::to_vec(&message).expect("JSON")).wait().map_err(|e| format!("zenoh put: {e}"))?;
-        }
-        Ok(())
-    }
-
-    /// Publishes the daemon's counters.
-    pub fn stats(&self, stats: &impl Serialize) -> Result<(), String> {
-        let message = serde_json::json!({"version": super::FEATURES_VERSION, "camera": self.camera, "stats": stats});
-        self.stats.put(serde_json::to_vec(&message).expect("JSON")).wait().map_err(|e| format!("zenoh put: {e}"))
     }
 }

@@ -1,10 +1,10 @@
 //! An MCAP recorder of frame results, in JSON with JSON-schema schemas, under topics
-//! `/eventpoint/<camera>/{frame,annotations,features}`:
+//! `/eventpoint/<camera>/{frame,annotations,features,matches,homography}`:
 //!
 //! - `frame`: the Tencode frame as `foxglove.RawImage` (`rgb8`, data in base64);
 //! - `annotations`: keypoints as `foxglove.ImageAnnotations` points, drawn over the frame;
-//! - `features`: `eventpoint.Features` — keypoints, track ids and homographies, with a
-//!   schema `version`.
+//! - `features`, `matches`, `homography`: the messages the zenoh sink publishes
+//!   ([`super::messages`]), with the schemas generated from their types.
 //!
 //! Log times are the frames' window ends (the event clock), in nanoseconds.
 
@@ -16,14 +16,20 @@ use std::path::{Path, PathBuf};
 use base64::Engine;
 use serde_json::json;
 
+use super::messages::{FrameMessages, schema_name, schemas};
 use crate::encode::RgbFrame;
-use crate::pipeline::FrameResult;
-
-pub use super::FEATURES_VERSION;
+use crate::stage::chain::FrameResult;
 
 const RAW_IMAGE_SCHEMA: &str = r#"{"title":"foxglove.RawImage","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"encoding":{"type":"string"},"step":{"type":"integer"},"data":{"type":"string","contentEncoding":"base64"}}}"#;
 const ANNOTATIONS_SCHEMA: &str = r#"{"title":"foxglove.ImageAnnotations","type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"type":{"type":"integer"},"points":{"type":"array","items":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}}},"outline_color":{"type":"object"},"outline_colors":{"type":"array"},"fill_color":{"type":"object"},"thickness":{"type":"number"}}}},"texts":{"type":"array"}}}"#;
-const FEATURES_SCHEMA: &str = r#"{"title":"eventpoint.Features","type":"object","properties":{"version":{"type":"integer"},"camera":{"type":"string"},"t0_us":{"type":"integer"},"t1_us":{"type":"integer"},"events":{"type":"integer"},"keypoints":{"type":"array","items":{"type":"array","items":{"type":"number"}}},"track_ids":{"type":"array","items":{"type":"integer"}},"homography_to_previous":{"type":["array","null"]},"inliers_to_previous":{"type":"integer"},"homography_to_keyframe":{"type":["array","null"]},"keyframe_t_us":{"type":"integer"}}}"#;
+
+/// `[record]`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordSection {
+    /// Record frames, keypoints and features to this MCAP file.
+    pub mcap: Option<PathBuf>,
+}
 
 /// Why recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -43,7 +49,7 @@ pub struct McapRecorder {
     writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
     camera: String,
-    channels: [u16; 3],
+    channels: [u16; 5],
     sequence: u32,
 }
 
@@ -93,15 +99,22 @@ impl McapRecorder {
                 .add_channel(id, &format!("/eventpoint/{camera}/{topic}"), "json", &BTreeMap::new())
                 .map_err(|e| err(&e))
         };
+        let schema = |key: &str| {
+            let (_, schema) = schemas().into_iter().find(|(k, _)| *k == key).expect("every frame message has a schema");
+            schema.to_string()
+        };
         let channels = [
             channel("foxglove.RawImage", RAW_IMAGE_SCHEMA, "frame")?,
             channel("foxglove.ImageAnnotations", ANNOTATIONS_SCHEMA, "annotations")?,
-            channel("eventpoint.Features", FEATURES_SCHEMA, "features")?,
+            channel(&schema_name("features"), &schema("features"), "features")?,
+            channel(&schema_name("matches"), &schema("matches"), "matches")?,
+            channel(&schema_name("homography"), &schema("homography"), "homography")?,
         ];
         Ok(Self { writer, path: path.into(), camera: camera.into(), channels, sequence: 0 })
     }
 
-    /// Records one frame: its Tencode picture, its keypoints drawn, its features.
+    /// Records one frame: its Tencode picture, its keypoints drawn, its features, matches
+    /// and homographies.
     pub fn record(&mut self, frame: &RgbFrame, result: &FrameResult) -> Result<(), RecordError> {
         let t_ns = (result.window.t1_us.max(0) as u64) * 1000;
         let stamp = json!({"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000});
@@ -119,8 +132,15 @@ impl McapRecorder {
                 "fill_color": {"r": 0.0, "g": 1.0, "b": 0.0, "a": 1.0}, "thickness": 3.0,
             }],
         });
-        let features = super::features_message(&self.camera, result);
-        for (channel, message) in self.channels.iter().zip([image, annotations, features]) {
+        let m = FrameMessages::of(&self.camera, result);
+        let messages = [
+            image,
+            annotations,
+            serde_json::to_value(&m.features).expect("messages serialize"),
+            serde_json::to_value(&m.matches).expect("messages serialize"),
+            serde_json::to_value(&m.homography).expect("messages serialize"),
+        ];
+        for (channel, message) in self.channels.iter().zip(messages) {
             let header = mcap::records::MessageHeader {
                 channel_id: *channel,
                 sequence: self.sequence,

@@ -1,0 +1,422 @@
+//! Builds the daemon from its config — sources → stages → sinks — and runs it to the end.
+//! Components never see the topology: each gets its channels, the [`StatsBoard`] and the
+//! [`Shutdown`], and a new source or sink is a module plus a few lines here.
+
+use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+
+use super::config::SourceKind;
+use super::{DaemonConfig, DaemonError, Shutdown};
+use crate::encode::tencode;
+use crate::events::SensorSize;
+use crate::formats::ReadError;
+use crate::sink::mcap::{McapRecorder, RecordError};
+use crate::sink::stats::{DaemonStats, QueueDepths, StatsBoard};
+use crate::source::Ingest;
+use crate::source::file::FileSource;
+use crate::stage::chain::{FeatureExtractor, Frame, FrameMaker, FrameResult, TrackStep};
+use crate::stage::infer::{InOrder, Inferred, run_worker};
+use crate::stage::queue::frame_queue;
+
+/// Event batches waiting for the slicer before the source waits.
+const INGEST_QUEUE_BATCHES: usize = 16;
+/// Inferred frames waiting for the tracker before the workers wait.
+const INFERRED_QUEUE_FRAMES: usize = 4;
+/// Frames waiting for the MCAP recorder before the tracker waits for it: a slow disk
+/// slows tracking rather than lose recorded frames.
+const RECORD_QUEUE_FRAMES: usize = 8;
+/// How often the tracker, waiting for frames, looks again at frames the queue dropped.
+const TRACKER_POLL: Duration = Duration::from_millis(100);
+
+/// The source chosen by `[source] kind`, its sensor known.
+enum Source {
+    File(FileSource),
+    #[cfg(feature = "zenoh")]
+    Zenoh(Box<crate::source::zenoh::ZenohSource>),
+}
+
+/// What the I/O side holds for the run: the zenoh session and sink.
+#[derive(Clone, Default)]
+struct Network {
+    #[cfg(feature = "zenoh")]
+    sink: Option<Arc<crate::sink::zenoh::ZenohSink>>,
+    /// Kept open for the source and the sink.
+    #[cfg(feature = "zenoh")]
+    _session: Option<zenoh::Session>,
+}
+
+impl Network {
+    /// Publishes the heartbeat's stats, when the zenoh sink is on (failures logged).
+    async fn publish_stats(&self, message: &crate::sink::messages::StatsMessage) {
+        #[cfg(feature = "zenoh")]
+        if let Some(sink) = &self.sink
+            && let Err(e) = sink.stats(message).await
+        {
+            tracing::warn!(error = %e, "zenoh stats publish failed");
+        }
+        let _ = message;
+    }
+}
+
+/// Why the daemon returns before its stages start.
+enum Early {
+    /// Stopped while waiting for the router or the first packet.
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    Stopped,
+    Failed(DaemonError),
+}
+
+impl<E: Into<DaemonError>> From<E> for Early {
+    fn from(e: E) -> Self {
+        Early::Failed(e.into())
+    }
+}
+
+pub(super) fn run(
+    config: &DaemonConfig,
+    shutdown: &Shutdown,
+    signals: bool,
+    mut on_result: impl FnMut(&FrameResult),
+) -> Result<DaemonStats, DaemonError> {
+    config.validate().map_err(DaemonError::Config)?;
+    let started = Instant::now();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("eventpoint-io")
+        .enable_all()
+        .build()?;
+    let _in_runtime = runtime.enter();
+    if signals {
+        shutdown.on_signals()?;
+    }
+    let (source, sensor, network) = match runtime.block_on(connect(config, shutdown)) {
+        Ok(connected) => connected,
+        Err(Early::Stopped) => return stopped_before_starting(config, started),
+        Err(Early::Failed(e)) => return Err(e),
+    };
+    let models = config.inference.load_models()?;
+    let tracker_params = config.tracker.params(models[0].info());
+    // A new file per run: a restarted service keeps what it recorded before.
+    let recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create_new(p, &config.camera.name)).transpose()?;
+    let recording = recorder.as_ref().map(|r| r.path().to_path_buf());
+    if let Some(path) = &recording {
+        tracing::info!(path = %path.display(), "recording");
+    }
+    let board = Arc::new(StatsBoard::default());
+    let wall_clock = config.slicer.wall_clock(config.source.kind);
+
+    // Sources → slicer.
+    let (ingest_tx, mut ingest_rx) = mpsc::channel::<Ingest>(INGEST_QUEUE_BATCHES);
+    let source_task = spawn_source(&runtime, source, ingest_tx.clone(), board.clone(), shutdown.clone());
+    if wall_clock {
+        runtime.spawn(wall_clock_timer(config.slicer.period_ms, ingest_tx, shutdown.clone()));
+    } else {
+        drop(ingest_tx);
+    }
+    let (frames_tx, frames_rx, dropped) = frame_queue(config.inference.queue_frames, config.inference.overload);
+    let (inferred_tx, inferred_rx) = crossbeam_channel::bounded::<Inferred>(INFERRED_QUEUE_FRAMES);
+
+    // Sinks.
+    let congestion_blocks = sink_blocks(config);
+    let (zenoh_tx, zenoh_task) = spawn_zenoh_sink(&runtime, &network, board.clone());
+    let heartbeat = runtime.spawn(heartbeat(
+        Duration::from_secs_f64(config.stats.period_s),
+        config.camera.name.clone(),
+        board.clone(),
+        network.clone(),
+    ));
+
+    let result = std::thread::scope(|scope| -> Result<DaemonStats, DaemonError> {
+        // The slicer: batches into the ring, frames out on the event clock or the timer.
+        let slicer = {
+            let board = board.clone();
+            let mut maker = FrameMaker::new(config.ring.capacity_events, config.slicer.config());
+            scope.spawn(move || {
+                while let Some(ingest) = ingest_rx.blocking_recv() {
+                    let flow = match ingest {
+                        Ingest::Events(batch) => maker.push(&batch, !wall_clock, |frame| match frames_tx.send(frame) {
+                            true => ControlFlow::Continue(()),
+                            false => ControlFlow::Break(()),
+                        }),
+                        Ingest::Tick => match maker.frame_now().is_none_or(|frame| frames_tx.send(frame)) {
+                            true => ControlFlow::Continue(()),
+                            false => ControlFlow::Break(()),
+                        },
+                        Ingest::End => ControlFlow::Break(()),
+                    };
+                    let (ring, slicer, waiting) = (maker.ring_stats(), maker.slicer_stats(), ingest_rx.len());
+                    board.update(|s| {
+                        (s.ring, s.slicer) = (ring, slicer);
+                        s.queues.source_batches = waiting;
+                        s.queues.frames = frames_tx.len();
+                    });
+                    if flow.is_break() {
+                        break;
+                    }
+                }
+                // Dropping the frame queue's sender ends the workers' stream.
+            })
+        };
+
+        // Inference workers, each with its own session.
+        let workers: Vec<_> = models
+            .into_iter()
+            .map(|model| {
+                let extractor = FeatureExtractor::new(model, sensor, tracker_params.pair);
+                let (frames, out) = (frames_rx.clone(), inferred_tx.clone());
+                scope.spawn(move || run_worker(extractor, frames, out, shutdown))
+            })
+            .collect();
+        // The tracker's stream ends when every worker has gone.
+        drop((inferred_tx, frames_rx));
+
+        // The MCAP recorder on its own thread: drawing and writing a frame stays off the
+        // latency path.
+        let (record_tx, recorder_thread) = match recorder {
+            None => (None, None),
+            Some(mut recorder) => {
+                let (tx, rx) = crossbeam_channel::bounded::<(Frame, Arc<FrameResult>)>(RECORD_QUEUE_FRAMES);
+                let thread = scope.spawn(move || -> Result<(), RecordError> {
+                    for (frame, result) in rx {
+                        let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, sensor);
+                        recorder.record(&rgb, &result).inspect_err(|_| shutdown.trigger())?;
+                    }
+                    recorder.finish()
+                });
+                (Some(tx), Some(thread))
+            }
+        };
+
+        // The tracker, on this thread (the callback need not be Send), handing each
+        // result to the sinks in frame order.
+        let mut tracking = TrackStep::new(tracker_params, descriptors_published(config));
+        let mut track = |inferred: Inferred| {
+            let Inferred { frame, features, mut timing } = inferred;
+            let started = Instant::now();
+            let result = tracking.track(&frame, features);
+            on_result(&result);
+            let result = Arc::new(result);
+            if let Some(tx) = &zenoh_tx {
+                let queued = match congestion_blocks {
+                    true => tx.blocking_send(result.clone()).is_ok(),
+                    false => tx.try_send(result.clone()).is_ok(),
+                };
+                if !queued {
+                    board.update(|s| s.unpublished += 1);
+                }
+            }
+            timing.track_ms = started.elapsed().as_secs_f64() * 1e3;
+            board.frame_done(frame.made_at.elapsed().as_secs_f64() * 1e3, timing);
+            let depths = (
+                inferred_rx.len(),
+                zenoh_tx.as_ref().map_or(0, |tx| tx.max_capacity() - tx.capacity()),
+                record_tx.as_ref().map_or(0, |tx| tx.len()),
+            );
+            board.update(|s| (s.queues.inferred, s.queues.zenoh, s.queues.mcap) = depths);
+            if let Some(tx) = &record_tx {
+                // Fails only once the recorder has stopped on an error, which its join reports.
+                let _ = tx.send((frame, result));
+            }
+        };
+        let mut in_order = InOrder::new(dropped.clone());
+        loop {
+            match inferred_rx.recv_timeout(TRACKER_POLL) {
+                Ok(inferred) => in_order.push(inferred, &mut track),
+                Err(crossbeam_channel::RecvTimeoutError::Timeout) => in_order.hand_on(&mut track),
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+            }
+        }
+        in_order.rest().for_each(&mut track);
+
+        let slicer_done = slicer.join();
+        let worker_results: Vec<_> = workers.into_iter().map(|w| w.join().expect("worker thread")).collect();
+        // Closing its queue lets the recorder write what is left and close the file.
+        drop(record_tx);
+        let record_result = recorder_thread.map_or(Ok(()), |t| t.join().expect("recorder thread"));
+        let source_result = runtime.block_on(source_task).expect("source task");
+        slicer_done.expect("slicer thread");
+        source_result?;
+        worker_results.into_iter().collect::<Result<(), _>>()?;
+        record_result?;
+        let mut s = board.snapshot();
+        s.tracker = tracking.stats();
+        Ok(s)
+    });
+    // Whatever the zenoh sink still holds is published before the session closes.
+    drop(zenoh_tx);
+    if let Some(task) = zenoh_task {
+        let _ = runtime.block_on(task);
+    }
+    heartbeat.abort();
+    let mut s = result?;
+    s.dropped_overload = dropped.count();
+    s.queues = QueueDepths::default();
+    s.wall_s = started.elapsed().as_secs_f64();
+    s.recording = recording;
+    drop(network);
+    for loss in s.decode.losses() {
+        tracing::warn!(source = %config.source.path.display(), "{loss}");
+    }
+    if config.source.kind == SourceKind::File && s.events == 0 {
+        return Err(DaemonError::NoEvents { path: config.source.path.clone(), report: s.decode });
+    }
+    Ok(s)
+}
+
+/// Opens what the config names on the network and the source, and learns the sensor size.
+async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, SensorSize, Network), Early> {
+    #[cfg(not(feature = "zenoh"))]
+    let _ = shutdown;
+    #[allow(unused_mut)]
+    let mut network = Network::default();
+    #[cfg(feature = "zenoh")]
+    let session = match config.zenoh.enabled || config.source.kind == SourceKind::Zenoh {
+        true => Some(config.zenoh.open(shutdown).await.map_err(DaemonError::Config)?.ok_or(Early::Stopped)?),
+        false => None,
+    };
+    #[cfg(feature = "zenoh")]
+    if let (Some(session), true) = (&session, config.zenoh.enabled) {
+        let sink = crate::sink::zenoh::ZenohSink::on(session, &config.camera.name, &config.zenoh).await;
+        network.sink = Some(Arc::new(sink.map_err(DaemonError::Config)?));
+    }
+    let (source, sensor) = match config.source.kind {
+        SourceKind::File => {
+            let file = FileSource::new(&config.source).map_err(DaemonError::Config)?;
+            let sensor = file.sensor()?;
+            (Source::File(file), sensor)
+        }
+        #[cfg(feature = "zenoh")]
+        SourceKind::Zenoh => {
+            use crate::source::zenoh::{FirstPacket, ZenohSource};
+            let session = session.as_ref().expect("a zenoh source opens the session");
+            let mut zenoh = ZenohSource::on(session, &config.source).await.map_err(DaemonError::Config)?;
+            // Without `source.sensor`, the first packet says it.
+            let sensor = match config.source.sensor_size().map_err(DaemonError::Config)? {
+                Some(s) => Some(s),
+                None => match zenoh.sensor(shutdown).await {
+                    Ok(s) => Some(s),
+                    Err(FirstPacket::Stopped) => return Err(Early::Stopped),
+                    Err(FirstPacket::IdleTimeout(waited_s)) => {
+                        return Err(DaemonError::NoPackets { key: config.source.key.clone(), waited_s }.into());
+                    }
+                    Err(FirstPacket::Closed) => None,
+                },
+            };
+            (Source::Zenoh(Box::new(zenoh)), sensor)
+        }
+        #[cfg(not(feature = "zenoh"))]
+        SourceKind::Zenoh => unreachable!("validated: a zenoh source needs the zenoh feature"),
+    };
+    #[cfg(feature = "zenoh")]
+    {
+        network._session = session;
+    }
+    let sensor =
+        sensor.ok_or_else(|| DaemonError::Config("the source gives no sensor size: set source.sensor".into()))?;
+    Ok((source, sensor, network))
+}
+
+/// Starts the source; it sends [`Ingest::End`] when it ends, however it ends.
+fn spawn_source(
+    runtime: &tokio::runtime::Runtime,
+    source: Source,
+    out: mpsc::Sender<Ingest>,
+    board: Arc<StatsBoard>,
+    shutdown: Shutdown,
+) -> tokio::task::JoinHandle<Result<(), ReadError>> {
+    match source {
+        Source::File(file) => runtime.spawn_blocking(move || {
+            let result = file.run(&out, &board, &shutdown);
+            let _ = out.blocking_send(Ingest::End);
+            result
+        }),
+        #[cfg(feature = "zenoh")]
+        Source::Zenoh(zenoh) => runtime.spawn(async move {
+            let result = zenoh.run(out.clone(), &board, &shutdown).await;
+            let _ = out.send(Ingest::End).await;
+            result
+        }),
+    }
+}
+
+/// The slicer's wall-clock timer: a tick every period; ticks missed while the slicer was
+/// busy are not made up. Ends with the slicer or the shutdown.
+async fn wall_clock_timer(period_ms: f64, out: mpsc::Sender<Ingest>, shutdown: Shutdown) {
+    let period = Duration::from_secs_f64(period_ms * 1e-3);
+    let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            _ = ticks.tick() => if out.send(Ingest::Tick).await.is_err() { return },
+            _ = shutdown.triggered() => return,
+        }
+    }
+}
+
+/// The heartbeat: every counter every `period`, whether or not frames come, logged and
+/// published on zenoh `stats` when the sink is on.
+async fn heartbeat(period: Duration, camera: String, board: Arc<StatsBoard>, network: Network) {
+    let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+    for seq in 0u64.. {
+        ticks.tick().await;
+        let stats = board.snapshot();
+        StatsBoard::log(&stats);
+        network.publish_stats(&crate::sink::messages::StatsMessage::of(&camera, seq, &stats)).await;
+    }
+}
+
+/// The zenoh sink's queue and task, when the sink is on.
+fn spawn_zenoh_sink(
+    runtime: &tokio::runtime::Runtime,
+    network: &Network,
+    board: Arc<StatsBoard>,
+) -> (Option<mpsc::Sender<Arc<FrameResult>>>, Option<tokio::task::JoinHandle<()>>) {
+    #[cfg(feature = "zenoh")]
+    if let Some(sink) = network.sink.clone() {
+        let (tx, rx) = mpsc::channel(crate::sink::zenoh::QUEUE_FRAMES);
+        return (Some(tx), Some(runtime.spawn(sink.run(rx, board))));
+    }
+    let _ = (runtime, network, board);
+    (None, None)
+}
+
+/// Whether the tracker waits for the zenoh sink when its queue is full.
+fn sink_blocks(config: &DaemonConfig) -> bool {
+    #[cfg(feature = "zenoh")]
+    return config.zenoh.congestion_control == crate::zenoh_session::Congestion::Block;
+    #[cfg(not(feature = "zenoh"))]
+    {
+        let _ = config;
+        false
+    }
+}
+
+/// Whether results carry descriptors (for the zenoh sink).
+fn descriptors_published(config: &DaemonConfig) -> bool {
+    #[cfg(feature = "zenoh")]
+    return config.zenoh.enabled && config.zenoh.descriptors;
+    #[cfg(not(feature = "zenoh"))]
+    {
+        let _ = config;
+        false
+    }
+}
+
+/// The run of a daemon stopped before anything came (waiting for its router or its first
+/// packet): the recording (if configured) is created and closed valid, with nothing in it.
+fn stopped_before_starting(config: &DaemonConfig, started: Instant) -> Result<DaemonStats, DaemonError> {
+    let recording = match &config.record.mcap {
+        Some(path) => {
+            let recorder = McapRecorder::create_new(path, &config.camera.name)?;
+            let path = recorder.path().to_path_buf();
+            recorder.finish()?;
+            Some(path)
+        }
+        None => None,
+    };
+    tracing::info!("stopped before the first event");
+    Ok(DaemonStats { recording, wall_s: started.elapsed().as_secs_f64(), ..DaemonStats::default() })
+}

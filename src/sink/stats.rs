@@ -1,0 +1,244 @@
+//! The daemon's counters and latencies: every component writes its own part of one
+//! [`StatsBoard`]; the heartbeat ([`StatsBoard::snapshot`] every `stats.period_s`, frames
+//! or not) logs them and the zenoh sink publishes them, and the run ends with them as
+//! its summary.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Mutex;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::formats::DecodeReport;
+use crate::stage::ring::RingStats;
+use crate::stage::slicer::SlicerStats;
+use crate::stage::track::TrackerStats;
+
+/// `[stats]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StatsSection {
+    /// Seconds between statistics heartbeats (log line and zenoh `stats`), sent whether or
+    /// not frames come.
+    pub period_s: f64,
+}
+
+impl Default for StatsSection {
+    fn default() -> Self {
+        Self { period_s: 1.0 }
+    }
+}
+
+impl StatsSection {
+    /// Checks the period, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.period_s.is_finite() && self.period_s > 0.0) {
+            return Err(format!("stats.period_s = {} must be positive", self.period_s));
+        }
+        Ok(())
+    }
+}
+
+/// Where one frame's time went, ms.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StageTiming {
+    /// Waiting in the frame queue for a worker.
+    pub queue_wait_ms: f64,
+    /// The model's input from the window's events.
+    pub encode_ms: f64,
+    /// ONNX Runtime.
+    pub infer_ms: f64,
+    /// Keypoints and descriptors from the network outputs.
+    pub postprocess_ms: f64,
+    /// Matching, homographies and handing the result to the sinks.
+    pub track_ms: f64,
+}
+
+/// Median and 99th percentile of each stage's time over the recent frames, ms: what the
+/// end-to-end latency is made of.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StageLatencies {
+    /// Waiting in the frame queue for a worker, [p50, p99].
+    pub queue_wait_ms: [f64; 2],
+    /// The model's input from the window's events.
+    pub encode_ms: [f64; 2],
+    /// ONNX Runtime.
+    pub infer_ms: [f64; 2],
+    /// Keypoints and descriptors from the network outputs.
+    pub postprocess_ms: [f64; 2],
+    /// Matching, homographies and handing the result to the sinks.
+    pub track_ms: [f64; 2],
+}
+
+/// How full each queue between components is at the heartbeat: where a backlog builds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct QueueDepths {
+    /// Event batches from the source waiting for the slicer.
+    pub source_batches: usize,
+    /// Frames waiting for an inference worker.
+    pub frames: usize,
+    /// Inferred frames waiting for the tracker.
+    pub inferred: usize,
+    /// Results waiting for the zenoh sink.
+    pub zenoh: usize,
+    /// Results waiting for the MCAP recorder.
+    pub mcap: usize,
+}
+
+/// What a zenoh source heard on one key.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct PacketCounts {
+    /// Samples received.
+    pub received: u64,
+    /// Of which not an event packet we decode (each logged with its reason).
+    pub malformed: u64,
+}
+
+/// Counters and latencies of a run, as the periodic stats and the final summary.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct DaemonStats {
+    /// Events read from the source.
+    pub events: u64,
+    /// Frames that reached the tracker.
+    pub frames: u64,
+    /// Frames dropped at the inference queue (overload).
+    pub dropped_overload: u64,
+    /// The ring buffer's counters (overwritten events, clamped times, clock resets).
+    pub ring: RingStats,
+    /// The slicer's counters (sparse windows skipped).
+    pub slicer: SlicerStats,
+    /// The tracker's counters.
+    pub tracker: TrackerStats,
+    /// Latency from a window's end to its tracked result handed to the sinks, median, ms.
+    pub latency_p50_ms: f64,
+    /// The same, 99th percentile, ms.
+    pub latency_p99_ms: f64,
+    /// What the latency is made of, stage by stage.
+    pub stages: StageLatencies,
+    /// How full the queues are (at the heartbeat; 0 in the final summary).
+    pub queues: QueueDepths,
+    /// A zenoh source's packets, by key.
+    pub packets: BTreeMap<String, PacketCounts>,
+    /// Frames the zenoh sink did not publish: its queue was full (with
+    /// `zenoh.congestion_control = "drop"`) or a put failed (logged).
+    pub unpublished: u64,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+    /// The MCAP file recorded (`[record] mcap`, or the first free numbered file beside it).
+    pub recording: Option<std::path::PathBuf>,
+    /// What a file source's reader repaired or skipped (its last pass, when looped).
+    pub decode: DecodeReport,
+}
+
+/// Latencies kept for percentiles (the most recent ones).
+const LATENCY_SAMPLES: usize = 4096;
+
+/// The most recent frames' latencies (a bounded window, so percentiles follow the
+/// present and memory stays flat).
+#[derive(Default)]
+struct RecentLatencies {
+    total_ms: VecDeque<f64>,
+    stages: VecDeque<StageTiming>,
+}
+
+impl RecentLatencies {
+    fn push(&mut self, total_ms: f64, stages: StageTiming) {
+        if self.total_ms.len() == LATENCY_SAMPLES {
+            self.total_ms.pop_front();
+            self.stages.pop_front();
+        }
+        self.total_ms.push_back(total_ms);
+        self.stages.push_back(stages);
+    }
+
+    /// End-to-end [p50, p99] and the per-stage figures.
+    fn summary(&self) -> ([f64; 2], StageLatencies) {
+        let quantiles = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            [percentile(&v, 0.5), percentile(&v, 0.99)]
+        };
+        let stage = |f: fn(&StageTiming) -> f64| quantiles(self.stages.iter().map(f).collect());
+        let stages = StageLatencies {
+            queue_wait_ms: stage(|s| s.queue_wait_ms),
+            encode_ms: stage(|s| s.encode_ms),
+            infer_ms: stage(|s| s.infer_ms),
+            postprocess_ms: stage(|s| s.postprocess_ms),
+            track_ms: stage(|s| s.track_ms),
+        };
+        (quantiles(self.total_ms.iter().copied().collect()), stages)
+    }
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// The one place every component reports to.
+#[derive(Default)]
+pub struct StatsBoard {
+    counters: Mutex<DaemonStats>,
+    latencies: Mutex<RecentLatencies>,
+}
+
+impl StatsBoard {
+    /// Changes the counters (each component its own).
+    pub fn update(&self, change: impl FnOnce(&mut DaemonStats)) {
+        change(&mut self.counters.lock().expect("stats lock"));
+    }
+
+    /// Records one tracked frame's latency, ms, and its stages.
+    pub fn frame_done(&self, total_ms: f64, stages: StageTiming) {
+        self.latencies.lock().expect("latencies lock").push(total_ms, stages);
+        self.update(|s| s.frames += 1);
+    }
+
+    /// Every counter now, with the latency percentiles.
+    pub fn snapshot(&self) -> DaemonStats {
+        let mut s = self.counters.lock().expect("stats lock").clone();
+        ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = self.latencies.lock().expect("latencies lock").summary();
+        s
+    }
+
+    /// The heartbeat's log line.
+    pub fn log(stats: &DaemonStats) {
+        let q = &stats.queues;
+        tracing::info!(
+            events = stats.events,
+            frames = stats.frames,
+            dropped_overload = stats.dropped_overload,
+            ring_overwritten = stats.ring.overwritten,
+            clock_resets = stats.ring.clock_resets,
+            skipped_sparse = stats.slicer.skipped_sparse,
+            skipped_idle = stats.slicer.skipped_idle,
+            malformed_packets = stats.packets.values().map(|p| p.malformed).sum::<u64>(),
+            queued = format!("{}/{}/{}/{}/{}", q.source_batches, q.frames, q.inferred, q.zenoh, q.mcap),
+            latency_p50_ms = stats.latency_p50_ms,
+            latency_p99_ms = stats.latency_p99_ms,
+            infer_p50_ms = stats.stages.infer_ms[0],
+            "stats"
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_follow_the_recent_frames() {
+        let board = StatsBoard::default();
+        for k in 0..(LATENCY_SAMPLES + 100) {
+            // The first 100 frames were slow; they fall out of the window.
+            let ms = if k < 100 { 1000.0 } else { (k % 10) as f64 };
+            board.frame_done(ms, StageTiming { infer_ms: ms / 2.0, ..StageTiming::default() });
+        }
+        let s = board.snapshot();
+        assert_eq!(s.frames, (LATENCY_SAMPLES + 100) as u64);
+        assert!(s.latency_p99_ms <= 9.0, "{}", s.latency_p99_ms);
+        assert!((4.0..=5.0).contains(&s.latency_p50_ms), "{}", s.latency_p50_ms);
+        assert!(s.stages.infer_ms[0] <= 2.5);
+    }
+}

@@ -1,0 +1,106 @@
+//! The file source: any event file the readers decode, replayed at `source.speed` (real
+//! time, a factor, or as fast as it reads) and looped when `source.loop` is set, with
+//! times continuing across passes.
+//!
+//! It runs on a blocking thread (decoding is CPU work and file reads block); pacing
+//! sleeps until each batch's last event is due, and the [`Shutdown`] is looked at
+//! between batches, a few milliseconds apart when paced.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+
+use super::{Ingest, SourceSection};
+use crate::daemon::Shutdown;
+use crate::events::SensorSize;
+use crate::formats::{EventReader, ReadError, ReadOptions};
+use crate::sink::stats::StatsBoard;
+use crate::stage::ring::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
+
+/// Events per read batch when the source is paced (real time or a factor), so events
+/// arrive smoothly rather than in bursts.
+const PACED_BATCH_EVENTS: usize = 8192;
+
+/// An event file to replay.
+pub struct FileSource {
+    path: PathBuf,
+    read: ReadOptions,
+    looped: bool,
+    /// Wall seconds per event second; 0 for as fast as it reads.
+    wall_per_event_s: f64,
+}
+
+impl FileSource {
+    /// The file of a validated `[source]`.
+    pub fn new(section: &SourceSection) -> Result<Self, String> {
+        let wall_per_event_s = section.speed.wall_per_event_s()?;
+        let read = ReadOptions {
+            format: section.format,
+            sensor: section.sensor_size()?,
+            batch_events: if wall_per_event_s > 0.0 { PACED_BATCH_EVENTS } else { ReadOptions::default().batch_events },
+            ..ReadOptions::default()
+        };
+        Ok(Self { path: section.path.clone(), read, looped: section.looped, wall_per_event_s })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &std::path::Path {
+        &self.path
+    }
+
+    /// The sensor size: `source.sensor`, else the file's header (`None` when neither says).
+    pub fn sensor(&self) -> Result<Option<SensorSize>, ReadError> {
+        Ok(self.read.sensor.or(EventReader::open(&self.path, &self.read)?.sensor()))
+    }
+
+    /// Reads the file (every pass, when looped) into `out` until its end or `shutdown`;
+    /// counts events and the reader's repairs on `board`.
+    pub fn run(self, out: &mpsc::Sender<Ingest>, board: &StatsBoard, shutdown: &Shutdown) -> Result<(), ReadError> {
+        let (mut t0, mut shift_us) = (None::<i64>, 0i64);
+        let mut paced_from = None::<(Instant, i64)>;
+        loop {
+            let mut reader = EventReader::open(&self.path, &self.read)?;
+            let mut last = None::<i64>;
+            loop {
+                let mut batch = crate::events::EventBatch::default();
+                if shutdown.is_triggered() || !reader.next_batch(&mut batch)? {
+                    break;
+                }
+                batch.shift_time(shift_us);
+                let newest = *batch.t_us.last().expect("non-empty batch");
+                t0.get_or_insert(batch.t_us[0]);
+                // Pacing starts at the first event, and again where the file's clock goes
+                // back or jumps (the ring restarts there too).
+                let new_clock = last.is_some_and(|l| {
+                    batch.t_us[0] < l - CLOCK_RESET_BACK_US || batch.t_us[0] > l + CLOCK_JUMP_AHEAD_US
+                });
+                if new_clock || paced_from.is_none() {
+                    paced_from = Some((Instant::now(), batch.t_us[0]));
+                }
+                last = Some(newest);
+                if let Some((wall, first)) = paced_from.filter(|_| self.wall_per_event_s > 0.0) {
+                    // Paced on the event clock: this batch is due when its last event is.
+                    let due =
+                        Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * self.wall_per_event_s).max(0.0));
+                    if let Some(wait) = due.checked_sub(wall.elapsed()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                let events = batch.len() as u64;
+                if out.blocking_send(Ingest::Events(batch)).is_err() {
+                    // The stages have stopped (an error, reported by them).
+                    return Ok(());
+                }
+                board.update(|s| s.events += events);
+            }
+            let report = reader.report();
+            board.update(|s| s.decode = report);
+            match (self.looped, last, t0) {
+                // `end` is already shifted: the next pass starts right after it.
+                (true, Some(end), Some(start)) if !shutdown.is_triggered() => shift_us = end - start + 1,
+                _ => return Ok(()),
+            }
+        }
+    }
+}

@@ -1,0 +1,128 @@
+//! Where events come from. Each source owns its part of `[source]`, learns the sensor
+//! size before the stages start, and then sends [`Ingest`] batches to the slicer stage
+//! until its end or the daemon's [`crate::daemon::Shutdown`]:
+//!
+//! - [`file`]: any event file the readers decode, paced (real time, ×N, max) and looped;
+//! - [`zenoh`]: event packets ([`wire`]) published on a zenoh key.
+
+pub mod file;
+pub mod wire;
+#[cfg(feature = "zenoh")]
+pub mod zenoh;
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::events::EventBatch;
+use crate::formats::Format;
+
+/// What flows into the slicer stage: from the source, and from the wall-clock timer.
+#[derive(Debug)]
+pub enum Ingest {
+    /// Events, in time order within the batch.
+    Events(EventBatch),
+    /// The wall-clock timer: make a frame of the newest window now (`slicer.clock = "wall"`).
+    Tick,
+    /// The source has ended; nothing follows.
+    End,
+}
+
+/// Replay pace of a file source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Speed {
+    /// `"realtime"` or `"max"` (as fast as it reads).
+    Named(String),
+    /// A factor over real time, e.g. `2.0`.
+    Factor(f64),
+}
+
+impl Speed {
+    /// Wall seconds per event second; 0 for as fast as possible.
+    pub fn wall_per_event_s(&self) -> Result<f64, String> {
+        match self {
+            Speed::Named(n) if n == "realtime" => Ok(1.0),
+            Speed::Named(n) if n == "max" => Ok(0.0),
+            Speed::Named(n) => Err(format!("source.speed = \"{n}\": use \"realtime\", \"max\" or a factor like 2.0")),
+            Speed::Factor(f) if f.is_finite() && *f > 0.0 => Ok(1.0 / f),
+            Speed::Factor(f) => Err(format!("source.speed = {f} must be a positive factor")),
+        }
+    }
+}
+
+/// Where events come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceKind {
+    /// An event file, replayed.
+    #[default]
+    File,
+    /// Event packets on a zenoh key (`eventpoint publish`, see [`wire`]).
+    Zenoh,
+}
+
+/// `[source]`: an event file replayed, or a zenoh key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SourceSection {
+    /// `"file"` or `"zenoh"`.
+    pub kind: SourceKind,
+    /// The zenoh key of event packets (kind = "zenoh").
+    pub key: String,
+    /// Stop when no packet arrived for this long, seconds (kind = "zenoh"; 0 = never).
+    pub idle_timeout_s: f64,
+    /// The event file (any supported format).
+    pub path: PathBuf,
+    /// Its format, instead of detecting it.
+    pub format: Option<Format>,
+    /// Its sensor size `WxH`, where the file has none.
+    pub sensor: Option<String>,
+    /// Pace.
+    pub speed: Speed,
+    /// Start again at the end (times continue, shifted by the file's span).
+    #[serde(rename = "loop")]
+    pub looped: bool,
+}
+
+impl Default for SourceSection {
+    fn default() -> Self {
+        Self {
+            kind: SourceKind::File,
+            key: "eventpoint/cam0/events".into(),
+            idle_timeout_s: 0.0,
+            path: PathBuf::new(),
+            format: None,
+            sensor: None,
+            speed: Speed::Named("realtime".into()),
+            looped: false,
+        }
+    }
+}
+
+impl SourceSection {
+    /// Checks every value, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        match self.kind {
+            SourceKind::File if self.path.as_os_str().is_empty() => {
+                return Err("source.path is required for a file source".into());
+            }
+            SourceKind::Zenoh if !cfg!(feature = "zenoh") => {
+                return Err("source.kind = \"zenoh\" needs the `zenoh` cargo feature".into());
+            }
+            SourceKind::Zenoh if self.key.is_empty() => return Err("source.key is required".into()),
+            _ => {}
+        }
+        if !(self.idle_timeout_s.is_finite() && self.idle_timeout_s >= 0.0) {
+            return Err(format!("source.idle_timeout_s = {} must be 0 or more", self.idle_timeout_s));
+        }
+        self.speed.wall_per_event_s()?;
+        self.sensor_size()?;
+        Ok(())
+    }
+
+    /// `source.sensor` parsed (`None` when not given).
+    pub fn sensor_size(&self) -> Result<Option<crate::SensorSize>, String> {
+        self.sensor.as_ref().map(|s| s.parse().map_err(|e| format!("source.sensor: {e}"))).transpose()
+    }
+}

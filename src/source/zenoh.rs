@@ -1,0 +1,162 @@
+//! The zenoh source: event packets ([`super::wire`]) from `source.key`, on the process's
+//! one session. An async task: it waits for a packet, the idle timeout or the
+//! [`Shutdown`], whichever comes first, so a stop is obeyed at once even before the
+//! first packet. Malformed packets are dropped, logged and counted by key.
+
+use std::time::Duration;
+
+use tokio::sync::mpsc;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+use super::wire::{self, Packet};
+use super::{Ingest, SourceSection};
+use crate::daemon::Shutdown;
+use crate::events::{EventBatch, SensorSize};
+use crate::formats::evt3::Evt3Decoder;
+use crate::formats::{OutOfSensor, ReadError};
+use crate::sink::stats::{PacketCounts, StatsBoard};
+
+/// Why no first packet came.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FirstPacket {
+    /// The daemon was told to stop while waiting.
+    Stopped,
+    /// None within `source.idle_timeout_s` (seconds).
+    IdleTimeout(f64),
+    /// The session closed.
+    Closed,
+}
+
+/// What waiting for the next packet gave.
+enum Received {
+    Packet(Packet),
+    /// Nothing for `source.idle_timeout_s`.
+    Idle,
+    /// The session closed.
+    Closed,
+    Stopped,
+}
+
+/// A subscriber on the events key, decoding packets into batches.
+pub struct ZenohSource {
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+    idle: Option<Duration>,
+    evt3: Option<Evt3Decoder>,
+    /// The first packet, read by [`ZenohSource::sensor`] to learn the sensor size.
+    first: Option<Packet>,
+    counts: PacketCounts,
+}
+
+impl ZenohSource {
+    /// Subscribes to `section.key` on `session` (the process's one session, shared with
+    /// the zenoh sink).
+    pub async fn on(session: &zenoh::Session, section: &SourceSection) -> Result<Self, String> {
+        let subscriber = session
+            .declare_subscriber(section.key.clone())
+            .await
+            .map_err(|e| format!("zenoh subscriber {}: {e}", section.key))?;
+        let idle = (section.idle_timeout_s > 0.0).then(|| Duration::from_secs_f64(section.idle_timeout_s));
+        Ok(Self {
+            subscriber,
+            key: section.key.clone(),
+            idle,
+            evt3: None,
+            first: None,
+            counts: PacketCounts::default(),
+        })
+    }
+
+    /// The sensor size of the first packet, waiting for it up to the idle timeout or the
+    /// shutdown.
+    pub async fn sensor(&mut self, shutdown: &Shutdown) -> Result<SensorSize, FirstPacket> {
+        let packet = match self.first.take() {
+            Some(p) => p,
+            None => match self.receive(shutdown).await {
+                Received::Packet(p) => p,
+                Received::Stopped => return Err(FirstPacket::Stopped),
+                Received::Idle => return Err(FirstPacket::IdleTimeout(self.idle.unwrap_or_default().as_secs_f64())),
+                Received::Closed => return Err(FirstPacket::Closed),
+            },
+        };
+        let sensor = match &packet {
+            Packet::Columns(s, _) | Packet::Evt3(s, _) => *s,
+        };
+        self.first = Some(packet);
+        Ok(sensor)
+    }
+
+    /// The next well-formed packet; malformed ones are counted and skipped.
+    async fn receive(&mut self, shutdown: &Shutdown) -> Received {
+        loop {
+            let sample = tokio::select! {
+                sample = self.subscriber.recv_async() => sample,
+                _ = shutdown.triggered() => return Received::Stopped,
+                _ = Self::idle_for(self.idle) => return Received::Idle,
+            };
+            let Ok(sample) = sample else { return Received::Closed };
+            self.counts.received += 1;
+            match wire::decode(&sample.payload().to_bytes()) {
+                Ok(p) => return Received::Packet(p),
+                Err(e) => {
+                    self.counts.malformed += 1;
+                    tracing::warn!(key = %self.key, error = %e, dropped = self.counts.malformed, "event packet dropped");
+                }
+            }
+        }
+    }
+
+    /// Completes after the idle timeout; never without one.
+    async fn idle_for(idle: Option<Duration>) {
+        match idle {
+            Some(d) => tokio::time::sleep(d).await,
+            None => std::future::pending().await,
+        }
+    }
+
+    /// Sends every packet's events to `out` until the idle timeout, the session's end or
+    /// the shutdown; counts them on `board`.
+    pub async fn run(
+        mut self,
+        out: mpsc::Sender<Ingest>,
+        board: &StatsBoard,
+        shutdown: &Shutdown,
+    ) -> Result<(), ReadError> {
+        loop {
+            let packet = match self.first.take() {
+                Some(p) => p,
+                None => match self.receive(shutdown).await {
+                    Received::Packet(p) => p,
+                    Received::Idle => {
+                        tracing::info!(key = %self.key, idle_s = self.idle.unwrap_or_default().as_secs_f64(), "no event packet for the idle timeout: the source ends");
+                        break;
+                    }
+                    Received::Closed | Received::Stopped => break,
+                },
+            };
+            let mut batch = EventBatch::default();
+            match packet {
+                Packet::Columns(_, events) => batch = events,
+                Packet::Evt3(sensor, words) => {
+                    let decoder = self.evt3.get_or_insert_with(|| Evt3Decoder::new(Some(sensor), OutOfSensor::Drop, 0));
+                    decoder.decode(&words, 0, std::path::Path::new(&self.key), &mut batch)?;
+                }
+            }
+            let (events, counts) = (batch.len() as u64, self.counts.clone());
+            board.update(|s| {
+                s.events += events;
+                s.packets.insert(self.key.clone(), counts);
+            });
+            if !batch.is_empty() && out.send(Ingest::Events(batch)).await.is_err() {
+                break;
+            }
+        }
+        let counts = self.counts.clone();
+        board.update(|s| {
+            s.packets.insert(self.key.clone(), counts);
+        });
+        Ok(())
+    }
+}

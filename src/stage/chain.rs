@@ -1,0 +1,398 @@
+//! The one processing chain that `run`, `replay`, `demo` and `eval` share, as three
+//! steps, each usable on its own thread:
+//!
+//! - [`FrameMaker`]: event batches → ring buffer → frames (the slicer's windows), one
+//!   event clock at a time, numbered in order;
+//! - [`FeatureExtractor`]: a frame → the model's input → ONNX Runtime → keypoints and
+//!   descriptors;
+//! - [`TrackStep`]: features → the tracker → a [`FrameResult`].
+//!
+//! [`replay`] runs the three one after another on one thread over a file, as fast as it
+//! reads: the reference the streaming daemon (which runs them on its own threads joined
+//! by queues) must reproduce.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::time::Instant;
+
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+
+use crate::encode::{GrayFrame, NetworkInput, Window};
+use crate::events::{EventBatch, SensorSize};
+use crate::features::Keypoint;
+use crate::features::matching::Descriptors;
+use crate::features::pair::{ExtractTiming, Features, PairParams, extract};
+use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
+use crate::infer::{Model, ModelError};
+use crate::stage::ring::{EventRing, RingStats};
+use crate::stage::slicer::{Slicer, SlicerConfig, SlicerStats};
+use crate::stage::track::{Tracker, TrackerParams, TrackerStats};
+
+/// Settings of a replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReplayConfig {
+    /// Which windows become frames.
+    pub slicer: SlicerConfig,
+    /// Matching, estimation and keyframes.
+    pub tracker: TrackerParams,
+    /// Ring-buffer capacity, events.
+    pub ring_events: usize,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self { slicer: SlicerConfig::default(), tracker: TrackerParams::default(), ring_events: 4 << 20 }
+    }
+}
+
+/// A window of events on its way through the chain.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Its number in the output: one more per frame made, so the tracker takes results
+    /// in this order and a gap is a frame dropped.
+    pub seq: u64,
+    /// Which event clock it is of: one more at each reset or jump of the clock, where the
+    /// tracker starts again (a count rather than a flag on the next frame, which an
+    /// overload may drop).
+    pub clock: u64,
+    /// Its window.
+    pub window: Window,
+    /// The window's events.
+    pub events: EventBatch,
+    /// When it was made (its window had ended): where latency is measured from.
+    pub made_at: Instant,
+}
+
+/// Makes frames from event batches: appends them to the ring one event clock at a time
+/// and slices the windows due, so that a reset of the clock discards only windows
+/// already sliced.
+pub struct FrameMaker {
+    ring: EventRing,
+    slicer: Slicer,
+    next_seq: u64,
+    clock: u64,
+    window_events: EventBatch,
+}
+
+impl FrameMaker {
+    /// A ring of `ring_events` and a slicer with `slicer` settings.
+    pub fn new(ring_events: usize, slicer: SlicerConfig) -> Self {
+        Self {
+            ring: EventRing::new(ring_events),
+            slicer: Slicer::new(slicer),
+            next_seq: 0,
+            clock: 0,
+            window_events: EventBatch::default(),
+        }
+    }
+
+    /// Appends `batch`. On the event clock (`slice`), hands every window due to
+    /// `on_frame`, stopping where it breaks; on the wall clock (`!slice`) only appends,
+    /// and [`FrameMaker::frame_now`] makes frames when the timer says.
+    pub fn push<B>(
+        &mut self,
+        batch: &EventBatch,
+        slice: bool,
+        mut on_frame: impl FnMut(Frame) -> ControlFlow<B>,
+    ) -> ControlFlow<B> {
+        let Self { ring, slicer, next_seq, clock, window_events } = self;
+        ring.append_each_clock(batch, |change| {
+            if let Some(t_us) = change.restart_at_us() {
+                tracing::warn!(t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
+                slicer.restart_at(t_us);
+                *clock += 1;
+            }
+            if !slice {
+                return ControlFlow::Continue(());
+            }
+            let newest = ring.newest_t_us().unwrap_or(i64::MIN);
+            while let Some(window) = slicer.next_frame(ring, newest, window_events) {
+                on_frame(Self::numbered(next_seq, *clock, window, window_events))?;
+            }
+            ControlFlow::Continue(())
+        })
+    }
+
+    /// The wall-clock timer's frame: the newest window, or `None` when nothing newer
+    /// came since the last one or it is sparse (both counted by the slicer).
+    pub fn frame_now(&mut self) -> Option<Frame> {
+        let newest = self.ring.newest_t_us()?;
+        let window = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
+        Some(Self::numbered(&mut self.next_seq, self.clock, window, &self.window_events))
+    }
+
+    fn numbered(next_seq: &mut u64, clock: u64, window: Window, events: &EventBatch) -> Frame {
+        let seq = *next_seq;
+        *next_seq += 1;
+        Frame { seq, clock, window, events: events.clone(), made_at: Instant::now() }
+    }
+
+    /// The ring's counters.
+    pub fn ring_stats(&self) -> RingStats {
+        self.ring.stats()
+    }
+
+    /// The slicer's counters.
+    pub fn slicer_stats(&self) -> SlicerStats {
+        self.slicer.stats()
+    }
+}
+
+/// A frame through the model: its events as the model's input, ONNX Runtime, then
+/// keypoints and descriptors. One per inference worker (each has its own session).
+pub struct FeatureExtractor {
+    model: Model,
+    input: NetworkInput,
+    frame: GrayFrame,
+    params: PairParams,
+}
+
+/// Where one extraction's time went, ms.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ExtractionTiming {
+    /// The model's input from the window's events.
+    pub encode_ms: f64,
+    /// ONNX Runtime, and keypoints and descriptors from its outputs.
+    pub extract: ExtractTiming,
+}
+
+impl FeatureExtractor {
+    /// An extractor of frames of `sensor` with `model`, detecting and describing by
+    /// `params`.
+    pub fn new(model: Model, sensor: SensorSize, params: PairParams) -> Self {
+        let input = model.info().input;
+        Self { model, input, frame: GrayFrame::zeros(sensor), params }
+    }
+
+    /// The features of `frame`.
+    pub fn extract(&mut self, frame: &Frame) -> Result<(Features, ExtractionTiming), ModelError> {
+        let started = Instant::now();
+        self.input.encode_into(&frame.events, 0..frame.events.len(), frame.window, &mut self.frame);
+        let encode_ms = started.elapsed().as_secs_f64() * 1e3;
+        let (features, extract) = extract(&mut self.model, &self.frame, &self.params)?;
+        Ok((features, ExtractionTiming { encode_ms, extract }))
+    }
+}
+
+/// An earlier frame a result refers to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FrameRef {
+    /// Its [`Frame::seq`].
+    pub seq: u64,
+    /// Its window's end, µs.
+    pub t_us: i64,
+}
+
+/// Features → the tracker → a [`FrameResult`], starting again at each new event clock.
+pub struct TrackStep {
+    tracker: Tracker,
+    clock: u64,
+    previous: Option<FrameRef>,
+    keyframe: Option<FrameRef>,
+    keep_descriptors: bool,
+}
+
+impl TrackStep {
+    /// A tracker with `params`; `keep_descriptors` puts each frame's descriptors in its
+    /// result (for subscribers that match on their own).
+    pub fn new(params: TrackerParams, keep_descriptors: bool) -> Self {
+        Self { tracker: Tracker::new(params), clock: 0, previous: None, keyframe: None, keep_descriptors }
+    }
+
+    /// Tracks `frame`'s features.
+    pub fn track(&mut self, frame: &Frame, features: Features) -> FrameResult {
+        if frame.clock != self.clock {
+            // A new event clock (a log restarted, a camera reset): its frames are
+            // unrelated to the ones before.
+            self.tracker.restart();
+            (self.clock, self.previous, self.keyframe) = (frame.clock, None, None);
+        }
+        let this = FrameRef { seq: frame.seq, t_us: frame.window.t1_us };
+        let descriptors = match (&features.descriptors, self.keep_descriptors) {
+            (Descriptors::Float(d), true) => Some(d.values().clone()),
+            _ => None,
+        };
+        let keypoints = features.keypoints.clone();
+        let update = self.tracker.update(frame.window.t1_us, features);
+        let estimate = |p: &Option<crate::features::pair::PairResult>| {
+            p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
+        };
+        let (to_previous, to_keyframe) = (estimate(&update.to_previous), estimate(&update.to_keyframe));
+        let result = FrameResult {
+            seq: frame.seq,
+            window: frame.window,
+            events: frame.events.len(),
+            keypoints,
+            track_ids: update.track_ids,
+            descriptors,
+            previous: self.previous.filter(|_| update.to_previous.is_some()),
+            keyframe: self.keyframe.filter(|_| update.to_keyframe.is_some()),
+            homography_to_previous: to_previous.map(|x| x.0),
+            inliers_to_previous: to_previous.map_or(0, |x| x.1),
+            homography_to_keyframe: to_keyframe.map(|x| x.0),
+            keyframe_t_us: update.keyframe_t_us,
+            matches_to_previous: FrameMatch::all_of(&update.to_previous),
+            matches_to_keyframe: FrameMatch::all_of(&update.to_keyframe),
+        };
+        self.previous = Some(this);
+        if update.new_keyframe || self.keyframe.is_none() {
+            self.keyframe = Some(this);
+        }
+        result
+    }
+
+    /// The tracker's counters.
+    pub fn stats(&self) -> TrackerStats {
+        self.tracker.stats()
+    }
+}
+
+/// A match as the tracker used it: keypoint `i` of the earlier frame (the previous frame
+/// or the keyframe) is at `(x, y)` in this one, where this frame's keypoint `j` lies,
+/// moved by the match refinement when that is on.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FrameMatch {
+    /// Keypoint index in the earlier frame.
+    pub i: u32,
+    /// Keypoint index in this frame.
+    pub j: u32,
+    /// Where the match lies in this frame, pixels (the homography is fitted to these).
+    pub x: f32,
+    /// Where the match lies in this frame, pixels.
+    pub y: f32,
+    /// Whether the homography keeps it as an inlier (false without a homography).
+    pub inlier: bool,
+}
+
+impl FrameMatch {
+    /// The matches of a tracker pair.
+    fn all_of(pair: &Option<crate::features::pair::PairResult>) -> Vec<FrameMatch> {
+        let Some(pair) = pair else { return Vec::new() };
+        let inliers = pair.homography.as_ref().ok().map(|h| &h.inliers);
+        pair.matches
+            .iter()
+            .zip(&pair.points_b)
+            .enumerate()
+            .map(|(k, (m, q))| FrameMatch {
+                i: m.i as u32,
+                j: m.j as u32,
+                x: q[0] as f32,
+                y: q[1] as f32,
+                inlier: inliers.is_some_and(|v| v[k]),
+            })
+            .collect()
+    }
+}
+
+/// What one frame gave.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameResult {
+    /// The frame's [`Frame::seq`].
+    pub seq: u64,
+    /// The frame's window.
+    pub window: Window,
+    /// Events in it.
+    pub events: usize,
+    /// Keypoints, strongest first.
+    pub keypoints: Vec<Keypoint>,
+    /// Track id of each keypoint.
+    pub track_ids: Vec<u64>,
+    /// The keypoints' descriptors [keypoints, D], when asked for ([`TrackStep::new`]).
+    #[serde(skip)]
+    pub descriptors: Option<Array2<f32>>,
+    /// The previous frame, when matched to one.
+    pub previous: Option<FrameRef>,
+    /// The keyframe, when matched to one.
+    pub keyframe: Option<FrameRef>,
+    /// Homography from the previous frame's pixels to this frame's, if estimated.
+    pub homography_to_previous: Option<[[f64; 3]; 3]>,
+    /// Its inliers (0 without one).
+    pub inliers_to_previous: usize,
+    /// Homography from the keyframe's pixels to this frame's, if estimated.
+    pub homography_to_keyframe: Option<[[f64; 3]; 3]>,
+    /// The keyframe's window end.
+    pub keyframe_t_us: i64,
+    /// The matches to the previous frame.
+    pub matches_to_previous: Vec<FrameMatch>,
+    /// The matches to the keyframe (the same as to the previous frame when that is the
+    /// keyframe).
+    pub matches_to_keyframe: Vec<FrameMatch>,
+}
+
+/// Counters of a replay.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ReplayStats {
+    /// The ring buffer's counters.
+    pub ring: RingStats,
+    /// The slicer's counters.
+    pub slicer: SlicerStats,
+    /// The tracker's counters.
+    pub tracker: TrackerStats,
+    /// What the reader repaired or skipped (by kind: e.g. MCAP packets of an encoding
+    /// it does not decode), so that nothing is lost silently.
+    pub decode: DecodeReport,
+}
+
+/// Why a replay stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The model failed.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The sink failed.
+    #[error("{0}")]
+    Sink(String),
+    /// The file gives no sensor size.
+    #[error("{0}: no sensor size in the file; give one in the read options")]
+    NoSensor(std::path::PathBuf),
+    /// Nothing in the file decoded to an event.
+    #[error("{}: no events decoded{}", path.display(), report.losses_note())]
+    NoEvents {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What was skipped instead.
+        report: DecodeReport,
+    },
+}
+
+/// Replays `path` through the chain, handing each frame's result (and its window's
+/// events) to `sink`; a sink error stops the replay and is returned.
+pub fn replay(
+    path: &Path,
+    read: &ReadOptions,
+    model: Model,
+    config: &ReplayConfig,
+    mut sink: impl FnMut(FrameResult, &EventBatch) -> Result<(), String>,
+) -> Result<ReplayStats, ReplayError> {
+    let mut reader = EventReader::open(path, read)?;
+    let sensor = reader.sensor().ok_or_else(|| ReplayError::NoSensor(path.to_path_buf()))?;
+    let mut frames = FrameMaker::new(config.ring_events, config.slicer);
+    let mut extractor = FeatureExtractor::new(model, sensor, config.tracker.pair);
+    let mut tracking = TrackStep::new(config.tracker, false);
+    let mut batch = EventBatch::default();
+    while reader.next_batch(&mut batch)? {
+        let flow = frames.push(&batch, true, |frame| -> ControlFlow<ReplayError> {
+            let features = match extractor.extract(&frame) {
+                Ok((features, _)) => features,
+                Err(e) => return ControlFlow::Break(e.into()),
+            };
+            let result = tracking.track(&frame, features);
+            match sink(result, &frame.events) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => ControlFlow::Break(ReplayError::Sink(e)),
+            }
+        });
+        if let ControlFlow::Break(e) = flow {
+            return Err(e);
+        }
+    }
+    let (ring, decode) = (frames.ring_stats(), reader.report());
+    if ring.appended == 0 {
+        return Err(ReplayError::NoEvents { path: path.to_path_buf(), report: decode });
+    }
+    Ok(ReplayStats { ring, slicer: frames.slicer_stats(), tracker: tracking.stats(), decode })
+}

@@ -1,0 +1,142 @@
+//! The inference stage: workers, each with its own ONNX Runtime session, take frames
+//! from the frame queue and hand their features on; [`InOrder`] gives them back to the
+//! tracker in frame order, whatever order they finished in, skipping frames the queue
+//! dropped.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use crossbeam_channel::Sender;
+
+use super::chain::{FeatureExtractor, Frame};
+use super::queue::{DroppedFrames, FrameReceiver, Overload};
+use crate::daemon::Shutdown;
+use crate::features::pair::Features;
+use crate::infer::ModelError;
+use crate::sink::stats::StageTiming;
+
+/// `[inference]`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InferenceSection {
+    /// The ONNX model (absent: the shipped one, built into the binary).
+    pub model: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads of each worker (0: every core).
+    pub threads: usize,
+    /// Inference workers, each with its own session; results reach the tracker in frame
+    /// order whatever order they finish in.
+    pub workers: usize,
+    /// Let ONNX Runtime's threads spin between operators and frames: lower and steadier
+    /// inference latency, for CPU time the other stages could have used.
+    pub spinning: bool,
+    /// Frames that may wait for inference.
+    pub queue_frames: usize,
+    /// Overload policy.
+    pub overload: Overload,
+}
+
+impl Default for InferenceSection {
+    fn default() -> Self {
+        Self { model: None, threads: 0, workers: 1, spinning: false, queue_frames: 2, overload: Overload::DropOldest }
+    }
+}
+
+impl InferenceSection {
+    /// Checks every value, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.model.as_ref().is_some_and(|m| m.as_os_str().is_empty()) {
+            return Err("inference.model is empty: name a model file, or leave the key out for the built-in one".into());
+        }
+        if self.queue_frames == 0 {
+            return Err("inference.queue_frames must be at least 1".into());
+        }
+        if self.workers == 0 {
+            return Err("inference.workers must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The model, loaded once per worker (the built-in one when `model` is absent).
+    pub fn load_models(&self) -> Result<Vec<crate::infer::Model>, ModelError> {
+        let options = crate::infer::SessionOptions { intra_threads: self.threads, spinning: self.spinning };
+        (0..self.workers)
+            .map(|_| crate::infer::Model::load_or_shipped(self.model.as_deref(), options).map(|(model, _)| model))
+            .collect()
+    }
+}
+
+/// A worker's result for one frame.
+pub struct Inferred {
+    /// The frame.
+    pub frame: Frame,
+    /// Its keypoints and descriptors.
+    pub features: Features,
+    /// Its time so far (the tracker adds its own).
+    pub timing: StageTiming,
+}
+
+/// One worker: frames from `frames` through `extractor` to `out`, until the queue ends or
+/// the tracker has gone. A failing model triggers `shutdown`: one broken worker stops the
+/// daemon rather than leave a gap.
+pub fn run_worker(
+    mut extractor: FeatureExtractor,
+    frames: FrameReceiver,
+    out: Sender<Inferred>,
+    shutdown: &Shutdown,
+) -> Result<(), ModelError> {
+    while let Some(frame) = frames.recv() {
+        let started = Instant::now();
+        let (features, timing) = extractor.extract(&frame).inspect_err(|_| shutdown.trigger())?;
+        let timing = StageTiming {
+            queue_wait_ms: (started - frame.made_at).as_secs_f64() * 1e3,
+            encode_ms: timing.encode_ms,
+            infer_ms: timing.extract.infer_ms,
+            postprocess_ms: timing.extract.postprocess_ms,
+            track_ms: 0.0,
+        };
+        if out.send(Inferred { frame, features, timing }).is_err() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// Puts workers' results back in frame order: a finished frame waits for those before
+/// it, unless the queue dropped them.
+pub struct InOrder {
+    pending: BTreeMap<u64, Inferred>,
+    next_seq: u64,
+    dropped: DroppedFrames,
+}
+
+impl InOrder {
+    /// Ordering results of frames numbered from 0, skipping those in `dropped`.
+    pub fn new(dropped: DroppedFrames) -> Self {
+        Self { pending: BTreeMap::new(), next_seq: 0, dropped }
+    }
+
+    /// Takes `inferred` in and hands on, in order, every result now due.
+    pub fn push(&mut self, inferred: Inferred, due: impl FnMut(Inferred)) {
+        self.pending.insert(inferred.frame.seq, inferred);
+        self.hand_on(due);
+    }
+
+    /// Hands on, in order, every result due now (a frame waited for may since have been
+    /// dropped).
+    pub fn hand_on(&mut self, mut due: impl FnMut(Inferred)) {
+        loop {
+            if let Some(inferred) = self.pending.remove(&self.next_seq) {
+                due(inferred);
+            } else if !self.dropped.take(self.next_seq) {
+                break;
+            }
+            self.next_seq += 1;
+        }
+    }
+
+    /// Whatever still waits (behind a frame a failed worker never finished), in order.
+    pub fn rest(self) -> impl Iterator<Item = Inferred> {
+        self.pending.into_values()
+    }
+}
