@@ -396,3 +396,52 @@ pub fn replay(
     }
     Ok(ReplayStats { ring, slicer: frames.slicer_stats(), tracker: tracking.stats(), decode })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` events, one every `step_us` from `t0_us`.
+    fn events(t0_us: i64, n: usize, step_us: i64) -> EventBatch {
+        let mut b = EventBatch::default();
+        for k in 0..n {
+            b.push_raw(t0_us + k as i64 * step_us, (k % 64) as u16, (k / 64 % 48) as u16, k % 2 == 0);
+        }
+        b
+    }
+
+    #[test]
+    fn frames_are_numbered_in_order_and_a_clock_reset_starts_a_new_clock() {
+        let slicer = SlicerConfig { period_us: 10_000, window_us: 5_000, min_events: 10 };
+        let mut maker = FrameMaker::new(1 << 16, slicer);
+        let mut frames = Vec::new();
+        // 100 ms of events, then the clock starts again from 0 (a log replayed again).
+        for batch in [events(1_000_000, 1000, 100), events(0, 1000, 100)] {
+            let flow: ControlFlow<()> = maker.push(&batch, true, |f| {
+                frames.push(f);
+                ControlFlow::Continue(())
+            });
+            assert!(flow.is_continue());
+        }
+        let before = frames.iter().filter(|f| f.clock == 0).count();
+        assert!(before >= 8 && frames.len() >= before + 8, "{before} then {}", frames.len());
+        assert!(frames.iter().enumerate().all(|(k, f)| f.seq == k as u64), "numbered without gaps");
+        assert!(frames[..before].iter().all(|f| f.clock == 0 && f.window.t1_us > 1_000_000));
+        assert!(frames[before..].iter().all(|f| f.clock == 1 && f.window.t1_us < 200_000));
+        assert!(frames.iter().all(|f| f.events.t_us.iter().all(|&t| t >= f.window.t0_us && t < f.window.t1_us)));
+        assert_eq!(maker.ring_stats().clock_resets, 1);
+        assert_eq!(maker.slicer_stats().frames, frames.len() as u64);
+    }
+
+    #[test]
+    fn on_the_wall_clock_frames_come_only_when_asked_and_only_with_new_events() {
+        let slicer = SlicerConfig { period_us: 10_000, window_us: 5_000, min_events: 10 };
+        let mut maker = FrameMaker::new(1 << 16, slicer);
+        let flow: ControlFlow<()> = maker.push(&events(0, 500, 100), false, |_| panic!("no slicing on the wall clock"));
+        assert!(flow.is_continue());
+        let frame = maker.frame_now().expect("the newest window");
+        assert_eq!(frame.window.t1_us, 49_901);
+        assert!(maker.frame_now().is_none(), "nothing newer since");
+        assert_eq!(maker.slicer_stats().skipped_idle, 1);
+    }
+}

@@ -140,3 +140,44 @@ impl InOrder {
         self.pending.into_values()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::encode::Window;
+    use crate::events::EventBatch;
+    use crate::features::matching::Descriptors;
+
+    fn inferred(seq: u64) -> Inferred {
+        let frame = Frame {
+            seq,
+            clock: 0,
+            window: Window { t0_us: 0, t1_us: seq as i64 },
+            events: EventBatch::default(),
+            made_at: Instant::now(),
+        };
+        let features = Features { keypoints: vec![], descriptors: Descriptors::Binary(vec![]), patches: None };
+        Inferred { frame, features, timing: StageTiming::default() }
+    }
+
+    #[test]
+    fn results_come_out_in_frame_order_past_dropped_frames() {
+        let (tx, rx, dropped) = crate::stage::queue::frame_queue(1, Overload::DropOldest);
+        // Frames 0 and 1 go in; 0 is dropped for 1 (a queue of one).
+        for seq in 0..2 {
+            assert!(tx.send(inferred(seq).frame));
+        }
+        assert_eq!(rx.recv().map(|f| f.seq), Some(1));
+        assert_eq!(dropped.count(), 1);
+        let mut order = InOrder::new(dropped);
+        let mut out = Vec::new();
+        // Workers finish 3 before 2, and 1 last.
+        order.push(inferred(3), |i| out.push(i.frame.seq));
+        order.push(inferred(2), |i| out.push(i.frame.seq));
+        assert!(out.is_empty(), "frame 1 is still being inferred: {out:?}");
+        order.push(inferred(1), |i| out.push(i.frame.seq));
+        assert_eq!(out, vec![1, 2, 3], "0 was dropped, so nothing waits for it");
+        order.push(inferred(5), |i| out.push(i.frame.seq));
+        assert_eq!(order.rest().map(|i| i.frame.seq).collect::<Vec<_>>(), vec![5], "what a failed worker left");
+    }
+}
