@@ -242,8 +242,9 @@ fn bad_configurations_name_the_key() {
     assert!(e.contains("source.speed"), "{e}");
     let e = DaemonConfig::from_file(&write("d.toml", "[source]\nkind = \"ros2\"\n")).unwrap_err();
     assert!(e.contains("d.toml") && e.contains("line 2") && e.contains("ros2") && e.contains("file"), "{e}");
-    let e = DaemonConfig::from_file(&write("e.toml", "[source]\npath = \"x\"\n[zenoh]\ncongestion_control = \"wait\"\n"))
-        .unwrap_err();
+    let e =
+        DaemonConfig::from_file(&write("e.toml", "[source]\npath = \"x\"\n[zenoh]\ncongestion_control = \"wait\"\n"))
+            .unwrap_err();
     assert!(e.contains("e.toml") && e.contains("line 4") && e.contains("wait") && e.contains("block"), "{e}");
     // A model that does not load: an error naming the file, before any event is read.
     let broken = write("broken.onnx", "not an ONNX model");

@@ -97,7 +97,8 @@ fn replay_records_an_mcap_that_reads_back_with_every_message() {
     );
 }
 
-/// A ROS 2 log whose packets use an encoding we do not decode (libcaer) replays to no
+/// A ROS 2 log whose packets use an encoding we do not decode (`evt2`, which
+/// event_camera_codecs does not define either) replays to no
 /// events: an error naming the file and what was skipped, not a silent success with 0
 /// frames; and what a replay skips beside events it decodes is warned about.
 #[test]
@@ -138,18 +139,18 @@ fn a_log_of_an_encoding_we_do_not_decode_is_an_error_that_says_so() {
             std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint")).arg("replay").arg(path).output().unwrap();
         (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
     };
-    let libcaer = write("libcaer.mcap", &["libcaer", "libcaer", "libcaer"]);
-    let (success, stderr) = replay(&libcaer);
+    let unknown = write("evt2.mcap", &["evt2", "evt2", "evt2"]);
+    let (success, stderr) = replay(&unknown);
     assert!(!success, "{stderr}");
     assert!(
-        stderr.contains("libcaer.mcap: no events decoded (skipped 3 packets encoded libcaer on /dvs/events)"),
+        stderr.contains("evt2.mcap: no events decoded (skipped 3 packets encoded evt2 on /dvs/events)"),
         "{stderr}"
     );
-    let mixed = write("mixed.mcap", &["mono", "libcaer", "mono", "mono"]);
+    let mixed = write("mixed.mcap", &["mono", "evt2", "mono", "mono"]);
     let (success, stderr) = replay(&mixed);
     assert!(success, "{stderr}");
     assert!(
-        stderr.contains("warning:") && stderr.contains("skipped 1 packets encoded libcaer on /dvs/events"),
+        stderr.contains("warning:") && stderr.contains("skipped 1 packets encoded evt2 on /dvs/events"),
         "{stderr}"
     );
 }

@@ -84,6 +84,9 @@ struct InputArgs {
     /// What to do with events outside the sensor.
     #[arg(long, value_enum, default_value_t = OutOfSensor::Error)]
     out_of_sensor: OutOfSensor,
+    /// The event topic of a ROS 2 log or bag with several cameras (default: the first).
+    #[arg(long)]
+    topic: Option<String>,
 }
 
 impl InputArgs {
@@ -92,6 +95,7 @@ impl InputArgs {
             format: self.format,
             sensor: self.sensor,
             out_of_sensor: self.out_of_sensor,
+            topic: self.topic.clone(),
             ..ReadOptions::default()
         }
     }

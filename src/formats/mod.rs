@@ -9,11 +9,13 @@ pub mod aedat4;
 pub mod dat;
 #[cfg(feature = "dsec")]
 mod dsec;
+pub mod event_packet;
 pub mod evt2;
 pub mod evt3;
 pub mod mcap_events;
 pub mod npy;
 mod prophesee_header;
+pub mod rosbag2;
 mod source;
 pub mod text;
 
@@ -53,13 +55,17 @@ pub enum Format {
     Npy,
     /// DSEC `events.h5` (HDF5, Blosc-Zstd); needs the `dsec` cargo feature.
     Dsec,
-    /// MCAP logs of ROS 2 `event_camera_msgs/msg/EventPacket` (encoding `evt3`).
+    /// MCAP logs of ROS 2 `event_camera_msgs/msg/EventPacket` (every event_camera_codecs
+    /// encoding, see [`event_packet`]).
     Mcap,
+    /// rosbag2 bags of EventPackets: a directory with `metadata.yaml` and `.db3` or
+    /// `.mcap` files, or one `.db3` file ([`rosbag2`]).
+    Rosbag2,
 }
 
 impl Format {
     /// Every format, for listings.
-    pub const ALL: [Format; 9] = [
+    pub const ALL: [Format; 10] = [
         Format::Rpg,
         Format::Csv,
         Format::Evt2,
@@ -69,6 +75,7 @@ impl Format {
         Format::Npy,
         Format::Dsec,
         Format::Mcap,
+        Format::Rosbag2,
     ];
 
     /// Short lowercase name, as accepted by `--format`.
@@ -83,6 +90,7 @@ impl Format {
             Format::Npy => "npy",
             Format::Dsec => "dsec",
             Format::Mcap => "mcap",
+            Format::Rosbag2 => "rosbag2",
         }
     }
 
@@ -104,6 +112,7 @@ impl Format {
             "evt2" => Format::Evt2,
             "h5" | "hdf5" => Format::Dsec,
             "mcap" => Format::Mcap,
+            "db3" => Format::Rosbag2,
             _ => return None,
         })
     }
@@ -214,11 +223,20 @@ pub struct ReadOptions {
     pub out_of_sensor: OutOfSensor,
     /// Events per batch (a hint; a batch may be somewhat larger).
     pub batch_events: usize,
+    /// The topic of a log with several (ROS 2 MCAP logs and bags): its event packets are
+    /// read, the others skipped and counted; `None`: the first topic with event packets.
+    pub topic: Option<String>,
 }
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        Self { format: None, sensor: None, out_of_sensor: OutOfSensor::Error, batch_events: DEFAULT_BATCH_EVENTS }
+        Self {
+            format: None,
+            sensor: None,
+            out_of_sensor: OutOfSensor::Error,
+            batch_events: DEFAULT_BATCH_EVENTS,
+            topic: None,
+        }
     }
 }
 
@@ -272,6 +290,11 @@ pub(crate) trait Decoder: Send {
     fn report(&self) -> DecodeReport;
     /// Bytes of the input consumed so far (for progress).
     fn position(&self) -> u64;
+    /// External-trigger edges decoded since the last call, where the format keeps them
+    /// (ROS 2 `trigger` packets).
+    fn take_triggers(&mut self) -> Vec<event_packet::Trigger> {
+        Vec::new()
+    }
 }
 
 /// A streaming reader over one event file of any supported format.
@@ -288,14 +311,32 @@ impl EventReader {
     /// Opens `path`, detecting the format unless `options.format` names one.
     pub fn open(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Self, ReadError> {
         let path = path.as_ref();
+        if options.format == Some(Format::Rosbag2) || (options.format.is_none() && path.is_dir()) {
+            return Self::open_rosbag2(path, options);
+        }
         let mut file = File::open(path).map_err(|e| ReadError::io(path, e))?;
-        let mut magic = [0u8; 8];
-        let is_hdf5 = file.read_exact(&mut magic).is_ok() && magic == *HDF5_MAGIC;
+        let mut magic = [0u8; 16];
+        let read = file.read(&mut magic).map_err(|e| ReadError::io(path, e))?;
+        let is_hdf5 = magic[..read].starts_with(HDF5_MAGIC);
         if options.format == Some(Format::Dsec) || (options.format.is_none() && is_hdf5) {
             return Self::open_dsec(path, options);
         }
+        if options.format.is_none() && magic[..read].starts_with(rosbag2::SQLITE_MAGIC) {
+            return Self::open_rosbag2(path, options);
+        }
         let file = File::open(path).map_err(|e| ReadError::io(path, e))?;
         Self::from_reader(Box::new(file), path, options)
+    }
+
+    fn open_rosbag2(path: &Path, options: &ReadOptions) -> Result<Self, ReadError> {
+        Ok(Self {
+            path: path.to_path_buf(),
+            format: Format::Rosbag2,
+            decoder: Box::new(rosbag2::Rosbag2Decoder::open(path, options)?),
+            batch_events: options.batch_events.max(1),
+            last_t_us: i64::MIN,
+            time_backsteps: 0,
+        })
     }
 
     #[cfg(feature = "dsec")]
@@ -334,10 +375,10 @@ impl EventReader {
             Format::Aedat4 => Box::new(aedat4::Aedat4Decoder::new(src, options)?),
             Format::Npy => Box::new(npy::NpyDecoder::new(src, options)?),
             Format::Mcap => Box::new(mcap_events::McapDecoder::new(src, options)?),
-            Format::Dsec => {
+            Format::Dsec | Format::Rosbag2 => {
                 return Err(ReadError::Unsupported {
                     path: path.to_path_buf(),
-                    what: "DSEC/HDF5 is read from a file, not a stream".into(),
+                    what: format!("{format} is read from a file or directory, not a stream"),
                 });
             }
         };
@@ -405,6 +446,12 @@ impl EventReader {
         let mut r = self.decoder.report();
         r.time_backsteps = self.time_backsteps;
         r
+    }
+
+    /// External-trigger edges read since the last call (ROS 2 `trigger` packets; other
+    /// formats count theirs in the report).
+    pub fn take_triggers(&mut self) -> Vec<event_packet::Trigger> {
+        self.decoder.take_triggers()
     }
 }
 

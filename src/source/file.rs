@@ -38,6 +38,7 @@ impl FileSource {
         let read = ReadOptions {
             format: section.format,
             sensor: section.sensor_size()?,
+            topic: section.topic.clone(),
             batch_events: if wall_per_event_s > 0.0 { PACED_BATCH_EVENTS } else { ReadOptions::default().batch_events },
             ..ReadOptions::default()
         };

@@ -78,6 +78,8 @@ pub struct SourceSection {
     pub format: Option<Format>,
     /// Its sensor size `WxH`, where the file has none.
     pub sensor: Option<String>,
+    /// The event topic of a ROS 2 MCAP log or rosbag2 bag with several (absent: the first).
+    pub topic: Option<String>,
     /// Pace.
     pub speed: Speed,
     /// Start again at the end (times continue, shifted by the file's span).
@@ -94,6 +96,7 @@ impl Default for SourceSection {
             path: PathBuf::new(),
             format: None,
             sensor: None,
+            topic: None,
             speed: Speed::Named("realtime".into()),
             looped: false,
         }

@@ -1,0 +1,109 @@
+//! ROS 2 event-camera recordings as ROS 2 users make them: rosbag2 bags (sqlite3, the
+//! Humble default, and mcap storage) written by an independent peer — PyPI `rosbags`
+//! from the event_camera_msgs definition, payloads encoded from event_camera_codecs'
+//! layouts (tests/peers/ros2_bag.py) — read back event for event, per topic, in every
+//! encoding.
+
+use std::path::{Path, PathBuf};
+
+use eventpoint::EventBatch;
+use eventpoint::formats::{EventReader, ReadOptions};
+
+/// Writes the peer's bag with `storage` under `dir`; returns the bag directory.
+fn peer_bag(dir: &Path, storage: &str) -> PathBuf {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/ros2_bag.py");
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .arg(dir)
+        .arg(storage)
+        .output()
+        .expect("python3 (scripts/setup installs rosbags)");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    dir.join("bag")
+}
+
+fn read(bag: &Path, topic: Option<&str>) -> (EventBatch, EventReader) {
+    let options = ReadOptions { topic: topic.map(String::from), ..ReadOptions::default() };
+    let mut reader = EventReader::open(bag, &options).unwrap();
+    let events = reader.read_all().unwrap();
+    (events, reader)
+}
+
+#[test]
+fn every_encoding_of_a_rosbag2_bag_reads_back_event_for_event() {
+    for storage in ["sqlite3", "mcap"] {
+        let dir = tempfile::tempdir().unwrap();
+        let bag = peer_bag(dir.path(), storage);
+        for camera in ["davis", "davis_cmp", "prophesee"] {
+            let (got, reader) = read(&bag, Some(&format!("/{camera}/events")));
+            let (expected, _) = eventpoint::formats::read_file(dir.path().join(format!("{camera}.csv"))).unwrap();
+            assert!(expected.len() >= 600, "{camera}: {} events", expected.len());
+            assert_eq!(got, expected, "{storage} {camera}");
+            assert_eq!(reader.sensor(), Some(eventpoint::SensorSize::new(346, 260)));
+            assert_eq!(reader.format(), eventpoint::formats::Format::Rosbag2);
+            let report = reader.report();
+            assert_eq!(report.skipped["messages std_msgs/msg/String on /notes"], 3, "{report:?}");
+            assert_eq!(report.skipped["event packets on /sync/events"], 1, "{report:?}");
+        }
+        // Without --topic: the first topic recorded.
+        let (first, _) = read(&bag, None);
+        let (davis, _) = eventpoint::formats::read_file(dir.path().join("davis.csv")).unwrap();
+        assert_eq!(first, davis);
+        // Trigger packets are kept as triggers, not dropped.
+        let (events, mut reader) = read(&bag, Some("/sync/events"));
+        assert!(events.is_empty());
+        let triggers: Vec<(i64, u16, bool)> = reader.take_triggers().iter().map(|t| (t.t_us, t.id, t.rising)).collect();
+        let expected: Vec<(i64, u16, bool)> = std::fs::read_to_string(dir.path().join("triggers.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2] == "1")
+            })
+            .collect();
+        assert_eq!(triggers, expected, "{storage}");
+        assert_eq!(reader.report().trigger_events, 6);
+    }
+}
+
+#[test]
+fn a_topic_that_is_not_there_and_a_broken_bag_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = peer_bag(dir.path(), "sqlite3");
+    let options = ReadOptions { topic: Some("/cam9/events".into()), ..ReadOptions::default() };
+    let e = EventReader::open(&bag, &options).err().unwrap().to_string();
+    assert!(e.contains("no event packets on topic /cam9/events") && e.contains("/davis/events"), "{e}");
+    // A bag whose metadata lists a file that is not there.
+    let metadata = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
+    std::fs::rename(bag.join("bag.db3"), dir.path().join("moved.db3")).unwrap();
+    let e = EventReader::open(&bag, &ReadOptions::default()).err().unwrap().to_string();
+    assert!(e.contains("bag.db3") && e.contains("listed in metadata.yaml"), "{e}");
+    // A .db3 on its own reads without its metadata; an SQLite file that is no bag is named.
+    let (alone, _) = read(&dir.path().join("moved.db3"), Some("/prophesee/events"));
+    assert_eq!(alone.len(), eventpoint::formats::read_file(dir.path().join("prophesee.csv")).unwrap().0.len());
+    let not_a_bag = dir.path().join("other.db3");
+    std::fs::write(&not_a_bag, b"SQLite format 3\0").unwrap();
+    let e = EventReader::open(&not_a_bag, &ReadOptions::default()).err().unwrap().to_string();
+    assert!(e.contains("other.db3") && e.contains("SQLite"), "{e}");
+    // Metadata that is not a rosbag2 bag's.
+    std::fs::write(bag.join("metadata.yaml"), metadata.replace("rosbag2_bagfile_information", "something_else"))
+        .unwrap();
+    let e = EventReader::open(&bag, &ReadOptions::default()).err().unwrap().to_string();
+    assert!(e.contains("metadata.yaml") && e.contains("rosbag2_bagfile_information"), "{e}");
+}
+
+#[test]
+fn info_takes_a_bag_directory_and_a_topic() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = peer_bag(dir.path(), "mcap");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["info", "--json", "--topic", "/prophesee/events"])
+        .arg(&bag)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["format"], "rosbag2");
+    assert_eq!(v["count"], 750);
+}
