@@ -4,6 +4,8 @@
 //! layouts (tests/peers/ros2_bag.py) — read back event for event, per topic, in every
 //! encoding.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use eventpoint::EventBatch;
@@ -106,4 +108,54 @@ fn info_takes_a_bag_directory_and_a_topic() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["format"], "rosbag2");
     assert_eq!(v["count"], 750);
+}
+
+/// A ROS 2 camera node heard live over rmw_zenoh (the peer plays one by rmw_zenoh's
+/// rules: liveliness tokens, data key with its type hash, CDR, attachments): every event
+/// of every packet it sent arrives, and the packet it left out is counted as lost.
+#[cfg(feature = "zenoh")]
+#[test]
+fn a_ros2_camera_over_rmw_zenoh_is_a_source() {
+    use eventpoint::daemon::{self, DaemonConfig, Overload};
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = eventpoint::SensorSize::new(160, 120);
+    let scene = eventpoint::sim::SceneConfig::procedural(sensor, eventpoint::sim::Procedural::Shapes, 5);
+    let (events, _) = eventpoint::sim::Scene::new(scene).unwrap().simulate(1_000_000);
+    let csv = dir.path().join("camera.csv");
+    eventpoint::formats::write_file(&csv, eventpoint::formats::Format::Csv, Some(sensor), &events).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let camera = std::process::Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/ros2_camera.py"))
+        .args(["--listen", &endpoint, "--topic", "/dvs/events", "--skip", "7", "--wait-s", "2"])
+        .arg("--events")
+        .arg(&csv)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3 (scripts/setup installs eclipse-zenoh and rosbags)");
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(started.elapsed() < std::time::Duration::from_secs(30), "the camera peer did not start");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let mut c = DaemonConfig::default();
+    c.source.kind = eventpoint::daemon::config::SourceKind::Ros2;
+    c.source.topic = Some("/dvs/events".into());
+    c.source.idle_timeout_s = 4.0;
+    c.inference.model = Some(common::probe_model(dir.path()));
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.min_events = 50;
+    c.zenoh.connect = vec![endpoint];
+    c.zenoh.multicast_scouting = false;
+    let mut frames = 0;
+    let stats = daemon::run(&c, &daemon::Shutdown::new(), |_| frames += 1).unwrap();
+    let sent: serde_json::Value = serde_json::from_slice(&camera.wait_with_output().unwrap().stdout).unwrap();
+    let key = "0/dvs/events/event_camera_msgs::msg::dds_::EventPacket_/*";
+    let packets = &stats.packets[key];
+    assert_eq!(packets.received, sent["packets"].as_u64().unwrap(), "{packets:?}");
+    assert_eq!((packets.lost, packets.malformed, packets.bad_attachments), (1, 0, 0), "{packets:?}");
+    assert_eq!(stats.events, sent["events"].as_u64().unwrap());
+    // The wall clock makes up to 20 frames in the second of events (fewer in a debug build).
+    assert!(frames >= 5, "{frames} frames from 1 s of events");
 }

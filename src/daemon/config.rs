@@ -77,7 +77,7 @@ impl DaemonConfig {
         self.tracker.validate()?;
         self.stats.validate()?;
         #[cfg(feature = "zenoh")]
-        if self.zenoh.enabled || self.source.kind == SourceKind::Zenoh {
+        if self.zenoh.enabled || self.source.kind != SourceKind::File {
             self.zenoh.zenoh_config()?;
         }
         Ok(())

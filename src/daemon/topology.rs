@@ -36,6 +36,8 @@ enum Source {
     File(FileSource),
     #[cfg(feature = "zenoh")]
     Zenoh(Box<crate::source::zenoh::ZenohSource>),
+    #[cfg(feature = "zenoh")]
+    Ros2(Box<crate::source::ros2::Ros2Source>),
 }
 
 /// What the I/O side holds for the run: the zenoh session and sink.
@@ -273,7 +275,7 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
     #[allow(unused_mut)]
     let mut network = Network::default();
     #[cfg(feature = "zenoh")]
-    let session = match config.zenoh.enabled || config.source.kind == SourceKind::Zenoh {
+    let session = match config.zenoh.enabled || config.source.kind != SourceKind::File {
         true => Some(config.zenoh.open(shutdown).await.map_err(DaemonError::Config)?.ok_or(Early::Stopped)?),
         false => None,
     };
@@ -307,8 +309,34 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
             };
             (Source::Zenoh(Box::new(zenoh)), sensor)
         }
+        #[cfg(feature = "zenoh")]
+        SourceKind::Ros2 => {
+            let session = session.as_ref().expect("a ros2 source opens the session");
+            let mut ros2 =
+                crate::source::ros2::Ros2Source::on(session, &config.source).await.map_err(DaemonError::Config)?;
+            let sensor = match config.source.sensor_size().map_err(DaemonError::Config)? {
+                Some(s) => Some(s),
+                None => match ros2.sensor(shutdown).await {
+                    Some(s) => Some(s),
+                    None if shutdown.is_triggered() => return Err(Early::Stopped),
+                    None => {
+                        return Err(DaemonError::NoPackets {
+                            key: crate::source::ros2::data_key(
+                                config.source.ros_domain_id,
+                                config.source.topic.as_deref().unwrap_or_default(),
+                            ),
+                            waited_s: config.source.idle_timeout_s,
+                        }
+                        .into());
+                    }
+                },
+            };
+            (Source::Ros2(Box::new(ros2)), sensor)
+        }
         #[cfg(not(feature = "zenoh"))]
-        SourceKind::Zenoh => unreachable!("validated: a zenoh source needs the zenoh feature"),
+        SourceKind::Zenoh | SourceKind::Ros2 => {
+            unreachable!("validated: zenoh and ros2 sources need the zenoh feature")
+        }
     };
     #[cfg(feature = "zenoh")]
     {
@@ -336,6 +364,12 @@ fn spawn_source(
         #[cfg(feature = "zenoh")]
         Source::Zenoh(zenoh) => runtime.spawn(async move {
             let result = zenoh.run(out.clone(), &board, &shutdown).await;
+            let _ = out.send(Ingest::End).await;
+            result
+        }),
+        #[cfg(feature = "zenoh")]
+        Source::Ros2(ros2) => runtime.spawn(async move {
+            let result = ros2.run(out.clone(), &board, &shutdown).await;
             let _ = out.send(Ingest::End).await;
             result
         }),

@@ -92,6 +92,10 @@ pub struct PacketCounts {
     pub received: u64,
     /// Of which not an event packet we decode (each logged with its reason).
     pub malformed: u64,
+    /// Packets that never came: gaps in a ROS 2 publisher's sequence numbers.
+    pub lost: u64,
+    /// ROS 2 samples whose rmw_zenoh attachment could not be read.
+    pub bad_attachments: u64,
 }
 
 /// Counters and latencies of a run, as the periodic stats and the final summary.

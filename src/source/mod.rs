@@ -3,9 +3,12 @@
 //! until its end or the daemon's [`crate::daemon::Shutdown`]:
 //!
 //! - [`file`]: any event file the readers decode, paced (real time, ×N, max) and looped;
-//! - [`zenoh`]: event packets ([`wire`]) published on a zenoh key.
+//! - [`zenoh`]: event packets ([`wire`]) published on a zenoh key;
+//! - [`ros2`]: a ROS 2 camera's `EventPacket` topic over rmw_zenoh.
 
 pub mod file;
+#[cfg(feature = "zenoh")]
+pub mod ros2;
 pub mod wire;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
@@ -60,6 +63,9 @@ pub enum SourceKind {
     File,
     /// Event packets on a zenoh key (`eventpoint publish`, see [`wire`]).
     Zenoh,
+    /// A ROS 2 `event_camera_msgs/msg/EventPacket` topic over rmw_zenoh (`topic`,
+    /// `ros_domain_id`).
+    Ros2,
 }
 
 /// `[source]`: an event file replayed, or a zenoh key.
@@ -78,8 +84,11 @@ pub struct SourceSection {
     pub format: Option<Format>,
     /// Its sensor size `WxH`, where the file has none.
     pub sensor: Option<String>,
-    /// The event topic of a ROS 2 MCAP log or rosbag2 bag with several (absent: the first).
+    /// The event topic: of a ROS 2 MCAP log or rosbag2 bag with several (absent: the
+    /// first), or the one a ros2 source subscribes to (required there).
     pub topic: Option<String>,
+    /// The ROS 2 domain of a ros2 source (`ROS_DOMAIN_ID`).
+    pub ros_domain_id: u32,
     /// Pace.
     pub speed: Speed,
     /// Start again at the end (times continue, shifted by the file's span).
@@ -97,6 +106,7 @@ impl Default for SourceSection {
             format: None,
             sensor: None,
             topic: None,
+            ros_domain_id: 0,
             speed: Speed::Named("realtime".into()),
             looped: false,
         }
@@ -114,6 +124,15 @@ impl SourceSection {
                 return Err("source.kind = \"zenoh\" needs the `zenoh` cargo feature".into());
             }
             SourceKind::Zenoh if self.key.is_empty() => return Err("source.key is required".into()),
+            SourceKind::Ros2 if !cfg!(feature = "zenoh") => {
+                return Err("source.kind = \"ros2\" needs the `zenoh` cargo feature (rmw_zenoh)".into());
+            }
+            SourceKind::Ros2 if self.topic.as_deref().is_none_or(|t| t.trim_matches('/').is_empty()) => {
+                return Err("source.topic is required for a ros2 source, e.g. \"/event_camera/events\"".into());
+            }
+            SourceKind::Ros2 if self.ros_domain_id > 232 => {
+                return Err(format!("source.ros_domain_id = {} must be at most 232", self.ros_domain_id));
+            }
             _ => {}
         }
         if !(self.idle_timeout_s.is_finite() && self.idle_timeout_s >= 0.0) {

@@ -138,7 +138,7 @@ impl Default for SlicerSection {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SlicerClock {
-    /// `event` for file sources, `wall` for live (zenoh) sources.
+    /// `event` for file sources, `wall` for live (zenoh, ros2) sources.
     Auto,
     /// A window ends every period of event time: replays give the same frames at any
     /// speed (deterministic).
@@ -152,7 +152,7 @@ impl SlicerSection {
     /// Whether frames follow the wall clock for a source of `kind`.
     pub fn wall_clock(&self, kind: crate::source::SourceKind) -> bool {
         match self.clock {
-            SlicerClock::Auto => kind == crate::source::SourceKind::Zenoh,
+            SlicerClock::Auto => kind != crate::source::SourceKind::File,
             SlicerClock::Event => false,
             SlicerClock::Wall => true,
         }
