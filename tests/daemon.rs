@@ -240,8 +240,8 @@ fn bad_configurations_name_the_key() {
     ))
     .unwrap_err();
     assert!(e.contains("source.speed"), "{e}");
-    let e = DaemonConfig::from_file(&write("d.toml", "[source]\nkind = \"ros2\"\n")).unwrap_err();
-    assert!(e.contains("d.toml") && e.contains("line 2") && e.contains("ros2") && e.contains("file"), "{e}");
+    let e = DaemonConfig::from_file(&write("d.toml", "[source]\nkind = \"rtsp\"\n")).unwrap_err();
+    assert!(e.contains("d.toml") && e.contains("line 2") && e.contains("rtsp") && e.contains("ros2"), "{e}");
     let e =
         DaemonConfig::from_file(&write("e.toml", "[source]\npath = \"x\"\n[zenoh]\ncongestion_control = \"wait\"\n"))
             .unwrap_err();
