@@ -146,6 +146,8 @@ fn a_ros2_camera_over_rmw_zenoh_is_a_source() {
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
     c.slicer.min_events = 50;
+    // Frames on the event clock: as many whatever the load on the machine.
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
     c.zenoh.connect = vec![endpoint];
     c.zenoh.multicast_scouting = false;
     let mut frames = 0;
@@ -156,6 +158,79 @@ fn a_ros2_camera_over_rmw_zenoh_is_a_source() {
     assert_eq!(packets.received, sent["packets"].as_u64().unwrap(), "{packets:?}");
     assert_eq!((packets.lost, packets.malformed, packets.bad_attachments), (1, 0, 0), "{packets:?}");
     assert_eq!(stats.events, sent["events"].as_u64().unwrap());
-    // The wall clock makes up to 20 frames in the second of events (fewer in a debug build).
-    assert!(frames >= 5, "{frames} frames from 1 s of events");
+    assert!(frames >= 15, "{frames} frames from 1 s of events at 20 frames/s");
+}
+
+/// What ROS 2 tools over rmw_zenoh would see of the daemon's ROS 2 sink, checked by a
+/// peer that types the messages from the repository's .msg files with rosbags: the type
+/// hash in every key is the RIHS01 of those definitions, every payload decodes, the
+/// attachments count up, the node and publishers are announced, and the features are
+/// the daemon's own.
+#[cfg(feature = "zenoh")]
+#[test]
+fn ros2_tools_see_what_the_daemon_publishes() {
+    use eventpoint::daemon::{self, DaemonConfig, Overload};
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = eventpoint::SensorSize::new(160, 120);
+    let scene = eventpoint::sim::SceneConfig::procedural(sensor, eventpoint::sim::Procedural::Shapes, 9);
+    let (events, _) = eventpoint::sim::Scene::new(scene).unwrap().simulate(3_000_000);
+    let source = dir.path().join("cam.raw");
+    eventpoint::formats::write_file(&source, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let listener = std::process::Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/ros2_listener.py"))
+        .args(["--listen", &endpoint, "--camera", "rosy", "--frames", "12"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3 (scripts/setup installs eclipse-zenoh and rosbags)");
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(started.elapsed() < std::time::Duration::from_secs(30), "the ROS 2 peer did not start");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let mut c = DaemonConfig::default();
+    c.camera.name = "rosy".into();
+    c.source.path = source;
+    c.source.speed = eventpoint::daemon::config::Speed::Factor(2.0);
+    c.inference.model = Some(common::probe_model(dir.path()));
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.min_events = 50;
+    c.ros2.enabled = true;
+    c.zenoh.connect = vec![endpoint];
+    c.zenoh.multicast_scouting = false;
+    let mut results = std::collections::BTreeMap::new();
+    daemon::run(&c, &daemon::Shutdown::new(), |r| {
+        results.insert(r.seq, r.clone());
+    })
+    .unwrap();
+    let out = listener.wait_with_output().unwrap();
+    let seen: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(seen["problems"], serde_json::json!([]), "{seen}");
+    let features = seen["features"].as_array().unwrap();
+    assert_eq!(features.len(), 12, "{seen}");
+    for f in features {
+        let r = &results[&f["seq"].as_u64().unwrap()];
+        assert_eq!(f["t_us"].as_i64().unwrap(), r.window.t1_us);
+        assert_eq!(f["keypoints"].as_u64().unwrap() as usize, r.keypoints.len());
+        assert_eq!(f["frame_id"], "rosy");
+        let stamp_us = f["stamp"][0].as_i64().unwrap() * 1_000_000 + f["stamp"][1].as_i64().unwrap() / 1000;
+        assert_eq!(stamp_us, r.window.t1_us, "header.stamp is the frame's sensor time");
+        if let Some(k) = r.keypoints.first() {
+            assert_eq!(f["first"][0].as_f64().unwrap() as f32, k.x);
+            assert_eq!(f["first"][2].as_u64().unwrap(), r.track_ids[0]);
+        }
+    }
+    for topic in ["features", "matches", "homography"] {
+        assert!(seen["received"][format!("/eventpoint/rosy/{topic}")].as_u64().unwrap() >= 11, "{seen}");
+    }
+    let tokens: Vec<&str> = seen["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    assert!(tokens.iter().any(|t| t.contains("/NN/") && t.ends_with("/eventpoint_rosy")), "{tokens:?}");
+    for topic in ["features", "matches", "homography"] {
+        assert!(
+            tokens.iter().any(|t| t.contains("/MP/") && t.contains(&format!("%eventpoint%rosy%{topic}/"))),
+            "{tokens:?}"
+        );
+    }
 }

@@ -77,7 +77,7 @@ fn a_subscriber_receives_what_the_daemon_computed() {
                 };
                 assert_eq!(pairs(&m.to_previous), expected(&r.previous, &r.matches_to_previous));
                 assert_eq!(pairs(&m.to_keyframe), expected(&r.keyframe, &r.matches_to_keyframe));
-                assert_eq!(m.to_previous.map(|s| s.from.seq), r.previous.map(|p| p.seq));
+                assert_eq!(m.to_previous.map(|s| s.earlier.seq), r.previous.map(|p| p.seq));
                 matches += 1;
             }
             "homography" => {

@@ -99,7 +99,7 @@ def main():
                 fail(f"frame {seq}: {pair} in one message only")
             if matched is None:
                 continue
-            earlier = matched["from"]["seq"]
+            earlier = matched["earlier"]["seq"]
             if earlier >= seq:
                 fail(f"frame {seq}: {pair} from a later frame {earlier}")
             if estimate["matches"] != len(matched["matches"]):

@@ -40,6 +40,9 @@ pub struct DaemonConfig {
     /// The zenoh session and what the zenoh sink publishes (cargo feature `zenoh`).
     #[cfg(feature = "zenoh")]
     pub zenoh: ZenohSection,
+    /// Publishing the results as ROS 2 messages over rmw_zenoh (cargo feature `zenoh`).
+    #[cfg(feature = "zenoh")]
+    pub ros2: crate::sink::ros2::Ros2Section,
 }
 
 /// `[camera]`.
@@ -77,7 +80,8 @@ impl DaemonConfig {
         self.tracker.validate()?;
         self.stats.validate()?;
         #[cfg(feature = "zenoh")]
-        if self.zenoh.enabled || self.source.kind != SourceKind::File {
+        if self.zenoh.enabled || self.ros2.enabled || self.source.kind != SourceKind::File {
+            self.ros2.validate()?;
             self.zenoh.zenoh_config()?;
         }
         Ok(())

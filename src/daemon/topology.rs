@@ -45,6 +45,9 @@ enum Source {
 struct Network {
     #[cfg(feature = "zenoh")]
     sink: Option<Arc<crate::sink::zenoh::ZenohSink>>,
+    /// The ROS 2 sink (`[ros2] enabled`).
+    #[cfg(feature = "zenoh")]
+    ros2: Option<Arc<crate::sink::ros2::Ros2Sink>>,
     /// Kept open for the source and the sink.
     #[cfg(feature = "zenoh")]
     _session: Option<zenoh::Session>,
@@ -123,7 +126,7 @@ pub(super) fn run(
 
     // Sinks.
     let congestion_blocks = sink_blocks(config);
-    let (zenoh_tx, zenoh_task) = spawn_zenoh_sink(&runtime, &network, board.clone());
+    let (network_txs, network_tasks) = spawn_network_sinks(&runtime, &network, board.clone());
     let heartbeat = runtime.spawn(heartbeat(
         Duration::from_secs_f64(config.stats.period_s),
         config.camera.name.clone(),
@@ -201,7 +204,7 @@ pub(super) fn run(
             let result = tracking.track(&frame, features);
             on_result(&result);
             let result = Arc::new(result);
-            if let Some(tx) = &zenoh_tx {
+            for tx in &network_txs {
                 let queued = match congestion_blocks {
                     true => tx.blocking_send(result.clone()).is_ok(),
                     false => tx.try_send(result.clone()).is_ok(),
@@ -214,7 +217,7 @@ pub(super) fn run(
             board.frame_done(frame.made_at.elapsed().as_secs_f64() * 1e3, timing);
             let depths = (
                 inferred_rx.len(),
-                zenoh_tx.as_ref().map_or(0, |tx| tx.max_capacity() - tx.capacity()),
+                network_txs.iter().map(|tx| tx.max_capacity() - tx.capacity()).max().unwrap_or(0),
                 record_tx.as_ref().map_or(0, |tx| tx.len()),
             );
             board.update(|s| (s.queues.inferred, s.queues.zenoh, s.queues.mcap) = depths);
@@ -247,9 +250,9 @@ pub(super) fn run(
         s.tracker = tracking.stats();
         Ok(s)
     });
-    // Whatever the zenoh sink still holds is published before the session closes.
-    drop(zenoh_tx);
-    if let Some(task) = zenoh_task {
+    // Whatever the network sinks still hold is published before the session closes.
+    drop(network_txs);
+    for task in network_tasks {
         let _ = runtime.block_on(task);
     }
     heartbeat.abort();
@@ -275,7 +278,7 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
     #[allow(unused_mut)]
     let mut network = Network::default();
     #[cfg(feature = "zenoh")]
-    let session = match config.zenoh.enabled || config.source.kind != SourceKind::File {
+    let session = match config.zenoh.enabled || config.ros2.enabled || config.source.kind != SourceKind::File {
         true => Some(config.zenoh.open(shutdown).await.map_err(DaemonError::Config)?.ok_or(Early::Stopped)?),
         false => None,
     };
@@ -283,6 +286,11 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
     if let (Some(session), true) = (&session, config.zenoh.enabled) {
         let sink = crate::sink::zenoh::ZenohSink::on(session, &config.camera.name, &config.zenoh).await;
         network.sink = Some(Arc::new(sink.map_err(DaemonError::Config)?));
+    }
+    #[cfg(feature = "zenoh")]
+    if let (Some(session), true) = (&session, config.ros2.enabled) {
+        let sink = crate::sink::ros2::Ros2Sink::on(session, &config.camera.name, &config.ros2).await;
+        network.ros2 = Some(Arc::new(sink.map_err(DaemonError::Config)?));
     }
     let (source, sensor) = match config.source.kind {
         SourceKind::File => {
@@ -402,19 +410,30 @@ async fn heartbeat(period: Duration, camera: String, board: Arc<StatsBoard>, net
     }
 }
 
-/// The zenoh sink's queue and task, when the sink is on.
-fn spawn_zenoh_sink(
+/// The queues and tasks of the network sinks that are on: zenoh (JSON) and ROS 2.
+fn spawn_network_sinks(
     runtime: &tokio::runtime::Runtime,
     network: &Network,
     board: Arc<StatsBoard>,
-) -> (Option<mpsc::Sender<Arc<FrameResult>>>, Option<tokio::task::JoinHandle<()>>) {
+) -> (Vec<mpsc::Sender<Arc<FrameResult>>>, Vec<tokio::task::JoinHandle<()>>) {
+    #[allow(unused_mut)]
+    let (mut txs, mut tasks) = (Vec::new(), Vec::new());
     #[cfg(feature = "zenoh")]
-    if let Some(sink) = network.sink.clone() {
-        let (tx, rx) = mpsc::channel(crate::sink::zenoh::QUEUE_FRAMES);
-        return (Some(tx), Some(runtime.spawn(sink.run(rx, board))));
+    {
+        if let Some(sink) = network.sink.clone() {
+            let (tx, rx) = mpsc::channel(crate::sink::zenoh::QUEUE_FRAMES);
+            txs.push(tx);
+            tasks.push(runtime.spawn(sink.run(rx, board.clone())));
+        }
+        if let Some(sink) = network.ros2.clone() {
+            let (tx, rx) = mpsc::channel(crate::sink::zenoh::QUEUE_FRAMES);
+            txs.push(tx);
+            tasks.push(runtime.spawn(sink.run(rx, board)));
+        }
     }
+    #[cfg(not(feature = "zenoh"))]
     let _ = (runtime, network, board);
-    (None, None)
+    (txs, tasks)
 }
 
 /// Whether the tracker waits for the zenoh sink when its queue is full.

@@ -124,7 +124,7 @@ impl From<&FrameMatch> for MatchMessage {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MatchSet {
     /// The earlier frame.
-    pub from: FrameRefMessage,
+    pub earlier: FrameRefMessage,
     /// The matches.
     pub matches: Vec<MatchMessage>,
 }
@@ -148,7 +148,7 @@ pub struct MatchesMessage {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct HomographyEstimate {
     /// The earlier frame.
-    pub from: FrameRefMessage,
+    pub earlier: FrameRefMessage,
     /// Row-major 3×3, mapping `[x, y, 1]` of the earlier frame to this one; `null` when
     /// too few matches agreed on one.
     pub h: Option<[[f64; 3]; 3]>,
@@ -207,11 +207,14 @@ impl FrameMessages {
             .as_ref()
             .map(|d| DescriptorsMessage { dim: d.ncols(), values: d.iter().copied().collect() });
         let set = |from: Option<FrameRef>, matches: &[FrameMatch]| {
-            from.map(|from| MatchSet { from: from.into(), matches: matches.iter().map(MatchMessage::from).collect() })
+            from.map(|from| MatchSet {
+                earlier: from.into(),
+                matches: matches.iter().map(MatchMessage::from).collect(),
+            })
         };
         let estimate = |from: Option<FrameRef>, h: Option<[[f64; 3]; 3]>, matches: &[FrameMatch]| {
             from.map(|from| HomographyEstimate {
-                from: from.into(),
+                earlier: from.into(),
                 h,
                 matches: matches.len() as u64,
                 inliers: if h.is_some() { matches.iter().filter(|m| m.inlier).count() as u64 } else { 0 },
@@ -320,9 +323,9 @@ mod tests {
         assert_eq!(m.features.header.seq, 7);
         assert_eq!(m.features.keypoints[1].track_id, 11);
         assert_eq!(m.features.descriptors.as_ref().unwrap().values, vec![1.0, 0.0, 0.0, 1.0]);
-        assert_eq!(m.matches.to_keyframe.as_ref().unwrap().from.seq, 2);
+        assert_eq!(m.matches.to_keyframe.as_ref().unwrap().earlier.seq, 2);
         let h = m.homography.to_previous.as_ref().unwrap();
-        assert_eq!((h.matches, h.inliers, h.from.seq), (1, 1, 6));
+        assert_eq!((h.matches, h.inliers, h.earlier.seq), (1, 1, 6));
         assert_eq!(m.homography.to_keyframe.as_ref().unwrap().h, None);
         let back: FeaturesMessage = serde_json::from_slice(&serde_json::to_vec(&m.features).unwrap()).unwrap();
         assert_eq!(back, m.features);

@@ -1,0 +1,16 @@
+# /eventpoint/<camera>/features: a frame's keypoints, strongest first (docs/consumer.md).
+# header.stamp: the frame's time on the event clock (sensor time); header.frame_id: the camera.
+std_msgs/Header header
+# Layout version of the EventPoint messages.
+uint32 version
+# The frame's number in the daemon's output; a gap is frames dropped at overload.
+uint64 seq
+# When the message was made, ns since the Unix epoch (the daemon's clock).
+uint64 wall_time_ns
+# The frame's window [t0_us, t_us), sensor µs.
+int64 t0_us
+int64 t_us
+uint64 events
+Keypoint[] keypoints
+# Present when the daemon publishes descriptors ([zenoh] descriptors = true).
+Descriptors[<=1] descriptors

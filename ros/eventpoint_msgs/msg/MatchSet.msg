@@ -1,0 +1,3 @@
+# A frame's matches to one earlier frame.
+FrameRef earlier
+Match[] matches

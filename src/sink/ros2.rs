@@ -1,0 +1,175 @@
+//! The ROS 2 sink: every frame's features, matches and homographies as
+//! `eventpoint_msgs/msg/{Features,Matches,Homography}` (`ros/eventpoint_msgs`) on the
+//! ROS 2 topics `/eventpoint/<camera>/{features,matches,homography}`, published over
+//! rmw_zenoh's rules so that `ros2 topic list` / `echo` with rmw_zenoh see them: data keys
+//! `<domain>/<topic>/<type>/<RIHS01 hash>`, CDR payloads, an attachment on every sample
+//! (sequence number, source timestamp, GID), and liveliness tokens for the node and each
+//! publisher. `[ros2] enabled = true` turns it on; it shares the process's zenoh session.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI64, Ordering};
+
+use serde_json::{Value, json};
+use tokio::sync::mpsc;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Publisher;
+
+use super::messages::{FrameMessages, Header};
+use super::ros2_types::Definitions;
+use super::stats::StatsBoard;
+use crate::stage::chain::FrameResult;
+
+/// `[ros2]`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Ros2Section {
+    /// Publish the results as ROS 2 messages.
+    pub enabled: bool,
+    /// The ROS 2 domain (`ROS_DOMAIN_ID`).
+    pub domain_id: u32,
+}
+
+impl Ros2Section {
+    /// Checks the domain, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.domain_id > 232 {
+            return Err(format!("ros2.domain_id = {} must be at most 232", self.domain_id));
+        }
+        Ok(())
+    }
+}
+
+/// The QoS rmw_zenoh writes for a default publisher (reliable, volatile, keep last 10).
+const DEFAULT_QOS: &str = "::,10:,:,:,,";
+
+/// One ROS 2 publisher: its zenoh publisher, its sequence and GID.
+struct RosPublisher {
+    type_name: &'static str,
+    publisher: Publisher<'static>,
+    _token: LivelinessToken,
+    next_seq: AtomicI64,
+    gid: [u8; 16],
+}
+
+impl RosPublisher {
+    async fn put(&self, payload: Vec<u8>) -> Result<(), String> {
+        let seq = self.next_seq.fetch_add(1, Ordering::Relaxed);
+        let now_ns =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+        let mut attachment = Vec::with_capacity(33);
+        attachment.extend_from_slice(&seq.to_le_bytes());
+        attachment.extend_from_slice(&now_ns.to_le_bytes());
+        attachment.push(16);
+        attachment.extend_from_slice(&self.gid);
+        self.publisher.put(payload).attachment(attachment).await.map_err(|e| format!("zenoh put: {e}"))
+    }
+}
+
+/// The publishers of one camera's results.
+pub struct Ros2Sink {
+    camera: String,
+    definitions: Definitions,
+    features: RosPublisher,
+    matches: RosPublisher,
+    homography: RosPublisher,
+    _node: LivelinessToken,
+}
+
+/// How rmw_zenoh writes a type in keys: `eventpoint_msgs::msg::dds_::Features_`.
+fn key_type(type_name: &str) -> String {
+    let mut parts = type_name.split('/');
+    let (package, kind, name) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+    format!("{package}::{kind}::dds_::{name}_")
+}
+
+impl Ros2Sink {
+    /// Declares the node `eventpoint_<camera>` and its three publishers on `session`.
+    pub async fn on(session: &zenoh::Session, camera: &str, section: &Ros2Section) -> Result<Self, String> {
+        let definitions = Definitions::shipped();
+        let (domain, zid) = (section.domain_id, session.zid().to_string());
+        let node_name = format!("eventpoint_{camera}");
+        let liveliness = async |key: String| {
+            session.liveliness().declare_token(key.clone()).await.map_err(|e| format!("zenoh liveliness {key}: {e}"))
+        };
+        let node = liveliness(format!("@ros2_lv/{domain}/{zid}/0/0/NN/%/%/{node_name}")).await?;
+        let declare = async |entity: u32, topic: &str, type_name: &'static str| -> Result<RosPublisher, String> {
+            let hash = definitions.type_hash(type_name);
+            let ros_topic = format!("eventpoint/{camera}/{topic}");
+            let key = format!("{domain}/{ros_topic}/{}/{hash}", key_type(type_name));
+            let publisher =
+                session.declare_publisher(key.clone()).await.map_err(|e| format!("zenoh publisher {key}: {e}"))?;
+            let token = liveliness(format!(
+                "@ros2_lv/{domain}/{zid}/0/{entity}/MP/%/%/{node_name}/%{}/{}/{hash}/{DEFAULT_QOS}",
+                ros_topic.replace('/', "%"),
+                key_type(type_name)
+            ))
+            .await?;
+            let mut gid = [0u8; 16];
+            let id = session.zid().to_le_bytes();
+            gid[..id.len().min(12)].copy_from_slice(&id[..id.len().min(12)]);
+            gid[12..].copy_from_slice(&entity.to_le_bytes());
+            Ok(RosPublisher { type_name, publisher, _token: token, next_seq: AtomicI64::new(1), gid })
+        };
+        Ok(Self {
+            features: declare(10, "features", "eventpoint_msgs/msg/Features").await?,
+            matches: declare(11, "matches", "eventpoint_msgs/msg/Matches").await?,
+            homography: declare(12, "homography", "eventpoint_msgs/msg/Homography").await?,
+            camera: camera.into(),
+            definitions,
+            _node: node,
+        })
+    }
+
+    /// The ROS message of one of `result`'s typed messages: the JSON fields as they are,
+    /// the EventPoint header's fields lifted to the top and a `std_msgs/Header` (stamp:
+    /// the frame's sensor time; frame_id: the camera) in its place.
+    fn ros_value(&self, message: Value, header: &Header, t_us: i64) -> Value {
+        let mut v = message;
+        let object = v.as_object_mut().expect("messages are objects");
+        object.remove("header");
+        object.insert(
+            "header".into(),
+            json!({"stamp": {"sec": t_us.div_euclid(1_000_000), "nanosec": t_us.rem_euclid(1_000_000) * 1000}, "frame_id": self.camera}),
+        );
+        object.insert("version".into(), header.version.into());
+        object.insert("seq".into(), header.seq.into());
+        object.insert("wall_time_ns".into(), header.wall_time_ns.into());
+        v
+    }
+
+    /// Publishes one frame's three messages.
+    pub async fn frame(&self, result: &FrameResult) -> Result<(), String> {
+        let m = FrameMessages::of(&self.camera, result);
+        let t_us = result.window.t1_us;
+        let header = m.features.header.clone();
+        let as_value = |v: serde_json::Result<Value>| v.expect("messages serialize");
+        for (publisher, value) in [
+            (&self.features, as_value(serde_json::to_value(&m.features))),
+            (&self.matches, as_value(serde_json::to_value(&m.matches))),
+            (&self.homography, as_value(serde_json::to_value(&m.homography))),
+        ] {
+            let cdr = self.definitions.cdr(publisher.type_name, &self.ros_value(value, &header, t_us))?;
+            publisher.put(cdr).await?;
+        }
+        Ok(())
+    }
+
+    /// The sink's task: publishes every result from `results` until the tracker closes
+    /// the queue; failures are logged and counted on `board`.
+    pub async fn run(self: Arc<Self>, mut results: mpsc::Receiver<Arc<FrameResult>>, board: Arc<StatsBoard>) {
+        while let Some(result) = results.recv().await {
+            if let Err(e) = self.frame(&result).await {
+                tracing::warn!(error = %e, seq = result.seq, "ROS 2 publish failed");
+                board.update(|s| s.unpublished += 1);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn types_are_written_in_keys_as_rmw_zenoh_does() {
+        assert_eq!(super::key_type("eventpoint_msgs/msg/Features"), "eventpoint_msgs::msg::dds_::Features_");
+    }
+}
