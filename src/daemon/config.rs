@@ -37,6 +37,8 @@ pub struct DaemonConfig {
     pub record: RecordSection,
     /// Periodic statistics.
     pub stats: StatsSection,
+    /// The Foxglove live view.
+    pub foxglove: crate::sink::foxglove::FoxgloveSection,
     /// The zenoh session and what the zenoh sink publishes (cargo feature `zenoh`).
     #[cfg(feature = "zenoh")]
     pub zenoh: ZenohSection,
@@ -79,6 +81,7 @@ impl DaemonConfig {
         self.inference.validate()?;
         self.tracker.validate()?;
         self.stats.validate()?;
+        self.foxglove.host_port()?;
         #[cfg(feature = "zenoh")]
         if self.zenoh.enabled || self.ros2.enabled || self.source.kind != SourceKind::File {
             self.ros2.validate()?;

@@ -110,6 +110,14 @@ pub(super) fn run(
     if let Some(path) = &recording {
         tracing::info!(path = %path.display(), "recording");
     }
+    let live_view = match config.foxglove.host_port().map_err(DaemonError::Config)? {
+        Some((host, port)) => Some(
+            runtime
+                .block_on(crate::sink::foxglove::FoxgloveSink::start(&host, port, &config.camera.name, sensor))
+                .map_err(DaemonError::Config)?,
+        ),
+        None => None,
+    };
     let board = Arc::new(StatsBoard::default());
     let wall_clock = config.slicer.wall_clock(config.source.kind);
 
@@ -195,6 +203,22 @@ pub(super) fn run(
             }
         };
 
+        // The Foxglove live view on its own thread; a slow viewer loses frames, counted.
+        let (live_tx, live_thread) = match live_view {
+            None => (None, None),
+            Some(mut sink) => {
+                let (tx, rx) =
+                    crossbeam_channel::bounded::<(Frame, Arc<FrameResult>)>(crate::sink::foxglove::QUEUE_FRAMES);
+                let thread = scope.spawn(move || {
+                    for (frame, result) in rx {
+                        sink.frame(&frame, &result);
+                    }
+                    sink
+                });
+                (Some(tx), Some(thread))
+            }
+        };
+
         // The tracker, on this thread (the callback need not be Send), handing each
         // result to the sinks in frame order.
         let mut tracking = TrackStep::new(tracker_params, descriptors_published(config));
@@ -221,6 +245,11 @@ pub(super) fn run(
                 record_tx.as_ref().map_or(0, |tx| tx.len()),
             );
             board.update(|s| (s.queues.inferred, s.queues.zenoh, s.queues.mcap) = depths);
+            if let Some(tx) = &live_tx
+                && tx.try_send((frame.clone(), result.clone())).is_err()
+            {
+                board.update(|s| s.live_view_dropped += 1);
+            }
             if let Some(tx) = &record_tx {
                 // Fails only once the recorder has stopped on an error, which its join reports.
                 let _ = tx.send((frame, result));
@@ -241,6 +270,10 @@ pub(super) fn run(
         // Closing its queue lets the recorder write what is left and close the file.
         drop(record_tx);
         let record_result = recorder_thread.map_or(Ok(()), |t| t.join().expect("recorder thread"));
+        drop(live_tx);
+        if let Some(sink) = live_thread.map(|t| t.join().expect("live view thread")) {
+            runtime.block_on(sink.stop());
+        }
         let source_result = runtime.block_on(source_task).expect("source task");
         slicer_done.expect("slicer thread");
         source_result?;

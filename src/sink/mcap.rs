@@ -123,7 +123,8 @@ impl McapRecorder {
             "encoding": "rgb8", "step": 3 * frame.width,
             "data": base64::engine::general_purpose::STANDARD.encode(&frame.data),
         });
-        let points: Vec<_> = result.keypoints.iter().map(|k| json!({"x": k.x, "y": k.y})).collect();
+        // Foxglove puts pixel (0, 0)'s top-left corner at (0, 0): pixel centres are at +0.5.
+        let points: Vec<_> = result.keypoints.iter().map(|k| json!({"x": k.x + 0.5, "y": k.y + 0.5})).collect();
         let annotations = json!({
             "circles": [], "texts": [],
             "points": [{

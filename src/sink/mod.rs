@@ -1,10 +1,11 @@
 //! Where results go. Every sink sends the typed [`messages`]: [`zenoh`] publishes them
 //! under `eventpoint/<camera>/{features,matches,homography,stats}` (cargo feature
 //! `zenoh`), [`mcap`] records them with the Tencode frames to an MCAP log that Foxglove
-//! opens, `ros2` publishes them as ROS 2 messages over rmw_zenoh ([`ros2_types`]: their
+//! opens, [`foxglove`] serves them live to the Foxglove app, `ros2` publishes them as ROS 2 messages over rmw_zenoh ([`ros2_types`]: their
 //! definitions, type hashes and CDR), [`stats`] gathers every component's counters for
 //! the heartbeat.
 
+pub mod foxglove;
 pub mod mcap;
 pub mod messages;
 #[cfg(feature = "zenoh")]

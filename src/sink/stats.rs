@@ -126,6 +126,8 @@ pub struct DaemonStats {
     /// Frames the zenoh sink did not publish: its queue was full (with
     /// `zenoh.congestion_control = "drop"`) or a put failed (logged).
     pub unpublished: u64,
+    /// Frames the Foxglove live view skipped because it was still drawing earlier ones.
+    pub live_view_dropped: u64,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     /// The MCAP file recorded (`[record] mcap`, or the first free numbered file beside it).
