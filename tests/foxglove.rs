@@ -38,8 +38,8 @@ fn the_foxglove_app_receives_frames_overlays_and_features() {
     let out = client.wait_with_output().unwrap();
     assert!(out.status.success());
     let seen: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(seen["schemas"]["tencode"], serde_json::json!(["protobuf", "foxglove.RawImage"]));
-    assert_eq!(seen["schemas"]["overlay"], serde_json::json!(["protobuf", "foxglove.ImageAnnotations"]));
+    assert_eq!(seen["schemas"]["frame"], serde_json::json!(["protobuf", "foxglove.RawImage"]));
+    assert_eq!(seen["schemas"]["annotations"], serde_json::json!(["protobuf", "foxglove.ImageAnnotations"]));
     assert_eq!(seen["schemas"]["features"], serde_json::json!(["json", "eventpoint.Features"]));
     let frames = seen["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 5, "{seen}");

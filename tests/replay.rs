@@ -79,7 +79,14 @@ fn replay_records_an_mcap_that_reads_back_with_every_message() {
                 (eventpoint::sink::messages::MESSAGES_VERSION, "left")
             );
             assert_eq!(m.log_time, f.t_us as u64 * 1000, "logged at the frame's sensor time");
+        }
+        // Foxglove's well-known schemas in protobuf, ours in JSON with JSON Schemas.
+        let schema = m.channel.schema.as_ref().unwrap();
+        let encodings = (m.channel.message_encoding.as_str(), schema.encoding.as_str());
+        if entry.1.starts_with("foxglove.") {
+            assert_eq!(encodings, ("protobuf", "protobuf"), "{}", entry.1);
         } else {
+            assert_eq!(encodings, ("json", "jsonschema"), "{}", entry.1);
             serde_json::from_slice::<serde_json::Value>(&m.data).unwrap();
         }
     }

@@ -157,6 +157,11 @@ fn a_ros2_camera_over_rmw_zenoh_is_a_source() {
     let packets = &stats.packets[key];
     assert_eq!(packets.received, sent["packets"].as_u64().unwrap(), "{packets:?}");
     assert_eq!((packets.lost, packets.malformed, packets.bad_attachments), (1, 0, 0), "{packets:?}");
+    assert_eq!(
+        (packets.out_of_order, packets.type_hash_mismatches),
+        (0, 0),
+        "the peer's rosbags hash is ours: {packets:?}"
+    );
     assert_eq!(stats.events, sent["events"].as_u64().unwrap());
     assert!(frames >= 15, "{frames} frames from 1 s of events at 20 frames/s");
 }

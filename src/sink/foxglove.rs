@@ -1,17 +1,20 @@
-//! The Foxglove sink: a live WebSocket server (`[foxglove] listen = "127.0.0.1:8765"`)
-//! that the Foxglove app opens (Open connection → Foxglove WebSocket), built on the
-//! `foxglove` crate and its well-known schemas (protobuf):
+//! Results for Foxglove, through the `foxglove` crate and its well-known schemas
+//! (protobuf): [`FoxgloveChannels`], the channels every Foxglove sink logs a frame to —
 //!
-//! - `/eventpoint/<camera>/tencode`: the frame's Tencode picture (`foxglove.RawImage`);
-//! - `/eventpoint/<camera>/overlay`: keypoints and tracks (`foxglove.ImageAnnotations`:
+//! - `/eventpoint/<camera>/frame`: the frame's Tencode picture (`foxglove.RawImage`);
+//! - `/eventpoint/<camera>/annotations`: keypoints and tracks (`foxglove.ImageAnnotations`:
 //!   the keypoints as points, each inlier match as a segment from where the keypoint was
 //!   in the previous frame to where it is now);
 //! - `/eventpoint/<camera>/{features,matches,homography}`: the typed messages (JSON, with
-//!   their JSON Schemas).
+//!   their JSON Schemas) —
+//!
+//! logged at the frame's sensor time; [`FoxgloveSink`], the live WebSocket server
+//! (`[foxglove] listen = "127.0.0.1:8765"`) that the Foxglove app opens (Open connection →
+//! Foxglove WebSocket); and the MCAP recorder ([`super::mcap`]) writes the same channels.
 //!
 //! Foxglove puts pixel (0, 0)'s top-left corner at (0, 0), so a keypoint at pixel centre
-//! (x, y) is drawn at (x + 0.5, y + 0.5). Frames are drawn on the sink's own thread from a
-//! queue of two: a slow viewer loses live frames (counted), never the tracker's time.
+//! (x, y) is drawn at (x + 0.5, y + 0.5). Live frames are drawn on the sink's own thread
+//! from a queue of two: a slow viewer loses live frames (counted), never the tracker's time.
 
 use std::sync::Arc;
 
@@ -20,7 +23,7 @@ use foxglove::schemas::{Color, ImageAnnotations, Point2, PointsAnnotation, RawIm
 use foxglove::{Channel, ChannelBuilder, Context, RawChannel, Schema, WebSocketServer};
 
 use super::messages::{FrameMessages, schema_name, schemas};
-use crate::encode::tencode;
+use crate::encode::{RgbFrame, tencode};
 use crate::events::SensorSize;
 use crate::features::Keypoint;
 use crate::stage::chain::{Frame, FrameResult};
@@ -48,59 +51,41 @@ impl FoxgloveSection {
 /// Frames waiting for the live view before new ones are dropped.
 pub const QUEUE_FRAMES: usize = 2;
 
-/// The live server and its channels.
-pub struct FoxgloveSink {
-    /// The channels' context: they close when it goes.
-    _context: Arc<Context>,
+/// The channels of one camera's results in a Foxglove context.
+pub struct FoxgloveChannels {
     camera: String,
-    sensor: SensorSize,
-    server: WebSocketServerHandle,
     image: Channel<RawImage>,
-    overlay: Channel<ImageAnnotations>,
+    annotations: Channel<ImageAnnotations>,
     /// `features`, `matches`, `homography`, in that order.
     messages: [Arc<RawChannel>; 3],
     /// The previous frame's keypoints, where tracks start.
     previous: Option<Vec<Keypoint>>,
 }
 
-impl FoxgloveSink {
-    /// Starts the server on `host:port` for `camera`'s frames of `sensor`.
-    pub async fn start(host: &str, port: u16, camera: &str, sensor: SensorSize) -> Result<Self, String> {
-        let context = Context::new();
-        let server = WebSocketServer::new()
-            .name(format!("eventpoint {camera}"))
-            .context(&context)
-            .bind(host, port)
-            .start()
-            .await
-            .map_err(|e| format!("foxglove server on {host}:{port}: {e}"))?;
+impl FoxgloveChannels {
+    /// The channels of `camera` in `context`.
+    pub fn on(context: &Arc<Context>, camera: &str) -> Result<Self, String> {
         let topic = |t: &str| format!("/eventpoint/{camera}/{t}");
-        let image = ChannelBuilder::new(topic("tencode")).context(&context).build::<RawImage>();
-        let overlay = ChannelBuilder::new(topic("overlay")).context(&context).build::<ImageAnnotations>();
+        let image = ChannelBuilder::new(topic("frame")).context(context).build::<RawImage>();
+        let annotations = ChannelBuilder::new(topic("annotations")).context(context).build::<ImageAnnotations>();
         let json = |key: &str| {
             let (_, schema) = schemas().into_iter().find(|(k, _)| *k == key).expect("every frame message has a schema");
             ChannelBuilder::new(topic(key))
-                .context(&context)
+                .context(context)
                 .message_encoding("json")
                 .schema(Schema::new(schema_name(key), "jsonschema", schema.to_string().into_bytes()))
                 .build_raw()
                 .map_err(|e| format!("foxglove channel {key}: {e}"))
         };
         let messages = [json("features")?, json("matches")?, json("homography")?];
-        tracing::info!(address = %format!("ws://{host}:{}", server.port()), "Foxglove live view");
-        Ok(Self { _context: context, camera: camera.into(), sensor, server, image, overlay, messages, previous: None })
+        Ok(Self { camera: camera.into(), image, annotations, messages, previous: None })
     }
 
-    /// The port served (the one asked for, or the one given for port 0).
-    pub fn port(&self) -> u16 {
-        self.server.port()
-    }
-
-    /// Sends one frame: its picture, overlay and messages, at its sensor time.
-    pub fn frame(&mut self, frame: &Frame, result: &FrameResult) {
+    /// Logs one frame — its Tencode picture `rgb`, the annotations, the messages — at its
+    /// sensor time.
+    pub fn log(&mut self, rgb: &RgbFrame, result: &FrameResult) {
         let t_ns = (result.window.t1_us.max(0) as u64) * 1000;
         let stamp = Timestamp::new((t_ns / 1_000_000_000) as u32, (t_ns % 1_000_000_000) as u32);
-        let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, self.sensor);
         self.image.log_with_time(
             &RawImage {
                 timestamp: Some(stamp),
@@ -109,7 +94,7 @@ impl FoxgloveSink {
                 height: rgb.height as u32,
                 encoding: "rgb8".into(),
                 step: 3 * rgb.width as u32,
-                data: rgb.data.into(),
+                data: rgb.data.clone().into(),
             },
             t_ns,
         );
@@ -125,7 +110,8 @@ impl FoxgloveSink {
             thickness: 3.0,
             ..PointsAnnotation::default()
         };
-        let tracks = self.previous.as_ref().map(|previous| PointsAnnotation {
+        // Tracks only across consecutive frames of one clock (matches name their frame).
+        let tracks = self.previous.as_ref().filter(|_| result.previous.is_some()).map(|previous| PointsAnnotation {
             timestamp: Some(stamp),
             r#type: points_annotation::Type::LineList as i32,
             points: result
@@ -139,7 +125,7 @@ impl FoxgloveSink {
             thickness: 1.0,
             ..PointsAnnotation::default()
         });
-        self.overlay.log_with_time(
+        self.annotations.log_with_time(
             &ImageAnnotations {
                 timestamp: Some(stamp),
                 points: std::iter::once(keypoints).chain(tracks).collect(),
@@ -154,6 +140,43 @@ impl FoxgloveSink {
                 .log_with_meta(&bytes.expect("messages serialize"), foxglove::PartialMetadata { log_time: Some(t_ns) });
         }
         self.previous = Some(result.keypoints.clone());
+    }
+}
+
+/// The live server and its channels.
+pub struct FoxgloveSink {
+    /// The channels' context: they close when it goes.
+    _context: Arc<Context>,
+    sensor: SensorSize,
+    server: WebSocketServerHandle,
+    channels: FoxgloveChannels,
+}
+
+impl FoxgloveSink {
+    /// Starts the server on `host:port` for `camera`'s frames of `sensor`.
+    pub async fn start(host: &str, port: u16, camera: &str, sensor: SensorSize) -> Result<Self, String> {
+        let context = Context::new();
+        let server = WebSocketServer::new()
+            .name(format!("eventpoint {camera}"))
+            .context(&context)
+            .bind(host, port)
+            .start()
+            .await
+            .map_err(|e| format!("foxglove server on {host}:{port}: {e}"))?;
+        let channels = FoxgloveChannels::on(&context, camera)?;
+        tracing::info!(address = %format!("ws://{host}:{}", server.port()), "Foxglove live view");
+        Ok(Self { _context: context, sensor, server, channels })
+    }
+
+    /// The port served (the one asked for, or the one given for port 0).
+    pub fn port(&self) -> u16 {
+        self.server.port()
+    }
+
+    /// Draws and sends one frame.
+    pub fn frame(&mut self, frame: &Frame, result: &FrameResult) {
+        let rgb = tencode::rgb(&frame.events, 0..frame.events.len(), frame.window, self.sensor);
+        self.channels.log(&rgb, result);
     }
 
     /// Stops the server, closing its connections.

@@ -14,6 +14,11 @@ use serde_json::Value;
 /// standard ones they use.
 const DEFINITIONS: &[(&str, &str)] = &[
     ("builtin_interfaces/msg/Time", "int32 sec\nuint32 nanosec\n"),
+    // What the ROS 2 source expects (event_camera_msgs' definition, its fields).
+    (
+        "event_camera_msgs/msg/EventPacket",
+        "std_msgs/Header header\nuint32 height\nuint32 width\nuint64 seq\nuint64 time_base\nstring encoding\nuint8 is_bigendian\nuint8[] events\n",
+    ),
     ("std_msgs/msg/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
     ("eventpoint_msgs/msg/Keypoint", include_str!("../../ros/eventpoint_msgs/msg/Keypoint.msg")),
     ("eventpoint_msgs/msg/Descriptors", include_str!("../../ros/eventpoint_msgs/msg/Descriptors.msg")),
@@ -285,6 +290,16 @@ mod tests {
             }
         }
         assert!(d.type_hash("eventpoint_msgs/msg/Features").starts_with("RIHS01_"));
+    }
+
+    /// The hash of a type we did not write, as PyPI rosbags computes it from
+    /// event_camera_msgs' definition (`Typestore.hash_rihs01`).
+    #[test]
+    fn the_event_packet_hash_is_the_one_rosbags_gives() {
+        assert_eq!(
+            Definitions::shipped().type_hash("event_camera_msgs/msg/EventPacket"),
+            "RIHS01_dca16302358451c0cb7863545d5ecd3862eb1c86331d068f193273d7d0a4a06e"
+        );
     }
 
     #[test]

@@ -96,6 +96,11 @@ pub struct PacketCounts {
     pub lost: u64,
     /// ROS 2 samples whose rmw_zenoh attachment could not be read.
     pub bad_attachments: u64,
+    /// ROS 2 samples whose sequence number is not after the one before (decoded anyway).
+    pub out_of_order: u64,
+    /// ROS 2 samples of an EventPacket type whose hash is not the definition's we decode
+    /// (another version of event_camera_msgs; decoded anyway, warned once).
+    pub type_hash_mismatches: u64,
 }
 
 /// Counters and latencies of a run, as the periodic stats and the final summary.

@@ -94,6 +94,8 @@ pub struct Ros2Source {
     counts: PacketCounts,
     /// The last sequence number of each publisher (by GID).
     last_seq: HashMap<[u8; 16], i64>,
+    /// The RIHS01 hash of the EventPacket definition this source decodes.
+    expected_hash: String,
 }
 
 impl Ros2Source {
@@ -125,6 +127,8 @@ impl Ros2Source {
             first: None,
             counts: PacketCounts::default(),
             last_seq: HashMap::new(),
+            expected_hash: crate::sink::ros2_types::Definitions::shipped()
+                .type_hash("event_camera_msgs/msg/EventPacket"),
         })
     }
 
@@ -164,20 +168,31 @@ impl Ros2Source {
         }
     }
 
-    /// Counts a sample's place in its publisher's sequence: gaps are packets lost.
+    /// Counts a sample's place in its publisher's sequence (gaps are packets lost) and
+    /// checks its type hash.
     fn account(&mut self, sample: &Sample) {
         self.counts.received += 1;
+        let hash = sample.key_expr().as_str().rsplit('/').next().unwrap_or_default();
+        if hash != self.expected_hash {
+            if self.counts.type_hash_mismatches == 0 {
+                tracing::warn!(topic = %self.topic, hash, expected = %self.expected_hash, "EventPacket type hash differs from the definition decoded: another event_camera_msgs version? decoding anyway");
+            }
+            self.counts.type_hash_mismatches += 1;
+        }
         let Some(attachment) = sample.attachment().map(|a| a.to_bytes()) else { return };
         match Attachment::parse(&attachment) {
-            Some(a) => {
-                if let Some(last) = self.last_seq.insert(a.gid, a.sequence_number)
-                    && a.sequence_number > last + 1
-                {
+            Some(a) => match self.last_seq.insert(a.gid, a.sequence_number) {
+                Some(last) if a.sequence_number > last + 1 => {
                     let lost = (a.sequence_number - last - 1) as u64;
                     self.counts.lost += lost;
                     tracing::warn!(topic = %self.topic, lost, total_lost = self.counts.lost, "event packets lost");
                 }
-            }
+                Some(last) if a.sequence_number <= last => {
+                    self.counts.out_of_order += 1;
+                    tracing::warn!(topic = %self.topic, seq = a.sequence_number, after = last, "event packet out of order");
+                }
+                _ => {}
+            },
             None => self.counts.bad_attachments += 1,
         }
     }

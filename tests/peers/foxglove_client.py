@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """A Foxglove WebSocket client (PyPI websockets and protobuf), for tests/foxglove.rs:
 what the Foxglove app receives from the daemon's live view. It speaks the
-`foxglove.sdk.v1` subprotocol, subscribes to the camera's Tencode image, overlay and
+`foxglove.sdk.v1` subprotocol, subscribes to the camera's Tencode frame, annotations and
 features channels, decodes the protobuf messages with the schemas the server advertises,
 and pairs them by log time.
 
     python3 tests/peers/foxglove_client.py --url ws://127.0.0.1:PORT --camera cam --frames 5
 
-Prints one JSON object with, per complete frame, the image size, the overlay's keypoint
+Prints one JSON object with, per complete frame, the image size, the annotations' keypoint
 points and the features message's keypoints.
 """
 
@@ -40,7 +40,7 @@ async def run(args):
             if time.monotonic() > deadline:
                 raise
             await asyncio.sleep(0.1)
-    wanted = {f"/eventpoint/{args.camera}/{t}": t for t in ("tencode", "overlay", "features")}
+    wanted = {f"/eventpoint/{args.camera}/{t}": t for t in ("frame", "annotations", "features")}
     channels, by_sub, frames = {}, {}, {}
     async with ws:
         while len(channels) < len(wanted):
@@ -65,10 +65,10 @@ async def run(args):
             name, ch, cls = by_sub[sub_id]
             payload = message[13:]
             frame = frames.setdefault(log_time, {})
-            if name == "tencode":
+            if name == "frame":
                 image = cls.FromString(payload)
                 frame["image"] = [image.width, image.height, image.encoding, len(image.data)]
-            elif name == "overlay":
+            elif name == "annotations":
                 overlay = cls.FromString(payload)
                 frame["points"] = [[p.x, p.y] for p in overlay.points[0].points] if overlay.points else []
             else:
