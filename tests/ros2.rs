@@ -239,3 +239,44 @@ fn ros2_tools_see_what_the_daemon_publishes() {
         );
     }
 }
+
+/// The shared ROS 2 recording replayed as a ROS 2 camera (`eventpoint publish --ros2`)
+/// into the daemon's ros2 source: every event of its 105 EVT3 packets arrives (the
+/// reference count of ../shared/data/real/README.md), none lost, the type hash ours.
+#[cfg(feature = "zenoh")]
+#[test]
+fn the_shared_ros2_recording_replays_through_the_ros2_path() {
+    use eventpoint::daemon::{self, DaemonConfig, Overload};
+    let dir = tempfile::tempdir().unwrap();
+    let recording = common::real_data().join("mcap/ros2_eventpacket_evt3.mcap");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut c = DaemonConfig::default();
+    c.source.kind = eventpoint::daemon::config::SourceKind::Ros2;
+    c.source.topic = Some("/event_camera/events".into());
+    c.source.idle_timeout_s = 3.0;
+    c.inference.model = Some(common::probe_model(dir.path()));
+    c.inference.threads = 1;
+    c.inference.overload = Overload::Block;
+    c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
+    c.zenoh.listen = vec![endpoint.clone()];
+    c.zenoh.multicast_scouting = false;
+    let daemon = std::thread::spawn(move || daemon::run(&c, &daemon::Shutdown::new(), |_| {}));
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
+        .args(["publish", "--ros2", "/event_camera/events", "--connect", &endpoint, "--speed", "0"])
+        .arg(&recording)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("105 EventPackets of /event_camera/events"));
+    let stats = daemon.join().unwrap().unwrap();
+    let packets = &stats.packets["0/event_camera/events/event_camera_msgs::msg::dds_::EventPacket_/*"];
+    assert_eq!(
+        (packets.received, packets.lost, packets.malformed, packets.type_hash_mismatches),
+        (105, 0, 0, 0),
+        "{packets:?}"
+    );
+    assert_eq!(stats.events, 82_469);
+    assert_eq!(stats.decode.trigger_events, 2);
+}

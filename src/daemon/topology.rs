@@ -322,7 +322,13 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
     }
     #[cfg(feature = "zenoh")]
     if let (Some(session), true) = (&session, config.ros2.enabled) {
-        let sink = crate::sink::ros2::Ros2Sink::on(session, &config.camera.name, &config.ros2).await;
+        let sink = crate::sink::ros2::Ros2Sink::on(
+            session,
+            &config.camera.name,
+            &config.ros2,
+            config.zenoh.congestion_control,
+        )
+        .await;
         network.ros2 = Some(Arc::new(sink.map_err(DaemonError::Config)?));
     }
     let (source, sensor) = match config.source.kind {

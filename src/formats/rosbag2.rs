@@ -31,13 +31,18 @@ struct BagInformation {
     relative_file_paths: Vec<PathBuf>,
 }
 
-/// One message as a bag stores it.
-struct Message {
-    topic: String,
-    type_name: String,
+/// One message as a bag or an MCAP log stores it.
+pub struct Message {
+    /// Its topic.
+    pub topic: String,
+    /// Its ROS 2 type, e.g. `event_camera_msgs/msg/EventPacket`.
+    pub type_name: String,
     /// Where it is, for errors: a `.db3` row id or an `.mcap` message index.
-    id: i64,
-    data: Vec<u8>,
+    pub id: i64,
+    /// When it was recorded, ns.
+    pub log_time_ns: u64,
+    /// Its CDR bytes.
+    pub data: Vec<u8>,
 }
 
 /// The messages of one bag file, in recording order.
@@ -75,15 +80,21 @@ impl FileMessages {
         match self {
             FileMessages::Db3 { db, path, after_id, chunk } => {
                 if chunk.is_empty() {
-                    let sql = "SELECT m.id, t.name, t.type, m.data FROM messages m JOIN topics t ON m.topic_id = t.id \
-                               WHERE m.id > ?1 ORDER BY m.id LIMIT ?2";
+                    let sql = "SELECT m.id, t.name, t.type, m.timestamp, m.data FROM messages m \
+                               JOIN topics t ON m.topic_id = t.id WHERE m.id > ?1 ORDER BY m.id LIMIT ?2";
                     let err = |e: rusqlite::Error| {
                         ReadError::corrupt(path, 0, format!("SQLite (is it a rosbag2 .db3?): {e}"))
                     };
                     let mut statement = db.prepare_cached(sql).map_err(err)?;
                     let rows = statement
                         .query_map((*after_id, DB3_CHUNK_MESSAGES), |r| {
-                            Ok(Message { id: r.get(0)?, topic: r.get(1)?, type_name: r.get(2)?, data: r.get(3)? })
+                            Ok(Message {
+                                id: r.get(0)?,
+                                topic: r.get(1)?,
+                                type_name: r.get(2)?,
+                                log_time_ns: r.get::<_, i64>(3)?.max(0) as u64,
+                                data: r.get(4)?,
+                            })
                         })
                         .map_err(err)?;
                     for row in rows {
@@ -105,11 +116,37 @@ impl FileMessages {
                         id: *index,
                         topic: m.channel.topic.clone(),
                         type_name,
+                        log_time_ns: m.log_time,
                         data: m.data.into_owned(),
                     }))
                 }
             },
         }
+    }
+}
+
+/// The EventPacket messages of one topic of a ROS 2 recording — a rosbag2 bag (directory
+/// or `.db3`) or an MCAP log — as recorded (CDR), in order: what `eventpoint publish
+/// --ros2` replays as a ROS 2 camera.
+pub struct EventPackets {
+    decoder: Rosbag2Decoder,
+}
+
+impl EventPackets {
+    /// The packets of `topic` (`None`: the first topic with EventPackets) in the recording at `path`.
+    pub fn open(path: &Path, topic: Option<String>) -> Result<Self, ReadError> {
+        let options = ReadOptions { topic, ..ReadOptions::default() };
+        Ok(Self { decoder: Rosbag2Decoder::open(path, &options)? })
+    }
+
+    /// The topic read.
+    pub fn topic(&self) -> Option<&str> {
+        self.decoder.topic.as_deref()
+    }
+
+    /// The next packet, `None` at the end.
+    pub fn next_packet(&mut self) -> Result<Option<Message>, ReadError> {
+        Ok(self.decoder.next_packet()?.map(|(_, m)| m))
     }
 }
 

@@ -42,17 +42,61 @@ impl Ros2Section {
 /// The QoS rmw_zenoh writes for a default publisher (reliable, volatile, keep last 10).
 const DEFAULT_QOS: &str = "::,10:,:,:,,";
 
-/// One ROS 2 publisher: its zenoh publisher, its sequence and GID.
-struct RosPublisher {
-    type_name: &'static str,
+/// One ROS 2 publisher by rmw_zenoh's rules: its zenoh publisher on the data key, its
+/// liveliness token, its sequence numbers and GID for the attachments.
+pub struct Ros2Publisher {
     publisher: Publisher<'static>,
     _token: LivelinessToken,
     next_seq: AtomicI64,
     gid: [u8; 16],
 }
 
-impl RosPublisher {
-    async fn put(&self, payload: Vec<u8>) -> Result<(), String> {
+/// Announces node `node` of ROS 2 domain `domain` (its liveliness token; keep it).
+pub async fn declare_node(session: &zenoh::Session, domain: u32, node: &str) -> Result<LivelinessToken, String> {
+    let key = format!("@ros2_lv/{domain}/{}/0/0/NN/%/%/{node}", session.zid());
+    session.liveliness().declare_token(key.clone()).await.map_err(|e| format!("zenoh liveliness {key}: {e}"))
+}
+
+impl Ros2Publisher {
+    /// Declares entity `entity` of `node`: a publisher of `type_name` (hash `type_hash`) on
+    /// ROS 2 topic `topic` (without its leading `/`), with `congestion` control.
+    #[allow(clippy::too_many_arguments)] // each says where in rmw_zenoh's key it goes
+    pub async fn declare(
+        session: &zenoh::Session,
+        domain: u32,
+        node: &str,
+        entity: u32,
+        topic: &str,
+        type_name: &str,
+        type_hash: &str,
+        congestion: zenoh::qos::CongestionControl,
+    ) -> Result<Self, String> {
+        let topic = topic.trim_matches('/');
+        let key = format!("{domain}/{topic}/{}/{type_hash}", key_type(type_name));
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(congestion)
+            .await
+            .map_err(|e| format!("zenoh publisher {key}: {e}"))?;
+        let token_key = format!(
+            "@ros2_lv/{domain}/{}/0/{entity}/MP/%/%/{node}/%{}/{}/{type_hash}/{DEFAULT_QOS}",
+            session.zid(),
+            topic.replace('/', "%"),
+            key_type(type_name)
+        );
+        let token = session
+            .liveliness()
+            .declare_token(token_key.clone())
+            .await
+            .map_err(|e| format!("zenoh liveliness {token_key}: {e}"))?;
+        let mut gid = [0u8; 16];
+        gid[..12].copy_from_slice(&session.zid().to_le_bytes()[..12]);
+        gid[12..].copy_from_slice(&entity.to_le_bytes());
+        Ok(Self { publisher, _token: token, next_seq: AtomicI64::new(1), gid })
+    }
+
+    /// Publishes one CDR message with rmw_zenoh's attachment.
+    pub async fn put(&self, payload: Vec<u8>) -> Result<(), String> {
         let seq = self.next_seq.fetch_add(1, Ordering::Relaxed);
         let now_ns =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
@@ -69,9 +113,10 @@ impl RosPublisher {
 pub struct Ros2Sink {
     camera: String,
     definitions: Definitions,
-    features: RosPublisher,
-    matches: RosPublisher,
-    homography: RosPublisher,
+    /// Each with its message type.
+    features: (&'static str, Ros2Publisher),
+    matches: (&'static str, Ros2Publisher),
+    homography: (&'static str, Ros2Publisher),
     _node: LivelinessToken,
 }
 
@@ -83,32 +128,31 @@ fn key_type(type_name: &str) -> String {
 }
 
 impl Ros2Sink {
-    /// Declares the node `eventpoint_<camera>` and its three publishers on `session`.
-    pub async fn on(session: &zenoh::Session, camera: &str, section: &Ros2Section) -> Result<Self, String> {
+    /// Declares the node `eventpoint_<camera>` and its three publishers on `session`, with
+    /// the `[zenoh] congestion_control` policy.
+    pub async fn on(
+        session: &zenoh::Session,
+        camera: &str,
+        section: &Ros2Section,
+        congestion: crate::zenoh_session::Congestion,
+    ) -> Result<Self, String> {
         let definitions = Definitions::shipped();
-        let (domain, zid) = (section.domain_id, session.zid().to_string());
+        let domain = section.domain_id;
         let node_name = format!("eventpoint_{camera}");
-        let liveliness = async |key: String| {
-            session.liveliness().declare_token(key.clone()).await.map_err(|e| format!("zenoh liveliness {key}: {e}"))
-        };
-        let node = liveliness(format!("@ros2_lv/{domain}/{zid}/0/0/NN/%/%/{node_name}")).await?;
-        let declare = async |entity: u32, topic: &str, type_name: &'static str| -> Result<RosPublisher, String> {
-            let hash = definitions.type_hash(type_name);
-            let ros_topic = format!("eventpoint/{camera}/{topic}");
-            let key = format!("{domain}/{ros_topic}/{}/{hash}", key_type(type_name));
-            let publisher =
-                session.declare_publisher(key.clone()).await.map_err(|e| format!("zenoh publisher {key}: {e}"))?;
-            let token = liveliness(format!(
-                "@ros2_lv/{domain}/{zid}/0/{entity}/MP/%/%/{node_name}/%{}/{}/{hash}/{DEFAULT_QOS}",
-                ros_topic.replace('/', "%"),
-                key_type(type_name)
-            ))
+        let node = declare_node(session, domain, &node_name).await?;
+        let declare = async |entity: u32, topic: &str, type_name: &'static str| {
+            let publisher = Ros2Publisher::declare(
+                session,
+                domain,
+                &node_name,
+                entity,
+                &format!("eventpoint/{camera}/{topic}"),
+                type_name,
+                &definitions.type_hash(type_name),
+                congestion.into(),
+            )
             .await?;
-            let mut gid = [0u8; 16];
-            let id = session.zid().to_le_bytes();
-            gid[..id.len().min(12)].copy_from_slice(&id[..id.len().min(12)]);
-            gid[12..].copy_from_slice(&entity.to_le_bytes());
-            Ok(RosPublisher { type_name, publisher, _token: token, next_seq: AtomicI64::new(1), gid })
+            Ok::<_, String>((type_name, publisher))
         };
         Ok(Self {
             features: declare(10, "features", "eventpoint_msgs/msg/Features").await?,
@@ -143,12 +187,12 @@ impl Ros2Sink {
         let t_us = result.window.t1_us;
         let header = m.features.header.clone();
         let as_value = |v: serde_json::Result<Value>| v.expect("messages serialize");
-        for (publisher, value) in [
+        for ((type_name, publisher), value) in [
             (&self.features, as_value(serde_json::to_value(&m.features))),
             (&self.matches, as_value(serde_json::to_value(&m.matches))),
             (&self.homography, as_value(serde_json::to_value(&m.homography))),
         ] {
-            let cdr = self.definitions.cdr(publisher.type_name, &self.ros_value(value, &header, t_us))?;
+            let cdr = self.definitions.cdr(type_name, &self.ros_value(value, &header, t_us))?;
             publisher.put(cdr).await?;
         }
         Ok(())
