@@ -261,7 +261,10 @@ fn the_shared_ros2_recording_replays_through_the_ros2_path() {
     c.slicer.clock = eventpoint::daemon::config::SlicerClock::Event;
     c.zenoh.listen = vec![endpoint.clone()];
     c.zenoh.multicast_scouting = false;
-    let daemon = std::thread::spawn(move || daemon::run(&c, &daemon::Shutdown::new(), |_| {}));
+    let daemon = std::thread::spawn(move || {
+        let mut ros_times = Vec::new();
+        daemon::run(&c, &daemon::Shutdown::new(), |r| ros_times.push(r.ros_time_ns)).map(|s| (s, ros_times))
+    });
     std::thread::sleep(std::time::Duration::from_millis(1000));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
         .args(["publish", "--ros2", "/event_camera/events", "--connect", &endpoint, "--speed", "0"])
@@ -270,7 +273,11 @@ fn the_shared_ros2_recording_replays_through_the_ros2_path() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("105 EventPackets of /event_camera/events"));
-    let stats = daemon.join().unwrap().unwrap();
+    let (stats, ros_times) = daemon.join().unwrap().unwrap();
+    // Frames carry ROS time from the packets' header stamps (2023, ns since the epoch).
+    assert!(ros_times.len() >= 10, "{} frames", ros_times.len());
+    assert!(ros_times.iter().all(|t| t.is_some_and(|t| t > 1_600_000_000_000_000_000)), "{ros_times:?}");
+    assert!(ros_times.windows(2).all(|w| w[0] < w[1]), "{ros_times:?}");
     let packets = &stats.packets["0/event_camera/events/event_camera_msgs::msg::dds_::EventPacket_/*"];
     assert_eq!(
         (packets.received, packets.lost, packets.malformed, packets.type_hash_mismatches),

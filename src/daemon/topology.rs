@@ -150,10 +150,13 @@ pub(super) fn run(
             scope.spawn(move || {
                 while let Some(ingest) = ingest_rx.blocking_recv() {
                     let flow = match ingest {
-                        Ingest::Events(batch) => maker.push(&batch, !wall_clock, |frame| match frames_tx.send(frame) {
-                            true => ControlFlow::Continue(()),
-                            false => ControlFlow::Break(()),
-                        }),
+                        Ingest::Events(batch, ros_offset_ns) => {
+                            maker.set_ros_offset_ns(ros_offset_ns);
+                            maker.push(&batch, !wall_clock, |frame| match frames_tx.send(frame) {
+                                true => ControlFlow::Continue(()),
+                                false => ControlFlow::Break(()),
+                            })
+                        }
                         Ingest::Tick => match maker.frame_now().is_none_or(|frame| frames_tx.send(frame)) {
                             true => ControlFlow::Continue(()),
                             false => ControlFlow::Break(()),

@@ -129,6 +129,7 @@ pub struct PacketStream {
     report: DecodeReport,
     triggers: Vec<Trigger>,
     packets: u64,
+    ros_offset_ns: Option<i64>,
 }
 
 impl PacketStream {
@@ -142,7 +143,15 @@ impl PacketStream {
             report: DecodeReport::default(),
             triggers: Vec::new(),
             packets: 0,
+            ros_offset_ns: None,
         }
+    }
+
+    /// The ROS clock against the sensor clock, ns: the last packet's header stamp minus
+    /// its first event's time (`None` before a packet with events). A frame at sensor
+    /// time `t_us` is at ROS time `t_us * 1000 + offset`.
+    pub fn ros_offset_ns(&self) -> Option<i64> {
+        self.ros_offset_ns
     }
 
     /// The sensor size (the override, or the first packet's).
@@ -191,6 +200,7 @@ impl PacketStream {
         out: &mut EventBatch,
     ) -> Result<(), ReadError> {
         self.learn_sensor(packet);
+        let first_new = out.len();
         let sensor = self.sensor_override.or(Some(SensorSize::new(packet.width as u16, packet.height as u16)));
         let bad = |offset: usize, what: String| ReadError::corrupt(path, 0, format!("payload byte {offset}: {what}"));
         let mut emit = Emit { sensor, policy: self.policy, report: &mut self.report, out };
@@ -250,6 +260,11 @@ impl PacketStream {
                 self.report.skip(&format!("packets encoded {other} on {topic}"), 1);
                 return Ok(());
             }
+        }
+        if let Some(&first_us) = out.t_us.get(first_new)
+            && packet.stamp_ns > 0
+        {
+            self.ros_offset_ns = Some(packet.stamp_ns as i64 - first_us * 1000);
         }
         self.packets += 1;
         Ok(())

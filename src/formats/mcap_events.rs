@@ -147,6 +147,10 @@ impl Decoder for McapDecoder {
     fn take_triggers(&mut self) -> Vec<Trigger> {
         self.stream.take_triggers()
     }
+
+    fn ros_offset_ns(&self) -> Option<i64> {
+        self.stream.ros_offset_ns()
+    }
 }
 
 impl Read for ByteSource {

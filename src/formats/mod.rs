@@ -295,6 +295,10 @@ pub(crate) trait Decoder: Send {
     fn take_triggers(&mut self) -> Vec<event_packet::Trigger> {
         Vec::new()
     }
+    /// ROS time minus sensor time, ns, where the format stamps its packets (ROS 2).
+    fn ros_offset_ns(&self) -> Option<i64> {
+        None
+    }
 }
 
 /// A streaming reader over one event file of any supported format.
@@ -452,6 +456,12 @@ impl EventReader {
     /// formats count theirs in the report).
     pub fn take_triggers(&mut self) -> Vec<event_packet::Trigger> {
         self.decoder.take_triggers()
+    }
+
+    /// ROS time minus sensor time, ns, from the last ROS 2 packet's header stamp (`None`
+    /// for formats without one).
+    pub fn ros_offset_ns(&self) -> Option<i64> {
+        self.decoder.ros_offset_ns()
     }
 }
 

@@ -289,4 +289,8 @@ impl Decoder for Rosbag2Decoder {
     fn take_triggers(&mut self) -> Vec<Trigger> {
         self.stream.take_triggers()
     }
+
+    fn ros_offset_ns(&self) -> Option<i64> {
+        self.stream.ros_offset_ns()
+    }
 }

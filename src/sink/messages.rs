@@ -34,13 +34,16 @@ pub struct Header {
     pub seq: u64,
     /// When the message was made, nanoseconds since the Unix epoch (the sender's clock).
     pub wall_time_ns: u64,
+    /// Frame messages whose events came from ROS 2 packets: the frame's time on the ROS
+    /// clock, ns since the epoch (the packets' header stamps against their sensor times).
+    pub ros_time_ns: Option<i64>,
 }
 
 impl Header {
-    fn now(camera: &str, seq: u64) -> Self {
+    fn now(camera: &str, seq: u64, ros_time_ns: Option<i64>) -> Self {
         let wall_time_ns =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
-        Self { version: MESSAGES_VERSION, camera: camera.into(), seq, wall_time_ns }
+        Self { version: MESSAGES_VERSION, camera: camera.into(), seq, wall_time_ns, ros_time_ns }
     }
 }
 
@@ -194,7 +197,7 @@ pub struct FrameMessages {
 impl FrameMessages {
     /// The messages of `result`, made now; descriptors go in when the result has them.
     pub fn of(camera: &str, result: &FrameResult) -> Self {
-        let header = Header::now(camera, result.seq);
+        let header = Header::now(camera, result.seq, result.ros_time_ns);
         let t_us = result.window.t1_us;
         let keypoints = result
             .keypoints
@@ -248,7 +251,7 @@ impl FrameMessages {
 impl StatsMessage {
     /// The heartbeat `seq` of `stats`, made now.
     pub fn of(camera: &str, seq: u64, stats: &crate::sink::stats::DaemonStats) -> Self {
-        Self { header: Header::now(camera, seq), stats: stats.clone() }
+        Self { header: Header::now(camera, seq, None), stats: stats.clone() }
     }
 }
 
@@ -306,6 +309,7 @@ mod tests {
         let result = FrameResult {
             seq: 7,
             window: Window { t0_us: 40_000, t1_us: 50_000 },
+            ros_time_ns: None,
             events: 1234,
             keypoints: vec![Keypoint { x: 1.5, y: 2.0, score: 0.9 }, Keypoint { x: 10.0, y: 20.0, score: 0.4 }],
             track_ids: vec![3, 11],

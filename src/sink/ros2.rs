@@ -166,14 +166,16 @@ impl Ros2Sink {
 
     /// The ROS message of one of `result`'s typed messages: the JSON fields as they are,
     /// the EventPoint header's fields lifted to the top and a `std_msgs/Header` (stamp:
-    /// the frame's sensor time; frame_id: the camera) in its place.
+    /// the frame's ROS time where its events came from ROS 2, else its sensor time;
+    /// frame_id: the camera) in its place.
     fn ros_value(&self, message: Value, header: &Header, t_us: i64) -> Value {
         let mut v = message;
         let object = v.as_object_mut().expect("messages are objects");
         object.remove("header");
+        let stamp_ns = header.ros_time_ns.unwrap_or(t_us * 1000);
         object.insert(
             "header".into(),
-            json!({"stamp": {"sec": t_us.div_euclid(1_000_000), "nanosec": t_us.rem_euclid(1_000_000) * 1000}, "frame_id": self.camera}),
+            json!({"stamp": {"sec": stamp_ns.div_euclid(1_000_000_000), "nanosec": stamp_ns.rem_euclid(1_000_000_000)}, "frame_id": self.camera}),
         );
         object.insert("version".into(), header.version.into());
         object.insert("seq".into(), header.seq.into());

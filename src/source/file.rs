@@ -89,7 +89,7 @@ impl FileSource {
                     }
                 }
                 let events = batch.len() as u64;
-                if out.blocking_send(Ingest::Events(batch)).is_err() {
+                if out.blocking_send(Ingest::Events(batch, reader.ros_offset_ns())).is_err() {
                     // The stages have stopped (an error, reported by them).
                     return Ok(());
                 }

@@ -23,8 +23,9 @@ use crate::formats::Format;
 /// What flows into the slicer stage: from the source, and from the wall-clock timer.
 #[derive(Debug)]
 pub enum Ingest {
-    /// Events, in time order within the batch.
-    Events(EventBatch),
+    /// Events, in time order within the batch, and the ROS clock against their sensor
+    /// clock (ns; ROS 2 sources).
+    Events(EventBatch, Option<i64>),
     /// The wall-clock timer: make a frame of the newest window now (`slicer.clock = "wall"`).
     Tick,
     /// The source has ended; nothing follows.

@@ -231,7 +231,7 @@ impl Ros2Source {
                 s.packets.insert(self.key.clone(), counts);
                 s.decode = decode;
             });
-            if !batch.is_empty() && out.send(Ingest::Events(batch)).await.is_err() {
+            if !batch.is_empty() && out.send(Ingest::Events(batch, self.stream.ros_offset_ns())).await.is_err() {
                 break;
             }
         }

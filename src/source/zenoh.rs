@@ -149,7 +149,7 @@ impl ZenohSource {
                 s.events += events;
                 s.packets.insert(self.key.clone(), counts);
             });
-            if !batch.is_empty() && out.send(Ingest::Events(batch)).await.is_err() {
+            if !batch.is_empty() && out.send(Ingest::Events(batch, None)).await.is_err() {
                 break;
             }
         }

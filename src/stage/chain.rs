@@ -62,6 +62,8 @@ pub struct Frame {
     pub events: EventBatch,
     /// When it was made (its window had ended): where latency is measured from.
     pub made_at: Instant,
+    /// ROS time minus sensor time, ns, when the source is ROS 2 (packet header stamps).
+    pub ros_offset_ns: Option<i64>,
 }
 
 /// Makes frames from event batches: appends them to the ring one event clock at a time
@@ -73,6 +75,7 @@ pub struct FrameMaker {
     next_seq: u64,
     clock: u64,
     window_events: EventBatch,
+    ros_offset_ns: Option<i64>,
 }
 
 impl FrameMaker {
@@ -84,7 +87,13 @@ impl FrameMaker {
             next_seq: 0,
             clock: 0,
             window_events: EventBatch::default(),
+            ros_offset_ns: None,
         }
+    }
+
+    /// The ROS clock against the sensor clock from now on, ns (ROS 2 sources).
+    pub fn set_ros_offset_ns(&mut self, offset: Option<i64>) {
+        self.ros_offset_ns = offset.or(self.ros_offset_ns);
     }
 
     /// Appends `batch`. On the event clock (`slice`), hands every window due to
@@ -96,7 +105,7 @@ impl FrameMaker {
         slice: bool,
         mut on_frame: impl FnMut(Frame) -> ControlFlow<B>,
     ) -> ControlFlow<B> {
-        let Self { ring, slicer, next_seq, clock, window_events } = self;
+        let Self { ring, slicer, next_seq, clock, window_events, ros_offset_ns } = self;
         ring.append_each_clock(batch, |change| {
             if let Some(t_us) = change.restart_at_us() {
                 tracing::warn!(t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
@@ -108,7 +117,7 @@ impl FrameMaker {
             }
             let newest = ring.newest_t_us().unwrap_or(i64::MIN);
             while let Some(window) = slicer.next_frame(ring, newest, window_events) {
-                on_frame(Self::numbered(next_seq, *clock, window, window_events))?;
+                on_frame(Self::numbered(next_seq, *clock, window, window_events, *ros_offset_ns))?;
             }
             ControlFlow::Continue(())
         })
@@ -119,13 +128,13 @@ impl FrameMaker {
     pub fn frame_now(&mut self) -> Option<Frame> {
         let newest = self.ring.newest_t_us()?;
         let window = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
-        Some(Self::numbered(&mut self.next_seq, self.clock, window, &self.window_events))
+        Some(Self::numbered(&mut self.next_seq, self.clock, window, &self.window_events, self.ros_offset_ns))
     }
 
-    fn numbered(next_seq: &mut u64, clock: u64, window: Window, events: &EventBatch) -> Frame {
+    fn numbered(next_seq: &mut u64, clock: u64, window: Window, events: &EventBatch, ros: Option<i64>) -> Frame {
         let seq = *next_seq;
         *next_seq += 1;
-        Frame { seq, clock, window, events: events.clone(), made_at: Instant::now() }
+        Frame { seq, clock, window, events: events.clone(), made_at: Instant::now(), ros_offset_ns: ros }
     }
 
     /// The ring's counters.
@@ -222,6 +231,7 @@ impl TrackStep {
         let result = FrameResult {
             seq: frame.seq,
             window: frame.window,
+            ros_time_ns: frame.ros_offset_ns.map(|o| frame.window.t1_us * 1000 + o),
             events: frame.events.len(),
             keypoints,
             track_ids: update.track_ids,
@@ -292,6 +302,9 @@ pub struct FrameResult {
     pub seq: u64,
     /// The frame's window.
     pub window: Window,
+    /// The frame's time (its window's end) on the ROS clock, ns since the epoch, when the
+    /// events came from ROS 2 packets (their header stamps).
+    pub ros_time_ns: Option<i64>,
     /// Events in it.
     pub events: usize,
     /// Keypoints, strongest first.
@@ -375,6 +388,7 @@ pub fn replay(
     let mut tracking = TrackStep::new(config.tracker, false);
     let mut batch = EventBatch::default();
     while reader.next_batch(&mut batch)? {
+        frames.set_ros_offset_ns(reader.ros_offset_ns());
         let flow = frames.push(&batch, true, |frame| -> ControlFlow<ReplayError> {
             let features = match extractor.extract(&frame) {
                 Ok((features, _)) => features,

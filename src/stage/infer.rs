@@ -155,6 +155,7 @@ mod tests {
             window: Window { t0_us: 0, t1_us: seq as i64 },
             events: EventBatch::default(),
             made_at: Instant::now(),
+            ros_offset_ns: None,
         };
         let features = Features { keypoints: vec![], descriptors: Descriptors::Binary(vec![]), patches: None };
         Inferred { frame, features, timing: StageTiming::default() }

@@ -1,5 +1,6 @@
 # /eventpoint/<camera>/features: a frame's keypoints, strongest first (docs/consumer.md).
-# header.stamp: the frame's time on the event clock (sensor time); header.frame_id: the camera.
+# header.stamp: the frame's time on the ROS clock where its events came from ROS 2 packets
+# (their header stamps), else on the event clock (sensor time); header.frame_id: the camera.
 std_msgs/Header header
 # Layout version of the EventPoint messages.
 uint32 version
