@@ -116,6 +116,55 @@ pub struct Trigger {
     pub rising: bool,
 }
 
+/// Which messages of a ROS 2 log are the decoded topic's EventPackets: the topic asked
+/// for, else the first with EventPackets; the rest are counted by topic.
+#[derive(Default)]
+pub struct TopicFilter {
+    topic: Option<String>,
+    skipped: DecodeReport,
+}
+
+impl TopicFilter {
+    /// Keeps `topic`'s packets (`None`: the first topic's).
+    pub fn new(topic: Option<String>) -> Self {
+        Self { topic, skipped: DecodeReport::default() }
+    }
+
+    /// The topic decoded, once known.
+    pub fn topic(&self) -> Option<&str> {
+        self.topic.as_deref()
+    }
+
+    /// Whether a message on `topic` of ROS 2 type `type_name` (CDR when `cdr`) is one to
+    /// decode; counts it when not.
+    pub fn accept(&mut self, topic: &str, type_name: &str, cdr: bool) -> bool {
+        if type_name != EVENT_PACKET || !cdr {
+            self.skipped.skip(&format!("messages {type_name} on {topic}"), 1);
+            return false;
+        }
+        let decoded = self.topic.get_or_insert_with(|| topic.to_string());
+        if decoded != topic {
+            self.skipped.skip(&format!("event packets on {topic}"), 1);
+            return false;
+        }
+        true
+    }
+
+    /// What was skipped, as a note for errors (empty when nothing was).
+    pub fn losses_note(&self) -> String {
+        self.skipped.losses_note()
+    }
+
+    /// `stream`'s report with the skipped messages added.
+    pub fn report(&self, stream: &PacketStream) -> DecodeReport {
+        let mut r = stream.report();
+        for (k, v) in &self.skipped.skipped {
+            r.skip(k, *v);
+        }
+        r
+    }
+}
+
 /// Bit 31 rollover of `libcaer` times, µs.
 const LIBCAER_ROLLOVER_US: u64 = 1 << 31;
 

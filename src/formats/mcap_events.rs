@@ -9,7 +9,7 @@ use std::io::Read;
 use std::path::PathBuf;
 
 pub use super::event_packet::EVENT_PACKET;
-use super::event_packet::{PacketStream, Trigger, parse_event_packet};
+use super::event_packet::{PacketStream, TopicFilter, Trigger, parse_event_packet};
 use super::{ByteSource, DecodeReport, Decoder, ReadError, ReadOptions};
 use crate::events::{EventBatch, SensorSize};
 
@@ -33,14 +33,12 @@ pub(crate) struct McapDecoder {
     messages: mcap::io::MessageReader<ByteSource>,
     path: PathBuf,
     /// The topic decoded: the one asked for, else the first with event packets.
-    topic: Option<String>,
+    topics: TopicFilter,
     stream: PacketStream,
     /// Event packets of the topic read so far (errors name the packet by it).
     packets: u64,
     /// A packet read ahead (to learn the sensor size on open).
     pending: Option<mcap::Message<'static>>,
-    /// Messages of other topics and types, by what they are.
-    skipped: DecodeReport,
 }
 
 impl McapDecoder {
@@ -49,11 +47,10 @@ impl McapDecoder {
         let mut d = Self {
             messages: mcap::io::MessageReader::new_with_options(src, reader_options()),
             path,
-            topic: options.topic.clone(),
+            topics: TopicFilter::new(options.topic.clone()),
             stream: PacketStream::new(options.sensor, options.out_of_sensor),
             packets: 0,
             pending: None,
-            skipped: DecodeReport::default(),
         };
         // Read up to the first event packet, so the sensor size is known from the start.
         while let Some(m) = d.next_message()? {
@@ -70,7 +67,7 @@ impl McapDecoder {
             return Err(ReadError::corrupt(
                 &d.path,
                 0,
-                format!("no event packets on topic {topic}{}", d.skipped.losses_note()),
+                format!("no event packets on topic {topic}{}", d.topics.losses_note()),
             ));
         }
         Ok(d)
@@ -90,16 +87,7 @@ impl McapDecoder {
     /// Whether `m` is an EventPacket of the decoded topic; counts the rest by topic.
     fn is_event_packet(&mut self, m: &mcap::Message) -> bool {
         let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-        if schema != EVENT_PACKET || m.channel.message_encoding != "cdr" {
-            self.skipped.skip(&format!("messages {schema} on {}", m.channel.topic), 1);
-            return false;
-        }
-        let topic = self.topic.get_or_insert_with(|| m.channel.topic.clone());
-        if *topic != m.channel.topic {
-            self.skipped.skip(&format!("event packets on {}", m.channel.topic), 1);
-            return false;
-        }
-        true
+        self.topics.accept(&m.channel.topic, schema, m.channel.message_encoding == "cdr")
     }
 
     fn bad(&self, m: &mcap::Message, what: String) -> ReadError {
@@ -137,11 +125,7 @@ impl Decoder for McapDecoder {
     }
 
     fn report(&self) -> DecodeReport {
-        let mut r = self.stream.report();
-        for (k, v) in &self.skipped.skipped {
-            r.skip(k, *v);
-        }
-        r
+        self.topics.report(&self.stream)
     }
 
     fn take_triggers(&mut self) -> Vec<Trigger> {

@@ -9,7 +9,7 @@
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
-use super::event_packet::{EVENT_PACKET, PacketStream, Trigger, parse_event_packet};
+use super::event_packet::{PacketStream, TopicFilter, Trigger, parse_event_packet};
 use super::{ByteSource, DecodeReport, Decoder, ReadError, ReadOptions};
 use crate::events::{EventBatch, SensorSize};
 
@@ -141,7 +141,7 @@ impl EventPackets {
 
     /// The topic read.
     pub fn topic(&self) -> Option<&str> {
-        self.decoder.topic.as_deref()
+        self.decoder.topics.topic()
     }
 
     /// The next packet, `None` at the end.
@@ -154,11 +154,10 @@ impl EventPackets {
 pub(crate) struct Rosbag2Decoder {
     files: VecDeque<PathBuf>,
     current: Option<FileMessages>,
-    topic: Option<String>,
+    topics: TopicFilter,
     stream: PacketStream,
     /// A packet read ahead (to learn the sensor size on open).
     pending: Option<(PathBuf, Message)>,
-    skipped: DecodeReport,
 }
 
 impl Rosbag2Decoder {
@@ -199,10 +198,9 @@ impl Rosbag2Decoder {
         let mut d = Self {
             files,
             current: None,
-            topic: options.topic.clone(),
+            topics: TopicFilter::new(options.topic.clone()),
             stream: PacketStream::new(options.sensor, options.out_of_sensor),
             pending: None,
-            skipped: DecodeReport::default(),
         };
         // The first packet, read ahead so the sensor size is known from the start.
         if let Some((file, m)) = d.next_packet()? {
@@ -215,7 +213,7 @@ impl Rosbag2Decoder {
                 Some(topic) => format!("no event packets on topic {topic}"),
                 None => "no event_camera_msgs/msg/EventPacket messages".into(),
             };
-            return Err(ReadError::corrupt(path, 0, format!("{what}{}", d.skipped.losses_note())));
+            return Err(ReadError::corrupt(path, 0, format!("{what}{}", d.topics.losses_note())));
         }
         Ok(d)
     }
@@ -237,16 +235,10 @@ impl Rosbag2Decoder {
                 self.current = None;
                 continue;
             };
-            if m.type_name != EVENT_PACKET {
-                self.skipped.skip(&format!("messages {} on {}", m.type_name, m.topic), 1);
-                continue;
+            // rosbag2 records ROS 2 messages as CDR (each topic's `serialization_format`).
+            if self.topics.accept(&m.topic, &m.type_name, true) {
+                return Ok(Some((current.path().to_path_buf(), m)));
             }
-            let topic = self.topic.get_or_insert_with(|| m.topic.clone());
-            if *topic != m.topic {
-                self.skipped.skip(&format!("event packets on {}", m.topic), 1);
-                continue;
-            }
-            return Ok(Some((current.path().to_path_buf(), m)));
         }
     }
 
@@ -279,11 +271,7 @@ impl Decoder for Rosbag2Decoder {
     }
 
     fn report(&self) -> DecodeReport {
-        let mut r = self.stream.report();
-        for (k, v) in &self.skipped.skipped {
-            r.skip(k, *v);
-        }
-        r
+        self.topics.report(&self.stream)
     }
 
     fn take_triggers(&mut self) -> Vec<Trigger> {
