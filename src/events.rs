@@ -69,6 +69,51 @@ pub struct Event {
     pub on: bool,
 }
 
+/// An external trigger edge: a signal on one of the sensor's trigger inputs, kept apart
+/// from the brightness-change events (EVT3 `EXT_TRIGGER` words, ROS 2 `trigger` packets).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Trigger {
+    /// Time, µs, in the recording's clock (as the CD events' `t_us`).
+    pub t_us: i64,
+    /// Which trigger input.
+    pub id: u16,
+    /// Rising (true) or falling edge.
+    pub rising: bool,
+}
+
+/// Trigger edges a decoder has read and its caller not yet taken, at most
+/// [`PendingTriggers::CAPACITY`]: a caller that never takes them (one that reads only CD
+/// events) costs bounded memory, and the edges beyond are counted, not kept silently.
+#[derive(Clone, Debug, Default)]
+pub struct PendingTriggers {
+    edges: Vec<Trigger>,
+    overflowed: u64,
+}
+
+impl PendingTriggers {
+    /// Most edges kept between two [`take`](Self::take)s.
+    pub const CAPACITY: usize = 1 << 16;
+
+    /// Keeps `edge`, or counts it when [`Self::CAPACITY`] edges wait already.
+    pub fn push(&mut self, edge: Trigger) {
+        if self.edges.len() < Self::CAPACITY {
+            self.edges.push(edge);
+        } else {
+            self.overflowed += 1;
+        }
+    }
+
+    /// The edges kept since the last call, in order.
+    pub fn take(&mut self) -> Vec<Trigger> {
+        std::mem::take(&mut self.edges)
+    }
+
+    /// Edges not kept because none were taken for too long.
+    pub fn overflowed(&self) -> u64 {
+        self.overflowed
+    }
+}
+
 /// Events stored column by column (struct of arrays), the unit every stage passes on.
 ///
 /// Columns always have equal length. Polarity is `1` for ON and `0` for OFF.

@@ -179,6 +179,9 @@ fn what_was_skipped_is_reported() {
     let mut r = EventReader::open(dir.join("mcap/ros2_eventpacket_evt3.mcap"), &ReadOptions::default()).unwrap();
     r.read_all().unwrap();
     assert_eq!(r.report().trigger_events, 2, "the README's two external-trigger words");
+    let triggers = r.take_triggers();
+    assert_eq!(triggers.len(), 2, "kept as triggers, not only counted: {triggers:?}");
+    assert!(triggers.iter().all(|t| (14_224_870..=15_476_187).contains(&t.t_us)), "on the sensor clock: {triggers:?}");
     let mut r = EventReader::open(dir.join("prophesee/imx636_sky_evt3.raw"), &ReadOptions::default()).unwrap();
     r.read_all().unwrap();
     assert_eq!(r.report().time_rollovers, 1, "the 24-bit counter wraps once in 11..22 s");

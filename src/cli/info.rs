@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
+use eventpoint::events::Trigger;
 use eventpoint::formats::{DecodeReport, EventReader, Format};
 use eventpoint::stats::StreamStats;
 use eventpoint::{EventBatch, SensorSize};
@@ -35,16 +36,41 @@ struct Info {
     rate_ev_s: f64,
     on_fraction: f64,
     monotonic: bool,
+    /// External-trigger edges (formats that carry them apart from the CD events).
+    triggers: TriggerStats,
     report: DecodeReport,
+}
+
+/// The trigger edges of a file, by input.
+#[derive(Default, Serialize)]
+struct TriggerStats {
+    count: u64,
+    first_us: Option<i64>,
+    last_us: Option<i64>,
+    /// Per trigger input: (rising, falling) edges.
+    by_input: std::collections::BTreeMap<u16, (u64, u64)>,
+}
+
+impl TriggerStats {
+    fn add(&mut self, edges: &[Trigger]) {
+        for edge in edges {
+            self.count += 1;
+            self.first_us.get_or_insert(edge.t_us);
+            self.last_us = Some(edge.t_us);
+            let (rising, falling) = self.by_input.entry(edge.id).or_default();
+            *if edge.rising { rising } else { falling } += 1;
+        }
+    }
 }
 
 pub fn run(args: Args) -> Result<()> {
     let bar = super::file_progress(&args.file);
     let mut reader = EventReader::open(&args.file, &args.input.options())?;
-    let mut stats = StreamStats::default();
+    let (mut stats, mut triggers) = (StreamStats::default(), TriggerStats::default());
     let mut batch = EventBatch::default();
     while reader.next_batch(&mut batch)? {
         stats.add(&batch);
+        triggers.add(&reader.take_triggers());
         bar.set_position(reader.position());
     }
     bar.finish_and_clear();
@@ -57,6 +83,7 @@ pub fn run(args: Args) -> Result<()> {
         rate_ev_s: stats.rate_ev_s(),
         on_fraction: stats.on_fraction(),
         monotonic: stats.time_backsteps == 0,
+        triggers,
         report: reader.report(),
         stats,
     };
@@ -98,8 +125,13 @@ fn print_text(i: &Info) {
     if r.time_rollovers > 0 {
         println!("rollovers  {} timestamp counter wraps unwrapped", r.time_rollovers);
     }
-    if r.trigger_events > 0 {
-        println!("triggers   {} external-trigger events (not returned)", r.trigger_events);
+    let t = &i.triggers;
+    if t.count > 0 {
+        let inputs: Vec<String> =
+            t.by_input.iter().map(|(id, (up, down))| format!("input {id}: {up} rising, {down} falling")).collect();
+        println!("triggers   {} edges, {} .. {} us ({})", t.count, opt(t.first_us), opt(t.last_us), inputs.join("; "));
+    } else if r.trigger_events > 0 {
+        println!("triggers   {} external-trigger events (counted; this format's are not decoded)", r.trigger_events);
     }
     for (kind, n) in &r.skipped {
         println!("skipped    {n} {kind}");

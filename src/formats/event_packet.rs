@@ -24,7 +24,7 @@ use std::path::Path;
 
 use super::evt3::Evt3Decoder;
 use super::{DecodeReport, OutOfSensor, ReadError};
-use crate::events::{EventBatch, SensorSize};
+use crate::events::{EventBatch, PendingTriggers, SensorSize, Trigger};
 
 /// The ROS 2 message type of event packets.
 pub const EVENT_PACKET: &str = "event_camera_msgs/msg/EventPacket";
@@ -105,17 +105,6 @@ pub fn parse_event_packet(data: &[u8]) -> Result<EventPacket<'_>, String> {
     Ok(EventPacket { stamp_ns, width, height, encoding, time_base, big_endian, events })
 }
 
-/// An external trigger edge (a `trigger` packet's entry).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-pub struct Trigger {
-    /// Time, µs.
-    pub t_us: i64,
-    /// Which trigger input.
-    pub id: u16,
-    /// Rising (true) or falling edge.
-    pub rising: bool,
-}
-
 /// Which messages of a ROS 2 log are the decoded topic's EventPackets: the topic asked
 /// for, else the first with EventPackets; the rest are counted by topic.
 #[derive(Default)]
@@ -176,7 +165,7 @@ pub struct PacketStream {
     policy: OutOfSensor,
     evt3: Option<Evt3Decoder>,
     report: DecodeReport,
-    triggers: Vec<Trigger>,
+    triggers: PendingTriggers,
     packets: u64,
     ros_offset_ns: Option<i64>,
 }
@@ -190,7 +179,7 @@ impl PacketStream {
             policy,
             evt3: None,
             report: DecodeReport::default(),
-            triggers: Vec::new(),
+            triggers: PendingTriggers::default(),
             packets: 0,
             ros_offset_ns: None,
         }
@@ -226,12 +215,18 @@ impl PacketStream {
         for (k, v) in &self.report.skipped {
             r.skip(k, *v);
         }
+        r.skip_untaken_triggers(&self.triggers);
         r
     }
 
-    /// The trigger edges decoded since the last call.
+    /// The trigger edges decoded since the last call (`trigger` packets, and `evt3`
+    /// packets' EXT_TRIGGER words), in order.
     pub fn take_triggers(&mut self) -> Vec<Trigger> {
-        std::mem::take(&mut self.triggers)
+        let mut edges = self.triggers.take();
+        if let Some(words) = &mut self.evt3 {
+            edges.extend(words.take_triggers());
+        }
+        edges
     }
 
     /// Counts a packet that is skipped (`what`, e.g. "packets encoded x on /topic").

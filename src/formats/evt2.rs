@@ -4,13 +4,14 @@
 //! As for EVT3 (OpenEB semantics): words before the first `TIME_HIGH` are skipped and
 //! counted; a `TIME_HIGH` that falls by more than half its range is a rollover of the
 //! 34-bit counter and is unwrapped. The files carry no geometry line: the sensor comes
-//! from the plugin name in the header, or from `--sensor`.
+//! from the plugin name in the header, or from `--sensor`. `EXT_TRIGGER` words are kept
+//! apart as [`Trigger`]s.
 
 use std::path::PathBuf;
 
 use super::prophesee_header::PropheseeHeader;
 use super::{ByteSource, DecodeReport, Decoder, OutOfSensor, ReadError, ReadOptions};
-use crate::events::{EventBatch, SensorSize};
+use crate::events::{EventBatch, PendingTriggers, SensorSize, Trigger};
 
 const HIGH_HALF_RANGE: u32 = 1 << 27;
 const ROLLOVER_US: i64 = 1 << 34;
@@ -28,6 +29,7 @@ pub(crate) struct Evt2Decoder {
     others: u64,
     continued: u64,
     reserved: u64,
+    triggers: PendingTriggers,
 }
 
 impl Evt2Decoder {
@@ -45,6 +47,7 @@ impl Evt2Decoder {
             others: 0,
             continued: 0,
             reserved: 0,
+            triggers: PendingTriggers::default(),
         })
     }
 }
@@ -107,7 +110,13 @@ impl Decoder for Evt2Decoder {
                     high = new_high;
                     base = epoch + ((high as i64) << 6);
                 }
-                0xa => triggers += 1,
+                0xa => {
+                    // EXT_TRIGGER: the time's 6 low bits at 27..22, the input at 12..8,
+                    // the edge in bit 0.
+                    let t_us = base + ((w >> 22) & 0x3f) as i64;
+                    self.triggers.push(Trigger { t_us, id: ((w >> 8) & 0x1f) as u16, rising: w & 1 == 1 });
+                    triggers += 1;
+                }
                 0xe => others += 1,
                 0xf => continued += 1,
                 _ => reserved += 1,
@@ -143,6 +152,11 @@ impl Decoder for Evt2Decoder {
                 r.skip(kind, n);
             }
         }
+        r.skip_untaken_triggers(&self.triggers);
         r
+    }
+
+    fn take_triggers(&mut self) -> Vec<Trigger> {
+        self.triggers.take()
     }
 }

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use super::prophesee_header::PropheseeHeader;
 use super::{ByteSource, DecodeReport, Decoder, EventWriter, OutOfSensor, ReadError, ReadOptions, WriteError};
-use crate::events::{EventBatch, SensorSize};
+use crate::events::{EventBatch, PendingTriggers, SensorSize, Trigger};
 
 const TIME_HIGH_HALF_RANGE: u16 = 1 << 11;
 const ROLLOVER_US: i64 = 1 << 24;
@@ -94,6 +94,8 @@ pub struct Evt3Decoder {
     scratch: Box<Scratch>,
     /// When the AVX-512 chunk decoder is used; `None` where the CPU lacks it.
     chunk_offers: Option<ChunkOffers>,
+    /// EXT_TRIGGER edges not yet taken.
+    triggers: PendingTriggers,
 }
 
 impl Evt3Decoder {
@@ -117,6 +119,7 @@ impl Evt3Decoder {
             skipped_by_type: [0; 16],
             scratch,
             chunk_offers: ChunkOffers::for_this_cpu(),
+            triggers: PendingTriggers::default(),
         }
     }
 
@@ -138,7 +141,13 @@ impl Evt3Decoder {
         if self.before_time_high > 0 {
             r.skip("before_first_time_high", self.before_time_high);
         }
+        r.skip_untaken_triggers(&self.triggers);
         r
+    }
+
+    /// The EXT_TRIGGER edges decoded since the last call, in order.
+    pub fn take_triggers(&mut self) -> Vec<Trigger> {
+        self.triggers.take()
     }
 
     /// Decodes the whole words of `bytes` (an odd trailing byte is ignored; the caller
@@ -187,8 +196,11 @@ impl Evt3Decoder {
     /// Decodes one block into the scratch columns; returns the number of events.
     fn decode_block(&mut self, block: &[u8], offset: u64, path: &Path) -> Result<usize, ReadError> {
         let epoch_at_start = self.registers.epoch;
-        let y_at_start = self.registers.y as u16;
+        let (registers_at_start, y_at_start) = (self.registers, self.registers.y as u16);
         let (n, tally) = decode_words(&mut self.registers, &mut self.scratch, block, self.chunk_offers.as_mut());
+        if tally & 0xffff > 0 {
+            self.keep_triggers(registers_at_start, block);
+        }
         let s = &mut *self.scratch;
         let (x_max, y_max) = unpack_addresses(&s.xyp[..n], &mut s.x[..n], &mut s.y[..n], &mut s.p[..n]);
         self.report.time_rollovers += ((self.registers.epoch - epoch_at_start) / ROLLOVER_US) as u64;
@@ -203,6 +215,28 @@ impl Evt3Decoder {
             }
         }
         Ok(n)
+    }
+
+    /// Keeps the EXT_TRIGGER words of `block` as [`Trigger`]s: the block's time words
+    /// followed again from `start` (the registers before it), as the word loop does.
+    /// Triggers are rare, so this second pass costs only blocks that have one.
+    #[cold]
+    fn keep_triggers(&mut self, start: Registers, block: &[u8]) {
+        let (mut time, mut epoch) = (start.time, start.epoch);
+        for pair in block.chunks_exact(2) {
+            let w = u16::from_le_bytes([pair[0], pair[1]]);
+            let kind = (w >> 12) as usize;
+            let value = (w & 0xfff) as i64;
+            if kind == 0x8 && (time >> 12) - value > TIME_HIGH_HALF_RANGE as i64 {
+                epoch += ROLLOVER_US;
+            }
+            let (keep, scale) = TIME_RULE[kind];
+            time = (time & keep) | (value * scale);
+            if kind == 0xa {
+                // EXT_TRIGGER: the input at bits 11..8, the edge in bit 0.
+                self.triggers.push(Trigger { t_us: epoch + time, id: (w >> 8) & 0xf, rising: w & 1 == 1 });
+            }
+        }
     }
 
     /// Removes the scratch events outside the sensor (policy `Drop`), or names the first
@@ -1076,6 +1110,10 @@ impl Decoder for Evt3FileDecoder {
     fn report(&self) -> DecodeReport {
         self.words.report()
     }
+
+    fn take_triggers(&mut self) -> Vec<Trigger> {
+        self.words.take_triggers()
+    }
 }
 
 /// Writes EVT 3.0 with a `%` header: `TIME_HIGH`, `TIME_LOW`, `ADDR_Y` when they change,
@@ -1298,6 +1336,68 @@ mod tests {
             let kept = crate::formats::fuzzing::evt3_decoders_agree(&bytes, None);
             assert!(kept > 10_000, "case {case}: {kept} events");
         }
+    }
+
+    /// EXT_TRIGGER words come out as [`Trigger`]s with the times, inputs and edges the
+    /// `evt3` crate reads, through every chunk decoder this CPU has and the word loop,
+    /// in a stream of CD, vector and time words with a rollover, decoded in pieces.
+    #[test]
+    fn ext_trigger_words_are_kept_as_the_evt3_crate_reads_them() {
+        let mut rng = crate::rng::Rng::new(11);
+        let mut high = 0u16;
+        let mut words = vec![0x8000u16];
+        for i in 0..120_000 {
+            let v = rng.below(1 << 12) as u16;
+            if i == 60_000 {
+                // Past the top of the 24-bit counter (reached by now): a rollover.
+                high = 0x003;
+                words.push(0x8000 | high);
+            }
+            words.push(match rng.below(100) {
+                0..=1 => 0xa000 | v & 0xf01,
+                2..=11 => {
+                    high = (high + rng.below(3) as u16).min(0xfff);
+                    0x8000 | high
+                }
+                12..=39 => 0x6000 | v,
+                40..=54 => v & 0x7ff,
+                55..=59 => 0x3000 | v,
+                60..=64 => 0x4000 | 1 << rng.below(12),
+                _ => 0x2000 | v & 0x7ff,
+            });
+        }
+        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+
+        let (mut cd, mut reference) = (Vec::new(), Vec::new());
+        evt3::Evt3Decoder::new().decode_buffer(&words, &mut cd, &mut reference);
+        let reference: Vec<Trigger> = reference
+            .iter()
+            .map(|t| Trigger { t_us: t.timestamp as i64, id: t.id as u16, rising: t.value == 1 })
+            .collect();
+        assert!(reference.len() > 1500, "{} triggers", reference.len());
+        assert!(reference.iter().any(|t| t.t_us >= ROLLOVER_US), "the stream rolls over");
+
+        let decode = |decoder: Evt3Decoder| {
+            let (mut decoder, mut out, mut triggers) = (decoder, EventBatch::default(), Vec::new());
+            // Uneven pieces: a block boundary falls anywhere, also between a time word
+            // and the trigger after it.
+            for piece in bytes.chunks(2 * 777) {
+                decoder.decode(piece, 0, Path::new("w"), &mut out).unwrap();
+                triggers.extend(decoder.take_triggers());
+            }
+            assert_eq!(decoder.report().trigger_events, triggers.len() as u64);
+            triggers
+        };
+        for level in crate::simd::Level::all_supported() {
+            let triggers = crate::simd::with_level(level, || {
+                eprintln!("SIMD level {}: {}", level.name(), kernel_name());
+                decode(Evt3Decoder::new(None, OutOfSensor::Error, 0))
+            })
+            .unwrap();
+            assert_eq!(triggers, reference, "level {}", level.name());
+        }
+        let word_loop = decode(Evt3Decoder::new(None, OutOfSensor::Error, 0).word_loop_only());
+        assert_eq!(word_loop, reference, "word loop");
     }
 
     #[test]

@@ -9,8 +9,9 @@ use std::io::Read;
 use std::path::PathBuf;
 
 pub use super::event_packet::EVENT_PACKET;
-use super::event_packet::{PacketStream, TopicFilter, Trigger, parse_event_packet};
+use super::event_packet::{PacketStream, TopicFilter, parse_event_packet};
 use super::{ByteSource, DecodeReport, Decoder, ReadError, ReadOptions};
+use crate::events::Trigger;
 use crate::events::{EventBatch, SensorSize};
 
 /// The first bytes of every MCAP file.

@@ -9,8 +9,9 @@
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
-use super::event_packet::{PacketStream, TopicFilter, Trigger, parse_event_packet};
+use super::event_packet::{PacketStream, TopicFilter, parse_event_packet};
 use super::{ByteSource, DecodeReport, Decoder, ReadError, ReadOptions};
+use crate::events::Trigger;
 use crate::events::{EventBatch, SensorSize};
 
 /// The first bytes of an SQLite database (a `.db3` bag file).
