@@ -22,6 +22,11 @@ use crate::stage::ring::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
 /// arrive smoothly rather than in bursts.
 const PACED_BATCH_EVENTS: usize = 8192;
 
+/// Longest stretch of event time one paced batch carries: a sparse scene's 8192 events
+/// may span 70 ms, which would reach the slicer as one burst of several frames (and
+/// overflow the frame queue) where a camera delivers a packet every millisecond or so.
+const PACED_BATCH_SPAN_US: i64 = 1000;
+
 /// An event file to replay.
 pub struct FileSource {
     path: PathBuf,
@@ -80,20 +85,28 @@ impl FileSource {
                     paced_from = Some((Instant::now(), batch.t_us[0]));
                 }
                 last = Some(newest);
-                if let Some((wall, first)) = paced_from.filter(|_| self.wall_per_event_s > 0.0) {
-                    // Paced on the event clock: this batch is due when its last event is.
-                    let due =
-                        Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * self.wall_per_event_s).max(0.0));
-                    if let Some(wait) = due.checked_sub(wall.elapsed()) {
-                        std::thread::sleep(wait);
+                let paced = paced_from.filter(|_| self.wall_per_event_s > 0.0);
+                let pieces = match paced {
+                    Some(_) => split_by_span(batch, PACED_BATCH_SPAN_US),
+                    None => vec![batch],
+                };
+                for piece in pieces {
+                    if let Some((wall, first)) = paced {
+                        // Paced on the event clock: a piece is due when its last event is.
+                        let newest = *piece.t_us.last().expect("non-empty piece");
+                        let due =
+                            Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * self.wall_per_event_s).max(0.0));
+                        if let Some(wait) = due.checked_sub(wall.elapsed()) {
+                            std::thread::sleep(wait);
+                        }
                     }
+                    let events = piece.len() as u64;
+                    if out.blocking_send(Ingest::Events(piece, reader.ros_offset_ns())).is_err() {
+                        // The stages have stopped (an error, reported by them).
+                        return Ok(());
+                    }
+                    board.update(|s| s.events += events);
                 }
-                let events = batch.len() as u64;
-                if out.blocking_send(Ingest::Events(batch, reader.ros_offset_ns())).is_err() {
-                    // The stages have stopped (an error, reported by them).
-                    return Ok(());
-                }
-                board.update(|s| s.events += events);
             }
             let report = reader.report();
             board.update(|s| s.decode = report);
@@ -103,5 +116,44 @@ impl FileSource {
                 _ => return Ok(()),
             }
         }
+    }
+}
+
+/// `batch` cut into consecutive pieces, each starting a new piece where an event lies
+/// `span_us` or more after the piece's first (a batch within the span stays whole).
+fn split_by_span(batch: crate::events::EventBatch, span_us: i64) -> Vec<crate::events::EventBatch> {
+    let t = &batch.t_us;
+    if t.is_empty() || t[t.len() - 1] - t[0] < span_us {
+        return vec![batch];
+    }
+    let mut pieces = Vec::new();
+    let mut start = 0;
+    for i in 1..t.len() {
+        if t[i] - t[start] >= span_us {
+            pieces.push(batch.slice(start..i));
+            start = i;
+        }
+    }
+    pieces.push(batch.slice(start..t.len()));
+    pieces
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::events::EventBatch;
+
+    #[test]
+    fn a_sparse_batch_is_cut_into_pieces_of_at_most_the_span() {
+        let mut batch = EventBatch::default();
+        for t_us in [0, 400, 999, 1000, 2500, 2600, 9000] {
+            batch.push_raw(t_us, 1, 2, true);
+        }
+        let pieces = split_by_span(batch.clone(), 1000);
+        let times: Vec<Vec<i64>> = pieces.iter().map(|p| p.t_us.clone()).collect();
+        assert_eq!(times, vec![vec![0, 400, 999], vec![1000], vec![2500, 2600], vec![9000]]);
+        assert_eq!(pieces.iter().map(EventBatch::len).sum::<usize>(), batch.len(), "no event lost");
+        let dense = batch.slice(0..3);
+        assert_eq!(split_by_span(dense, 1000).len(), 1, "a batch within the span stays whole");
     }
 }
