@@ -29,6 +29,44 @@ enum Protocol {
     /// The daemon itself (its config file, pacing, slicer, model, tracker) over simulated
     /// sequences; every published homography scored against the truth.
     Track(TrackArgs),
+    /// The paper's stereo protocol on DSEC sequences (Sec. 4.2): left ↔ right matches
+    /// scored by the ground-truth disparity at σ = 3, 6, 9 px. Needs the `dsec` feature.
+    Dsec(DsecArgs),
+}
+
+/// Arguments of `eventpoint eval dsec`.
+#[derive(clap::Args)]
+struct DsecArgs {
+    /// DSEC sequence folders (events/{left,right}/{events,rectify_map}.h5,
+    /// calibration/cam_to_cam.yaml, disparity/{event/*.png,timestamps.txt}), as DSEC
+    /// distributes them or as `eventpoint simulate --stereo` writes them.
+    #[arg(required = true, num_args = 1..)]
+    sequences: Vec<PathBuf>,
+    /// Models to evaluate (ONNX; default: the shipped model, built into the binary).
+    #[arg(long, num_args = 1..)]
+    model: Vec<PathBuf>,
+    /// Evaluate no model when no `--model` is given (baselines only).
+    #[arg(long, conflicts_with = "model")]
+    no_model: bool,
+    /// Classical baselines on the same frames (orb, sift; the event-corner detectors).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    baselines: Vec<Baseline>,
+    /// Each frame's window before its disparity time, ms (the paper: 50).
+    #[arg(long, default_value_t = 50.0)]
+    window_ms: f64,
+    /// At most this many disparity times per sequence, spread evenly (0: all).
+    #[arg(long, default_value_t = 0)]
+    max_frames: usize,
+    /// Leave every method's matches where its detector put them (no patch refinement).
+    #[arg(long)]
+    no_refine: bool,
+    /// Rectified matching: candidates within this many pixels of a keypoint's row, at a
+    /// disparity from 0 to half the width (0: match over the whole frame).
+    #[arg(long, default_value_t = 2.0)]
+    row_band_px: f32,
+    /// Folder for `dsec.md` and `dsec.json`.
+    #[arg(long, default_value = "out/eval/dsec")]
+    out: PathBuf,
 }
 
 /// Arguments of `eventpoint eval track`.
@@ -171,7 +209,76 @@ pub fn run(args: Args) -> Result<()> {
         Protocol::Planar(a) => planar(a),
         Protocol::Rpg(a) => rpg(a),
         Protocol::Track(a) => track(a),
+        Protocol::Dsec(a) => dsec(a),
     }
+}
+
+#[cfg(not(feature = "dsec"))]
+fn dsec(_args: DsecArgs) -> Result<()> {
+    anyhow::bail!("DSEC sequences are HDF5: build with `--features dsec` (scripts/setup installs libhdf5-dev)")
+}
+
+#[cfg(feature = "dsec")]
+fn dsec(args: DsecArgs) -> Result<()> {
+    use eventpoint::eval::dsec::{DsecProtocol, evaluate, markdown_table};
+    use eventpoint::formats::dsec_stereo::StereoSequence;
+    if args.no_model && args.baselines.is_empty() {
+        anyhow::bail!("nothing to evaluate: --no-model needs --baselines");
+    }
+    if let Some(b) = args.baselines.iter().find(|b| b.is_dense()) {
+        anyhow::bail!("{} aligns whole frames by a homography and has no matches to score", b.name());
+    }
+    let sequences: Vec<StereoSequence> =
+        args.sequences.iter().map(|dir| StereoSequence::open(dir)).collect::<Result<_, _>>()?;
+    let protocol = DsecProtocol {
+        window_ms: args.window_ms,
+        max_frames: args.max_frames,
+        row_band_px: (args.row_band_px > 0.0).then_some(args.row_band_px),
+    };
+    let own_params = |mut params: PairParams| {
+        if args.no_refine {
+            params.refine = None;
+        }
+        params
+    };
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} frame pairs, {elapsed} {msg}").expect("template"),
+    );
+    let mut results = Vec::new();
+    let mut run = |name: &str, method: &mut Method, params: &PairParams| -> Result<()> {
+        for sequence in &sequences {
+            bar.set_message(format!("{name} on {}", sequence.dir.display()));
+            let result = evaluate(method, sequence, &protocol, params, |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })?;
+            results.push((name.to_string(), result));
+        }
+        Ok(())
+    };
+    for (mut model, name) in models_to_run(&args.model, args.no_model)? {
+        let params = own_params(PairParams::for_model(model.info()));
+        run(&name, &mut Method::Model(&mut model), &params)?;
+    }
+    if !args.baselines.is_empty() {
+        let mut worker = CvWorker::start()?;
+        for b in &args.baselines {
+            run(b.name(), &mut Method::Baseline(*b, &mut worker), &own_params(PairParams::default()))?;
+        }
+    }
+    bar.finish_and_clear();
+    let rows: Vec<_> = results.iter().map(|(m, r)| (m.clone(), r.summary.clone())).collect();
+    let table = markdown_table(&rows);
+    print!("{table}");
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(args.out.join("dsec.md"), &table)?;
+    let json: Vec<_> = results
+        .iter()
+        .map(|(m, r)| serde_json::json!({"method": m, "protocol": protocol, "summary": r.summary, "pairs": r.pairs}))
+        .collect();
+    std::fs::write(args.out.join("dsec.json"), serde_json::to_string_pretty(&json)?)?;
+    println!("saved {}", args.out.join("dsec.{md,json}").display());
+    Ok(())
 }
 
 /// Textures named on the command line: procedural kinds, else image files.

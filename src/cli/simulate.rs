@@ -72,6 +72,41 @@ pub struct Args {
     /// Also save the texture as a PNG here.
     #[arg(long)]
     pub texture_png: Option<PathBuf>,
+    /// A stereo pair in DSEC's layout instead (`--out` is the sequence folder: events,
+    /// rectification maps, calibration, exact disparity maps), for `eval dsec`. Needs
+    /// the `dsec` feature.
+    #[arg(long)]
+    pub stereo: bool,
+    #[cfg(feature = "dsec")]
+    #[command(flatten)]
+    pub rig: StereoArgs,
+}
+
+/// The stereo rig of `simulate --stereo`.
+#[cfg(feature = "dsec")]
+#[derive(clap::Args)]
+pub struct StereoArgs {
+    /// The plane the rig looks at.
+    #[arg(long, value_enum, default_value = "fronto", requires = "stereo")]
+    pub plane: eventpoint::sim::stereo::Plane,
+    /// Lighting: dark scenes are dim and noisy, as the paper's night sequences.
+    #[arg(long, value_enum, default_value = "bright", requires = "stereo")]
+    pub lighting: eventpoint::sim::stereo::Lighting,
+    /// Distance to the plane at the view's centre, metres.
+    #[arg(long, default_value_t = 6.0, requires = "stereo")]
+    pub depth_m: f64,
+    /// Distance between the two cameras, metres (DSEC's: 0.6).
+    #[arg(long, default_value_t = 0.6, requires = "stereo")]
+    pub baseline_m: f64,
+    /// Focal length, pixels (default: 0.875 × the sensor width, as DSEC's).
+    #[arg(long, requires = "stereo")]
+    pub focal_px: Option<f64>,
+    /// Radial distortion k1 of the right camera, undone by its rectification map (0: none).
+    #[arg(long, default_value_t = -0.05, requires = "stereo", allow_negative_numbers = true)]
+    pub right_k1: f64,
+    /// Disparity maps per second (DSEC: 10).
+    #[arg(long, default_value_t = 10.0, requires = "stereo")]
+    pub disparity_hz: f64,
 }
 
 impl Args {
@@ -148,7 +183,53 @@ pub fn simulate(args: &Args) -> Result<Outcome> {
     Ok(Outcome { scene, events, wall_s, gt_path })
 }
 
+/// `simulate --stereo`: the pair into a DSEC sequence folder.
+#[cfg(feature = "dsec")]
+fn stereo(args: &Args) -> Result<()> {
+    use eventpoint::sim::stereo::{StereoConfig, simulate};
+    let mut scene = args.scene_config()?;
+    if args.texture == "shapes" && args.config.is_none() {
+        // The planar default is the training's; the stereo fixture is scored, so it
+        // takes the procedural kind no training uses.
+        scene.texture = TextureSource::Procedural(eventpoint::sim::stereo::DEFAULT_TEXTURE);
+    }
+    let rig = &args.rig;
+    let config = StereoConfig {
+        scene,
+        plane: rig.plane,
+        depth_m: rig.depth_m,
+        baseline_m: rig.baseline_m,
+        focal_px: rig.focal_px,
+        right_k1: rig.right_k1,
+        lighting: rig.lighting,
+        disparity_hz: rig.disparity_hz,
+        duration_us: args.duration_ms.max(0) * 1000,
+    };
+    let started = Instant::now();
+    let summary = simulate(&config, &args.out)?;
+    let [dl, dr] = summary.disparity_range_px;
+    println!(
+        "{}: stereo pair of {} (left {} events, right {}; {} moved off the sensor by the distortion), disparity {dl:.1}..{dr:.1} px, {} maps, simulated in {:.1} s",
+        args.out.display(),
+        config.scene.sensor,
+        summary.events[0],
+        summary.events[1],
+        summary.distorted_off_sensor,
+        summary.disparity_maps,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 pub fn run(args: Args) -> Result<()> {
+    if args.stereo {
+        #[cfg(feature = "dsec")]
+        return stereo(&args);
+        #[cfg(not(feature = "dsec"))]
+        anyhow::bail!(
+            "--stereo writes DSEC's HDF5 layout: build with `--features dsec` (scripts/setup installs libhdf5-dev)"
+        );
+    }
     let o = simulate(&args)?;
     let sim_s = args.duration_ms as f64 * 1e-3;
     println!(

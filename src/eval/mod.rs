@@ -9,6 +9,8 @@
 
 pub mod baseline;
 pub mod corners;
+#[cfg(feature = "dsec")]
+pub mod dsec;
 pub mod metrics;
 pub mod planar;
 pub mod plot;

@@ -35,7 +35,10 @@ pub struct DetectorParams {
     pub threshold: f32,
     /// Non-maximum suppression radius, pixels (a square window of side 2r + 1).
     pub nms_radius: usize,
-    /// Keypoints closer than this to the frame's edge are dropped, pixels.
+    /// Keypoints closer than this to the frame's edge are dropped, pixels. The default,
+    /// one descriptor cell: nearer the edge the network sees its zero padding and the
+    /// refinement's patches leave the frame, and such keypoints mismatch (on the stereo
+    /// fixture of `eval dsec`, 4 px kept 3–7 % more wrong matches than 8).
     pub border: usize,
     /// Keep at most this many, the highest-scoring.
     pub top_k: Option<usize>,
@@ -43,7 +46,7 @@ pub struct DetectorParams {
 
 impl Default for DetectorParams {
     fn default() -> Self {
-        Self { threshold: 0.015, nms_radius: 4, border: 4, top_k: None }
+        Self { threshold: 0.015, nms_radius: 4, border: 8, top_k: None }
     }
 }
 

@@ -209,6 +209,82 @@ pub fn match_guided(
         .collect()
 }
 
+/// Where the matches of a rectified stereo pair may lie: the second (right) keypoint
+/// within `row_px` of the first's row, and left of it by a disparity in
+/// `[-row_px, max_disparity_px]` (a point is never further right in the right view).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RowBand {
+    /// Largest row difference, pixels.
+    pub row_px: f32,
+    /// Largest disparity, pixels.
+    pub max_disparity_px: f32,
+}
+
+/// Mutual nearest neighbours of a rectified stereo pair, each keypoint's candidates
+/// those inside `band` (a keypoint's best is the best there, both ways), with `params`'
+/// ratio test (against the second best in the band) and similarity floor. Either kind
+/// of descriptor; similarity as [`match_any`]'s.
+pub fn match_rectified(
+    a_keypoints: &[Keypoint],
+    a: &Descriptors,
+    b_keypoints: &[Keypoint],
+    b: &Descriptors,
+    band: RowBand,
+    params: &MatchParams,
+) -> Vec<Match> {
+    let hamming = |x: &[u8; 32], y: &[u8; 32]| x.iter().zip(y).map(|(u, v)| (u ^ v).count_ones()).sum::<u32>();
+    /// Similarity of a pair of indices, higher is closer.
+    type Similarity<'d> = Box<dyn Fn(usize, usize) -> f32 + 'd>;
+    // Similarity, and the distance the ratio test compares.
+    let (similarity, distance): (Similarity, fn(f32) -> f32) = match (a, b) {
+        (Descriptors::Float(da), Descriptors::Float(db)) if da.values.ncols() == db.values.ncols() => {
+            (Box::new(|i, j| da.values.row(i).dot(&db.values.row(j))), |s| (2.0 - 2.0 * s).max(0.0).sqrt())
+        }
+        (Descriptors::Binary(da), Descriptors::Binary(db)) => {
+            (Box::new(|i, j| 1.0 - hamming(&da[i], &db[j]) as f32 / 256.0), |s| 256.0 * (1.0 - s))
+        }
+        _ => return Vec::new(),
+    };
+    // b's keypoints by row, so each a keypoint looks only at its band.
+    let mut by_row: Vec<usize> = (0..b_keypoints.len()).collect();
+    by_row.sort_by(|&p, &q| b_keypoints[p].y.total_cmp(&b_keypoints[q].y));
+    let mut rows: Vec<Option<(usize, f32, f32)>> = vec![None; a_keypoints.len()];
+    let mut cols: Vec<Option<(f32, usize)>> = vec![None; b_keypoints.len()];
+    for (i, k) in a_keypoints.iter().enumerate() {
+        let from = by_row.partition_point(|&j| b_keypoints[j].y < k.y - band.row_px);
+        let (mut best, mut second) = (None::<(usize, f32)>, f32::NEG_INFINITY);
+        for &j in by_row[from..].iter().take_while(|&&j| b_keypoints[j].y <= k.y + band.row_px) {
+            let disparity = k.x - b_keypoints[j].x;
+            if disparity < -band.row_px || disparity > band.max_disparity_px {
+                continue;
+            }
+            let s = similarity(i, j);
+            match best {
+                Some((bj, bs)) if s < bs || (s == bs && j > bj) => second = second.max(s),
+                Some((_, bs)) => {
+                    second = second.max(bs);
+                    best = Some((j, s));
+                }
+                None => best = Some((j, s)),
+            }
+            if cols[j].is_none_or(|(cs, ci)| s > cs || (s == cs && i < ci)) {
+                cols[j] = Some((s, i));
+            }
+        }
+        rows[i] = best.map(|(j, s)| (j, s, second));
+    }
+    rows.iter()
+        .enumerate()
+        .filter_map(|(i, row)| row.map(|r| (i, r)))
+        .filter(|&(i, (j, _, _))| cols[j].is_some_and(|(_, ci)| ci == i))
+        .filter(|&(_, (_, s, second))| {
+            params.ratio.is_none_or(|r| second == f32::NEG_INFINITY || distance(s) < r * distance(second))
+        })
+        .filter(|&(_, (_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
+        .map(|(i, (j, s, _))| Match { i, j, similarity: s })
+        .collect()
+}
+
 /// Mutual nearest neighbours between unit descriptors `a` [N, D] and `b` [M, D].
 ///
 /// Nearest neighbours are found on 8-bit similarities ([`super::int8`]), ties going to
@@ -257,6 +333,26 @@ fn mutual_nearest(
 mod tests {
     use super::*;
     use ndarray::array;
+
+    #[test]
+    fn rectified_matching_looks_only_along_the_row_at_a_positive_disparity() {
+        let kp = |x: f32, y: f32| Keypoint { x, y, score: 1.0 };
+        let left = [kp(50.0, 20.0), kp(50.0, 40.0)];
+        // Right: the same descriptor as left 0 one row off at disparity 10 (allowed),
+        // an identical one 6 rows off (outside the band), one at a negative disparity.
+        let right = [kp(40.0, 21.0), kp(45.0, 26.0), kp(55.0, 40.0), kp(30.0, 40.5)];
+        let d = |rows: ndarray::Array2<f32>| Descriptors::Float(FloatDescriptors::new(rows));
+        let a = d(array![[1.0, 0.0], [0.0, 1.0]]);
+        let b = d(array![[0.9, 0.436], [1.0, 0.0], [0.0, 1.0], [0.6, 0.8]]);
+        let band = RowBand { row_px: 2.0, max_disparity_px: 30.0 };
+        let found = match_rectified(&left, &a, &right, &b, band, &MatchParams::default());
+        let pairs: Vec<(usize, usize)> = found.iter().map(|m| (m.i, m.j)).collect();
+        assert_eq!(pairs, vec![(0, 0), (1, 3)], "{found:?}");
+        let binary = |v: &[u8]| Descriptors::Binary(v.iter().map(|&b| [b; 32]).collect());
+        let found =
+            match_rectified(&left, &binary(&[1, 2]), &right, &binary(&[3, 1, 2, 2]), band, &MatchParams::default());
+        assert_eq!(found.iter().map(|m| (m.i, m.j)).collect::<Vec<_>>(), vec![(0, 0), (1, 3)]);
+    }
 
     #[test]
     fn mutual_nearest_neighbours_with_ratio_and_threshold() {

@@ -162,6 +162,12 @@ pub fn match_pair_guided(
     refine_and_estimate(a, b, params, matches, Some(predicted), t0)
 }
 
+/// The rest of a pair from matches found otherwise (e.g. [`super::matching::match_rectified`]
+/// for a stereo pair): refinement when `params.refine` is on, then the homography.
+pub fn pair_from_matches(a: &Features, b: &Features, params: &PairParams, matches: Vec<Match>) -> PairResult {
+    refine_and_estimate(a, b, params, matches, None, Instant::now())
+}
+
 /// Largest departure of a predicted motion's local linear part from the identity (any
 /// entry of its Jacobian at the matches' centre) below which refinement uses frame 1's
 /// own patches: warping a frame costs about a millisecond at 640×480.

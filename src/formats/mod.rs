@@ -8,7 +8,9 @@
 pub mod aedat4;
 pub mod dat;
 #[cfg(feature = "dsec")]
-mod dsec;
+pub mod dsec;
+#[cfg(feature = "dsec")]
+pub mod dsec_stereo;
 pub mod event_packet;
 pub mod evt2;
 pub mod evt3;
@@ -249,7 +251,8 @@ pub struct DecodeReport {
     pub time_backsteps: u64,
     /// Rollovers of the format's timestamp counter that were unwrapped.
     pub time_rollovers: u64,
-    /// External-trigger events, which are not CD events and are not returned.
+    /// External-trigger edges: not CD events, so not in the batches; readers keep them
+    /// apart ([`EventReader::take_triggers`]).
     pub trigger_events: u64,
     /// Words or records of kinds that carry no CD event and were skipped (by kind).
     pub skipped: BTreeMap<String, u64>,
@@ -260,6 +263,17 @@ impl DecodeReport {
         *self.skipped.entry(kind.to_string()).or_insert(0) += n;
     }
 
+    /// Counts the trigger edges `pending` could not keep (its caller never took them).
+    pub(crate) fn skip_untaken_triggers(&mut self, pending: &crate::events::PendingTriggers) {
+        if pending.overflowed() > 0 {
+            let what = format!(
+                "external-trigger events never taken (more than {} waiting)",
+                crate::events::PendingTriggers::CAPACITY
+            );
+            self.skip(&what, pending.overflowed());
+        }
+    }
+
     /// One line per thing skipped or dropped, for warnings (empty: nothing was).
     pub fn losses(&self) -> Vec<String> {
         let mut lines: Vec<String> = self.skipped.iter().map(|(kind, n)| format!("skipped {n} {kind}")).collect();
@@ -267,7 +281,7 @@ impl DecodeReport {
             lines.push(format!("dropped {} events outside the sensor", self.out_of_sensor_dropped));
         }
         if self.trigger_events > 0 {
-            lines.push(format!("left out {} external-trigger events", self.trigger_events));
+            lines.push(format!("{} external-trigger events kept apart (not CD events)", self.trigger_events));
         }
         lines
     }
@@ -290,9 +304,9 @@ pub(crate) trait Decoder: Send {
     fn report(&self) -> DecodeReport;
     /// Bytes of the input consumed so far (for progress).
     fn position(&self) -> u64;
-    /// External-trigger edges decoded since the last call, where the format keeps them
-    /// (ROS 2 `trigger` packets).
-    fn take_triggers(&mut self) -> Vec<event_packet::Trigger> {
+    /// External-trigger edges decoded since the last call, where the format has them
+    /// (EVT3 `EXT_TRIGGER` words, ROS 2 `trigger` and `evt3` packets).
+    fn take_triggers(&mut self) -> Vec<crate::events::Trigger> {
         Vec::new()
     }
     /// ROS time minus sensor time, ns, where the format stamps its packets (ROS 2).
@@ -452,9 +466,13 @@ impl EventReader {
         r
     }
 
-    /// External-trigger edges read since the last call (ROS 2 `trigger` packets; other
-    /// formats count theirs in the report).
-    pub fn take_triggers(&mut self) -> Vec<event_packet::Trigger> {
+    /// External-trigger edges read since the last call, in order: EVT3 `EXT_TRIGGER`
+    /// words (files and ROS 2 `evt3` packets) and ROS 2 `trigger` packets. Other formats
+    /// count theirs in the report. At most [`PendingTriggers::CAPACITY`] wait between
+    /// calls; edges beyond are counted in the report.
+    ///
+    /// [`PendingTriggers::CAPACITY`]: crate::events::PendingTriggers::CAPACITY
+    pub fn take_triggers(&mut self) -> Vec<crate::events::Trigger> {
         self.decoder.take_triggers()
     }
 

@@ -8,6 +8,8 @@
 
 pub mod camera;
 pub mod procedural;
+#[cfg(feature = "dsec")]
+pub mod stereo;
 pub mod texture;
 pub mod trajectory;
 

@@ -65,6 +65,11 @@ pub struct Trajectory {
     pub phases: [f64; 5],
     /// Direction of the translation sweep and of the perspective tilt, radians.
     pub directions: [f64; 2],
+    /// Where this sensor's pixels lie in the view the motion moves, applied before it
+    /// (`None`: they are that view): the right camera of a stereo rig sees the plane
+    /// through the left camera's motion after the plane's left ← right map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub view: Option<Homography>,
 }
 
 impl Trajectory {
@@ -76,7 +81,7 @@ impl Trajectory {
         let phases = std::array::from_fn(|_| rng.range(0.0, std::f64::consts::TAU));
         let directions = std::array::from_fn(|_| rng.range(0.0, std::f64::consts::TAU));
         let texture_centre = [(texture_size.0 as f64 - 1.0) / 2.0, (texture_size.1 as f64 - 1.0) / 2.0];
-        Self { motion, sensor, texture_centre, omega_rad_s, amplitude_px, phases, directions }
+        Self { motion, sensor, texture_centre, omega_rad_s, amplitude_px, phases, directions, view: None }
     }
 
     /// Texture size a motion needs so the view stays on the texture: the sensor's
@@ -106,10 +111,14 @@ impl Trajectory {
         let (st, ct) = self.directions[1].sin_cos();
         let c = [(self.sensor.width as f64 - 1.0) / 2.0, (self.sensor.height as f64 - 1.0) / 2.0];
         // Perspective about the sensor centre: normalize so the centre maps to itself.
-        Homography::translation(self.texture_centre[0] + dx, self.texture_centre[1] + dy)
+        let h = Homography::translation(self.texture_centre[0] + dx, self.texture_centre[1] + dy)
             .compose(&Homography::rotation_scale(angle, scale))
             .compose(&Homography::perspective(tilt * ct, tilt * st))
-            .compose(&Homography::translation(-c[0], -c[1]))
+            .compose(&Homography::translation(-c[0], -c[1]));
+        match &self.view {
+            Some(view) => h.compose(view),
+            None => h,
+        }
     }
 }
 
