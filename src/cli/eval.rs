@@ -64,6 +64,10 @@ struct DsecArgs {
     /// disparity from 0 to half the width (0: match over the whole frame).
     #[arg(long, default_value_t = 2.0)]
     row_band_px: f32,
+    /// Keypoints nearer the frame's edge are not used, pixels (every method's; the
+    /// detector's own border is 4).
+    #[arg(long, default_value_t = eventpoint::features::keypoints::STEREO_BORDER_PX)]
+    border_px: usize,
     /// Folder for `dsec.md` and `dsec.json`.
     #[arg(long, default_value = "out/eval/dsec")]
     out: PathBuf,
@@ -234,6 +238,7 @@ fn dsec(args: DsecArgs) -> Result<()> {
         window_ms: args.window_ms,
         max_frames: args.max_frames,
         row_band_px: (args.row_band_px > 0.0).then_some(args.row_band_px),
+        border_px: args.border_px,
     };
     let own_params = |mut params: PairParams| {
         if args.no_refine {

@@ -18,7 +18,8 @@ use serde::Serialize;
 use super::EvalFrame;
 use super::planar::{EvalError, Method};
 use crate::encode::Window;
-use crate::features::matching::{RowBand, match_rectified};
+use crate::features::matching::{Descriptors, FloatDescriptors, RowBand, match_rectified};
+use crate::features::pair::Features;
 use crate::features::pair::{PairParams, match_pair, pair_from_matches};
 use crate::formats::dsec_stereo::{StereoError, StereoSequence};
 
@@ -36,13 +37,17 @@ pub struct DsecProtocol {
     /// (and at a disparity from 0 to half the width), as a stereo matcher searches;
     /// `None`: over the whole frame.
     pub row_band_px: Option<f32>,
+    /// Keypoints nearer the frame's edge than this are not used, pixels (every method's).
+    pub border_px: usize,
 }
 
 impl Default for DsecProtocol {
     fn default() -> Self {
-        Self { window_ms: 50.0, max_frames: 0, row_band_px: Some(DEFAULT_ROW_BAND_PX) }
+        Self { window_ms: 50.0, max_frames: 0, row_band_px: Some(DEFAULT_ROW_BAND_PX), border_px: DEFAULT_BORDER_PX }
     }
 }
+
+pub use crate::features::keypoints::STEREO_BORDER_PX as DEFAULT_BORDER_PX;
 
 /// Rows searched either side in rectified matching, pixels: rectification leaves a
 /// point within a pixel or two of its row.
@@ -158,7 +163,9 @@ pub fn evaluate(
             let raw = camera.events.window(read_from, file.t_us)?;
             let (events, off) = camera.rectify.rectify(&raw, sensor);
             outside[side] += off;
-            features.push(method.features(&EvalFrame::new(&events, window, sensor), params)?);
+            let mut f = method.features(&EvalFrame::new(&events, window, sensor), params)?;
+            drop_near_border(&mut f, sensor, protocol.border_px);
+            features.push(f);
         }
         let pair = match protocol.row_band_px {
             Some(row_px) => {
@@ -210,6 +217,25 @@ pub fn evaluate(
         rectified_outside: outside,
     };
     Ok(DsecResult { summary, pairs })
+}
+
+/// Leaves out the keypoints (and their descriptors) within `border_px` of the edge.
+fn drop_near_border(features: &mut Features, sensor: crate::events::SensorSize, border_px: usize) {
+    let (w, h, b) = (sensor.width as f32, sensor.height as f32, border_px as f32);
+    let keep: Vec<usize> = (0..features.keypoints.len())
+        .filter(|&i| {
+            let k = features.keypoints[i];
+            k.x >= b && k.y >= b && k.x < w - b && k.y < h - b
+        })
+        .collect();
+    if keep.len() == features.keypoints.len() {
+        return;
+    }
+    features.keypoints = keep.iter().map(|&i| features.keypoints[i]).collect();
+    features.descriptors = match &features.descriptors {
+        Descriptors::Float(d) => Descriptors::Float(FloatDescriptors::new(d.values().select(ndarray::Axis(0), &keep))),
+        Descriptors::Binary(d) => Descriptors::Binary(keep.iter().map(|&i| d[i]).collect()),
+    };
 }
 
 /// The summaries as a markdown table, one row per method and sequence.

@@ -35,18 +35,25 @@ pub struct DetectorParams {
     pub threshold: f32,
     /// Non-maximum suppression radius, pixels (a square window of side 2r + 1).
     pub nms_radius: usize,
-    /// Keypoints closer than this to the frame's edge are dropped, pixels. The default,
-    /// one descriptor cell: nearer the edge the network sees its zero padding and the
-    /// refinement's patches leave the frame, and such keypoints mismatch (on the stereo
-    /// fixture of `eval dsec`, 4 px kept 3–7 % more wrong matches than 8).
+    /// Keypoints closer than this to the frame's edge are dropped, pixels. Nearer the
+    /// edge the network sees its zero padding and mismatches more (`eval dsec` drops a
+    /// whole descriptor cell, 8 px: 3–7 % fewer wrong stereo matches); the tracker keeps
+    /// 4, since its homographies need the periphery under zoom (8 px cost 5 points of
+    /// zoom success in `eval track`).
     pub border: usize,
     /// Keep at most this many, the highest-scoring.
     pub top_k: Option<usize>,
 }
 
+/// Keypoints this near the edge are left out of stereo matching, pixels: one descriptor
+/// cell. There the network sees its zero padding and the refinement's patches leave the
+/// frame, and such keypoints mismatch: on `eval dsec`'s fixture the detector's 4 px kept
+/// 3–7 % more wrong matches. (A tracker keeps them: its homography needs the periphery.)
+pub const STEREO_BORDER_PX: usize = 8;
+
 impl Default for DetectorParams {
     fn default() -> Self {
-        Self { threshold: 0.015, nms_radius: 4, border: 8, top_k: None }
+        Self { threshold: 0.015, nms_radius: 4, border: 4, top_k: None }
     }
 }
 

@@ -15,6 +15,7 @@ pub mod event_packet;
 pub mod evt2;
 pub mod evt3;
 pub mod mcap_events;
+pub mod ncaltech;
 pub mod npy;
 mod prophesee_header;
 pub mod rosbag2;
@@ -63,11 +64,13 @@ pub enum Format {
     /// rosbag2 bags of EventPackets: a directory with `metadata.yaml` and `.db3` or
     /// `.mcap` files, or one `.db3` file ([`rosbag2`]).
     Rosbag2,
+    /// N-Caltech101 / N-MNIST `.bin`: 5 bytes an event ([`ncaltech`]).
+    Ncaltech,
 }
 
 impl Format {
     /// Every format, for listings.
-    pub const ALL: [Format; 10] = [
+    pub const ALL: [Format; 11] = [
         Format::Rpg,
         Format::Csv,
         Format::Evt2,
@@ -78,6 +81,7 @@ impl Format {
         Format::Dsec,
         Format::Mcap,
         Format::Rosbag2,
+        Format::Ncaltech,
     ];
 
     /// Short lowercase name, as accepted by `--format`.
@@ -93,6 +97,7 @@ impl Format {
             Format::Dsec => "dsec",
             Format::Mcap => "mcap",
             Format::Rosbag2 => "rosbag2",
+            Format::Ncaltech => "ncaltech",
         }
     }
 
@@ -115,6 +120,7 @@ impl Format {
             "h5" | "hdf5" => Format::Dsec,
             "mcap" => Format::Mcap,
             "db3" => Format::Rosbag2,
+            "bin" => Format::Ncaltech,
             _ => return None,
         })
     }
@@ -393,6 +399,7 @@ impl EventReader {
             Format::Aedat4 => Box::new(aedat4::Aedat4Decoder::new(src, options)?),
             Format::Npy => Box::new(npy::NpyDecoder::new(src, options)?),
             Format::Mcap => Box::new(mcap_events::McapDecoder::new(src, options)?),
+            Format::Ncaltech => Box::new(ncaltech::NcaltechDecoder::new(src, options)),
             Format::Dsec | Format::Rosbag2 => {
                 return Err(ReadError::Unsupported {
                     path: path.to_path_buf(),
