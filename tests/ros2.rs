@@ -287,3 +287,23 @@ fn the_shared_ros2_recording_replays_through_the_ros2_path() {
     assert_eq!(stats.events, 82_469);
     assert_eq!(stats.decode.trigger_events, 2);
 }
+
+/// `ros/eventpoint_msgs` builds with ROS 2's own interface tools (Debian's rosidl, the
+/// Humble release, which scripts/setup installs): every `.msg` to IDL, to C, compiled
+/// and run (tests/peers/rosidl_build.py), as a ROS 2 workspace builds a message package.
+#[test]
+fn the_message_package_builds_with_ros2s_interface_generators() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::process::Command::new("/usr/bin/python3")
+        .arg(root.join("tests/peers/rosidl_build.py"))
+        .arg(root.join("ros/eventpoint_msgs"))
+        .arg(dir.path())
+        .output()
+        .expect("Debian's python3 (scripts/setup installs rosidl-generator-c-cpp)");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let messages = std::fs::read_dir(root.join("ros/eventpoint_msgs/msg")).unwrap().count();
+    let built = stdout.lines().filter(|l| l.starts_with("built eventpoint_msgs/msg/")).count();
+    assert_eq!(built, messages, "every message built and exercised: {stdout}");
+}

@@ -165,48 +165,65 @@ pub fn match_guided(
         cells.entry((cell(k.x), cell(k.y))).or_default().push(j);
     }
     let radius_sq = radius_px * radius_px;
-    // Per row of a: best j, its similarity, the second best; per row of b: best i.
-    let mut rows: Vec<Option<(usize, f32, f32)>> = vec![None; a_keypoints.len()];
-    let mut cols: Vec<Option<(f32, usize)>> = vec![None; b_keypoints.len()];
+    let mut table = Candidates::new(a_keypoints.len(), b_keypoints.len());
     for (i, k) in a_keypoints.iter().enumerate() {
         let Some((px, py)) = predicted.apply(k.x as f64, k.y as f64) else { continue };
         let (px, py) = (px as f32, py as f32);
         let (cx, cy) = (cell(px), cell(py));
-        let (mut best, mut second) = (None::<(usize, f32)>, f32::NEG_INFINITY);
         let da = a.values.row(i);
         for (x, y) in (cx - 1..=cx + 1).flat_map(|x| (cy - 1..=cy + 1).map(move |y| (x, y))) {
             for &j in cells.get(&(x, y)).map_or(&[][..], Vec::as_slice) {
                 let q = &b_keypoints[j];
-                if (q.x - px).powi(2) + (q.y - py).powi(2) > radius_sq {
-                    continue;
-                }
-                let s = da.dot(&b.values.row(j));
-                match best {
-                    Some((bj, bs)) if s < bs || (s == bs && j > bj) => second = second.max(s),
-                    Some((_, bs)) => {
-                        second = second.max(bs);
-                        best = Some((j, s));
-                    }
-                    None => best = Some((j, s)),
-                }
-                if cols[j].is_none_or(|(cs, ci)| s > cs || (s == cs && i < ci)) {
-                    cols[j] = Some((s, i));
+                if (q.x - px).powi(2) + (q.y - py).powi(2) <= radius_sq {
+                    table.offer(i, j, da.dot(&b.values.row(j)));
                 }
             }
         }
-        rows[i] = best.map(|(j, s)| (j, s, second));
     }
-    let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();
-    rows.iter()
-        .enumerate()
-        .filter_map(|(i, row)| row.map(|r| (i, r)))
-        .filter(|&(i, (j, _, _))| cols[j].is_some_and(|(_, ci)| ci == i))
-        .filter(|&(_, (_, s, second))| {
-            params.ratio.is_none_or(|r| second == f32::NEG_INFINITY || dist(s) < r * dist(second))
-        })
-        .filter(|&(_, (_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
-        .map(|(i, (j, s, _))| Match { i, j, similarity: s })
-        .collect()
+    table.mutual(params, |s| (2.0 - 2.0 * s).max(0.0).sqrt())
+}
+
+/// The candidates of a restricted matching (each keypoint of a compared only with some
+/// of b's): per keypoint of a its best candidate and the second-best similarity, per
+/// keypoint of b its best; ties go to the lower index.
+struct Candidates {
+    rows: Vec<Option<(usize, f32, f32)>>,
+    cols: Vec<Option<(f32, usize)>>,
+}
+
+impl Candidates {
+    fn new(a: usize, b: usize) -> Self {
+        Self { rows: vec![None; a], cols: vec![None; b] }
+    }
+
+    /// Records that a's `i` and b's `j` are candidates with similarity `s`.
+    fn offer(&mut self, i: usize, j: usize, s: f32) {
+        self.rows[i] = match self.rows[i] {
+            Some((bj, bs, second)) if s < bs || (s == bs && j > bj) => Some((bj, bs, second.max(s))),
+            Some((_, bs, second)) => Some((j, s, second.max(bs))),
+            None => Some((j, s, f32::NEG_INFINITY)),
+        };
+        if self.cols[j].is_none_or(|(cs, ci)| s > cs || (s == cs && i < ci)) {
+            self.cols[j] = Some((s, i));
+        }
+    }
+
+    /// The mutual bests, less those `params`' ratio test (on `distance` of the
+    /// similarities, against the second best) or similarity floor rejects.
+    fn mutual(self, params: &MatchParams, distance: impl Fn(f32) -> f32) -> Vec<Match> {
+        let cols = self.cols;
+        self.rows
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, row)| row.map(|r| (i, r)))
+            .filter(|&(i, (j, _, _))| cols[j].is_some_and(|(_, ci)| ci == i))
+            .filter(|&(_, (_, s, second))| {
+                params.ratio.is_none_or(|r| second == f32::NEG_INFINITY || distance(s) < r * distance(second))
+            })
+            .filter(|&(_, (_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
+            .map(|(i, (j, s, _))| Match { i, j, similarity: s })
+            .collect()
+    }
 }
 
 /// Where the matches of a rectified stereo pair may lie: the second (right) keypoint
@@ -248,41 +265,17 @@ pub fn match_rectified(
     // b's keypoints by row, so each a keypoint looks only at its band.
     let mut by_row: Vec<usize> = (0..b_keypoints.len()).collect();
     by_row.sort_by(|&p, &q| b_keypoints[p].y.total_cmp(&b_keypoints[q].y));
-    let mut rows: Vec<Option<(usize, f32, f32)>> = vec![None; a_keypoints.len()];
-    let mut cols: Vec<Option<(f32, usize)>> = vec![None; b_keypoints.len()];
+    let mut table = Candidates::new(a_keypoints.len(), b_keypoints.len());
     for (i, k) in a_keypoints.iter().enumerate() {
         let from = by_row.partition_point(|&j| b_keypoints[j].y < k.y - band.row_px);
-        let (mut best, mut second) = (None::<(usize, f32)>, f32::NEG_INFINITY);
         for &j in by_row[from..].iter().take_while(|&&j| b_keypoints[j].y <= k.y + band.row_px) {
             let disparity = k.x - b_keypoints[j].x;
-            if disparity < -band.row_px || disparity > band.max_disparity_px {
-                continue;
-            }
-            let s = similarity(i, j);
-            match best {
-                Some((bj, bs)) if s < bs || (s == bs && j > bj) => second = second.max(s),
-                Some((_, bs)) => {
-                    second = second.max(bs);
-                    best = Some((j, s));
-                }
-                None => best = Some((j, s)),
-            }
-            if cols[j].is_none_or(|(cs, ci)| s > cs || (s == cs && i < ci)) {
-                cols[j] = Some((s, i));
+            if (-band.row_px..=band.max_disparity_px).contains(&disparity) {
+                table.offer(i, j, similarity(i, j));
             }
         }
-        rows[i] = best.map(|(j, s)| (j, s, second));
     }
-    rows.iter()
-        .enumerate()
-        .filter_map(|(i, row)| row.map(|r| (i, r)))
-        .filter(|&(i, (j, _, _))| cols[j].is_some_and(|(_, ci)| ci == i))
-        .filter(|&(_, (_, s, second))| {
-            params.ratio.is_none_or(|r| second == f32::NEG_INFINITY || distance(s) < r * distance(second))
-        })
-        .filter(|&(_, (_, s, _))| params.min_similarity.is_none_or(|t| s >= t))
-        .map(|(i, (j, s, _))| Match { i, j, similarity: s })
-        .collect()
+    table.mutual(params, distance)
 }
 
 /// Mutual nearest neighbours between unit descriptors `a` [N, D] and `b` [M, D].

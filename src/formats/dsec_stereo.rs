@@ -362,22 +362,23 @@ impl StereoSequenceWriter {
         map.write(&self.dir.join(format!("events/{side}/rectify_map.h5")))
     }
 
-    /// `cam_to_cam.yaml`: the rectified left camera and the pair's Q matrix; `raw` adds
-    /// the raw cameras' intrinsics and radial distortion (k1) for readers that want them.
+    /// `cam_to_cam.yaml`: the raw cameras (`cam0` left, `cam3` right with radial
+    /// distortion `right_k1`), the rectified ones, their extrinsics and the pair's Q
+    /// matrix, in DSEC's keys.
     pub fn calibration(&self, calibration: &Calibration, right_k1: f64) -> Result<(), StereoError> {
         let [cx, cy] = calibration.centre_px;
         let (f, (w, h)) = (calibration.focal_px, (calibration.sensor.width, calibration.sensor.height));
         let b = calibration.baseline_m.unwrap_or(1.0);
         let camera = |distortion: [f64; 4]| {
             format!(
-                "    camera_model: pinhole\n    camera_matrix: [{f}, {f}, {cx}, {cy}]\n    distortion_model: radtan\n    distortion_coeffs: {distortion:?}\n    resolution: [{w}, {h}]\n"
+                "    camera_model: pinhole\n    camera_matrix: [{f:?}, {f:?}, {cx:?}, {cy:?}]\n    distortion_model: radtan\n    distortion_coeffs: {distortion:?}\n    resolution: [{w}, {h}]\n"
             )
         };
         let rectified = format!(
-            "    camera_model: pinhole\n    camera_matrix: [{f}, {f}, {cx}, {cy}]\n    resolution: [{w}, {h}]\n"
+            "    camera_model: pinhole\n    camera_matrix: [{f:?}, {f:?}, {cx:?}, {cy:?}]\n    resolution: [{w}, {h}]\n"
         );
         let text = format!(
-            "# Written by eventpoint (simulated stereo rig); DSEC's cam_to_cam.yaml layout.\nintrinsics:\n  cam0:\n{}  cam3:\n{}  camRect0:\n{rectified}  camRect3:\n{rectified}extrinsics:\n  T_30:\n  - [1.0, 0.0, 0.0, {}]\n  - [0.0, 1.0, 0.0, 0.0]\n  - [0.0, 0.0, 1.0, 0.0]\n  - [0.0, 0.0, 0.0, 1.0]\ndisparity_to_depth:\n  cams_03:\n  - [1.0, 0.0, 0.0, {}]\n  - [0.0, 1.0, 0.0, {}]\n  - [0.0, 0.0, 0.0, {f}]\n  - [0.0, 0.0, {}, 0.0]\n",
+            "# Written by eventpoint (simulated stereo rig); DSEC's cam_to_cam.yaml layout.\nintrinsics:\n  cam0:\n{}  cam3:\n{}  camRect0:\n{rectified}  camRect3:\n{rectified}extrinsics:\n  T_30:\n  - [1.0, 0.0, 0.0, {}]\n  - [0.0, 1.0, 0.0, 0.0]\n  - [0.0, 0.0, 1.0, 0.0]\n  - [0.0, 0.0, 0.0, 1.0]\ndisparity_to_depth:\n  cams_03:\n  - [1.0, 0.0, 0.0, {}]\n  - [0.0, 1.0, 0.0, {}]\n  - [0.0, 0.0, 0.0, {f:?}]\n  - [0.0, 0.0, {}, 0.0]\n",
             camera([0.0; 4]),
             camera([right_k1, 0.0, 0.0, 0.0]),
             -b,
