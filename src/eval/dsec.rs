@@ -85,7 +85,7 @@ pub struct DsecSummary {
     pub precision: [f64; 3],
     /// The same with the row checked too.
     pub precision_in_row: [f64; 3],
-    /// Mean matches and valid matches per frame pair.
+    /// Mean matches per frame pair.
     pub matches: f64,
     /// Mean valid matches per frame pair.
     pub valid_matches: f64,

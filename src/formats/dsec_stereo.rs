@@ -232,11 +232,6 @@ impl Calibration {
         let baseline_m = (q.len() == 16 && q[14] != 0.0).then(|| 1.0 / q[14].abs());
         Ok(Self { sensor: SensorSize::new(w as u16, h as u16), focal_px: fx, centre_px: [cx, cy], baseline_m })
     }
-
-    /// Depth of a disparity, metres (where the baseline is known).
-    pub fn depth_m(&self, disparity_px: f64) -> Option<f64> {
-        self.baseline_m.filter(|_| disparity_px > 0.0).map(|b| self.focal_px * b / disparity_px)
-    }
 }
 
 impl RectifyMap {

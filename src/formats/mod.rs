@@ -120,7 +120,6 @@ impl Format {
             "h5" | "hdf5" => Format::Dsec,
             "mcap" => Format::Mcap,
             "db3" => Format::Rosbag2,
-            "bin" => Format::Ncaltech,
             _ => return None,
         })
     }
@@ -586,6 +585,11 @@ fn detect(src: &mut ByteSource) -> Result<Format, ReadError> {
     }
     if let Some(f) = Format::from_extension(&path) {
         return Ok(f);
+    }
+    // `.bin` names many things: N-Caltech101 only when its records read as events.
+    let is_bin = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("bin"));
+    if is_bin && ncaltech::plausible(&head, head.len() < 4096) {
+        return Ok(Format::Ncaltech);
     }
     let first_line = head.split(|&b| b == b'\n').next().unwrap_or(&[]);
     let first_line = String::from_utf8_lossy(first_line);

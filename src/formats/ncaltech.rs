@@ -5,7 +5,8 @@
 //! 1 = ON), timestamp (23, µs). A record with y = 240 is not an event but a timestamp
 //! overflow marker: the dataset's own reader (`eventvision.py`, and tonic after it)
 //! adds 2¹³ µs to every later timestamp, and so do we (counted as a rollover). The ATIS
-//! sensor is 304×240.
+//! sensor is 304×240. `.bin` is taken for this format when its records read as events
+//! (rows within range, times that do not fall); `--format ncaltech` says so outright.
 //!
 //! Annotations (`annotation_NNNN.bin` of `Caltech101_annotations/<category>/`): int16
 //! little-endian, as the dataset's `Read_annotation.m` reads them — rows and columns,
@@ -96,6 +97,26 @@ impl Decoder for NcaltechDecoder {
     fn report(&self) -> DecodeReport {
         self.report.clone()
     }
+}
+
+/// Whether the start of a `.bin` file reads as N-Caltech101 events: whole 5-byte
+/// records (when `whole`, the file's every byte), rows up to the overflow marker's 240,
+/// and times that never fall between two events (a file of other data soon breaks one).
+pub(crate) fn plausible(head: &[u8], whole: bool) -> bool {
+    if head.len() < RECORD_BYTES || (whole && !head.len().is_multiple_of(RECORD_BYTES)) {
+        return false;
+    }
+    let mut last = 0i64;
+    for r in head.chunks_exact(RECORD_BYTES) {
+        let t = ((r[2] as i64 & 0x7f) << 16) | (r[3] as i64) << 8 | r[4] as i64;
+        match r[1] as u16 {
+            OVERFLOW_Y => last = 0,
+            y if y > OVERFLOW_Y => return false,
+            _ if t < last => return false,
+            _ => last = t,
+        }
+    }
+    true
 }
 
 /// Writes `events` (times from 0 to 2²³ − 1 µs, x and y below 240 and 256) as an
