@@ -42,15 +42,8 @@ struct DsecArgs {
     /// distributes them or as `eventpoint simulate --stereo` writes them.
     #[arg(required = true, num_args = 1..)]
     sequences: Vec<PathBuf>,
-    /// Models to evaluate (ONNX; default: the shipped model, built into the binary).
-    #[arg(long, num_args = 1..)]
-    model: Vec<PathBuf>,
-    /// Evaluate no model when no `--model` is given (baselines only).
-    #[arg(long, conflicts_with = "model")]
-    no_model: bool,
-    /// Classical baselines on the same frames (orb, sift; the event-corner detectors).
-    #[arg(long, value_enum, value_delimiter = ',')]
-    baselines: Vec<Baseline>,
+    #[command(flatten)]
+    methods: Methods,
     /// Each frame's window before its disparity time, ms (the paper: 50).
     #[arg(long, default_value_t = 50.0)]
     window_ms: f64,
@@ -118,15 +111,8 @@ struct TrackArgs {
 /// Arguments of `eventpoint eval rpg`.
 #[derive(clap::Args)]
 struct RpgArgs {
-    /// Models to show (ONNX; default: the shipped model, built into the binary).
-    #[arg(long, num_args = 1..)]
-    model: Vec<PathBuf>,
-    /// Show no model when no `--model` is given (baselines only).
-    #[arg(long, conflicts_with = "model")]
-    no_model: bool,
-    /// Classical baselines to show (OpenCV's, or the event-corner detectors).
-    #[arg(long, value_enum, value_delimiter = ',')]
-    baselines: Vec<Baseline>,
+    #[command(flatten)]
+    methods: Methods,
     /// Folder of `<scene>/events.txt` slices.
     #[arg(long, default_value = "../shared/data/real/rpg_ecd")]
     data: PathBuf,
@@ -135,21 +121,39 @@ struct RpgArgs {
     out: PathBuf,
 }
 
+/// Which methods `eval planar`, `eval rpg` and `eval dsec` run, side by side on the same
+/// frames.
+#[derive(clap::Args)]
+struct Methods {
+    /// Models to run (ONNX; default: the shipped model, built into the binary); each is
+    /// a row group of the tables.
+    #[arg(long, num_args = 1..)]
+    model: Vec<PathBuf>,
+    /// Run no model when no `--model` is given (baselines only).
+    #[arg(long, conflicts_with = "model")]
+    no_model: bool,
+    /// Classical baselines on the same windows: OpenCV's (orb, sift; ecc for the
+    /// homography protocols) on the Tencode frames, the event-corner detectors (evharris,
+    /// evfast, arcstar, luvharris) on the events, described by ORB on the time surface.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    baselines: Vec<Baseline>,
+}
+
+impl Methods {
+    /// The models to run, each with its name in the tables; an error when nothing would run.
+    fn models(&self) -> Result<Vec<(Model, String)>> {
+        if self.no_model && self.baselines.is_empty() {
+            anyhow::bail!("nothing to run: --no-model needs --baselines");
+        }
+        models_to_run(&self.model, self.no_model)
+    }
+}
+
 /// Arguments of `eventpoint eval planar`.
 #[derive(clap::Args)]
 struct PlanarArgs {
-    /// Models to evaluate (ONNX; default: the shipped model, built into the binary); each
-    /// is a row group of the table.
-    #[arg(long, num_args = 1..)]
-    model: Vec<PathBuf>,
-    /// Evaluate no model when no `--model` is given (baselines only).
-    #[arg(long, conflicts_with = "model")]
-    no_model: bool,
-    /// Classical baselines on the same windows: OpenCV's on the Tencode frames, the
-    /// event-corner detectors (evharris, evfast, arcstar, luvharris) on the events,
-    /// described by ORB on the time surface.
-    #[arg(long, value_enum, value_delimiter = ',')]
-    baselines: Vec<Baseline>,
+    #[command(flatten)]
+    methods: Methods,
     /// Scene file (TOML, as for `simulate --config`); default: 320x240 shapes.
     #[arg(long)]
     scene: Option<PathBuf>,
@@ -226,10 +230,7 @@ fn dsec(_args: DsecArgs) -> Result<()> {
 fn dsec(args: DsecArgs) -> Result<()> {
     use eventpoint::eval::dsec::{DsecProtocol, evaluate, markdown_table};
     use eventpoint::formats::dsec_stereo::StereoSequence;
-    if args.no_model && args.baselines.is_empty() {
-        anyhow::bail!("nothing to evaluate: --no-model needs --baselines");
-    }
-    if let Some(b) = args.baselines.iter().find(|b| b.is_dense()) {
+    if let Some(b) = args.methods.baselines.iter().find(|b| b.is_dense()) {
         anyhow::bail!("{} aligns whole frames by a homography and has no matches to score", b.name());
     }
     let sequences: Vec<StereoSequence> =
@@ -261,13 +262,13 @@ fn dsec(args: DsecArgs) -> Result<()> {
         }
         Ok(())
     };
-    for (mut model, name) in models_to_run(&args.model, args.no_model)? {
+    for (mut model, name) in args.methods.models()? {
         let params = own_params(PairParams::for_model(model.info()));
         run(&name, &mut Method::Model(&mut model), &params)?;
     }
-    if !args.baselines.is_empty() {
+    if !args.methods.baselines.is_empty() {
         let mut worker = CvWorker::start()?;
-        for b in &args.baselines {
+        for b in &args.methods.baselines {
             run(b.name(), &mut Method::Baseline(*b, &mut worker), &own_params(PairParams::default()))?;
         }
     }
@@ -394,11 +395,8 @@ fn planar(args: PlanarArgs) -> Result<()> {
     protocol.precision_px = args.precision_px;
     protocol.textures = textures(&args.texture);
     let params = args.matching(PairParams::default());
-    if args.no_model && args.baselines.is_empty() {
-        anyhow::bail!("nothing to evaluate: --no-model needs --baselines");
-    }
     let mut results = Vec::new();
-    for (mut model, name) in models_to_run(&args.model, args.no_model)? {
+    for (mut model, name) in args.methods.models()? {
         let mut params = args.matching(PairParams::for_model(model.info()));
         if let Some(r) = args.nms_radius {
             params.detector.nms_radius = r;
@@ -408,9 +406,9 @@ fn planar(args: PlanarArgs) -> Result<()> {
         }
         results.push((name, evaluate(&mut Method::Model(&mut model), &protocol, &params)?));
     }
-    if !args.baselines.is_empty() {
+    if !args.methods.baselines.is_empty() {
         let mut worker = CvWorker::start()?;
-        for b in &args.baselines {
+        for b in &args.methods.baselines {
             results.push((b.name().to_string(), evaluate(&mut Method::Baseline(*b, &mut worker), &protocol, &params)?));
         }
     }
@@ -429,19 +427,17 @@ fn planar(args: PlanarArgs) -> Result<()> {
 }
 
 fn rpg(args: RpgArgs) -> Result<()> {
-    if args.no_model && args.baselines.is_empty() {
-        anyhow::bail!("nothing to show: --no-model needs --baselines");
-    }
+    let models = args.methods.models()?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let params = PairParams::default();
     let mut all = Vec::new();
-    for (mut model, tag) in models_to_run(&args.model, args.no_model)? {
+    for (mut model, tag) in models {
         let own = PairParams::for_model(model.info());
         all.push((tag.clone(), pictures(&mut Method::Model(&mut model), &tag, &args.data, &args.out, &own)?));
     }
-    if !args.baselines.is_empty() {
+    if !args.methods.baselines.is_empty() {
         let mut worker = CvWorker::start()?;
-        for b in &args.baselines {
+        for b in &args.methods.baselines {
             all.push((
                 b.name().to_string(),
                 pictures(&mut Method::Baseline(*b, &mut worker), b.name(), &args.data, &args.out, &params)?,
