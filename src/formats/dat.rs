@@ -48,16 +48,7 @@ impl DatDecoder {
 impl Decoder for DatDecoder {
     fn decode(&mut self, out: &mut EventBatch, batch_events: usize) -> Result<bool, ReadError> {
         let offset = self.src.offset();
-        let want = batch_events * RECORD_BYTES;
-        let bytes = self.src.peek(want)?;
-        if bytes.len() < RECORD_BYTES {
-            if !bytes.is_empty() {
-                let what = format!("DAT record: {} bytes of 8", bytes.len());
-                return Err(ReadError::truncated(self.src.path(), offset, what));
-            }
-            return Ok(false);
-        }
-        let n = bytes.len().min(want) / RECORD_BYTES * RECORD_BYTES;
+        let Some(n) = self.src.peek_records(RECORD_BYTES, batch_events, "DAT record")? else { return Ok(false) };
         let (width, height) = self.sensor.map_or((u16::MAX, u16::MAX), |s| (s.width, s.height));
         out.reserve(n / RECORD_BYTES);
         let bytes = &self.src.available()[..n];

@@ -53,16 +53,9 @@ impl NcaltechDecoder {
 impl Decoder for NcaltechDecoder {
     fn decode(&mut self, out: &mut EventBatch, batch_events: usize) -> Result<bool, ReadError> {
         let offset = self.src.offset();
-        let want = batch_events * RECORD_BYTES;
-        let bytes = self.src.peek(want)?;
-        if bytes.len() < RECORD_BYTES {
-            if !bytes.is_empty() {
-                let what = format!("N-Caltech101 event: {} bytes of 5", bytes.len());
-                return Err(ReadError::truncated(self.src.path(), offset, what));
-            }
+        let Some(n) = self.src.peek_records(RECORD_BYTES, batch_events, "N-Caltech101 event")? else {
             return Ok(false);
-        }
-        let n = bytes.len().min(want) / RECORD_BYTES * RECORD_BYTES;
+        };
         out.reserve(n / RECORD_BYTES);
         for (k, r) in self.src.available()[..n].chunks_exact(RECORD_BYTES).enumerate() {
             let (x, y) = (r[0] as u16, r[1] as u16);

@@ -63,6 +63,23 @@ impl ByteSource {
         Ok(self.available())
     }
 
+    /// Makes up to `count` whole fixed-size records available and returns how many bytes
+    /// they take (`None` at the end of the input); a partial record at the end is a
+    /// truncation error at its offset, naming `what` a record is.
+    pub fn peek_records(&mut self, record_bytes: usize, count: usize, what: &str) -> Result<Option<usize>, ReadError> {
+        let offset = self.offset;
+        let want = count.max(1) * record_bytes;
+        let have = self.peek(want)?.len();
+        if have < record_bytes {
+            if have == 0 {
+                return Ok(None);
+            }
+            let what = format!("{what}: {have} bytes of {record_bytes}");
+            return Err(ReadError::truncated(&self.path, offset, what));
+        }
+        Ok(Some(have.min(want) / record_bytes * record_bytes))
+    }
+
     /// Consumes `n` available bytes.
     pub fn consume(&mut self, n: usize) {
         debug_assert!(n <= self.end - self.start);
