@@ -102,6 +102,9 @@ struct TrackArgs {
     /// Model instead of the configuration's `inference.model`.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Time between frames instead of the configuration's `slicer.period_ms`.
+    #[arg(long)]
+    period_ms: Option<f64>,
     /// Classical methods on the windows the daemon published, each to the previous one:
     /// OpenCV's on the Tencode frames (ecc: dense alignment, no matches), the event-corner
     /// detectors on the events.
@@ -111,6 +114,11 @@ struct TrackArgs {
     /// `tools/eval-textures`); default: blobs, the procedural kind no training uses.
     #[arg(long, num_args = 1.., default_value = "blobs")]
     texture: Vec<String>,
+    /// Also score `eventpoint match` on the published windows, each to the one before
+    /// (the daemon's model and tracker settings, through the slicer's steps between them,
+    /// with no motion from before): method `match` in the tables.
+    #[arg(long = "match")]
+    score_match: bool,
     /// Kinds of motion.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "translation,rotation,zoom,mixed")]
     motion: Vec<MotionKind>,
@@ -376,6 +384,10 @@ fn track(args: TrackArgs) -> Result<()> {
     if let Some(model) = &args.model {
         config.inference.model = Some(model.clone());
     }
+    if let Some(period_ms) = args.period_ms {
+        anyhow::ensure!(period_ms > 0.0, "--period-ms must be positive");
+        config.slicer.period_ms = period_ms;
+    }
     if let Some(model) = &config.inference.model {
         anyhow::ensure!(
             model.is_file(),
@@ -402,6 +414,7 @@ fn track(args: TrackArgs) -> Result<()> {
         duration_ms: args.duration_ms,
         seed: args.seed,
         precision_px: args.precision_px,
+        score_match: args.score_match,
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let scratch = args.out.join("sequence.raw");

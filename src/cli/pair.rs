@@ -1,15 +1,21 @@
 //! `eventpoint match`: features of two time windows of a file, their matches and the
 //! homography between them. A public contract: scripts read its `--json` output.
+//!
+//! The pair goes through the daemon's tracker: windows further apart than `--max-step-ms`
+//! are joined by steps between them, as the daemon's slicer cuts a long period, so the
+//! second window is matched where the motion through the steps carried the first.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use eventpoint::encode::{Window, tencode};
-use eventpoint::features::pair::{PairParams, extract, match_pair};
+use eventpoint::features::pair::{PairParams, extract};
 use eventpoint::features::{DetectorParams, Interpolation, MatchParams, RefineParams};
 use eventpoint::formats::read_windows;
 use eventpoint::infer::{Model, SessionOptions};
+use eventpoint::stage::slicer::{DEFAULT_MAX_STEP_US, step_windows};
+use eventpoint::stage::track::{TrackerParams, pair_through_steps};
 use eventpoint::stats::StreamStats;
 use eventpoint::{SensorSize, viz};
 use serde::Serialize;
@@ -65,6 +71,10 @@ pub struct Args {
     /// RANSAC inlier threshold, pixels.
     #[arg(long, default_value_t = 3.0)]
     ransac_px: f64,
+    /// Longest time between the frames the tracker follows, milliseconds: windows further
+    /// apart are joined by evenly spaced steps (the daemon's `slicer.max_step_ms`).
+    #[arg(long, default_value_t = DEFAULT_MAX_STEP_US as f64 / 1e3)]
+    max_step_ms: f64,
     /// ONNX Runtime intra-op threads (0: every core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -98,6 +108,8 @@ struct Output {
     homography_reason: Option<String>,
     /// Events in each window.
     events: [usize; 2],
+    /// Windows between the two that the tracker followed the motion through.
+    steps: usize,
     /// Conditions worth knowing (empty windows).
     warnings: Vec<String>,
     timing_ms: Timing,
@@ -112,15 +124,20 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.window > 0.0) {
         bail!("--window must be positive (seconds)");
     }
+    if !(args.max_step_ms > 0.0) {
+        bail!("--max-step-ms must be positive (milliseconds)");
+    }
     let dt = us(args.window);
     let windows = [Window::starting_at(us(args.t1), dt), Window::starting_at(us(args.t2), dt)];
+    let steps = step_windows(windows[0], windows[1], us(args.max_step_ms * 1e-3));
     let (mut model, _) = Model::load_or_shipped(
         args.model.as_deref(),
         SessionOptions { intra_threads: args.threads, ..SessionOptions::default() },
     )?;
     let mut timing = Timing::default();
     let t = Instant::now();
-    let read = read_windows(&args.events, &args.input.options(), &windows.map(|w| (w.t0_us, w.t1_us)))?;
+    let asked: Vec<(i64, i64)> = windows.iter().chain(&steps).map(|w| (w.t0_us, w.t1_us)).collect();
+    let read = read_windows(&args.events, &args.input.options(), &asked)?;
     timing.read = t.elapsed().as_secs_f64() * 1e3;
     let (first, last) = (read.t_first_us.unwrap_or(0), read.t_last_us.unwrap_or(0));
     for (w, name) in windows.iter().zip(["--t1", "--t2"]) {
@@ -161,8 +178,12 @@ pub fn run(args: Args) -> Result<()> {
     // The model's own input (Tencode gray, the luma of the pictures' RGB, unless its
     // metadata names another).
     let input = model.info().input;
-    let grays: Vec<_> =
-        windows.iter().zip(&read.windows).map(|(w, ev)| input.encode(ev, 0..ev.len(), *w, sensor)).collect();
+    let grays: Vec<_> = windows
+        .iter()
+        .chain(&steps)
+        .zip(&read.windows)
+        .map(|(w, ev)| input.encode(ev, 0..ev.len(), *w, sensor))
+        .collect();
     timing.encode = t.elapsed().as_secs_f64() * 1e3;
     let params = PairParams {
         detector: DetectorParams {
@@ -186,11 +207,16 @@ pub fn run(args: Args) -> Result<()> {
         timing.postprocess += tm.postprocess_ms;
         features.push(f);
     }
-    let pair = match_pair(&features[0], &features[1], &params);
+    let (a, b) = (features[0].clone(), features[1].clone());
+    let mut features = features.into_iter();
+    let (first, second) = (features.next().expect("two frames"), features.next().expect("two frames"));
+    let steps_followed = steps.iter().map(|w| w.t1_us).zip(features).collect();
+    let params = TrackerParams { pair: params, ..TrackerParams::default() };
+    let pair = pair_through_steps(params, (windows[0].t1_us, first), steps_followed, (windows[1].t1_us, second));
     timing.matching = pair.match_ms;
     timing.refine = pair.refine_ms;
     timing.homography = pair.homography_ms;
-    let (a, b) = (&features[0], &features[1]);
+    let (a, b) = (&a, &b);
     if let Some(path) = &args.png {
         let pic = viz::pair_picture(&frames[0], &frames[1], a, b, &pair);
         pic.save_png(path).with_context(|| format!("writing {}", path.display()))?;
@@ -209,6 +235,7 @@ pub fn run(args: Args) -> Result<()> {
         inliers: pair.homography.as_ref().map_or(0, |h| h.inlier_count),
         homography_reason: pair.homography.as_ref().err().map(|e| e.to_string()),
         events: [read.windows[0].len(), read.windows[1].len()],
+        steps: steps.len(),
         warnings,
         timing_ms: timing,
     };

@@ -41,6 +41,10 @@ pub struct Args {
     /// skipped (and counted); 0: no such check.
     #[arg(long, default_value_t = eventpoint::stage::slicer::DEFAULT_MIN_EDGE_EVENTS)]
     min_edge_events: usize,
+    /// Longest time between the frames the tracker sees, milliseconds: a longer period is
+    /// cut into steps it follows the motion through without printing them.
+    #[arg(long, default_value_t = eventpoint::stage::slicer::DEFAULT_MAX_STEP_US as f64 / 1e3)]
+    max_step_ms: f64,
     /// Print one JSON object per frame instead of a line of text.
     #[arg(long)]
     json: bool,
@@ -49,6 +53,13 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    for (name, v) in
+        [("--period-ms", args.period_ms), ("--window-ms", args.window_ms), ("--max-step-ms", args.max_step_ms)]
+    {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{name} {v} must be positive");
+        }
+    }
     let options = args.input.options();
     let sensor =
         EventReader::open(&args.events, &options)?.sensor().context("the file gives no sensor size; give --sensor")?;
@@ -60,6 +71,7 @@ pub fn run(args: Args) -> Result<()> {
             window_us: (args.window_ms * 1e3).round() as i64,
             min_events: args.min_events,
             min_edge_events: args.min_edge_events,
+            max_step_us: (args.max_step_ms * 1e3).round() as i64,
         },
         tracker: eventpoint::stage::track::TrackerParams {
             pair: eventpoint::features::pair::PairParams::for_model(model.info()),

@@ -125,7 +125,8 @@ pub(super) fn run(
     let (ingest_tx, mut ingest_rx) = mpsc::channel::<Ingest>(INGEST_QUEUE_BATCHES);
     let source_task = spawn_source(&runtime, source, ingest_tx.clone(), board.clone(), shutdown.clone());
     if wall_clock {
-        runtime.spawn(wall_clock_timer(config.slicer.period_ms, ingest_tx, shutdown.clone()));
+        let tick_ms = config.slicer.config().tick_us() as f64 / 1e3;
+        runtime.spawn(wall_clock_timer(tick_ms, ingest_tx, shutdown.clone()));
     } else {
         drop(ingest_tx);
     }
@@ -228,7 +229,10 @@ pub(super) fn run(
         let mut track = |inferred: Inferred| {
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();
-            let result = tracking.track(&frame, features);
+            let Some(result) = tracking.track(&frame, features) else {
+                // A step: followed, nothing to publish; its time is the tracker's.
+                return;
+            };
             on_result(&result);
             let result = Arc::new(result);
             for tx in &network_txs {
@@ -293,7 +297,7 @@ pub(super) fn run(
     }
     heartbeat.abort();
     let mut s = result?;
-    s.dropped_overload = dropped.count();
+    (s.dropped_overload, s.dropped_steps) = (dropped.count(), dropped.steps());
     s.queues = QueueDepths::default();
     s.wall_s = started.elapsed().as_secs_f64();
     s.recording = recording;
@@ -426,8 +430,9 @@ fn spawn_source(
     }
 }
 
-/// The slicer's wall-clock timer: a tick every period; ticks missed while the slicer was
-/// busy are not made up. Ends with the slicer or the shutdown.
+/// The slicer's wall-clock timer: a tick every period (every step, where periods are cut
+/// into steps); ticks missed while the slicer was busy are not made up. Ends with the
+/// slicer or the shutdown.
 async fn wall_clock_timer(period_ms: f64, out: mpsc::Sender<Ingest>, shutdown: Shutdown) {
     let period = Duration::from_secs_f64(period_ms * 1e-3);
     let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + period, period);

@@ -6,6 +6,8 @@
 //!
 //! Each sequence is one texture, one kind of motion and one speed; pairs are summarized
 //! per reference (previous frame or keyframe) and gap, per motion kind and per speed.
+//! The truth of a pair relates the times its frames' features show
+//! ([`Window::features_t_us`]: the windows' starts), for every method alike.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -15,15 +17,19 @@ use serde::Serialize;
 use super::EvalFrame;
 use super::baseline::{Baseline, BaselineError, CvWorker};
 use super::metrics::{SUCCESS_CORNER_ERROR_PX, corner_error, match_precision, mean};
-use super::planar::BASELINE_MAX_KEYPOINTS;
+use super::planar::{BASELINE_MAX_KEYPOINTS, EvalError, Method};
 use crate::daemon::{self, DaemonConfig, DaemonError, DaemonStats};
+use crate::encode::Window;
 use crate::events::{EventBatch, SensorSize};
 use crate::features::pair::{Features, PairParams, match_pair};
 use crate::features::{Keypoint, Match};
 use crate::formats::{EventReader, Format, ReadOptions, WriteError, open_writer};
 use crate::geometry::Homography;
+use crate::infer::{Model, SessionOptions};
 use crate::sim::{CameraConfig, MotionConfig, Scene, SceneConfig, SimError, TextureSource};
 use crate::stage::chain::{FrameMatch, FrameResult};
+use crate::stage::slicer::step_windows;
+use crate::stage::track::{TrackerParams, pair_through_steps};
 
 /// How the camera moves in a sequence; each at a peak speed of the fastest-moving part of
 /// the view (`speed_px_s`).
@@ -122,10 +128,17 @@ pub struct TrackProtocol {
     pub seed: u64,
     /// Correct-match threshold, pixels.
     pub precision_px: f64,
+    /// Whether `eventpoint match` ([`MATCH`]) is scored on the daemon's windows too.
+    pub score_match: bool,
 }
 
 /// The method name of the daemon's own pairs.
 pub const DAEMON: &str = "eventpoint";
+
+/// The method name of `eventpoint match` on the daemon's windows: the daemon's model and
+/// tracker settings, each published window paired with the one before through the steps
+/// the slicer cuts between them ([`pair_through_steps`]), with no motion from before.
+pub const MATCH: &str = "match";
 
 /// Which earlier frame a pair's homography maps from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
@@ -229,6 +242,11 @@ pub struct TrackTiming {
     pub frames_dropped: u64,
     /// Windows the slicer skipped as too sparse.
     pub windows_skipped: u64,
+    /// Steps the tracker followed between published frames (a period longer than the
+    /// slicer's `max_step_ms`).
+    pub steps_tracked: u64,
+    /// Steps dropped at the inference queue (overload).
+    pub steps_dropped: u64,
     /// Median over sequences of the per-sequence latency median, ms.
     pub latency_p50_ms: f64,
     /// Largest per-sequence 99th percentile latency, ms.
@@ -276,6 +294,9 @@ pub enum TrackError {
     /// A baseline failed.
     #[error(transparent)]
     Baseline(#[from] BaselineError),
+    /// The model failed on a frame of `eventpoint match`.
+    #[error(transparent)]
+    Model(#[from] EvalError),
     /// The daemon failed.
     #[error("daemon on {path}: {source}")]
     Daemon {
@@ -311,6 +332,14 @@ pub fn evaluate(
     // One summary at the end rather than log lines while the progress bar runs.
     config.stats.period_s = 3600.0;
     let period_ms = config.slicer.period_ms;
+    let mut matcher = match protocol.score_match {
+        true => {
+            let (model, _) = Model::load_or_shipped(config.inference.model.as_deref(), SessionOptions::default())
+                .map_err(EvalError::from)?;
+            Some((config.tracker.params(model.info()), model))
+        }
+        false => None,
+    };
     let runs = protocol.textures.iter().flat_map(|texture| {
         protocol.motions.iter().flat_map(move |&motion| protocol.speeds_px_s.iter().map(move |&s| (texture, motion, s)))
     });
@@ -336,11 +365,17 @@ pub fn evaluate(
         let stats = daemon::run(&config, &daemon::Shutdown::new(), |r| results.push(r.clone()))
             .map_err(|source| TrackError::Daemon { path: scratch.to_path_buf(), source })?;
         pairs.extend(score(&scene, &results, index, protocol.precision_px));
-        if let Some((methods, worker)) = baselines.as_mut() {
+        if baselines.is_some() || matcher.is_some() {
             let events = EventReader::open(scratch, &ReadOptions::default())?.read_all()?;
-            let params = baseline_params(&config);
-            for &method in methods.iter() {
-                pairs.extend(score_baseline(&scene, &events, &results, index, method, worker, &params, protocol)?);
+            if let Some((params, model)) = matcher.as_mut() {
+                let max_step_us = config.slicer.config().max_step_us;
+                pairs.extend(score_match(&scene, &events, &results, index, model, params, max_step_us, protocol)?);
+            }
+            if let Some((methods, worker)) = baselines.as_mut() {
+                let params = baseline_params(&config);
+                for &method in methods.iter() {
+                    pairs.extend(score_baseline(&scene, &events, &results, index, method, worker, &params, protocol)?);
+                }
             }
         }
         let record = SequenceRecord {
@@ -369,7 +404,10 @@ fn score(scene: &Scene, results: &[FrameResult], sequence: usize, precision_px: 
     for (previous, current) in results.iter().zip(results.iter().skip(1)) {
         let t_us = current.window.t1_us;
         let mut add = |reference, earlier: &FrameResult, homography: Option<[[f64; 3]; 3]>, found: &[FrameMatch]| {
-            let Some(truth) = scene.sensor_homography(earlier.window.t1_us, t_us) else { return };
+            let Some(truth) = scene.sensor_homography(earlier.window.features_t_us(), current.window.features_t_us())
+            else {
+                return;
+            };
             let corner_error_px = homography
                 .and_then(|h| corner_error(&Homography(h), &truth, sensor.width as f64, sensor.height as f64));
             pairs.push(TrackPair {
@@ -423,7 +461,6 @@ fn score_baseline(
     protocol: &TrackProtocol,
 ) -> Result<Vec<TrackPair>, TrackError> {
     let sensor = scene.config.sensor;
-    let (w, h) = (sensor.width as f64, sensor.height as f64);
     let features = |worker: &mut CvWorker, frame: &EvalFrame| -> Result<Option<Features>, TrackError> {
         if method.is_dense() {
             return Ok(None);
@@ -439,8 +476,9 @@ fn score_baseline(
         let frame = EvalFrame::new(events, current.window, sensor);
         let found = features(worker, &frame)?;
         if let Some((previous, previous_frame, previous_features)) = &earlier {
-            let t_us = current.window.t1_us;
-            if let Some(truth) = scene.sensor_homography(previous.window.t1_us, t_us) {
+            if let Some(truth) =
+                scene.sensor_homography(previous.window.features_t_us(), current.window.features_t_us())
+            {
                 let (estimate, precision, matches, inliers) = match (previous_features, &found) {
                     (Some(a), Some(b)) => {
                         let pair = match_pair(a, b, params);
@@ -451,22 +489,97 @@ fn score_baseline(
                     }
                     _ => (worker.align(&previous_frame.tencode, &frame.tencode)?, None, 0, 0),
                 };
-                let corner_error_px = estimate.and_then(|e| corner_error(&e, &truth, w, h));
-                pairs.push(TrackPair {
-                    method: method.name().to_string(),
+                let found = Found { estimate, precision, matches, inliers };
+                pairs.push(to_previous(
+                    method.name(),
+                    scene,
                     sequence,
-                    reference: Reference::Previous,
-                    t_ms: (t_us - scene.config.t_start_us) as f64 / 1e3,
-                    gap_ms: (t_us - previous.window.t1_us) as f64 / 1e3,
-                    corner_error_px,
-                    success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
-                    match_precision: precision,
-                    matches,
-                    inliers,
-                });
+                    [previous.window, current.window],
+                    &truth,
+                    found,
+                ));
             }
         }
         earlier = Some((current, frame, found));
+    }
+    Ok(pairs)
+}
+
+/// What a method found for one frame pair.
+struct Found {
+    estimate: Option<Homography>,
+    precision: Option<f64>,
+    matches: usize,
+    inliers: usize,
+}
+
+/// The record of `method`'s pair from window `earlier` to `current`, scored against
+/// `truth`.
+fn to_previous(
+    method: &str,
+    scene: &Scene,
+    sequence: usize,
+    [earlier, current]: [Window; 2],
+    truth: &Homography,
+    found: Found,
+) -> TrackPair {
+    let sensor = scene.config.sensor;
+    let corner_error_px =
+        found.estimate.and_then(|e| corner_error(&e, truth, sensor.width as f64, sensor.height as f64));
+    TrackPair {
+        method: method.to_string(),
+        sequence,
+        reference: Reference::Previous,
+        t_ms: (current.t1_us - scene.config.t_start_us) as f64 / 1e3,
+        gap_ms: (current.t1_us - earlier.t1_us) as f64 / 1e3,
+        corner_error_px,
+        success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
+        match_precision: found.precision,
+        matches: found.matches,
+        inliers: found.inliers,
+    }
+}
+
+/// Scores [`MATCH`] on the windows the daemon published in one sequence, each to the one
+/// before, through the steps between them no more than `max_step_us` apart.
+#[allow(clippy::too_many_arguments)]
+fn score_match(
+    scene: &Scene,
+    events: &EventBatch,
+    results: &[FrameResult],
+    sequence: usize,
+    model: &mut Model,
+    params: &TrackerParams,
+    max_step_us: i64,
+    protocol: &TrackProtocol,
+) -> Result<Vec<TrackPair>, TrackError> {
+    let sensor = scene.config.sensor;
+    let mut features = |window: Window| -> Result<Features, TrackError> {
+        Ok(Method::Model(&mut *model).features(&EvalFrame::new(events, window, sensor), &params.pair)?)
+    };
+    let mut pairs = Vec::new();
+    let mut earlier: Option<(Window, Features)> = None;
+    for current in results {
+        let found = features(current.window)?;
+        if let Some((window, previous)) = earlier.take()
+            && let Some(truth) = scene.sensor_homography(window.features_t_us(), current.window.features_t_us())
+        {
+            let steps = step_windows(window, current.window, max_step_us)
+                .into_iter()
+                .map(|w| Ok((w.t1_us, features(w)?)))
+                .collect::<Result<Vec<_>, TrackError>>()?;
+            let keypoints = previous.keypoints.clone();
+            let pair =
+                pair_through_steps(*params, (window.t1_us, previous), steps, (current.window.t1_us, found.clone()));
+            let found = Found {
+                precision: match_precision(&keypoints, &pair.matches, &pair.points_b, &truth, protocol.precision_px),
+                matches: pair.matches.len(),
+                inliers: pair.homography.as_ref().map_or(0, |e| e.inlier_count),
+                estimate: pair.homography.ok().map(|e| e.homography),
+            };
+            pairs.push(to_previous(MATCH, scene, sequence, [window, current.window], &truth, found));
+        }
+        earlier = Some((current.window, found));
     }
     Ok(pairs)
 }
@@ -539,6 +652,8 @@ fn summarize(
         frames_tracked: sequences.iter().map(|s| s.daemon.frames).sum(),
         frames_dropped: sequences.iter().map(|s| s.daemon.dropped_overload).sum(),
         windows_skipped: sequences.iter().map(|s| s.daemon.slicer.skipped_sparse).sum(),
+        steps_tracked: sequences.iter().map(|s| s.daemon.tracker.steps).sum(),
+        steps_dropped: sequences.iter().map(|s| s.daemon.dropped_steps).sum(),
         latency_p50_ms: stats(|d| d.latency_p50_ms),
         latency_p99_ms: sequences.iter().map(|s| s.daemon.latency_p99_ms).fold(0.0, f64::max),
         stage_p50_ms: [
@@ -588,13 +703,16 @@ pub fn markdown(result: &TrackResult, precision_px: f64) -> String {
     }
     let t = &result.timing;
     md += &format!(
-        "\nthe daemon's frames: {} due, {} tracked, {} dropped (overload), {} windows skipped (sparse); latency p50 {:.1} ms \
+        "\nthe daemon's frames: {} due, {} tracked, {} dropped (overload), {} windows skipped (sparse); \
+         steps between them: {} tracked, {} dropped; latency p50 {:.1} ms \
          (median over sequences), p99 {:.1} ms (worst sequence); stage medians: encode {:.1}, infer {:.1}, \
          post-process {:.1}, track {:.1} ms\n",
         t.frames_due,
         t.frames_tracked,
         t.frames_dropped,
         t.windows_skipped,
+        t.steps_tracked,
+        t.steps_dropped,
         t.latency_p50_ms,
         t.latency_p99_ms,
         t.stage_p50_ms[0],

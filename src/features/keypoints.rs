@@ -631,12 +631,15 @@ fn accumulate_taps(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [
     #[cfg(target_arch = "x86_64")]
     if taps.adjacent_pairs {
         match crate::simd::level() {
-            // SAFETY: the level in force is one the CPU has.
-            Level::Avx512 => return unsafe { accumulate_taps_avx512(planes, cells, taps, by_channel) },
-            // SAFETY: as above.
-            Level::Avx2 if taps.count == 16 => {
+            // Bi-cubic taps (the default) take the gather-free AVX2 kernel at AVX-512 too:
+            // the gathers of the AVX-512 one made it slower than the AVX2 kernel on AMD
+            // Zen 4/5 (0.49 against 0.39 ms for 1000 keypoints).
+            // SAFETY: the level in force is one the CPU has, and AVX-512 implies AVX2.
+            Level::Avx512 | Level::Avx2 if taps.count == 16 => {
                 return unsafe { accumulate_bicubic_avx2(planes, cells, taps, by_channel) };
             }
+            // SAFETY: as above.
+            Level::Avx512 => return unsafe { accumulate_taps_avx512(planes, cells, taps, by_channel) },
             // Bilinear taps (an option; 4 a keypoint) take the portable loop with AVX2.
             Level::Avx2 | Level::Scalar => {}
         }

@@ -168,6 +168,18 @@ pub fn pair_from_matches(a: &Features, b: &Features, params: &PairParams, matche
     refine_and_estimate(a, b, params, matches, None, Instant::now())
 }
 
+/// [`pair_from_matches`] for matches that `predicted` already maps closely (e.g. carried
+/// through intermediate frames): refined from frame 1 warped by it where it deforms.
+pub fn pair_from_predicted_matches(
+    a: &Features,
+    b: &Features,
+    params: &PairParams,
+    matches: Vec<Match>,
+    predicted: &Homography,
+) -> PairResult {
+    refine_and_estimate(a, b, params, matches, Some(predicted), Instant::now())
+}
+
 /// Largest departure of a predicted motion's local linear part from the identity (any
 /// entry of its Jacobian at the matches' centre) below which refinement uses frame 1's
 /// own patches: warping a frame costs about a millisecond at 640×480.

@@ -108,10 +108,14 @@ pub struct PacketCounts {
 pub struct DaemonStats {
     /// Events read from the source.
     pub events: u64,
-    /// Frames that reached the tracker.
+    /// Published frames that reached the tracker.
     pub frames: u64,
-    /// Frames dropped at the inference queue (overload).
+    /// Published frames dropped at the inference queue (overload).
     pub dropped_overload: u64,
+    /// Steps between published frames dropped at the inference queue (overload): the
+    /// tracker follows the motion over a longer step instead.
+    #[serde(default)]
+    pub dropped_steps: u64,
     /// The ring buffer's counters (overwritten events, clamped times, clock resets).
     pub ring: RingStats,
     /// The slicer's counters (sparse windows skipped).

@@ -26,7 +26,7 @@ use crate::features::pair::{ExtractTiming, Features, PairParams, extract};
 use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
 use crate::infer::{Model, ModelError};
 use crate::stage::ring::{EventRing, RingStats};
-use crate::stage::slicer::{Slicer, SlicerConfig, SlicerStats};
+use crate::stage::slicer::{FrameKind, Slicer, SlicerConfig, SlicerStats};
 use crate::stage::track::{Tracker, TrackerParams, TrackerStats};
 
 /// Settings of a replay.
@@ -49,9 +49,13 @@ impl Default for ReplayConfig {
 /// A window of events on its way through the chain.
 #[derive(Clone, Debug)]
 pub struct Frame {
-    /// Its number in the output: one more per frame made, so the tracker takes results
-    /// in this order and a gap is a frame dropped.
+    /// Its number in the chain: one more per frame made, steps included, so the tracker
+    /// takes results in this order and a gap is a frame dropped.
     pub seq: u64,
+    /// Its number among the published frames (what messages carry as `seq`: a gap is a
+    /// published frame dropped); `None` for a step between them ([`FrameKind::Step`]),
+    /// which the tracker follows and nothing publishes.
+    pub published_seq: Option<u64>,
     /// Which event clock it is of: one more at each reset or jump of the clock, where the
     /// tracker starts again (a count rather than a flag on the next frame, which an
     /// overload may drop).
@@ -73,6 +77,7 @@ pub struct FrameMaker {
     ring: EventRing,
     slicer: Slicer,
     next_seq: u64,
+    next_published_seq: u64,
     clock: u64,
     window_events: EventBatch,
     ros_offset_ns: Option<i64>,
@@ -85,6 +90,7 @@ impl FrameMaker {
             ring: EventRing::new(ring_events),
             slicer: Slicer::new(slicer),
             next_seq: 0,
+            next_published_seq: 0,
             clock: 0,
             window_events: EventBatch::default(),
             ros_offset_ns: None,
@@ -105,7 +111,7 @@ impl FrameMaker {
         slice: bool,
         mut on_frame: impl FnMut(Frame) -> ControlFlow<B>,
     ) -> ControlFlow<B> {
-        let Self { ring, slicer, next_seq, clock, window_events, ros_offset_ns } = self;
+        let Self { ring, slicer, next_seq, next_published_seq, clock, window_events, ros_offset_ns } = self;
         ring.append_each_clock(batch, |change| {
             if let Some(t_us) = change.restart_at_us() {
                 tracing::warn!(t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
@@ -116,25 +122,38 @@ impl FrameMaker {
                 return ControlFlow::Continue(());
             }
             let newest = ring.newest_t_us().unwrap_or(i64::MIN);
-            while let Some(window) = slicer.next_frame(ring, newest, window_events) {
-                on_frame(Self::numbered(next_seq, *clock, window, window_events, *ros_offset_ns))?;
+            while let Some((window, kind)) = slicer.next_frame(ring, newest, window_events) {
+                let seqs = (&mut *next_seq, &mut *next_published_seq);
+                on_frame(Self::numbered(seqs, *clock, (window, kind), window_events, *ros_offset_ns))?;
             }
             ControlFlow::Continue(())
         })
     }
 
-    /// The wall-clock timer's frame: the newest window, or `None` when nothing newer
-    /// came since the last one or it is sparse (both counted by the slicer).
+    /// The wall-clock timer's frame (a tick every [`SlicerConfig::tick_us`]): the newest
+    /// window, or `None` when nothing newer came since the last one or it is sparse (both
+    /// counted by the slicer).
     pub fn frame_now(&mut self) -> Option<Frame> {
         let newest = self.ring.newest_t_us()?;
-        let window = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
-        Some(Self::numbered(&mut self.next_seq, self.clock, window, &self.window_events, self.ros_offset_ns))
+        let sliced = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
+        let seqs = (&mut self.next_seq, &mut self.next_published_seq);
+        Some(Self::numbered(seqs, self.clock, sliced, &self.window_events, self.ros_offset_ns))
     }
 
-    fn numbered(next_seq: &mut u64, clock: u64, window: Window, events: &EventBatch, ros: Option<i64>) -> Frame {
+    fn numbered(
+        (next_seq, next_published_seq): (&mut u64, &mut u64),
+        clock: u64,
+        (window, kind): (Window, FrameKind),
+        events: &EventBatch,
+        ros: Option<i64>,
+    ) -> Frame {
         let seq = *next_seq;
         *next_seq += 1;
-        Frame { seq, clock, window, events: events.clone(), made_at: Instant::now(), ros_offset_ns: ros }
+        let published_seq = (kind == FrameKind::Published).then(|| {
+            *next_published_seq += 1;
+            *next_published_seq - 1
+        });
+        Frame { seq, published_seq, clock, window, events: events.clone(), made_at: Instant::now(), ros_offset_ns: ros }
     }
 
     /// The ring's counters.
@@ -187,7 +206,7 @@ impl FeatureExtractor {
 /// An earlier frame a result refers to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FrameRef {
-    /// Its [`Frame::seq`].
+    /// Its [`Frame::published_seq`].
     pub seq: u64,
     /// Its window's end, µs.
     pub t_us: i64,
@@ -209,15 +228,20 @@ impl TrackStep {
         Self { tracker: Tracker::new(params), clock: 0, previous: None, keyframe: None, keep_descriptors }
     }
 
-    /// Tracks `frame`'s features.
-    pub fn track(&mut self, frame: &Frame, features: Features) -> FrameResult {
+    /// Tracks `frame`'s features: the frame's result when it is published, `None` for a
+    /// step (followed, not published).
+    pub fn track(&mut self, frame: &Frame, features: Features) -> Option<FrameResult> {
         if frame.clock != self.clock {
             // A new event clock (a log restarted, a camera reset): its frames are
             // unrelated to the ones before.
             self.tracker.restart();
             (self.clock, self.previous, self.keyframe) = (frame.clock, None, None);
         }
-        let this = FrameRef { seq: frame.seq, t_us: frame.window.t1_us };
+        let Some(seq) = frame.published_seq else {
+            self.tracker.step(frame.window.t1_us, features);
+            return None;
+        };
+        let this = FrameRef { seq, t_us: frame.window.t1_us };
         let descriptors = match (&features.descriptors, self.keep_descriptors) {
             (Descriptors::Float(d), true) => Some(d.values().clone()),
             _ => None,
@@ -229,7 +253,7 @@ impl TrackStep {
         };
         let (to_previous, to_keyframe) = (estimate(&update.to_previous), estimate(&update.to_keyframe));
         let result = FrameResult {
-            seq: frame.seq,
+            seq,
             window: frame.window,
             ros_time_ns: frame.ros_offset_ns.map(|o| frame.window.t1_us * 1000 + o),
             events: frame.events.len(),
@@ -249,7 +273,7 @@ impl TrackStep {
         if update.new_keyframe || self.keyframe.is_none() {
             self.keyframe = Some(this);
         }
-        result
+        Some(result)
     }
 
     /// The tracker's counters.
@@ -298,7 +322,7 @@ impl FrameMatch {
 /// What one frame gave.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FrameResult {
-    /// The frame's [`Frame::seq`].
+    /// The frame's [`Frame::published_seq`].
     pub seq: u64,
     /// The frame's window.
     pub window: Window,
@@ -394,7 +418,7 @@ pub fn replay(
                 Ok((features, _)) => features,
                 Err(e) => return ControlFlow::Break(e.into()),
             };
-            let result = tracking.track(&frame, features);
+            let Some(result) = tracking.track(&frame, features) else { return ControlFlow::Continue(()) };
             match sink(result, &frame.events) {
                 Ok(()) => ControlFlow::Continue(()),
                 Err(e) => ControlFlow::Break(ReplayError::Sink(e)),
@@ -426,7 +450,13 @@ mod tests {
 
     #[test]
     fn frames_are_numbered_in_order_and_a_clock_reset_starts_a_new_clock() {
-        let slicer = SlicerConfig { period_us: 10_000, window_us: 5_000, min_events: 10, min_edge_events: 0 };
+        let slicer = SlicerConfig {
+            period_us: 10_000,
+            window_us: 5_000,
+            min_events: 10,
+            min_edge_events: 0,
+            max_step_us: 10_000,
+        };
         let mut maker = FrameMaker::new(1 << 16, slicer);
         let mut frames = Vec::new();
         // 100 ms of events, then the clock starts again from 0 (a log replayed again).
@@ -449,7 +479,13 @@ mod tests {
 
     #[test]
     fn on_the_wall_clock_frames_come_only_when_asked_and_only_with_new_events() {
-        let slicer = SlicerConfig { period_us: 10_000, window_us: 5_000, min_events: 10, min_edge_events: 0 };
+        let slicer = SlicerConfig {
+            period_us: 10_000,
+            window_us: 5_000,
+            min_events: 10,
+            min_edge_events: 0,
+            max_step_us: 10_000,
+        };
         let mut maker = FrameMaker::new(1 << 16, slicer);
         let flow: ControlFlow<()> = maker.push(&events(0, 500, 100), false, |_| panic!("no slicing on the wall clock"));
         assert!(flow.is_continue());

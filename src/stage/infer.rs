@@ -151,6 +151,7 @@ mod tests {
     fn inferred(seq: u64) -> Inferred {
         let frame = Frame {
             seq,
+            published_seq: Some(seq),
             clock: 0,
             window: Window { t0_us: 0, t1_us: seq as i64 },
             events: EventBatch::default(),

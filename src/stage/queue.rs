@@ -146,12 +146,14 @@ enum FrameQueueKind<D, B> {
 pub struct DroppedFrames {
     seqs: Arc<Mutex<BTreeSet<u64>>>,
     count: Arc<AtomicU64>,
+    steps: Arc<AtomicU64>,
 }
 
 impl DroppedFrames {
-    fn add(&self, seq: u64) {
-        self.seqs.lock().expect("dropped frames lock").insert(seq);
-        self.count.fetch_add(1, Ordering::Relaxed);
+    fn add(&self, frame: &Frame) {
+        self.seqs.lock().expect("dropped frames lock").insert(frame.seq);
+        let counter = if frame.published_seq.is_some() { &self.count } else { &self.steps };
+        counter.fetch_add(1, Ordering::Relaxed);
     }
 
     /// Whether frame `seq` was dropped (forgetting it: each is asked about once).
@@ -159,9 +161,15 @@ impl DroppedFrames {
         self.seqs.lock().expect("dropped frames lock").remove(&seq)
     }
 
-    /// Frames dropped so far.
+    /// Published frames dropped so far.
     pub fn count(&self) -> u64 {
         self.count.load(Ordering::Relaxed)
+    }
+
+    /// Steps between published frames dropped so far (the tracker follows the motion
+    /// over a longer step instead).
+    pub fn steps(&self) -> u64 {
+        self.steps.load(Ordering::Relaxed)
     }
 }
 
@@ -187,7 +195,7 @@ impl FrameSender {
     /// every worker has gone.
     pub fn send(&self, frame: Frame) -> bool {
         match &self.queue {
-            FrameQueueKind::DropOldest(p) => p.push_with(frame, |f| self.dropped.add(f.seq)),
+            FrameQueueKind::DropOldest(p) => p.push_with(frame, |f| self.dropped.add(&f)),
             FrameQueueKind::Block(tx) => tx.send(frame).is_ok(),
         }
     }

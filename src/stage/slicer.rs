@@ -4,6 +4,12 @@
 //! ([`Slicer::frame_ending_at`]). A window with fewer than `min_events` events, or fewer
 //! than `min_edge_events` events beside another one ([`EdgeCounter`]), is skipped and
 //! counted rather than sent to the model.
+//!
+//! When the period is longer than `max_step_us`, the periods are cut into equal steps no
+//! longer than it, and the windows ending between published frames are
+//! [`FrameKind::Step`] frames: the tracker follows the motion through them, so that a
+//! frame 100 ms after the last one is matched where the motion carried it rather than
+//! searched for over the whole view, and nothing of theirs is published.
 
 use serde::{Deserialize, Serialize};
 
@@ -25,24 +31,108 @@ pub struct SlicerConfig {
     /// the view has stopped (a zoom's or a sweep's turning point) holds hundreds of noise
     /// events at VGA but almost no edge events; matching such a frame fails.
     pub min_edge_events: usize,
+    /// Longest time between the frames the tracker sees, microseconds: a longer period is
+    /// cut into steps ([`FrameKind::Step`]).
+    pub max_step_us: i64,
 }
 
 impl Default for SlicerConfig {
     fn default() -> Self {
-        Self { period_us: 50_000, window_us: 10_000, min_events: 100, min_edge_events: DEFAULT_MIN_EDGE_EVENTS }
+        Self {
+            period_us: 50_000,
+            window_us: 10_000,
+            min_events: 100,
+            min_edge_events: DEFAULT_MIN_EDGE_EVENTS,
+            max_step_us: DEFAULT_MAX_STEP_US,
+        }
+    }
+}
+
+impl SlicerConfig {
+    /// Windows per period: the published one and the steps before it.
+    pub fn windows_per_period(&self) -> i64 {
+        steps_across(self.period_us, self.max_step_us)
+    }
+
+    /// Time between windows (published or steps), microseconds: the wall clock's tick.
+    pub fn tick_us(&self) -> i64 {
+        self.period_us / self.windows_per_period()
+    }
+
+    /// What the `index`-th window of a schedule is: every [`Self::windows_per_period`]-th
+    /// is published, from the first.
+    fn kind_of(&self, index: u64) -> FrameKind {
+        match index % self.windows_per_period() as u64 {
+            0 => FrameKind::Published,
+            _ => FrameKind::Step,
+        }
+    }
+
+    /// The end of the `index`-th window of a schedule whose first window ends at
+    /// `first_end_us`: published windows a whole period apart, steps evenly between.
+    fn end_of(&self, first_end_us: i64, index: u64) -> i64 {
+        let n = self.windows_per_period() as u64;
+        let (period, within) = ((index / n) as i64, (index % n) as i64);
+        first_end_us + period * self.period_us + within * self.period_us / n as i64
     }
 }
 
 /// The default `min_edge_events` (models/README.md: what it was measured against).
 pub const DEFAULT_MIN_EDGE_EVENTS: usize = 200;
 
+/// The default `max_step_us`: at 50 ms apart the tracker holds 97–98 % of frame pairs of
+/// unseen scenes at up to 700 px/s (models/README.md), and one step a period keeps a
+/// 100 ms period within the 20 frames/s budget of 2 cores.
+pub const DEFAULT_MAX_STEP_US: i64 = 50_000;
+
+/// Most windows a period is cut into: past this the steps cost more model time than a
+/// shorter period would.
+const MAX_WINDOWS_PER_PERIOD: i64 = 8;
+
+/// Into how many equal steps a gap of `gap_us` is cut so that none is longer than
+/// `max_step_us` (1 to 8: past that the steps cost more model time than a shorter period
+/// would).
+pub fn steps_across(gap_us: i64, max_step_us: i64) -> i64 {
+    let step = max_step_us.max(1);
+    ((gap_us.abs() + step - 1) / step).clamp(1, MAX_WINDOWS_PER_PERIOD)
+}
+
+/// The windows the slicer would put between `first` and `last` (each as long as
+/// `first`, evenly spaced, none more than `max_step_us` after the one before): the steps
+/// a tracker follows from one to the other, oldest first; none where `last` is not later.
+pub fn step_windows(first: Window, last: Window, max_step_us: i64) -> Vec<Window> {
+    let gap_us = last.t1_us - first.t1_us;
+    if gap_us <= 0 {
+        return Vec::new();
+    }
+    let n = steps_across(gap_us, max_step_us);
+    (1..n).map(|k| Window { t0_us: first.t0_us + k * gap_us / n, t1_us: first.t1_us + k * gap_us / n }).collect()
+}
+
+/// What a window is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrameKind {
+    /// A frame of the published rate: its features, matches and homographies go out.
+    Published,
+    /// A window between two published ones: the tracker follows the motion through it,
+    /// nothing of it is published.
+    Step,
+}
+
 /// Counters of a slicer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SlicerStats {
-    /// Windows handed on as frames.
+    /// Windows handed on as published frames.
     pub frames: u64,
+    /// Windows handed on as steps between published frames ([`FrameKind::Step`]).
+    #[serde(default)]
+    pub steps: u64,
     /// Windows skipped for having too few events, or too few edge events (noise).
     pub skipped_sparse: u64,
+    /// Of those, the step windows.
+    #[serde(default)]
+    pub skipped_sparse_steps: u64,
     /// Windows of which the ring had already dropped events.
     pub truncated: u64,
     /// Wall-clock ticks with no event newer than the last frame's (nothing to show).
@@ -53,7 +143,10 @@ pub struct SlicerStats {
 #[derive(Clone, Debug)]
 pub struct Slicer {
     config: SlicerConfig,
-    next_end_us: Option<i64>,
+    /// End of the event clock's first window since the start or the last restart.
+    first_end_us: Option<i64>,
+    /// Windows due since then (event clock) or ticks (wall clock): which is published.
+    index: u64,
     /// End of the last wall-clock frame.
     last_end_us: Option<i64>,
     edges: EdgeCounter,
@@ -65,7 +158,8 @@ impl Slicer {
     pub fn new(config: SlicerConfig) -> Self {
         Self {
             config,
-            next_end_us: None,
+            first_end_us: None,
+            index: 0,
             last_end_us: None,
             edges: EdgeCounter::default(),
             stats: SlicerStats::default(),
@@ -82,42 +176,58 @@ impl Slicer {
     /// length after it, and the next wall-clock frame shows it even if its time is older
     /// than the last frame's.
     pub fn restart_at(&mut self, t_us: i64) {
-        self.next_end_us = Some(t_us + self.config.window_us);
+        self.first_end_us = Some(t_us + self.config.window_us);
+        self.index = 0;
         self.last_end_us = None;
     }
 
     /// The next due window whose end is at or before `newest_t_us`, with its events
     /// copied from `ring` into `out`; `None` when no window is due. Sparse windows are
     /// skipped (counted) and the next one is tried.
-    pub fn next_frame(&mut self, ring: &EventRing, newest_t_us: i64, out: &mut EventBatch) -> Option<Window> {
+    pub fn next_frame(
+        &mut self,
+        ring: &EventRing,
+        newest_t_us: i64,
+        out: &mut EventBatch,
+    ) -> Option<(Window, FrameKind)> {
         let c = self.config;
         loop {
-            let end = *self.next_end_us.get_or_insert(ring.oldest_t_us()? + c.window_us);
+            let first = *self.first_end_us.get_or_insert(ring.oldest_t_us()? + c.window_us);
+            let end = c.end_of(first, self.index);
             if end > newest_t_us {
                 return None;
             }
-            self.next_end_us = Some(end + c.period_us);
-            if let Some(window) = self.take(ring, end, out) {
-                return Some(window);
+            let kind = c.kind_of(self.index);
+            self.index += 1;
+            if let Some(window) = self.take(ring, end, out, kind) {
+                return Some((window, kind));
             }
         }
     }
 
-    /// The wall-clock tick's frame: the window ending just after `newest_t_us` (the newest
-    /// event received), or `None` when no newer event arrived since the last frame
-    /// (counted idle) or the window is sparse (counted).
-    pub fn frame_ending_at(&mut self, ring: &EventRing, newest_t_us: i64, out: &mut EventBatch) -> Option<Window> {
+    /// The wall-clock tick's frame (the timer ticks every [`SlicerConfig::tick_us`]): the
+    /// window ending just after `newest_t_us` (the newest event received), or `None` when
+    /// no newer event arrived since the last frame (counted idle) or the window is sparse
+    /// (counted).
+    pub fn frame_ending_at(
+        &mut self,
+        ring: &EventRing,
+        newest_t_us: i64,
+        out: &mut EventBatch,
+    ) -> Option<(Window, FrameKind)> {
+        let kind = self.config.kind_of(self.index);
+        self.index += 1;
         let end = newest_t_us + 1;
         if self.last_end_us.is_some_and(|last| end <= last) {
             self.stats.skipped_idle += 1;
             return None;
         }
         self.last_end_us = Some(end);
-        self.take(ring, end, out)
+        self.take(ring, end, out, kind).map(|w| (w, kind))
     }
 
     /// The window ending at `end_us`, unless sparse.
-    fn take(&mut self, ring: &EventRing, end_us: i64, out: &mut EventBatch) -> Option<Window> {
+    fn take(&mut self, ring: &EventRing, end_us: i64, out: &mut EventBatch, kind: FrameKind) -> Option<Window> {
         let window = Window { t0_us: end_us - self.config.window_us, t1_us: end_us };
         let read = ring.read_window(window.t0_us, window.t1_us, out);
         self.stats.truncated += read.truncated as u64;
@@ -127,11 +237,16 @@ impl Slicer {
         let sparse = read.events < self.config.min_events
             || (self.config.min_edge_events > 0
                 && self.edges.count(out, self.config.min_edge_events) < self.config.min_edge_events);
+        let step = kind == FrameKind::Step;
         if sparse {
             self.stats.skipped_sparse += 1;
+            self.stats.skipped_sparse_steps += step as u64;
             return None;
         }
-        self.stats.frames += 1;
+        match kind {
+            FrameKind::Published => self.stats.frames += 1,
+            FrameKind::Step => self.stats.steps += 1,
+        }
         Some(window)
     }
 }
@@ -191,6 +306,9 @@ pub struct SlicerSection {
     /// Windows with fewer events beside another event (isolated noise left out) are
     /// skipped; 0: no such check.
     pub min_edge_events: usize,
+    /// Longest time between the frames the tracker sees, milliseconds: a longer period is
+    /// cut into steps the tracker follows the motion through without publishing them.
+    pub max_step_ms: f64,
     /// Which clock paces frames.
     pub clock: SlicerClock,
 }
@@ -202,6 +320,7 @@ impl Default for SlicerSection {
             window_ms: 10.0,
             min_events: 100,
             min_edge_events: DEFAULT_MIN_EDGE_EVENTS,
+            max_step_ms: DEFAULT_MAX_STEP_US as f64 / 1e3,
             clock: SlicerClock::Auto,
         }
     }
@@ -240,12 +359,18 @@ impl SlicerSection {
             window_us: (self.window_ms * 1e3).round() as i64,
             min_events: self.min_events,
             min_edge_events: self.min_edge_events,
+            max_step_us: (self.max_step_ms * 1e3).round() as i64,
         }
     }
 
     /// Checks the times, naming the key.
     pub fn validate(&self) -> Result<(), String> {
-        for (key, v) in [("slicer.period_ms", self.period_ms), ("slicer.window_ms", self.window_ms)] {
+        let times = [
+            ("slicer.period_ms", self.period_ms),
+            ("slicer.window_ms", self.window_ms),
+            ("slicer.max_step_ms", self.max_step_ms),
+        ];
+        for (key, v) in times {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{key} = {v} must be positive"));
             }
@@ -265,16 +390,57 @@ mod tests {
         // Dense from 0 to 100 ms, nothing from 100 to 200 ms, dense again to 300 ms.
         let times = (0..100_000).step_by(50).chain((200_000..300_000).step_by(50));
         ring.append(&times.map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let mut s =
-            Slicer::new(SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100, min_edge_events: 0 });
+        let mut s = Slicer::new(SlicerConfig {
+            period_us: 50_000,
+            window_us: 10_000,
+            min_events: 100,
+            min_edge_events: 0,
+            max_step_us: 50_000,
+        });
         let mut out = EventBatch::default();
         let mut ends = Vec::new();
-        while let Some(w) = s.next_frame(&ring, 299_950, &mut out) {
+        while let Some((w, _)) = s.next_frame(&ring, 299_950, &mut out) {
             assert_eq!(out.len(), 200);
             ends.push(w.t1_us);
         }
         assert_eq!(ends, vec![10_000, 60_000, 210_000, 260_000]);
-        assert_eq!(s.stats(), SlicerStats { frames: 4, skipped_sparse: 2, truncated: 0, skipped_idle: 0 });
+        assert_eq!(s.stats(), SlicerStats { frames: 4, skipped_sparse: 2, ..SlicerStats::default() });
+    }
+
+    #[test]
+    fn a_period_longer_than_the_step_is_cut_into_steps_on_both_clocks() {
+        let ring = EventRing::new(100_000);
+        ring.append(&(0..400_000).step_by(50).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
+        let config = SlicerConfig { period_us: 100_000, min_edge_events: 0, ..SlicerConfig::default() };
+        assert_eq!((config.windows_per_period(), config.tick_us()), (2, 50_000));
+        let mut s = Slicer::new(config);
+        let mut out = EventBatch::default();
+        let windows: Vec<(i64, FrameKind)> =
+            std::iter::from_fn(|| s.next_frame(&ring, 399_950, &mut out)).map(|(w, k)| (w.t1_us, k)).collect();
+        use FrameKind::{Published as P, Step as S};
+        assert_eq!(
+            windows,
+            vec![
+                (10_000, P),
+                (60_000, S),
+                (110_000, P),
+                (160_000, S),
+                (210_000, P),
+                (260_000, S),
+                (310_000, P),
+                (360_000, S)
+            ]
+        );
+        assert_eq!((s.stats().frames, s.stats().steps), (4, 4));
+        // 70 ms cut in two steps of 35; a step as long as the period: no steps.
+        let uneven = SlicerConfig { period_us: 70_000, ..config };
+        assert_eq!(uneven.end_of(10_000, 3), 10_000 + 70_000 + 35_000);
+        assert_eq!(SlicerConfig { max_step_us: 100_000, ..config }.windows_per_period(), 1);
+        // On the wall clock every other tick is published.
+        let mut s = Slicer::new(config);
+        let kinds: Vec<FrameKind> =
+            (0..4).map(|k| s.frame_ending_at(&ring, 100_000 + k * 50_000, &mut out).expect("a window").1).collect();
+        assert_eq!(kinds, vec![P, S, P, S]);
     }
 
     #[test]
@@ -293,15 +459,15 @@ mod tests {
             on: true,
         }));
         ring.append(&events.into_iter().collect());
-        let config = SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100, min_edge_events: 500 };
+        let config = SlicerConfig { min_edge_events: 500, ..SlicerConfig::default() };
         let mut s = Slicer::new(config);
         let mut out = EventBatch::default();
-        let w = s.next_frame(&ring, 60_000, &mut out).expect("the edge's window");
+        let (w, _) = s.next_frame(&ring, 60_000, &mut out).expect("the edge's window");
         assert_eq!((w.t1_us, out.len()), (60_000, 600));
         assert_eq!(s.stats().skipped_sparse, 1, "the noise window");
         // Without the check both are frames.
         let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..config });
-        assert_eq!(s.next_frame(&ring, 60_000, &mut out).map(|w| w.t1_us), Some(10_000));
+        assert_eq!(s.next_frame(&ring, 60_000, &mut out).map(|(w, _)| w.t1_us), Some(10_000));
         let mut counter = EdgeCounter::default();
         let noise = ring.read_window(0, 10_000, &mut out);
         assert_eq!((noise.events, counter.count(&out, usize::MAX)), (601, 0));
@@ -311,7 +477,7 @@ mod tests {
     #[test]
     fn after_a_clock_reset_both_clocks_slice_the_new_events() {
         let events = |range: std::ops::Range<i64>| range.step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true });
-        let config = SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100, min_edge_events: 0 };
+        let config = SlicerConfig { min_edge_events: 0, ..SlicerConfig::default() };
         let mut out = EventBatch::default();
         for wall_clock in [false, true] {
             let ring = EventRing::new(100_000);
@@ -331,7 +497,7 @@ mod tests {
             } else {
                 s.next_frame(&ring, 99_980, &mut out)
             };
-            let after = after.expect("frames resume");
+            let (after, _) = after.expect("frames resume");
             assert!(after.t1_us <= 100_000, "{after:?}");
             assert_eq!(out.len(), 500, "wall clock {wall_clock}");
         }
@@ -341,14 +507,19 @@ mod tests {
     fn wall_clock_frames_show_the_newest_events_once() {
         let ring = EventRing::new(10_000);
         ring.append(&(0..20_000).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let mut s =
-            Slicer::new(SlicerConfig { period_us: 50_000, window_us: 10_000, min_events: 100, min_edge_events: 0 });
+        let mut s = Slicer::new(SlicerConfig {
+            period_us: 50_000,
+            window_us: 10_000,
+            min_events: 100,
+            min_edge_events: 0,
+            max_step_us: 50_000,
+        });
         let mut out = EventBatch::default();
-        let w = s.frame_ending_at(&ring, 19_980, &mut out).unwrap();
+        let (w, _) = s.frame_ending_at(&ring, 19_980, &mut out).unwrap();
         assert_eq!((w.t0_us, w.t1_us, out.len()), (9_981, 19_981, 500));
         assert_eq!(s.frame_ending_at(&ring, 19_980, &mut out), None, "no new events: idle");
         ring.append(&(20_000..20_100).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
         assert!(s.frame_ending_at(&ring, 20_080, &mut out).is_some());
-        assert_eq!(s.stats(), SlicerStats { frames: 2, skipped_sparse: 0, truncated: 0, skipped_idle: 1 });
+        assert_eq!(s.stats(), SlicerStats { frames: 2, skipped_idle: 1, ..SlicerStats::default() });
     }
 }

@@ -9,14 +9,30 @@
 //! `min_keyframe_inlier_share` of the previous-frame pair's.
 //!
 //! With `guided_radius_px`, both pairs are matched where the motion so far predicts
-//! ([`match_pair_guided`]): the previous frame by the last frame-to-frame homography
-//! (constant velocity), the keyframe by that step after the keyframe's last homography.
-//! A guided pair that keeps fewer than `min_keyframe_inliers` inliers (the prediction
-//! was wrong: a jolt, a dropped frame) is matched again over the whole frame.
+//! ([`match_pair_guided`]): the previous frame by the last measured motion, carried over
+//! the time since (a homography over its own time span, composed with itself for each
+//! such span: rotation and zoom as well as translation), the keyframe by that after the
+//! keyframe's last homography. A guided pair that keeps fewer than `min_keyframe_inliers`
+//! inliers (the prediction was wrong: a jolt) is matched again over the whole frame.
+//!
+//! Between published frames the tracker may see *steps* ([`Tracker::step`]: frames the
+//! slicer cuts a long period into, [`crate::stage::slicer::FrameKind::Step`]). Each is
+//! matched to the one before, guided the same way, and the homographies and inlier
+//! matches chain. A frame 100 ms after the previous one is then paired with it twice: by
+//! matching the two directly where the chain through the steps puts the previous
+//! frame's points (guided by a measured motion, not a guess), and by carrying the chain's
+//! matches on through the newest step's pair to this frame, refined and estimated as
+//! one pair. The one with more inliers is published: the direct pair keeps more points
+//! where descriptors survive the whole gap, the chained one holds where they do not (a
+//! fast zoom changes the scale by a fifth in 100 ms). Steps move no track ids and
+//! publish nothing.
 
 use serde::Serialize;
 
-use crate::features::pair::{Features, PairParams, PairResult, match_pair, match_pair_guided};
+use crate::features::Match;
+use crate::features::pair::{
+    Features, PairParams, PairResult, match_pair, match_pair_guided, pair_from_predicted_matches,
+};
 use crate::geometry::Homography;
 
 /// Tracker settings.
@@ -65,6 +81,43 @@ struct TrackedFrame {
     track_ids: Vec<u64>,
 }
 
+/// The newest step since the previous published frame.
+#[derive(Clone, Debug)]
+struct StepFrame {
+    t_us: i64,
+    features: Features,
+    /// Homography from the previous published frame's pixels to this step's.
+    from_previous: Homography,
+    /// Per keypoint of this step, the previous published frame's keypoint it was matched
+    /// to through every step between (inliers all the way), if any.
+    origin: Vec<Option<usize>>,
+}
+
+/// Most times a measured motion is composed with itself to predict across a longer gap
+/// (windows skipped as sparse, frames dropped): farther out a constant-velocity guess
+/// constrains little, and the unguided match takes over.
+const MAX_MOTION_SPANS: i64 = 4;
+
+/// The camera's motion last measured: a homography over the time it spanned.
+#[derive(Clone, Copy, Debug)]
+struct Motion {
+    homography: Homography,
+    span_us: i64,
+}
+
+impl Motion {
+    /// The motion over `span_us` at the same rate: the homography composed with itself
+    /// once for each of its own spans in `span_us` (rounded, 1 to [`MAX_MOTION_SPANS`]).
+    fn over(&self, span_us: i64) -> Homography {
+        let times = (span_us as f64 / self.span_us.max(1) as f64).round() as i64;
+        let mut h = self.homography;
+        for _ in 1..times.clamp(1, MAX_MOTION_SPANS) {
+            h = self.homography.compose(&h);
+        }
+        h
+    }
+}
+
 /// What one frame gave.
 #[derive(Clone, Debug)]
 pub struct TrackUpdate {
@@ -91,6 +144,17 @@ pub struct TrackerStats {
     pub tracks_started: u64,
     /// Keyframe replacements.
     pub keyframes: u64,
+    /// Steps between published frames followed.
+    #[serde(default)]
+    pub steps: u64,
+    /// Steps whose pair to the frame before kept too few inliers: the motion goes on
+    /// from the last step that held.
+    #[serde(default)]
+    pub steps_lost: u64,
+    /// Published pairs to the previous frame that came from the matches chained through
+    /// the steps (they kept more inliers than the direct pair).
+    #[serde(default)]
+    pub chained_pairs: u64,
 }
 
 /// Tracks features across frames.
@@ -99,8 +163,11 @@ pub struct Tracker {
     params: TrackerParams,
     previous: Option<TrackedFrame>,
     keyframe: Option<TrackedFrame>,
-    /// The last frame-to-previous homography: the constant-velocity prediction.
-    step: Option<Homography>,
+    /// The newest step since `previous`.
+    latest_step: Option<StepFrame>,
+    /// The motion last measured (between the two newest frames followed): the
+    /// constant-velocity prediction.
+    motion: Option<Motion>,
     /// The keyframe's homography to the previous frame.
     keyframe_to_previous: Option<Homography>,
     next_id: u64,
@@ -124,43 +191,136 @@ impl Tracker {
         *self = Self { params: self.params, next_id: self.next_id, stats: self.stats, ..Self::default() };
     }
 
-    /// Adds the frame of time `t_us`.
-    pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
-        self.stats.frames += 1;
-        let (p, radius, min_inliers) =
-            (&self.params.pair, self.params.guided_radius_px, self.params.min_keyframe_inliers);
-        let current = &features;
-        let pair_with = |earlier: &Features, prediction: Option<Homography>| match prediction.filter(|_| radius > 0.0) {
+    /// Matches `earlier` to `current` where `prediction` says (when guided matching is on
+    /// and there is one), over the whole frame when that keeps too few inliers.
+    fn pair(&self, earlier: &Features, current: &Features, prediction: Option<Homography>) -> PairResult {
+        let (p, radius) = (&self.params.pair, self.params.guided_radius_px);
+        match prediction.filter(|_| radius > 0.0) {
             Some(predicted) => {
                 let guided = match_pair_guided(earlier, current, p, &predicted, radius);
-                if guided.homography.as_ref().is_ok_and(|h| h.inlier_count >= min_inliers) {
+                if guided.homography.as_ref().is_ok_and(|h| h.inlier_count >= self.params.min_keyframe_inliers) {
                     guided
                 } else {
                     match_pair(earlier, current, p)
                 }
             }
             None => match_pair(earlier, current, p),
+        }
+    }
+
+    /// Follows the motion through a step of time `t_us` between published frames: it is
+    /// matched to the step before (or the previous published frame) and, when that holds,
+    /// becomes the newest step. Before the first published frame there is nothing to
+    /// follow from, and the step is passed over.
+    pub fn step(&mut self, t_us: i64, features: Features) {
+        self.stats.steps += 1;
+        let Some(previous) = &self.previous else { return };
+        let step = self.latest_step.as_ref();
+        let (from_t_us, from) = step.map_or((previous.t_us, &previous.features), |s| (s.t_us, &s.features));
+        let prediction = self.motion.map(|m| m.over(t_us - from_t_us));
+        let pair = self.pair(from, &features, prediction);
+        match pair.homography.as_ref().ok().filter(|h| h.inlier_count >= self.params.min_keyframe_inliers) {
+            Some(estimate) => {
+                let h = estimate.homography;
+                let from_previous = step.map_or(h, |s| h.compose(&s.from_previous));
+                let mut origin = vec![None; features.keypoints.len()];
+                for (m, _) in pair.matches.iter().zip(&estimate.inliers).filter(|(_, inlier)| **inlier) {
+                    origin[m.j] = step.map_or(Some(m.i), |s| s.origin[m.i]);
+                }
+                self.motion = Some(Motion { homography: h, span_us: t_us - from_t_us });
+                self.latest_step = Some(StepFrame { t_us, features, from_previous, origin });
+            }
+            None => self.stats.steps_lost += 1,
+        }
+    }
+
+    /// Adds the published frame of time `t_us`.
+    pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
+        self.stats.frames += 1;
+        let current = &features;
+        // The newest step's pair to this frame, and where it held, the previous frame's
+        // matches carried through the steps to this one, with the chained homography.
+        let step = self.latest_step.take();
+        let through_step = step.as_ref().and_then(|s| {
+            let pair = self.pair(&s.features, current, self.motion.map(|m| m.over(t_us - s.t_us)));
+            let held = pair.homography.as_ref().ok().filter(|h| h.inlier_count >= self.params.min_keyframe_inliers)?;
+            let matches: Vec<Match> = pair
+                .matches
+                .iter()
+                .zip(&held.inliers)
+                .filter(|(_, inlier)| **inlier)
+                .filter_map(|(m, _)| s.origin[m.i].map(|i| Match { i, ..*m }))
+                .collect();
+            Some((held.homography, held.homography.compose(&s.from_previous), matches))
+        });
+        // Where the previous frame's pixels should be now: the chain through the steps
+        // where it held, else the last motion over the time since.
+        let predicted_from_previous = match (&through_step, &self.previous) {
+            (Some((_, chained, _)), _) => Some(*chained),
+            (None, Some(prev)) => {
+                let from_t_us = step.as_ref().map_or(prev.t_us, |s| s.t_us);
+                let over = self.motion.map(|m| m.over(t_us - from_t_us));
+                match &step {
+                    Some(s) => over.map(|h| h.compose(&s.from_previous)),
+                    None => over,
+                }
+            }
+            (None, None) => None,
         };
-        let (pair_with, step) = (&pair_with, self.step);
-        let keyed_prediction = self.step.zip(self.keyframe_to_previous).map(|(s, k)| s.compose(&k));
+        let keyed_prediction = predicted_from_previous.zip(self.keyframe_to_previous).map(|(s, k)| s.compose(&k));
+        let this = &*self;
         let (to_previous, to_keyframe) = match (&self.previous, &self.keyframe) {
             (None, _) => (None, None),
             // Right after a keyframe change the keyframe is the previous frame: match once.
             (Some(prev), Some(key)) if key.t_us == prev.t_us => {
-                let pair = pair_with(&prev.features, step);
+                let pair = this.pair(&prev.features, current, predicted_from_previous);
                 (Some(pair.clone()), Some(pair))
             }
             // Two independent pairs: the keyframe's on a second thread, so the frame's
             // latency is the slower of the two rather than their sum.
             (Some(prev), key) => std::thread::scope(|scope| {
-                let keyed = key.as_ref().map(|key| scope.spawn(move || pair_with(&key.features, keyed_prediction)));
-                let to_previous = pair_with(&prev.features, step);
+                let keyed =
+                    key.as_ref().map(|key| scope.spawn(move || this.pair(&key.features, current, keyed_prediction)));
+                let to_previous = this.pair(&prev.features, current, predicted_from_previous);
                 (Some(to_previous), keyed.map(|h| h.join().expect("keyframe matching thread")))
             }),
         };
+        let inliers = |pair: &Option<PairResult>| {
+            pair.as_ref().and_then(|p| p.homography.as_ref().ok()).map_or(0, |h| h.inlier_count)
+        };
+        // The chained pair where it keeps more inliers than the direct one.
+        let to_previous = match (&self.previous, &through_step) {
+            (Some(prev), Some((_, chained, matches))) => {
+                let carried = Some(pair_from_predicted_matches(
+                    &prev.features,
+                    current,
+                    &self.params.pair,
+                    matches.clone(),
+                    chained,
+                ));
+                if inliers(&carried) > inliers(&to_previous) {
+                    self.stats.chained_pairs += 1;
+                    carried
+                } else {
+                    to_previous
+                }
+            }
+            _ => to_previous,
+        };
         let estimate =
             |pair: &Option<PairResult>| pair.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| h.homography);
-        self.step = estimate(&to_previous);
+        // The motion from here on: over the last step to this frame where there was one.
+        self.motion = match (&through_step, &step, estimate(&to_previous)) {
+            (Some((last, _, _)), Some(s), _) => Some(Motion { homography: *last, span_us: t_us - s.t_us }),
+            (None, Some(s), Some(h)) => s
+                .from_previous
+                .inverse()
+                .map(|back| Motion { homography: h.compose(&back).normalized(), span_us: t_us - s.t_us }),
+            (None, None, Some(h)) => {
+                self.previous.as_ref().map(|prev| Motion { homography: h, span_us: t_us - prev.t_us })
+            }
+            _ => None,
+        };
         let mut track_ids = vec![u64::MAX; features.keypoints.len()];
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
             for (k, m) in pair.matches.iter().enumerate() {
@@ -175,9 +335,6 @@ impl Tracker {
             self.next_id += 1;
             self.stats.tracks_started += 1;
         }
-        let inliers = |pair: &Option<PairResult>| {
-            pair.as_ref().and_then(|p| p.homography.as_ref().ok()).map_or(0, |h| h.inlier_count)
-        };
         let needed = self
             .params
             .min_keyframe_inliers
@@ -195,6 +352,23 @@ impl Tracker {
         self.previous = Some(frame);
         TrackUpdate { t_us, track_ids, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
     }
+}
+
+/// Pairs `first` with `last` as the daemon pairs two published frames with `steps`
+/// (time and features, oldest first) between them: a new tracker follows the steps, then
+/// takes `last`. What `eventpoint match` runs; no motion from before `first` guides it.
+pub fn pair_through_steps(
+    params: TrackerParams,
+    first: (i64, Features),
+    steps: Vec<(i64, Features)>,
+    last: (i64, Features),
+) -> PairResult {
+    let mut tracker = Tracker::new(params);
+    tracker.update(first.0, first.1);
+    for (t_us, features) in steps {
+        tracker.step(t_us, features);
+    }
+    tracker.update(last.0, last.1).to_previous.expect("a second frame has one before it")
 }
 
 /// Largest `tracker.guided_radius_px`: past this a prediction constrains little.
@@ -331,6 +505,46 @@ mod tests {
         let third = t.update(20_000, frame(6.0, 2.0, 20));
         assert!(third.new_keyframe);
         assert_eq!(third.keyframe_t_us, 20_000);
-        assert_eq!(t.stats(), TrackerStats { frames: 3, tracks_started: 30, keyframes: 2 });
+        assert_eq!(t.stats(), TrackerStats { frames: 3, tracks_started: 30, keyframes: 2, ..TrackerStats::default() });
+    }
+
+    #[test]
+    fn a_motion_carries_over_several_of_its_spans() {
+        let motion = Motion { homography: Homography::translation(3.0, -1.0), span_us: 50_000 };
+        let (x, y) = motion.over(100_000).apply(0.0, 0.0).unwrap();
+        assert!((x - 6.0).abs() < 1e-9 && (y + 2.0).abs() < 1e-9, "two spans: ({x}, {y})");
+        let (x, _) = motion.over(20_000).apply(0.0, 0.0).unwrap();
+        assert!((x - 3.0).abs() < 1e-9, "at least one span");
+        let (x, _) = motion.over(10_000_000).apply(0.0, 0.0).unwrap();
+        assert!((x - 3.0 * MAX_MOTION_SPANS as f64).abs() < 1e-9, "at most {MAX_MOTION_SPANS}");
+        let turn = Motion { homography: Homography::rotation_scale(0.1, 1.02), span_us: 25_000 };
+        let twice = turn.over(50_000);
+        let expected = Homography::rotation_scale(0.2, 1.02 * 1.02);
+        let (p, q) = (twice.apply(100.0, 50.0).unwrap(), expected.apply(100.0, 50.0).unwrap());
+        assert!((p.0 - q.0).abs() < 1e-9 && (p.1 - q.1).abs() < 1e-9, "rotation and zoom compose: {p:?} {q:?}");
+    }
+
+    #[test]
+    fn steps_chain_into_the_published_pair_and_leave_track_ids_alone() {
+        let mut t = Tracker::new(TrackerParams::default());
+        t.step(0, frame(0.0, 0.0, 0));
+        assert_eq!(t.stats().steps, 1, "a step before any published frame is passed over");
+        t.update(10_000, frame(0.0, 0.0, 0));
+        // 4 px a step, then a step whose points are gone (lost: the chain keeps the first).
+        t.step(60_000, frame(4.0, 2.0, 0));
+        t.step(85_000, frame(6.0, 3.0, 25));
+        let published = t.update(110_000, frame(8.0, 4.0, 0));
+        assert_eq!(published.track_ids, (0..30).collect::<Vec<u64>>(), "ids from the published frame before");
+        let h = published.to_previous.unwrap().homography.unwrap().homography;
+        let (x, y) = h.apply(0.0, 0.0).unwrap();
+        assert!((x - 8.0).abs() < 1e-6 && (y - 4.0).abs() < 1e-6, "the whole gap: ({x}, {y})");
+        // The motion from here on is the last step's (4 px, 2 px over 50 ms).
+        let m = t.motion.unwrap();
+        assert_eq!(m.span_us, 50_000);
+        let (x, y) = m.homography.apply(0.0, 0.0).unwrap();
+        assert!((x - 4.0).abs() < 1e-6 && (y - 2.0).abs() < 1e-6, "({x}, {y})");
+        assert!(t.latest_step.is_none(), "steps start again from the published frame");
+        let s = t.stats();
+        assert_eq!((s.frames, s.steps, s.steps_lost, s.tracks_started), (2, 3, 1, 30));
     }
 }
