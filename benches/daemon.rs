@@ -114,19 +114,21 @@ fn main() {
     }
     println!("latency goal: p99 <= 1.5 x the row's back-to-back p50\n");
     println!(
-        "| speed | workers × threads | refine | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | latency p99 / frame time | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
+        "| speed | period ms | workers × threads | refine | offered Mev/s | ingested Mev/s | vs ingest alone | frames/s | dropped | latency p50 / p99 ms | latency p99 / frame time | inference p50 / p99 ms | tracking p50 / p99 ms | peak RSS MiB |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    // (speed, workers, threads per worker, ONNX Runtime spinning, match refinement)
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    // (speed, workers, threads per worker, ONNX Runtime spinning, match refinement,
+    // period ms: 100 is cut into two steps of 50, the model's cadence of the default)
     let runs = [
-        (1.0, 1, 0, false, true),
-        (1.0, 1, 0, false, false),
-        (1.0, 1, 0, true, true),
-        (5.0, 1, 0, false, true),
-        (10.0, 1, 0, false, true),
-        (20.0, 1, 0, false, true),
-        (20.0, 1, 0, false, false),
-        (20.0, 2, 1, false, true),
+        (1.0, 1, 0, false, true, 50.0),
+        (1.0, 1, 0, false, false, 50.0),
+        (1.0, 1, 0, true, true, 50.0),
+        (1.0, 1, 0, false, true, 100.0),
+        (5.0, 1, 0, false, true, 50.0),
+        (10.0, 1, 0, false, true, 50.0),
+        (20.0, 1, 0, false, true, 50.0),
+        (20.0, 1, 0, false, false, 50.0),
+        (20.0, 2, 1, false, true, 50.0),
     ];
     // EVENTPOINT_BENCH_SPEED=F runs only speed ×F (one worker), e.g. for a long memory run,
     // with refinement as the daemon's default has it unless EVENTPOINT_BENCH_REFINE=off.
@@ -134,11 +136,11 @@ fn main() {
     let refine_default =
         std::env::var("EVENTPOINT_BENCH_REFINE").map_or(DaemonConfig::default().tracker.refine, |v| v != "off");
     let runs = match only {
-        Some(factor) => vec![(factor, 1, 0, false, refine_default)],
+        Some(factor) => vec![(factor, 1, 0, false, refine_default, DaemonConfig::default().slicer.period_ms)],
         None => runs.to_vec(),
     };
     let (mut stage_lines, mut rss_lines) = (Vec::new(), Vec::new());
-    for (factor, workers, threads, spinning, refine) in runs {
+    for (factor, workers, threads, spinning, refine, period_ms) in runs {
         let mut c = DaemonConfig::default();
         c.camera.name = "bench".into();
         c.source.path = file.clone();
@@ -151,6 +153,7 @@ fn main() {
         c.inference.spinning = spinning;
         c.inference.overload = Overload::DropOldest;
         c.tracker.refine = refine;
+        c.slicer.period_ms = period_ms;
         c.stats.period_s = 3600.0;
         let stop = daemon::Shutdown::new();
         // Stops the run after `seconds`, sampling the resident set ten times on the way.
@@ -175,11 +178,14 @@ fn main() {
             + if spinning { ", spinning" } else { "" };
         let refined = if refine { "on" } else { "off" };
         println!(
-            "| ×{factor} | {workers} × {threads} | {refined} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
+            "| ×{factor} | {period_ms} | {workers} × {threads} | {refined} | {:.1} | {ingested:.1} | {:.2} | {:.1} | {} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} |",
             rate_mev_s * factor,
             ingested / baseline,
             s.frames as f64 / s.wall_s,
-            s.dropped_overload,
+            match s.dropped_steps {
+                0 => s.dropped_overload.to_string(),
+                steps => format!("{} + {steps} steps", s.dropped_overload),
+            },
             s.latency_p50_ms,
             s.latency_p99_ms,
             s.latency_p99_ms / yardstick,
@@ -190,11 +196,11 @@ fn main() {
             peak_rss_mib()
         );
         stage_lines.push(format!(
-            "×{factor}, {workers} × {threads}, refine {refined}: {}",
+            "×{factor}, {period_ms} ms, {workers} × {threads}, refine {refined}: {}",
             serde_json::to_string(&s.stages).unwrap()
         ));
         let rss: Vec<String> = rss.iter().map(|m| format!("{m:.0}")).collect();
-        rss_lines.push(format!("×{factor}, {workers} × {threads}, refine {refined}: {}", rss.join(" ")));
+        rss_lines.push(format!("×{factor}, {period_ms} ms, {workers} × {threads}, refine {refined}: {}", rss.join(" ")));
     }
     println!("\nstage times [p50, p99] ms:");
     stage_lines.iter().for_each(|l| println!("  {l}"));

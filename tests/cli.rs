@@ -465,9 +465,11 @@ fn eval_track_scores_every_published_homography() {
         "400",
         "--baselines",
         "orb,ecc",
+        "--match",
     ]);
     let table = ok(&run.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(table.contains("| eventpoint | previous frame | 50 ms |"), "{table}");
+    assert!(table.contains("| match | previous frame | 50 ms |"), "{table}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("track.json")).unwrap()).unwrap();
     let sequences = json["sequences"].as_array().unwrap();
     assert_eq!(sequences.len(), 2);
@@ -485,7 +487,7 @@ fn eval_track_scores_every_published_homography() {
     }
     // The baselines see the same windows: one pair per published frame after the first.
     let daemon_pairs = pairs.iter().filter(|p| p["method"] == "eventpoint" && p["reference"] == "previous").count();
-    for method in ["orb", "ecc"] {
+    for method in ["orb", "ecc", "match"] {
         let of: Vec<_> = pairs.iter().filter(|p| p["method"] == method).collect();
         assert_eq!(of.len(), daemon_pairs, "{method}");
         assert!(of.iter().all(|p| p["reference"] == "previous"));
@@ -511,6 +513,37 @@ fn eval_track_scores_every_published_homography() {
     let svg = std::fs::read_to_string(out.join("track.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("ecc") && svg.contains("peak speed"), "{svg}");
     assert!(!out.join("sequence.raw").exists(), "the scratch sequence is removed");
+
+    // 100 ms between frames: the slicer cuts each period into two steps the tracker
+    // follows, and the published pairs, 100 ms apart, still hold.
+    let run = args(&[
+        "--texture",
+        "shapes",
+        "--motion",
+        "translation",
+        "--speed",
+        "250",
+        "--sensor",
+        "240x180",
+        "--duration-ms",
+        "600",
+        "--period-ms",
+        "100",
+        "--match",
+    ]);
+    let table = ok(&run.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(table.contains("| eventpoint | previous frame | 100 ms |"), "{table}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("track.json")).unwrap()).unwrap();
+    let s = &json["sequences"][0];
+    assert_eq!(s["frames_due"], 6, "{s}");
+    let frames = s["daemon"]["frames"].as_u64().unwrap();
+    assert!(frames >= 5 && s["daemon"]["tracker"]["steps"].as_u64().unwrap() >= frames - 1, "{s}");
+    assert_eq!(s["daemon"]["dropped_steps"], 0, "{s}");
+    for method in ["eventpoint", "match"] {
+        let of: Vec<_> = json["pairs"].as_array().unwrap().iter().filter(|p| p["method"] == method).collect();
+        let succeeded = of.iter().filter(|p| p["success"].as_bool().unwrap()).count();
+        assert!(!of.is_empty() && succeeded * 10 >= of.len() * 9, "{method}: {succeeded} of {}", of.len());
+    }
 
     // Bad input: a missing texture file, a configuration whose model is missing.
     let (success, _, stderr) =

@@ -52,6 +52,13 @@ pub struct StageTiming {
     pub postprocess_ms: f64,
     /// Matching, homographies and handing the result to the sinks.
     pub track_ms: f64,
+    /// Of the tracking, the pair to the previous frame: matching, refining the matches,
+    /// estimating the homography.
+    pub match_ms: f64,
+    /// See `match_ms`.
+    pub refine_ms: f64,
+    /// See `match_ms`.
+    pub homography_ms: f64,
 }
 
 /// Median and 99th percentile of each stage's time over the recent frames, ms: what the
@@ -68,6 +75,15 @@ pub struct StageLatencies {
     pub postprocess_ms: [f64; 2],
     /// Matching, homographies and handing the result to the sinks.
     pub track_ms: [f64; 2],
+    /// Of the tracking, the pair to the previous frame: matching its features.
+    #[serde(default)]
+    pub match_ms: [f64; 2],
+    /// Of the tracking, refining that pair's matches on the frames' patches.
+    #[serde(default)]
+    pub refine_ms: [f64; 2],
+    /// Of the tracking, estimating that pair's homography (RANSAC and refit).
+    #[serde(default)]
+    pub homography_ms: [f64; 2],
 }
 
 /// How full each queue between components is at the heartbeat: where a backlog builds.
@@ -179,6 +195,9 @@ impl RecentLatencies {
             infer_ms: stage(|s| s.infer_ms),
             postprocess_ms: stage(|s| s.postprocess_ms),
             track_ms: stage(|s| s.track_ms),
+            match_ms: stage(|s| s.match_ms),
+            refine_ms: stage(|s| s.refine_ms),
+            homography_ms: stage(|s| s.homography_ms),
         };
         (quantiles(self.total_ms.iter().copied().collect()), stages)
     }

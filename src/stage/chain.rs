@@ -268,6 +268,7 @@ impl TrackStep {
             keyframe_t_us: update.keyframe_t_us,
             matches_to_previous: FrameMatch::all_of(&update.to_previous),
             matches_to_keyframe: FrameMatch::all_of(&update.to_keyframe),
+            to_previous_ms: update.to_previous.as_ref().map_or([0.0; 3], |p| [p.match_ms, p.refine_ms, p.homography_ms]),
         };
         self.previous = Some(this);
         if update.new_keyframe || self.keyframe.is_none() {
@@ -355,6 +356,10 @@ pub struct FrameResult {
     /// The matches to the keyframe (the same as to the previous frame when that is the
     /// keyframe).
     pub matches_to_keyframe: Vec<FrameMatch>,
+    /// Where the pair to the previous frame spent its time, ms: matching, refining the
+    /// matches, estimating the homography (zeros without a previous frame).
+    #[serde(skip)]
+    pub to_previous_ms: [f64; 3],
 }
 
 /// Counters of a replay.

@@ -93,7 +93,7 @@ pub fn run_worker(
             encode_ms: timing.encode_ms,
             infer_ms: timing.extract.infer_ms,
             postprocess_ms: timing.extract.postprocess_ms,
-            track_ms: 0.0,
+            ..StageTiming::default()
         };
         if out.send(Inferred { frame, features, timing }).is_err() {
             break;

@@ -408,6 +408,16 @@ mod tests {
     }
 
     #[test]
+    fn step_windows_fall_evenly_between_two_windows() {
+        let (first, last) = (Window { t0_us: 0, t1_us: 10_000 }, Window { t0_us: 100_000, t1_us: 110_000 });
+        assert_eq!(step_windows(first, last, 50_000), vec![Window { t0_us: 50_000, t1_us: 60_000 }]);
+        let thirds: Vec<i64> = step_windows(first, last, 40_000).iter().map(|w| w.t1_us).collect();
+        assert_eq!(thirds, vec![43_333, 76_666]);
+        assert!(step_windows(first, last, 100_000).is_empty(), "close enough: no step");
+        assert!(step_windows(last, first, 10_000).is_empty(), "backwards: no step");
+    }
+
+    #[test]
     fn a_period_longer_than_the_step_is_cut_into_steps_on_both_clocks() {
         let ring = EventRing::new(100_000);
         ring.append(&(0..400_000).step_by(50).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
