@@ -200,7 +200,8 @@ fn main() {
             serde_json::to_string(&s.stages).unwrap()
         ));
         let rss: Vec<String> = rss.iter().map(|m| format!("{m:.0}")).collect();
-        rss_lines.push(format!("×{factor}, {period_ms} ms, {workers} × {threads}, refine {refined}: {}", rss.join(" ")));
+        rss_lines
+            .push(format!("×{factor}, {period_ms} ms, {workers} × {threads}, refine {refined}: {}", rss.join(" ")));
     }
     println!("\nstage times [p50, p99] ms:");
     stage_lines.iter().for_each(|l| println!("  {l}"));

@@ -245,7 +245,7 @@ pub(super) fn run(
                 }
             }
             timing.track_ms = started.elapsed().as_secs_f64() * 1e3;
-            [timing.match_ms, timing.refine_ms, timing.homography_ms] = result.to_previous_ms;
+            [timing.match_ms, timing.refine_ms, timing.homography_ms] = tracking.last_pair_ms();
             board.frame_done(frame.made_at.elapsed().as_secs_f64() * 1e3, timing);
             let depths = (
                 inferred_rx.len(),

@@ -322,7 +322,6 @@ mod tests {
             keyframe_t_us: -200_000,
             matches_to_previous: vec![FrameMatch { i: 0, j: 1, x: 10.0, y: 20.0, inlier: true }],
             matches_to_keyframe: vec![FrameMatch { i: 4, j: 0, x: 1.5, y: 2.0, inlier: false }],
-            to_previous_ms: [0.0; 3],
         };
         let m = FrameMessages::of("cam0", &result);
         assert_eq!(m.features.header.seq, 7);

@@ -219,13 +219,28 @@ pub struct TrackStep {
     previous: Option<FrameRef>,
     keyframe: Option<FrameRef>,
     keep_descriptors: bool,
+    /// Where the newest published pair to the previous frame spent its time, ms.
+    last_pair_ms: [f64; 3],
 }
 
 impl TrackStep {
     /// A tracker with `params`; `keep_descriptors` puts each frame's descriptors in its
     /// result (for subscribers that match on their own).
     pub fn new(params: TrackerParams, keep_descriptors: bool) -> Self {
-        Self { tracker: Tracker::new(params), clock: 0, previous: None, keyframe: None, keep_descriptors }
+        Self {
+            tracker: Tracker::new(params),
+            clock: 0,
+            previous: None,
+            keyframe: None,
+            keep_descriptors,
+            last_pair_ms: [0.0; 3],
+        }
+    }
+
+    /// Where the newest published frame's pair to the previous frame spent its time, ms:
+    /// matching, refining the matches, estimating the homography (zeros without one).
+    pub fn last_pair_ms(&self) -> [f64; 3] {
+        self.last_pair_ms
     }
 
     /// Tracks `frame`'s features: the frame's result when it is published, `None` for a
@@ -248,6 +263,8 @@ impl TrackStep {
         };
         let keypoints = features.keypoints.clone();
         let update = self.tracker.update(frame.window.t1_us, features);
+        self.last_pair_ms =
+            update.to_previous.as_ref().map_or([0.0; 3], |p| [p.match_ms, p.refine_ms, p.homography_ms]);
         let estimate = |p: &Option<crate::features::pair::PairResult>| {
             p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
         };
@@ -268,7 +285,6 @@ impl TrackStep {
             keyframe_t_us: update.keyframe_t_us,
             matches_to_previous: FrameMatch::all_of(&update.to_previous),
             matches_to_keyframe: FrameMatch::all_of(&update.to_keyframe),
-            to_previous_ms: update.to_previous.as_ref().map_or([0.0; 3], |p| [p.match_ms, p.refine_ms, p.homography_ms]),
         };
         self.previous = Some(this);
         if update.new_keyframe || self.keyframe.is_none() {
@@ -356,10 +372,6 @@ pub struct FrameResult {
     /// The matches to the keyframe (the same as to the previous frame when that is the
     /// keyframe).
     pub matches_to_keyframe: Vec<FrameMatch>,
-    /// Where the pair to the previous frame spent its time, ms: matching, refining the
-    /// matches, estimating the homography (zeros without a previous frame).
-    #[serde(skip)]
-    pub to_previous_ms: [f64; 3],
 }
 
 /// Counters of a replay.
