@@ -465,15 +465,14 @@ mod tests {
         b
     }
 
+    /// A frame every 10 ms of 5 ms windows, no step cut and no edge rule.
+    fn small_slicer() -> SlicerConfig {
+        SlicerConfig { period_us: 10_000, window_us: 5_000, min_events: 10, min_edge_events: 0, max_step_us: 10_000 }
+    }
+
     #[test]
     fn frames_are_numbered_in_order_and_a_clock_reset_starts_a_new_clock() {
-        let slicer = SlicerConfig {
-            period_us: 10_000,
-            window_us: 5_000,
-            min_events: 10,
-            min_edge_events: 0,
-            max_step_us: 10_000,
-        };
+        let slicer = small_slicer();
         let mut maker = FrameMaker::new(1 << 16, slicer);
         let mut frames = Vec::new();
         // 100 ms of events, then the clock starts again from 0 (a log replayed again).
@@ -496,13 +495,7 @@ mod tests {
 
     #[test]
     fn on_the_wall_clock_frames_come_only_when_asked_and_only_with_new_events() {
-        let slicer = SlicerConfig {
-            period_us: 10_000,
-            window_us: 5_000,
-            min_events: 10,
-            min_edge_events: 0,
-            max_step_us: 10_000,
-        };
+        let slicer = small_slicer();
         let mut maker = FrameMaker::new(1 << 16, slicer);
         let flow: ControlFlow<()> = maker.push(&events(0, 500, 100), false, |_| panic!("no slicing on the wall clock"));
         assert!(flow.is_continue());
