@@ -390,13 +390,7 @@ mod tests {
         // Dense from 0 to 100 ms, nothing from 100 to 200 ms, dense again to 300 ms.
         let times = (0..100_000).step_by(50).chain((200_000..300_000).step_by(50));
         ring.append(&times.map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let mut s = Slicer::new(SlicerConfig {
-            period_us: 50_000,
-            window_us: 10_000,
-            min_events: 100,
-            min_edge_events: 0,
-            max_step_us: 50_000,
-        });
+        let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..SlicerConfig::default() });
         let mut out = EventBatch::default();
         let mut ends = Vec::new();
         while let Some((w, _)) = s.next_frame(&ring, 299_950, &mut out) {
@@ -517,13 +511,7 @@ mod tests {
     fn wall_clock_frames_show_the_newest_events_once() {
         let ring = EventRing::new(10_000);
         ring.append(&(0..20_000).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let mut s = Slicer::new(SlicerConfig {
-            period_us: 50_000,
-            window_us: 10_000,
-            min_events: 100,
-            min_edge_events: 0,
-            max_step_us: 50_000,
-        });
+        let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..SlicerConfig::default() });
         let mut out = EventBatch::default();
         let (w, _) = s.frame_ending_at(&ring, 19_980, &mut out).unwrap();
         assert_eq!((w.t0_us, w.t1_us, out.len()), (9_981, 19_981, 500));
