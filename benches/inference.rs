@@ -230,6 +230,13 @@ fn postprocess_shipped_model(c: &mut Criterion) {
         g.bench_function(format!("patch_frame/{level}"), |b| {
             b.iter(|| at(level, || eventpoint::features::PatchFrame::from_gray(&frame)))
         });
+        // What refining from a frame warped by the predicted motion adds (rotation,
+        // zoom): both levels resampled.
+        use eventpoint::geometry::Homography;
+        let turn = Homography::translation(320.0, 240.0)
+            .compose(&Homography::rotation_scale(0.05, 1.05))
+            .compose(&Homography::translation(-320.0, -240.0));
+        g.bench_function(format!("warp_patch_frame/{level}"), |b| b.iter(|| at(level, || pa.warped(&turn))));
         g.bench_function(format!("refine_{}_matches/{level}", points.len()), |b| {
             b.iter(|| {
                 at(level, || {
@@ -266,7 +273,7 @@ fn whole_frame(
     model: &mut Model,
     params: &eventpoint::features::pair::PairParams,
 ) {
-    use eventpoint::stage::track::{Tracker, TrackerParams};
+    use eventpoint::stage::track::{Pace, Tracker, TrackerParams};
     let frames: Vec<GrayFrame> = (0..10)
         .map(|k| {
             let window = eventpoint::encode::Window::starting_at(10_000 + 50_000 * (k % 2) + 5_000 * (k / 2), 10_000);
@@ -292,7 +299,7 @@ fn whole_frame(
                     eventpoint::features::pair::extract(model, &frames[k % frames.len()], &tracker_params.pair)
                         .unwrap();
                 let t1 = std::time::Instant::now();
-                let update = tracker.update(k as i64 * 50_000, features);
+                let update = tracker.update(k as i64 * 50_000, features, Pace::OnTime);
                 times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 stages[0] += timing.infer_ms;
                 stages[1] += (t1 - t0).as_secs_f64() * 1e3 - timing.infer_ms;

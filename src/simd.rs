@@ -222,6 +222,13 @@ pub fn kernel_paths() -> Vec<(&'static str, String)> {
         ("matching (8-bit mutual nearest neighbours)", crate::features::int8::kernel_name().to_string()),
         ("match refinement (ZNCC)", crate::features::refine::kernel_name().to_string()),
         ("patch levels (blur, quantize)", vector("multiversion")),
+        (
+            "patch warping (bilinear)",
+            match level() {
+                Level::Scalar => "scalar".to_string(),
+                _ => "avx2 (32-bit gathers)".to_string(),
+            },
+        ),
         ("RANSAC scoring", vector("multiversion")),
     ]
 }

@@ -19,7 +19,8 @@ use crate::source::Ingest;
 use crate::source::file::FileSource;
 use crate::stage::chain::{FeatureExtractor, Frame, FrameMaker, FrameResult, TrackStep};
 use crate::stage::infer::{InOrder, Inferred, run_worker};
-use crate::stage::queue::frame_queue;
+use crate::stage::queue::{Overload, frame_queue};
+use crate::stage::track::Pace;
 
 /// Event batches waiting for the slicer before the source waits.
 const INGEST_QUEUE_BATCHES: usize = 16;
@@ -187,8 +188,11 @@ pub(super) fn run(
                 scope.spawn(move || run_worker(extractor, frames, out, shutdown))
             })
             .collect();
-        // The tracker's stream ends when every worker has gone.
-        drop((inferred_tx, frames_rx));
+        // The tracker's stream ends when every worker has gone; it keeps an eye on the
+        // frames still waiting for the model.
+        drop(inferred_tx);
+        let waiting_for_model = frames_rx;
+        let sheds_work = config.inference.overload == Overload::DropOldest;
 
         // The MCAP recorder on its own thread: drawing and writing a frame stays off the
         // latency path.
@@ -229,7 +233,11 @@ pub(super) fn run(
         let mut track = |inferred: Inferred| {
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();
-            let Some(result) = tracking.track(&frame, features) else {
+            // Behind when frames wait (for the model or for the tracker): under drop-oldest
+            // the tracker sheds its keyframe pair rather than let the queue drop frames.
+            let behind = sheds_work && (!waiting_for_model.is_empty() || !inferred_rx.is_empty());
+            let pace = if behind { Pace::Behind } else { Pace::OnTime };
+            let Some(result) = tracking.track(&frame, features, pace) else {
                 // A step: followed, nothing to publish; its time is the tracker's.
                 return;
             };
@@ -272,6 +280,7 @@ pub(super) fn run(
             }
         }
         in_order.rest().for_each(&mut track);
+        drop(waiting_for_model);
 
         let slicer_done = slicer.join();
         let worker_results: Vec<_> = workers.into_iter().map(|w| w.join().expect("worker thread")).collect();

@@ -247,6 +247,8 @@ pub struct TrackTiming {
     pub steps_tracked: u64,
     /// Steps dropped at the inference queue (overload).
     pub steps_dropped: u64,
+    /// Frames the tracker, behind, published without their keyframe pair (not scored).
+    pub keyframe_pairs_deferred: u64,
     /// Median over sequences of the per-sequence latency median, ms.
     pub latency_p50_ms: f64,
     /// Largest per-sequence 99th percentile latency, ms.
@@ -424,7 +426,9 @@ fn score(scene: &Scene, results: &[FrameResult], sequence: usize, precision_px: 
             });
         };
         add(Reference::Previous, previous, current.homography_to_previous, &current.matches_to_previous);
+        // A keyframe pair the tracker deferred (behind) was never matched: not scored.
         if current.keyframe_t_us < previous.window.t1_us
+            && current.keyframe.is_some()
             && let Some(keyframe) = by_time.get(&current.keyframe_t_us)
         {
             add(Reference::Keyframe, keyframe, current.homography_to_keyframe, &current.matches_to_keyframe);
@@ -654,6 +658,7 @@ fn summarize(
         windows_skipped: sequences.iter().map(|s| s.daemon.slicer.skipped_sparse).sum(),
         steps_tracked: sequences.iter().map(|s| s.daemon.tracker.steps).sum(),
         steps_dropped: sequences.iter().map(|s| s.daemon.dropped_steps).sum(),
+        keyframe_pairs_deferred: sequences.iter().map(|s| s.daemon.tracker.keyframe_pairs_deferred).sum(),
         latency_p50_ms: stats(|d| d.latency_p50_ms),
         latency_p99_ms: sequences.iter().map(|s| s.daemon.latency_p99_ms).fold(0.0, f64::max),
         stage_p50_ms: [
@@ -704,7 +709,7 @@ pub fn markdown(result: &TrackResult, precision_px: f64) -> String {
     let t = &result.timing;
     md += &format!(
         "\nthe daemon's frames: {} due, {} tracked, {} dropped (overload), {} windows skipped (sparse); \
-         steps between them: {} tracked, {} dropped; latency p50 {:.1} ms \
+         steps between them: {} tracked, {} dropped; keyframe pairs deferred (behind): {}; latency p50 {:.1} ms \
          (median over sequences), p99 {:.1} ms (worst sequence); stage medians: encode {:.1}, infer {:.1}, \
          post-process {:.1}, track {:.1} ms\n",
         t.frames_due,
@@ -713,6 +718,7 @@ pub fn markdown(result: &TrackResult, precision_px: f64) -> String {
         t.windows_skipped,
         t.steps_tracked,
         t.steps_dropped,
+        t.keyframe_pairs_deferred,
         t.latency_p50_ms,
         t.latency_p99_ms,
         t.stage_p50_ms[0],

@@ -27,7 +27,7 @@ use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
 use crate::infer::{Model, ModelError};
 use crate::stage::ring::{EventRing, RingStats};
 use crate::stage::slicer::{FrameKind, Slicer, SlicerConfig, SlicerStats};
-use crate::stage::track::{Tracker, TrackerParams, TrackerStats};
+use crate::stage::track::{Pace, Tracker, TrackerParams, TrackerStats};
 
 /// Settings of a replay.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -243,9 +243,9 @@ impl TrackStep {
         self.last_pair_ms
     }
 
-    /// Tracks `frame`'s features: the frame's result when it is published, `None` for a
-    /// step (followed, not published).
-    pub fn track(&mut self, frame: &Frame, features: Features) -> Option<FrameResult> {
+    /// Tracks `frame`'s features, shedding what `pace` allows ([`Pace`]): the frame's
+    /// result when it is published, `None` for a step (followed, not published).
+    pub fn track(&mut self, frame: &Frame, features: Features, pace: Pace) -> Option<FrameResult> {
         if frame.clock != self.clock {
             // A new event clock (a log restarted, a camera reset): its frames are
             // unrelated to the ones before.
@@ -262,7 +262,7 @@ impl TrackStep {
             _ => None,
         };
         let keypoints = features.keypoints.clone();
-        let update = self.tracker.update(frame.window.t1_us, features);
+        let update = self.tracker.update(frame.window.t1_us, features, pace);
         self.last_pair_ms =
             update.to_previous.as_ref().map_or([0.0; 3], |p| [p.match_ms, p.refine_ms, p.homography_ms]);
         let estimate = |p: &Option<crate::features::pair::PairResult>| {
@@ -435,7 +435,8 @@ pub fn replay(
                 Ok((features, _)) => features,
                 Err(e) => return ControlFlow::Break(e.into()),
             };
-            let Some(result) = tracking.track(&frame, features) else { return ControlFlow::Continue(()) };
+            // A replay waits for every stage: nothing to shed.
+            let Some(result) = tracking.track(&frame, features, Pace::OnTime) else { return ControlFlow::Continue(()) };
             match sink(result, &frame.events) {
                 Ok(()) => ControlFlow::Continue(()),
                 Err(e) => ControlFlow::Break(ReplayError::Sink(e)),

@@ -26,6 +26,13 @@
 //! where descriptors survive the whole gap, the chained one holds where they do not (a
 //! fast zoom changes the scale by a fifth in 100 ms). Steps move no track ids and
 //! publish nothing.
+//!
+//! A tracker that falls behind real time ([`Pace::Behind`]: frames wait for it, or for
+//! the model) defers the keyframe pair of a frame whose previous-frame pair held: that
+//! frame is published without a keyframe homography, the keyframe stays, and its
+//! motion to the previous frame is carried on by the previous-frame homography. Half the
+//! tracking work is shed, counted (`keyframe_pairs_deferred`), instead of whole frames
+//! dropped at the inference queue.
 
 use serde::Serialize;
 
@@ -135,6 +142,17 @@ pub struct TrackUpdate {
     pub new_keyframe: bool,
 }
 
+/// Whether the stages keep up with the frames: what the tracker may shed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Pace {
+    /// Nothing waits: every pair is matched.
+    #[default]
+    OnTime,
+    /// Frames wait for the tracker or the model: the keyframe pair is deferred where the
+    /// previous-frame pair held.
+    Behind,
+}
+
 /// Counters of a tracker.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct TrackerStats {
@@ -155,6 +173,10 @@ pub struct TrackerStats {
     /// the steps (they kept more inliers than the direct pair).
     #[serde(default)]
     pub chained_pairs: u64,
+    /// Frames published without a keyframe pair because the tracker was behind
+    /// ([`Pace::Behind`]).
+    #[serde(default)]
+    pub keyframe_pairs_deferred: u64,
 }
 
 /// Tracks features across frames.
@@ -234,8 +256,8 @@ impl Tracker {
         }
     }
 
-    /// Adds the published frame of time `t_us`.
-    pub fn update(&mut self, t_us: i64, features: Features) -> TrackUpdate {
+    /// Adds the published frame of time `t_us`, shedding what `pace` allows.
+    pub fn update(&mut self, t_us: i64, features: Features, pace: Pace) -> TrackUpdate {
         self.stats.frames += 1;
         let current = &features;
         // The newest step's pair to this frame, and where it held, the previous frame's
@@ -269,12 +291,24 @@ impl Tracker {
         };
         let keyed_prediction = predicted_from_previous.zip(self.keyframe_to_previous).map(|(s, k)| s.compose(&k));
         let this = &*self;
+        let held = |pair: &PairResult| {
+            pair.homography.as_ref().is_ok_and(|h| h.inlier_count >= this.params.min_keyframe_inliers)
+        };
         let (to_previous, to_keyframe) = match (&self.previous, &self.keyframe) {
             (None, _) => (None, None),
             // Right after a keyframe change the keyframe is the previous frame: match once.
             (Some(prev), Some(key)) if key.t_us == prev.t_us => {
                 let pair = this.pair(&prev.features, current, predicted_from_previous);
                 (Some(pair.clone()), Some(pair))
+            }
+            // Behind: the previous frame first, and the keyframe only if that failed.
+            (Some(prev), key) if pace == Pace::Behind => {
+                let to_previous = this.pair(&prev.features, current, predicted_from_previous);
+                let to_keyframe = match held(&to_previous) {
+                    true => None,
+                    false => key.as_ref().map(|key| this.pair(&key.features, current, keyed_prediction)),
+                };
+                (Some(to_previous), to_keyframe)
             }
             // Two independent pairs: the keyframe's on a second thread, so the frame's
             // latency is the slower of the two rather than their sum.
@@ -339,7 +373,11 @@ impl Tracker {
             .params
             .min_keyframe_inliers
             .max((self.params.min_keyframe_inlier_share * inliers(&to_previous) as f32).ceil() as usize);
-        let keyframe_ok = to_keyframe.is_some() && inliers(&to_keyframe) >= needed;
+        // A deferred keyframe pair keeps the keyframe; its motion to this frame is the
+        // previous one's carried on by this frame's pair.
+        let deferred =
+            pace == Pace::Behind && self.previous.is_some() && self.keyframe.is_some() && to_keyframe.is_none();
+        let keyframe_ok = deferred || (to_keyframe.is_some() && inliers(&to_keyframe) >= needed);
         let frame = TrackedFrame { t_us, features, track_ids: track_ids.clone() };
         let new_keyframe = !keyframe_ok;
         let keyframe_t_us = if new_keyframe { t_us } else { self.keyframe.as_ref().map_or(t_us, |k| k.t_us) };
@@ -348,7 +386,14 @@ impl Tracker {
             self.stats.keyframes += 1;
         }
         // A new keyframe is this frame, the previous one of the next: matched once then.
-        self.keyframe_to_previous = if new_keyframe { None } else { estimate(&to_keyframe) };
+        self.keyframe_to_previous = match (new_keyframe, deferred) {
+            (true, _) => None,
+            (false, true) => {
+                self.stats.keyframe_pairs_deferred += 1;
+                estimate(&to_previous).zip(self.keyframe_to_previous).map(|(h, k)| h.compose(&k))
+            }
+            (false, false) => estimate(&to_keyframe),
+        };
         self.previous = Some(frame);
         TrackUpdate { t_us, track_ids, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
     }
@@ -364,11 +409,11 @@ pub fn pair_through_steps(
     last: (i64, Features),
 ) -> PairResult {
     let mut tracker = Tracker::new(params);
-    tracker.update(first.0, first.1);
+    tracker.update(first.0, first.1, Pace::OnTime);
     for (t_us, features) in steps {
         tracker.step(t_us, features);
     }
-    tracker.update(last.0, last.1).to_previous.expect("a second frame has one before it")
+    tracker.update(last.0, last.1, Pace::OnTime).to_previous.expect("a second frame has one before it")
 }
 
 /// Largest `tracker.guided_radius_px`: past this a prediction constrains little.
@@ -493,19 +538,41 @@ mod tests {
     #[test]
     fn ids_follow_keypoints_and_keyframes_change_when_support_is_lost() {
         let mut t = Tracker::new(TrackerParams::default());
-        let first = t.update(0, frame(0.0, 0.0, 0));
+        let first = t.update(0, frame(0.0, 0.0, 0), Pace::OnTime);
         assert!(first.new_keyframe && first.to_previous.is_none());
-        let second = t.update(10_000, frame(3.0, 1.0, 5));
+        let second = t.update(10_000, frame(3.0, 1.0, 5), Pace::OnTime);
         // The 25 remaining points keep the ids they had (ids 5..30).
         assert_eq!(second.track_ids, (5..30).collect::<Vec<u64>>());
         assert!(!second.new_keyframe, "25 inliers to the keyframe");
         let h = second.to_previous.unwrap().homography.unwrap();
         assert!((h.homography.0[0][2] - 3.0).abs() < 1e-6);
         // Most points gone: the keyframe is replaced.
-        let third = t.update(20_000, frame(6.0, 2.0, 20));
+        let third = t.update(20_000, frame(6.0, 2.0, 20), Pace::OnTime);
         assert!(third.new_keyframe);
         assert_eq!(third.keyframe_t_us, 20_000);
         assert_eq!(t.stats(), TrackerStats { frames: 3, tracks_started: 30, keyframes: 2, ..TrackerStats::default() });
+    }
+
+    #[test]
+    fn behind_the_keyframe_pair_is_deferred_and_the_keyframe_kept() {
+        let mut t = Tracker::new(TrackerParams::default());
+        t.update(0, frame(0.0, 0.0, 0), Pace::OnTime);
+        t.update(10_000, frame(2.0, 1.0, 0), Pace::OnTime);
+        let behind = t.update(20_000, frame(4.0, 2.0, 0), Pace::Behind);
+        assert!(behind.to_previous.is_some() && behind.to_keyframe.is_none(), "only the previous frame is matched");
+        assert!(!behind.new_keyframe && behind.keyframe_t_us == 0, "the keyframe stays");
+        assert_eq!(behind.track_ids, (0..30).collect::<Vec<u64>>());
+        // On time again: matched to the keyframe, 6 px and 3 px from it.
+        let next = t.update(30_000, frame(6.0, 3.0, 0), Pace::OnTime);
+        let h = next.to_keyframe.unwrap().homography.unwrap().homography;
+        let (x, y) = h.apply(0.0, 0.0).unwrap();
+        assert!((x - 6.0).abs() < 1e-6 && (y - 3.0).abs() < 1e-6, "({x}, {y})");
+        assert_eq!(t.stats().keyframe_pairs_deferred, 1);
+        // Behind, but the previous-frame pair fails (its points are gone): the keyframe is
+        // matched after all.
+        let lost = t.update(40_000, frame(8.0, 4.0, 25), Pace::Behind);
+        assert!(lost.to_keyframe.is_some());
+        assert_eq!(t.stats().keyframe_pairs_deferred, 1);
     }
 
     #[test]
@@ -529,11 +596,11 @@ mod tests {
         let mut t = Tracker::new(TrackerParams::default());
         t.step(0, frame(0.0, 0.0, 0));
         assert_eq!(t.stats().steps, 1, "a step before any published frame is passed over");
-        t.update(10_000, frame(0.0, 0.0, 0));
+        t.update(10_000, frame(0.0, 0.0, 0), Pace::OnTime);
         // 4 px a step, then a step whose points are gone (lost: the chain keeps the first).
         t.step(60_000, frame(4.0, 2.0, 0));
         t.step(85_000, frame(6.0, 3.0, 25));
-        let published = t.update(110_000, frame(8.0, 4.0, 0));
+        let published = t.update(110_000, frame(8.0, 4.0, 0), Pace::OnTime);
         assert_eq!(published.track_ids, (0..30).collect::<Vec<u64>>(), "ids from the published frame before");
         let h = published.to_previous.unwrap().homography.unwrap().homography;
         let (x, y) = h.apply(0.0, 0.0).unwrap();
