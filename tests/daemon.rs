@@ -259,3 +259,32 @@ fn bad_configurations_name_the_key() {
     defaults.source.path = "out/demo/shapes.raw".into();
     assert_eq!(shipped, defaults, "config/default.toml documents the real defaults");
 }
+
+/// Real recordings too sparse for the model's 10 ms window (a ROS 2 HD camera at 66 kev/s)
+/// or shorter than one frame period (an 8.8 ms Gen4.1 sample) give frames in the default
+/// configuration: windows stretched and said so, in the frames and in words.
+#[test]
+fn sparse_and_short_real_recordings_give_frames() {
+    let real = common::real_data();
+    for (file, at_least) in [("mcap/ros2_eventpacket_evt3.mcap", 15), ("prophesee/gen41_street_evt3.raw", 1)] {
+        let mut c = DaemonConfig::default();
+        c.source.path = real.join(file);
+        c.source.speed = Speed::Named("max".into());
+        c.inference.overload = Overload::Block;
+        let mut frames = Vec::new();
+        let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| frames.push(r.clone())).unwrap();
+        assert!(frames.len() >= at_least, "{file}: {} frames", frames.len());
+        assert!(frames.iter().all(|f| !f.keypoints.is_empty()), "{file}: a frame without keypoints");
+        assert!(frames.iter().all(|f| f.lag_ms.is_none()), "{file}: as fast as it reads, no real time");
+        let stretched = frames.iter().filter(|f| f.window_stretched).count() as u64;
+        assert_eq!(stretched, stats.slicer.stretched, "{file}");
+        if file.starts_with("mcap") {
+            assert!(stretched as usize * 10 >= frames.len() * 9, "{file}: {stretched} of {} stretched", frames.len());
+            assert!(stats.notes.iter().any(|n| n.contains("stretched")), "{file}: {:?}", stats.notes);
+            // At a fixed window the same stream gives (almost) nothing.
+            c.slicer.max_window_ms = c.slicer.window_ms;
+            let fixed = daemon::run(&c, &daemon::Shutdown::new(), |_| {}).unwrap();
+            assert!(fixed.frames * 4 < stats.frames, "fixed window: {} frames", fixed.frames);
+        }
+    }
+}

@@ -129,8 +129,13 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
     std::thread::sleep(Duration::from_millis(300));
     camera.close().wait().unwrap();
     publish(&file, "z", &endpoint);
-    let (online, stats) = daemon.join().unwrap();
+    let (mut online, stats) = daemon.join().unwrap();
     assert_eq!(stats.events as usize, events.len(), "every published event arrived");
+    // A live source has real time: every frame says how far behind the camera it was
+    // published (wall time, which a replay does not have, so left out of the comparison).
+    assert!(online.iter().all(|r| r.lag_ms.is_some_and(|l| l >= 0.0)), "every frame's lag");
+    assert!(stats.lag_ms.is_some());
+    online.iter_mut().for_each(|r| r.lag_ms = None);
     let packets = &stats.packets["eventpoint/z/events"];
     assert_eq!(packets.malformed, 3, "{packets:?}");
     let offline = common::replay_results(&file, &model, 50_000);

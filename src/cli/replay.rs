@@ -34,6 +34,13 @@ pub struct Args {
     /// Window length Δt, milliseconds.
     #[arg(long, default_value_t = 10.0)]
     window_ms: f64,
+    /// Longest a window is stretched to when it shows too little structure,
+    /// milliseconds (the window length: a fixed window).
+    #[arg(long, default_value_t = eventpoint::stage::slicer::DEFAULT_MAX_WINDOW_US as f64 / 1e3)]
+    max_window_ms: f64,
+    /// Edge events per sensor pixel below which a window is stretched.
+    #[arg(long, default_value_t = eventpoint::stage::slicer::DEFAULT_STRETCH_EDGE_DENSITY)]
+    stretch_edge_density: f64,
     /// Windows with fewer events are skipped (and counted).
     #[arg(long, default_value_t = 100)]
     min_events: usize,
@@ -69,6 +76,9 @@ pub fn run(args: Args) -> Result<()> {
         slicer: SlicerConfig {
             period_us: (args.period_ms * 1e3).round() as i64,
             window_us: (args.window_ms * 1e3).round() as i64,
+            max_window_us: (args.max_window_ms.max(args.window_ms) * 1e3).round() as i64,
+            stretch_edge_events: (args.stretch_edge_density * sensor.width as f64 * sensor.height as f64).round()
+                as usize,
             min_events: args.min_events,
             min_edge_events: args.min_edge_events,
             max_step_us: (args.max_step_ms * 1e3).round() as i64,
@@ -103,6 +113,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     for loss in stats.decode.losses() {
         eprintln!("warning: {}: {loss}", args.events.display());
+    }
+    for note in stats.slicer.notes(&config.slicer) {
+        eprintln!("note: {}: {note}", args.events.display());
     }
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())

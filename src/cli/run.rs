@@ -25,6 +25,9 @@ pub fn run(args: Args) -> Result<()> {
             println!("{}", serde_json::to_string(result).expect("results serialize"));
         }
     })?;
+    for note in &stats.notes {
+        eprintln!("note: {note}");
+    }
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())
 }

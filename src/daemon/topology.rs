@@ -13,6 +13,7 @@ use super::{DaemonConfig, DaemonError, Shutdown};
 use crate::encode::tencode;
 use crate::events::SensorSize;
 use crate::formats::ReadError;
+use crate::sink::health::HealthMonitor;
 use crate::sink::mcap::{McapRecorder, RecordError};
 use crate::sink::stats::{DaemonStats, QueueDepths, StatsBoard};
 use crate::source::Ingest;
@@ -126,7 +127,7 @@ pub(super) fn run(
     let (ingest_tx, mut ingest_rx) = mpsc::channel::<Ingest>(INGEST_QUEUE_BATCHES);
     let source_task = spawn_source(&runtime, source, ingest_tx.clone(), board.clone(), shutdown.clone());
     if wall_clock {
-        let tick_ms = config.slicer.config().tick_us() as f64 / 1e3;
+        let tick_ms = config.slicer.config(sensor).tick_us() as f64 / 1e3;
         runtime.spawn(wall_clock_timer(tick_ms, ingest_tx, shutdown.clone()));
     } else {
         drop(ingest_tx);
@@ -139,6 +140,7 @@ pub(super) fn run(
     let (network_txs, network_tasks) = spawn_network_sinks(&runtime, &network, board.clone());
     let heartbeat = runtime.spawn(heartbeat(
         Duration::from_secs_f64(config.stats.period_s),
+        config.slicer.period_ms,
         config.camera.name.clone(),
         board.clone(),
         network.clone(),
@@ -148,13 +150,14 @@ pub(super) fn run(
         // The slicer: batches into the ring, frames out on the event clock or the timer.
         let slicer = {
             let board = board.clone();
-            let mut maker = FrameMaker::new(config.ring.capacity_events, config.slicer.config());
+            let mut maker = FrameMaker::new(config.ring.capacity_events, config.slicer.config(sensor));
             scope.spawn(move || {
                 while let Some(ingest) = ingest_rx.blocking_recv() {
                     let flow = match ingest {
-                        Ingest::Events(batch, ros_offset_ns) => {
-                            maker.set_ros_offset_ns(ros_offset_ns);
-                            maker.push(&batch, !wall_clock, |frame| match frames_tx.send(frame) {
+                        Ingest::Events(arrival) => {
+                            maker.set_ros_offset_ns(arrival.ros_offset_ns);
+                            maker.set_events_made_at(arrival.made_at);
+                            maker.push(&arrival.batch, !wall_clock, |frame| match frames_tx.send(frame) {
                                 true => ControlFlow::Continue(()),
                                 false => ControlFlow::Break(()),
                             })
@@ -174,6 +177,12 @@ pub(super) fn run(
                     if flow.is_break() {
                         break;
                     }
+                }
+                // A recording shorter than one window still gives its frame.
+                if let Some(frame) = maker.finish() {
+                    frames_tx.send(frame);
+                    let slicer = maker.slicer_stats();
+                    board.update(|s| s.slicer = slicer);
                 }
                 // Dropping the frame queue's sender ends the workers' stream.
             })
@@ -234,13 +243,20 @@ pub(super) fn run(
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();
             // Behind when frames wait (for the model or for the tracker): under drop-oldest
-            // the tracker sheds its keyframe pair rather than let the queue drop frames.
-            let behind = sheds_work && (!waiting_for_model.is_empty() || !inferred_rx.is_empty());
-            let pace = if behind { Pace::Behind } else { Pace::OnTime };
-            let Some(result) = tracking.track(&frame, features, pace) else {
+            // the tracker sheds work (its keyframe pair; further behind, its refinement)
+            // rather than let the queue drop frames.
+            let waiting = waiting_for_model.len() + inferred_rx.len();
+            let pace = match (sheds_work, waiting) {
+                (false, _) | (true, 0) => Pace::OnTime,
+                (true, 1) => Pace::Behind,
+                (true, _) => Pace::FarBehind,
+            };
+            let Some(mut result) = tracking.track(&frame, features, pace) else {
                 // A step: followed, nothing to publish; its time is the tracker's.
                 return;
             };
+            timing.lag_ms = frame.events_made_at.map(|at| at.elapsed().as_secs_f64() * 1e3);
+            result.lag_ms = timing.lag_ms;
             on_result(&result);
             let result = Arc::new(result);
             for tx in &network_txs {
@@ -311,6 +327,7 @@ pub(super) fn run(
     s.queues = QueueDepths::default();
     s.wall_s = started.elapsed().as_secs_f64();
     s.recording = recording;
+    s.notes = s.slicer.notes(&config.slicer.config(sensor));
     drop(network);
     for loss in s.decode.losses() {
         tracing::warn!(source = %config.source.path.display(), "{loss}");
@@ -457,11 +474,15 @@ async fn wall_clock_timer(period_ms: f64, out: mpsc::Sender<Ingest>, shutdown: S
 
 /// The heartbeat: every counter every `period`, whether or not frames come, logged and
 /// published on zenoh `stats` when the sink is on.
-async fn heartbeat(period: Duration, camera: String, board: Arc<StatsBoard>, network: Network) {
+async fn heartbeat(period: Duration, frame_period_ms: f64, camera: String, board: Arc<StatsBoard>, network: Network) {
     let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+    let (mut monitor, mut lag_mark) = (HealthMonitor::new(frame_period_ms), 0);
     for seq in 0u64.. {
         ticks.tick().await;
-        let stats = board.snapshot();
+        let mut stats = board.snapshot();
+        stats.health = monitor.assess(&stats, board.lag_p99_since(&mut lag_mark));
+        let health = stats.health.clone();
+        board.update(|s| s.health = health);
         StatsBoard::log(&stats);
         network.publish_stats(&crate::sink::messages::StatsMessage::of(&camera, seq, &stats)).await;
     }

@@ -370,7 +370,7 @@ pub fn evaluate(
         if baselines.is_some() || matcher.is_some() {
             let events = EventReader::open(scratch, &ReadOptions::default())?.read_all()?;
             if let Some((params, model)) = matcher.as_mut() {
-                let max_step_us = config.slicer.config().max_step_us;
+                let max_step_us = config.slicer.config(protocol.sensor).max_step_us;
                 pairs.extend(score_match(&scene, &events, &results, index, model, params, max_step_us, protocol)?);
             }
             if let Some((methods, worker)) = baselines.as_mut() {
@@ -479,30 +479,22 @@ fn score_baseline(
     for current in results {
         let frame = EvalFrame::new(events, current.window, sensor);
         let found = features(worker, &frame)?;
-        if let Some((previous, previous_frame, previous_features)) = &earlier {
-            if let Some(truth) =
+        if let Some((previous, previous_frame, previous_features)) = &earlier
+            && let Some(truth) =
                 scene.sensor_homography(previous.window.features_t_us(), current.window.features_t_us())
-            {
-                let (estimate, precision, matches, inliers) = match (previous_features, &found) {
-                    (Some(a), Some(b)) => {
-                        let pair = match_pair(a, b, params);
-                        let precision =
-                            match_precision(&a.keypoints, &pair.matches, &pair.points_b, &truth, protocol.precision_px);
-                        let inliers = pair.homography.as_ref().map_or(0, |e| e.inlier_count);
-                        (pair.homography.ok().map(|e| e.homography), precision, pair.matches.len(), inliers)
-                    }
-                    _ => (worker.align(&previous_frame.tencode, &frame.tencode)?, None, 0, 0),
-                };
-                let found = Found { estimate, precision, matches, inliers };
-                pairs.push(to_previous(
-                    method.name(),
-                    scene,
-                    sequence,
-                    [previous.window, current.window],
-                    &truth,
-                    found,
-                ));
-            }
+        {
+            let (estimate, precision, matches, inliers) = match (previous_features, &found) {
+                (Some(a), Some(b)) => {
+                    let pair = match_pair(a, b, params);
+                    let precision =
+                        match_precision(&a.keypoints, &pair.matches, &pair.points_b, &truth, protocol.precision_px);
+                    let inliers = pair.homography.as_ref().map_or(0, |e| e.inlier_count);
+                    (pair.homography.ok().map(|e| e.homography), precision, pair.matches.len(), inliers)
+                }
+                _ => (worker.align(&previous_frame.tencode, &frame.tencode)?, None, 0, 0),
+            };
+            let found = Found { estimate, precision, matches, inliers };
+            pairs.push(to_previous(method.name(), scene, sequence, [previous.window, current.window], &truth, found));
         }
         earlier = Some((current, frame, found));
     }

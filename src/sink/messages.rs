@@ -80,6 +80,16 @@ pub struct FeaturesMessage {
     pub t_us: i64,
     /// Events in the window.
     pub events: u64,
+    /// Whether the window was stretched past the configured `slicer.window_ms` because
+    /// that held too few events to show the scene (`t_us − t0_us` is its length).
+    #[serde(default)]
+    pub window_stretched: bool,
+    /// How far behind the sensor's clock the frame was published, ms: from when its
+    /// newest events were made (a live source's receipt of their packet, a paced
+    /// replay's due time) to its result handed to the sinks; `null` without real time
+    /// (a replay as fast as it reads).
+    #[serde(default)]
+    pub lag_ms: Option<f64>,
     /// The keypoints.
     pub keypoints: Vec<KeypointMessage>,
     /// Their descriptors, when `[zenoh] descriptors = true`.
@@ -184,6 +194,16 @@ pub struct StatsMessage {
     pub stats: crate::sink::stats::DaemonStats,
 }
 
+/// `eventpoint/<camera>/health`: whether the daemon keeps up, at every heartbeat (the
+/// same as `stats.health`, for subscribers that watch only that).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HealthMessage {
+    /// The heartbeat's number and wall time.
+    pub header: Header,
+    /// `ok`, `degraded` or `overloaded` over the last heartbeat period, and why.
+    pub health: crate::sink::health::Health,
+}
+
 /// The three messages of one frame.
 pub struct FrameMessages {
     /// Keypoints.
@@ -229,6 +249,8 @@ impl FrameMessages {
                 t0_us: result.window.t0_us,
                 t_us,
                 events: result.events as u64,
+                window_stretched: result.window_stretched,
+                lag_ms: result.lag_ms,
                 keypoints,
                 descriptors,
             },
@@ -264,6 +286,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ("matches", schema(schemars::schema_for!(MatchesMessage))),
         ("homography", schema(schemars::schema_for!(HomographyMessage))),
         ("stats", schema(schemars::schema_for!(StatsMessage))),
+        ("health", schema(schemars::schema_for!(HealthMessage))),
     ]
 }
 
@@ -274,6 +297,7 @@ pub fn schema_name(key: &str) -> String {
         "matches" => "Matches",
         "homography" => "Homography",
         "stats" => "Stats",
+        "health" => "Health",
         other => other,
     };
     format!("eventpoint.{name}")
@@ -309,6 +333,8 @@ mod tests {
         let result = FrameResult {
             seq: 7,
             window: Window { t0_us: 40_000, t1_us: 50_000 },
+            window_stretched: false,
+            lag_ms: Some(31.5),
             ros_time_ns: None,
             events: 1234,
             keypoints: vec![Keypoint { x: 1.5, y: 2.0, score: 0.9 }, Keypoint { x: 10.0, y: 20.0, score: 0.4 }],

@@ -6,6 +6,7 @@
 //! the heartbeat.
 
 pub mod foxglove;
+pub mod health;
 pub mod mcap;
 pub mod messages;
 #[cfg(feature = "zenoh")]

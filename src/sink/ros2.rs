@@ -180,6 +180,10 @@ impl Ros2Sink {
         object.insert("version".into(), header.version.into());
         object.insert("seq".into(), header.seq.into());
         object.insert("wall_time_ns".into(), header.wall_time_ns.into());
+        // A lag the JSON leaves null (no real time) is -1 in ROS, which has no null.
+        if let Some(lag) = object.get_mut("lag_ms").filter(|l| l.is_null()) {
+            *lag = (-1.0).into();
+        }
         v
     }
 

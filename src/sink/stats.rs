@@ -42,6 +42,13 @@ impl StatsSection {
 /// Where one frame's time went, ms.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StageTiming {
+    /// From when the window's newest events were made to when the slicer cut it: how
+    /// late the events reached the pipeline (`None` without real time: a replay as fast
+    /// as it reads).
+    pub source_ms: Option<f64>,
+    /// From when the window's newest events were made to when its result went to the
+    /// sinks: the frame's lag behind the sensor.
+    pub lag_ms: Option<f64>,
     /// Waiting in the frame queue for a worker.
     pub queue_wait_ms: f64,
     /// The model's input from the window's events.
@@ -65,6 +72,10 @@ pub struct StageTiming {
 /// end-to-end latency is made of.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StageLatencies {
+    /// From the window's newest events made to the window cut, [p50, p99]: the source's
+    /// lag (`None` without real time).
+    #[serde(default)]
+    pub source_ms: Option<[f64; 2]>,
     /// Waiting in the frame queue for a worker, [p50, p99].
     pub queue_wait_ms: [f64; 2],
     /// The model's input from the window's events.
@@ -142,6 +153,12 @@ pub struct DaemonStats {
     pub latency_p50_ms: f64,
     /// The same, 99th percentile, ms.
     pub latency_p99_ms: f64,
+    /// How far behind the sensor's clock frames were published: from when a window's
+    /// newest events were made (a live source's receipt, a paced replay's due time) to
+    /// its result handed to the sinks, [p50, p99] over the recent frames, ms (`None`
+    /// without real time: a replay as fast as it reads).
+    #[serde(default)]
+    pub lag_ms: Option<[f64; 2]>,
     /// What the latency is made of, stage by stage.
     pub stages: StageLatencies,
     /// How full the queues are (at the heartbeat; 0 in the final summary).
@@ -159,6 +176,13 @@ pub struct DaemonStats {
     pub recording: Option<std::path::PathBuf>,
     /// What a file source's reader repaired or skipped (its last pass, when looped).
     pub decode: DecodeReport,
+    /// In the final summary, what a person should know in words: no frame at all,
+    /// windows stretched for a sparse stream, windows too sparse to track.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
+    /// Whether the daemon kept up over the last heartbeat period, and why not.
+    #[serde(default)]
+    pub health: super::health::Health,
 }
 
 /// Latencies kept for percentiles (the most recent ones).
@@ -170,6 +194,8 @@ const LATENCY_SAMPLES: usize = 4096;
 struct RecentLatencies {
     total_ms: VecDeque<f64>,
     stages: VecDeque<StageTiming>,
+    /// Frames pushed since the start.
+    pushed: u64,
 }
 
 impl RecentLatencies {
@@ -180,6 +206,7 @@ impl RecentLatencies {
         }
         self.total_ms.push_back(total_ms);
         self.stages.push_back(stages);
+        self.pushed += 1;
     }
 
     /// End-to-end [p50, p99] and the per-stage figures.
@@ -189,7 +216,12 @@ impl RecentLatencies {
             [percentile(&v, 0.5), percentile(&v, 0.99)]
         };
         let stage = |f: fn(&StageTiming) -> f64| quantiles(self.stages.iter().map(f).collect());
+        let known = |f: fn(&StageTiming) -> Option<f64>| {
+            let v: Vec<f64> = self.stages.iter().filter_map(f).collect();
+            (!v.is_empty()).then(|| quantiles(v))
+        };
         let stages = StageLatencies {
+            source_ms: known(|s| s.source_ms),
             queue_wait_ms: stage(|s| s.queue_wait_ms),
             encode_ms: stage(|s| s.encode_ms),
             infer_ms: stage(|s| s.infer_ms),
@@ -200,6 +232,13 @@ impl RecentLatencies {
             homography_ms: stage(|s| s.homography_ms),
         };
         (quantiles(self.total_ms.iter().copied().collect()), stages)
+    }
+
+    /// The frames' lag behind the sensor, [p50, p99], where their sources have real time.
+    fn lag(&self) -> Option<[f64; 2]> {
+        let mut v: Vec<f64> = self.stages.iter().filter_map(|s| s.lag_ms).collect();
+        v.sort_by(f64::total_cmp);
+        (!v.is_empty()).then(|| [percentile(&v, 0.5), percentile(&v, 0.99)])
     }
 }
 
@@ -223,6 +262,17 @@ impl StatsBoard {
         change(&mut self.counters.lock().expect("stats lock"));
     }
 
+    /// The 99th percentile lag of the frames done since `mark` (a count of frames this
+    /// call moves on to now), where their source has real time.
+    pub fn lag_p99_since(&self, mark: &mut u64) -> Option<f64> {
+        let recent = self.latencies.lock().expect("latencies lock");
+        let new = (recent.pushed - *mark).min(recent.stages.len() as u64) as usize;
+        *mark = recent.pushed;
+        let mut v: Vec<f64> = recent.stages.iter().rev().take(new).filter_map(|s| s.lag_ms).collect();
+        v.sort_by(f64::total_cmp);
+        (!v.is_empty()).then(|| percentile(&v, 0.99))
+    }
+
     /// Records one tracked frame's latency, ms, and its stages.
     pub fn frame_done(&self, total_ms: f64, stages: StageTiming) {
         self.latencies.lock().expect("latencies lock").push(total_ms, stages);
@@ -232,7 +282,9 @@ impl StatsBoard {
     /// Every counter now, with the latency percentiles.
     pub fn snapshot(&self) -> DaemonStats {
         let mut s = self.counters.lock().expect("stats lock").clone();
-        ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = self.latencies.lock().expect("latencies lock").summary();
+        let recent = self.latencies.lock().expect("latencies lock");
+        ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
+        s.lag_ms = recent.lag();
         s
     }
 
@@ -246,12 +298,16 @@ impl StatsBoard {
             ring_overwritten = stats.ring.overwritten,
             clock_resets = stats.ring.clock_resets,
             skipped_sparse = stats.slicer.skipped_sparse,
+            stretched = stats.slicer.stretched,
             skipped_idle = stats.slicer.skipped_idle,
+            deferred = stats.tracker.keyframe_pairs_deferred,
             malformed_packets = stats.packets.values().map(|p| p.malformed).sum::<u64>(),
             queued = format!("{}/{}/{}/{}/{}", q.source_batches, q.frames, q.inferred, q.zenoh, q.mcap),
             latency_p50_ms = stats.latency_p50_ms,
             latency_p99_ms = stats.latency_p99_ms,
+            lag_p99_ms = stats.lag_ms.map(|l| l[1]),
             infer_p50_ms = stats.stages.infer_ms[0],
+            health = ?stats.health.state,
             "stats"
         );
     }

@@ -1,5 +1,6 @@
 //! The zenoh sink: publishes every frame's [`FrameMessages`] and the heartbeat's
-//! [`StatsMessage`] under `eventpoint/<camera>/{features,matches,homography,stats}`, on
+//! [`StatsMessage`] and [`HealthMessage`] under
+//! `eventpoint/<camera>/{features,matches,homography,stats,health}`, on
 //! the process's one session, each sample tagged `application/json` with its schema name
 //! (`eventpoint.Features/2`, ...) and sent with `[zenoh] congestion_control`.
 //!
@@ -12,7 +13,7 @@ use tokio::sync::mpsc;
 use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 
-use super::messages::{FrameMessages, StatsMessage, encoding_schema};
+use super::messages::{FrameMessages, HealthMessage, StatsMessage, encoding_schema};
 use super::stats::StatsBoard;
 use crate::stage::chain::FrameResult;
 use crate::zenoh_session::ZenohSection;
@@ -27,6 +28,7 @@ pub struct ZenohSink {
     matches: Publisher<'static>,
     homography: Publisher<'static>,
     stats: Publisher<'static>,
+    health: Publisher<'static>,
 }
 
 impl ZenohSink {
@@ -46,6 +48,7 @@ impl ZenohSink {
             matches: declare("matches").await?,
             homography: declare("homography").await?,
             stats: declare("stats").await?,
+            health: declare("health").await?,
         })
     }
 
@@ -62,10 +65,13 @@ impl ZenohSink {
         Ok(())
     }
 
-    /// Publishes the heartbeat's counters.
+    /// Publishes the heartbeat's counters, and its health on the topic of its own.
     pub async fn stats(&self, message: &StatsMessage) -> Result<(), String> {
         let bytes = serde_json::to_vec(message).expect("messages serialize");
-        self.stats.put(bytes).await.map_err(|e| format!("zenoh put: {e}"))
+        self.stats.put(bytes).await.map_err(|e| format!("zenoh put: {e}"))?;
+        let health = HealthMessage { header: message.header.clone(), health: message.stats.health.clone() };
+        let bytes = serde_json::to_vec(&health).expect("messages serialize");
+        self.health.put(bytes).await.map_err(|e| format!("zenoh put: {e}"))
     }
 
     /// The sink's task: publishes every result from `results` until the tracker closes

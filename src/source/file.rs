@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 
-use super::{Ingest, SourceSection};
+use super::{Arrival, Ingest, SourceSection};
 use crate::daemon::Shutdown;
 use crate::events::SensorSize;
 use crate::formats::{EventReader, ReadError, ReadOptions};
@@ -91,17 +91,20 @@ impl FileSource {
                     None => vec![batch],
                 };
                 for piece in pieces {
-                    if let Some((wall, first)) = paced {
-                        // Paced on the event clock: a piece is due when its last event is.
+                    // Paced on the event clock: a piece is due when its last event is (and
+                    // a reader that falls behind sends it late: the frames' lag says so).
+                    let made_at = paced.map(|(wall, first)| {
                         let newest = *piece.t_us.last().expect("non-empty piece");
                         let due =
                             Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * self.wall_per_event_s).max(0.0));
                         if let Some(wait) = due.checked_sub(wall.elapsed()) {
                             std::thread::sleep(wait);
                         }
-                    }
+                        wall + due
+                    });
                     let events = piece.len() as u64;
-                    if out.blocking_send(Ingest::Events(piece, reader.ros_offset_ns())).is_err() {
+                    let arrival = Arrival { batch: piece, ros_offset_ns: reader.ros_offset_ns(), made_at };
+                    if out.blocking_send(Ingest::Events(arrival)).is_err() {
                         // The stages have stopped (an error, reported by them).
                         return Ok(());
                     }

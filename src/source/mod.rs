@@ -23,13 +23,26 @@ use crate::formats::Format;
 /// What flows into the slicer stage: from the source, and from the wall-clock timer.
 #[derive(Debug)]
 pub enum Ingest {
-    /// Events, in time order within the batch, and the ROS clock against their sensor
-    /// clock (ns; ROS 2 sources).
-    Events(EventBatch, Option<i64>),
+    /// Events from the source.
+    Events(Arrival),
     /// The wall-clock timer: make a frame of the newest window now (`slicer.clock = "wall"`).
     Tick,
     /// The source has ended; nothing follows.
     End,
+}
+
+/// A batch of events as a source hands it on.
+#[derive(Debug)]
+pub struct Arrival {
+    /// The events, in time order.
+    pub batch: EventBatch,
+    /// The ROS clock against their sensor clock, ns (ROS 2 sources).
+    pub ros_offset_ns: Option<i64>,
+    /// When the batch's newest event was made, on this machine's clock: a live source's
+    /// receipt of its packet, a paced replay's due time. `None` for a replay as fast as
+    /// it reads, which has no real time to fall behind. What a frame's lag is measured
+    /// from.
+    pub made_at: Option<std::time::Instant>,
 }
 
 /// Replay pace of a file source.

@@ -215,6 +215,9 @@ impl Ros2Source {
                 },
             };
             self.account(&sample);
+            // Events are taken as made when their packet arrives (the network's delay is
+            // not seen).
+            let made_at = Some(std::time::Instant::now());
             let mut batch = EventBatch::default();
             let payload = sample.payload().to_bytes();
             let decoded = parse_event_packet(&payload)
@@ -231,7 +234,8 @@ impl Ros2Source {
                 s.packets.insert(self.key.clone(), counts);
                 s.decode = decode;
             });
-            if !batch.is_empty() && out.send(Ingest::Events(batch, self.stream.ros_offset_ns())).await.is_err() {
+            let arrival = super::Arrival { batch, ros_offset_ns: self.stream.ros_offset_ns(), made_at };
+            if !arrival.batch.is_empty() && out.send(Ingest::Events(arrival)).await.is_err() {
                 break;
             }
         }

@@ -136,6 +136,9 @@ impl ZenohSource {
                     Received::Closed | Received::Stopped => break,
                 },
             };
+            // Events are taken as made when their packet arrives (the network's delay is
+            // not seen).
+            let made_at = Some(std::time::Instant::now());
             let mut batch = EventBatch::default();
             match packet {
                 Packet::Columns(_, events) => batch = events,
@@ -149,7 +152,8 @@ impl ZenohSource {
                 s.events += events;
                 s.packets.insert(self.key.clone(), counts);
             });
-            if !batch.is_empty() && out.send(Ingest::Events(batch, None)).await.is_err() {
+            let arrival = super::Arrival { batch, ros_offset_ns: None, made_at };
+            if !arrival.batch.is_empty() && out.send(Ingest::Events(arrival)).await.is_err() {
                 break;
             }
         }

@@ -62,10 +62,16 @@ pub struct Frame {
     pub clock: u64,
     /// Its window.
     pub window: Window,
+    /// Whether the window was stretched past the slicer's `window_us` (too few events
+    /// to show the scene's structure in that time).
+    pub stretched: bool,
     /// The window's events.
     pub events: EventBatch,
     /// When it was made (its window had ended): where latency is measured from.
     pub made_at: Instant,
+    /// When its newest events were made (a live or paced source's [`crate::source::Arrival::made_at`]):
+    /// where its lag behind the sensor is measured from.
+    pub events_made_at: Option<Instant>,
     /// ROS time minus sensor time, ns, when the source is ROS 2 (packet header stamps).
     pub ros_offset_ns: Option<i64>,
 }
@@ -81,6 +87,7 @@ pub struct FrameMaker {
     clock: u64,
     window_events: EventBatch,
     ros_offset_ns: Option<i64>,
+    events_made_at: Option<Instant>,
 }
 
 impl FrameMaker {
@@ -94,7 +101,13 @@ impl FrameMaker {
             clock: 0,
             window_events: EventBatch::default(),
             ros_offset_ns: None,
+            events_made_at: None,
         }
+    }
+
+    /// When the events pushed next were made ([`crate::source::Arrival::made_at`]).
+    pub fn set_events_made_at(&mut self, at: Option<Instant>) {
+        self.events_made_at = at;
     }
 
     /// The ROS clock against the sensor clock from now on, ns (ROS 2 sources).
@@ -111,7 +124,8 @@ impl FrameMaker {
         slice: bool,
         mut on_frame: impl FnMut(Frame) -> ControlFlow<B>,
     ) -> ControlFlow<B> {
-        let Self { ring, slicer, next_seq, next_published_seq, clock, window_events, ros_offset_ns } = self;
+        let Self { ring, slicer, next_seq, next_published_seq, clock, window_events, ros_offset_ns, events_made_at } =
+            self;
         ring.append_each_clock(batch, |change| {
             if let Some(t_us) = change.restart_at_us() {
                 tracing::warn!(t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
@@ -124,7 +138,9 @@ impl FrameMaker {
             let newest = ring.newest_t_us().unwrap_or(i64::MIN);
             while let Some((window, kind)) = slicer.next_frame(ring, newest, window_events) {
                 let seqs = (&mut *next_seq, &mut *next_published_seq);
-                on_frame(Self::numbered(seqs, *clock, (window, kind), window_events, *ros_offset_ns))?;
+                let stretched = window.t1_us - window.t0_us > slicer.config().window_us;
+                let times = (*ros_offset_ns, *events_made_at);
+                on_frame(Self::numbered(seqs, *clock, (window, kind, stretched), window_events, times))?;
             }
             ControlFlow::Continue(())
         })
@@ -135,17 +151,19 @@ impl FrameMaker {
     /// counted by the slicer).
     pub fn frame_now(&mut self) -> Option<Frame> {
         let newest = self.ring.newest_t_us()?;
-        let sliced = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
+        let (window, kind) = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
+        let stretched = window.t1_us - window.t0_us > self.slicer.config().window_us;
         let seqs = (&mut self.next_seq, &mut self.next_published_seq);
-        Some(Self::numbered(seqs, self.clock, sliced, &self.window_events, self.ros_offset_ns))
+        let times = (self.ros_offset_ns, self.events_made_at);
+        Some(Self::numbered(seqs, self.clock, (window, kind, stretched), &self.window_events, times))
     }
 
     fn numbered(
         (next_seq, next_published_seq): (&mut u64, &mut u64),
         clock: u64,
-        (window, kind): (Window, FrameKind),
+        (window, kind, stretched): (Window, FrameKind, bool),
         events: &EventBatch,
-        ros: Option<i64>,
+        (ros, events_made_at): (Option<i64>, Option<Instant>),
     ) -> Frame {
         let seq = *next_seq;
         *next_seq += 1;
@@ -153,7 +171,29 @@ impl FrameMaker {
             *next_published_seq += 1;
             *next_published_seq - 1
         });
-        Frame { seq, published_seq, clock, window, events: events.clone(), made_at: Instant::now(), ros_offset_ns: ros }
+        Frame {
+            seq,
+            published_seq,
+            clock,
+            window,
+            stretched,
+            events: events.clone(),
+            made_at: Instant::now(),
+            events_made_at,
+            ros_offset_ns: ros,
+        }
+    }
+
+    /// At the end of the stream: a frame of its last events when it gave none since the
+    /// clock (re)started (a recording shorter than one window), unless they are sparse.
+    pub fn finish(&mut self) -> Option<Frame> {
+        let newest = self.ring.newest_t_us()?;
+        let window = self.slicer.last_frame(&self.ring, newest, &mut self.window_events)?;
+        let stretched = window.t1_us - window.t0_us > self.slicer.config().window_us;
+        let seqs = (&mut self.next_seq, &mut self.next_published_seq);
+        let sliced = (window, FrameKind::Published, stretched);
+        let times = (self.ros_offset_ns, self.events_made_at);
+        Some(Self::numbered(seqs, self.clock, sliced, &self.window_events, times))
     }
 
     /// The ring's counters.
@@ -272,6 +312,8 @@ impl TrackStep {
         let result = FrameResult {
             seq,
             window: frame.window,
+            window_stretched: frame.stretched,
+            lag_ms: None,
             ros_time_ns: frame.ros_offset_ns.map(|o| frame.window.t1_us * 1000 + o),
             events: frame.events.len(),
             keypoints,
@@ -343,6 +385,12 @@ pub struct FrameResult {
     pub seq: u64,
     /// The frame's window.
     pub window: Window,
+    /// Whether the window was stretched past the slicer's window length for structure.
+    pub window_stretched: bool,
+    /// How far behind the sensor's clock the result was handed to the sinks, ms: from
+    /// when its newest events were made (the daemon with a live or paced source; `None`
+    /// otherwise).
+    pub lag_ms: Option<f64>,
     /// The frame's time (its window's end) on the ROS clock, ns since the epoch, when the
     /// events came from ROS 2 packets (their header stamps).
     pub ros_time_ns: Option<i64>,
@@ -428,23 +476,28 @@ pub fn replay(
     let mut extractor = FeatureExtractor::new(model, sensor, config.tracker.pair);
     let mut tracking = TrackStep::new(config.tracker, false);
     let mut batch = EventBatch::default();
+    let mut through = |frame: Frame| -> ControlFlow<ReplayError> {
+        let features = match extractor.extract(&frame) {
+            Ok((features, _)) => features,
+            Err(e) => return ControlFlow::Break(e.into()),
+        };
+        // A replay waits for every stage: nothing to shed.
+        let Some(result) = tracking.track(&frame, features, Pace::OnTime) else { return ControlFlow::Continue(()) };
+        match sink(result, &frame.events) {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => ControlFlow::Break(ReplayError::Sink(e)),
+        }
+    };
     while reader.next_batch(&mut batch)? {
         frames.set_ros_offset_ns(reader.ros_offset_ns());
-        let flow = frames.push(&batch, true, |frame| -> ControlFlow<ReplayError> {
-            let features = match extractor.extract(&frame) {
-                Ok((features, _)) => features,
-                Err(e) => return ControlFlow::Break(e.into()),
-            };
-            // A replay waits for every stage: nothing to shed.
-            let Some(result) = tracking.track(&frame, features, Pace::OnTime) else { return ControlFlow::Continue(()) };
-            match sink(result, &frame.events) {
-                Ok(()) => ControlFlow::Continue(()),
-                Err(e) => ControlFlow::Break(ReplayError::Sink(e)),
-            }
-        });
-        if let ControlFlow::Break(e) = flow {
+        if let ControlFlow::Break(e) = frames.push(&batch, true, &mut through) {
             return Err(e);
         }
+    }
+    if let Some(frame) = frames.finish()
+        && let ControlFlow::Break(e) = through(frame)
+    {
+        return Err(e);
     }
     let (ring, decode) = (frames.ring_stats(), reader.report());
     if ring.appended == 0 {
@@ -468,7 +521,15 @@ mod tests {
 
     /// A frame every 10 ms of 5 ms windows, no step cut and no edge rule.
     fn small_slicer() -> SlicerConfig {
-        SlicerConfig { period_us: 10_000, window_us: 5_000, min_events: 10, min_edge_events: 0, max_step_us: 10_000 }
+        SlicerConfig {
+            period_us: 10_000,
+            window_us: 5_000,
+            max_window_us: 5_000,
+            stretch_edge_events: 0,
+            min_events: 10,
+            min_edge_events: 0,
+            max_step_us: 10_000,
+        }
     }
 
     #[test]

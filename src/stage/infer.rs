@@ -89,6 +89,7 @@ pub fn run_worker(
         let started = Instant::now();
         let (features, timing) = extractor.extract(&frame).inspect_err(|_| shutdown.trigger())?;
         let timing = StageTiming {
+            source_ms: frame.events_made_at.map(|at| frame.made_at.saturating_duration_since(at).as_secs_f64() * 1e3),
             queue_wait_ms: (started - frame.made_at).as_secs_f64() * 1e3,
             encode_ms: timing.encode_ms,
             infer_ms: timing.extract.infer_ms,
@@ -154,8 +155,10 @@ mod tests {
             published_seq: Some(seq),
             clock: 0,
             window: Window { t0_us: 0, t1_us: seq as i64 },
+            stretched: false,
             events: EventBatch::default(),
             made_at: Instant::now(),
+            events_made_at: None,
             ros_offset_ns: None,
         };
         let features = Features { keypoints: vec![], descriptors: Descriptors::Binary(vec![]), patches: None };

@@ -5,6 +5,13 @@
 //! than `min_edge_events` events beside another one ([`EdgeCounter`]), is skipped and
 //! counted rather than sent to the model.
 //!
+//! Windows adapt to the event rate: a window that shows too little structure — fewer
+//! than `stretch_edge_events` events beside another event — is stretched back in time,
+//! doubling, up to `max_window_us`, and only skipped when even that is sparse. A quiet
+//! scene or a sparse HD stream gives frames of enough events to track (the model still
+//! sees a Tencode frame: times are normalized to its window), a busy one keeps the
+//! window it was trained on. `max_window_us = window_us` is a fixed window.
+//!
 //! When the period is longer than `max_step_us`, the periods are cut into equal steps no
 //! longer than it, and the windows ending between published frames are
 //! [`FrameKind::Step`] frames: the tracker follows the motion through them, so that a
@@ -22,8 +29,13 @@ use crate::stage::ring::EventRing;
 pub struct SlicerConfig {
     /// Time between frame ends, microseconds (50 000 = 20 frames/s).
     pub period_us: i64,
-    /// Window length Δt, microseconds.
+    /// Window length Δt, microseconds: the shortest window, the model's.
     pub window_us: i64,
+    /// Longest a window is stretched to, microseconds (`window_us`: no stretching).
+    pub max_window_us: i64,
+    /// A window with fewer edge events (beside another event) than this is stretched,
+    /// up to `max_window_us`.
+    pub stretch_edge_events: usize,
     /// Windows with fewer events are skipped.
     pub min_events: usize,
     /// Windows with fewer events that have another event at a neighbouring pixel are
@@ -41,6 +53,8 @@ impl Default for SlicerConfig {
         Self {
             period_us: 50_000,
             window_us: 10_000,
+            max_window_us: DEFAULT_MAX_WINDOW_US,
+            stretch_edge_events: (DEFAULT_STRETCH_EDGE_DENSITY * 640.0 * 480.0) as usize,
             min_events: 100,
             min_edge_events: DEFAULT_MIN_EDGE_EVENTS,
             max_step_us: DEFAULT_MAX_STEP_US,
@@ -76,6 +90,15 @@ impl SlicerConfig {
         first_end_us + period * self.period_us + within * self.period_us / n as i64
     }
 }
+
+/// The default `max_window_us`: 10 windows of the model's, two frame periods at 20
+/// frames/s.
+pub const DEFAULT_MAX_WINDOW_US: i64 = 100_000;
+
+/// The default edge events per sensor pixel below which a window is stretched: a 10 ms
+/// window of a hand-held 320×240 DVXplorer (tracked to 0.6 px forward and back) holds
+/// about 2 % of its pixels' worth of events.
+pub const DEFAULT_STRETCH_EDGE_DENSITY: f64 = 0.01;
 
 /// The default `min_edge_events` (models/README.md: what it was measured against).
 pub const DEFAULT_MIN_EDGE_EVENTS: usize = 200;
@@ -133,10 +156,55 @@ pub struct SlicerStats {
     /// Of those, the step windows.
     #[serde(default)]
     pub skipped_sparse_steps: u64,
+    /// Windows handed on (frames or steps) stretched past `window_us` for structure.
+    #[serde(default)]
+    pub stretched: u64,
     /// Windows of which the ring had already dropped events.
     pub truncated: u64,
     /// Wall-clock ticks with no event newer than the last frame's (nothing to show).
     pub skipped_idle: u64,
+}
+
+impl SlicerStats {
+    /// What a person should know of these counts under `config`, in words (empty when
+    /// every window was a frame of the configured length): no frame at all, windows
+    /// stretched, windows skipped as too sparse.
+    pub fn notes(&self, config: &SlicerConfig) -> Vec<String> {
+        let ms = |us: i64| us as f64 / 1e3;
+        let handed_on = self.frames + self.steps;
+        let mut notes = Vec::new();
+        if self.frames == 0 {
+            notes.push(match self.skipped_sparse {
+                0 => "no frame: the stream is shorter than one frame period and has too few events".to_string(),
+                n => format!(
+                    "no frame: all {n} windows were too sparse to track (under {} events, or under {} beside \
+                     another event, even stretched to {} ms)",
+                    config.min_events,
+                    config.min_edge_events,
+                    ms(config.max_window_us.max(config.window_us))
+                ),
+            });
+        } else if self.skipped_sparse > 0 {
+            notes.push(format!(
+                "{} of {} windows skipped as too sparse to track, even stretched to {} ms",
+                self.skipped_sparse,
+                handed_on + self.skipped_sparse,
+                ms(config.max_window_us.max(config.window_us))
+            ));
+        }
+        if self.stretched > 0 {
+            notes.push(format!(
+                "{} of {handed_on} windows stretched past {} ms (up to {} ms): the stream is sparse, under {} \
+                 events beside another in {} ms",
+                self.stretched,
+                ms(config.window_us),
+                ms(config.max_window_us),
+                config.stretch_edge_events,
+                ms(config.window_us)
+            ));
+        }
+        notes
+    }
 }
 
 /// Emits windows as event time advances.
@@ -151,6 +219,8 @@ pub struct Slicer {
     last_end_us: Option<i64>,
     edges: EdgeCounter,
     stats: SlicerStats,
+    /// Whether a published frame came since the start or the last restart.
+    published_since_start: bool,
 }
 
 impl Slicer {
@@ -163,6 +233,7 @@ impl Slicer {
             last_end_us: None,
             edges: EdgeCounter::default(),
             stats: SlicerStats::default(),
+            published_since_start: false,
         }
     }
 
@@ -179,6 +250,17 @@ impl Slicer {
         self.first_end_us = Some(t_us + self.config.window_us);
         self.index = 0;
         self.last_end_us = None;
+        self.published_since_start = false;
+    }
+
+    /// At the end of a stream that gave no published frame since it (re)started — a
+    /// recording shorter than its first window — the window ending just after
+    /// `newest_t_us`, unless sparse: every recording with structure gives a frame.
+    pub fn last_frame(&mut self, ring: &EventRing, newest_t_us: i64, out: &mut EventBatch) -> Option<Window> {
+        if self.published_since_start {
+            return None;
+        }
+        self.take(ring, newest_t_us + 1, out, FrameKind::Published)
     }
 
     /// The next due window whose end is at or before `newest_t_us`, with its events
@@ -226,17 +308,32 @@ impl Slicer {
         self.take(ring, end, out, kind).map(|w| (w, kind))
     }
 
-    /// The window ending at `end_us`, unless sparse.
+    /// The window ending at `end_us`, stretched (doubling) while it shows too little
+    /// structure, unless even the longest is sparse.
     fn take(&mut self, ring: &EventRing, end_us: i64, out: &mut EventBatch, kind: FrameKind) -> Option<Window> {
-        let window = Window { t0_us: end_us - self.config.window_us, t1_us: end_us };
-        let read = ring.read_window(window.t0_us, window.t1_us, out);
+        let c = self.config;
+        let max_us = c.max_window_us.max(c.window_us);
+        // Edge events are counted up to what decides: the stretch target where a window
+        // may still grow, the skip threshold otherwise.
+        let goal = match max_us > c.window_us {
+            true => c.stretch_edge_events.max(c.min_edge_events),
+            false => c.min_edge_events,
+        };
+        let mut length_us = c.window_us;
+        let (window, read, edges) = loop {
+            let window = Window { t0_us: end_us - length_us, t1_us: end_us };
+            let read = ring.read_window(window.t0_us, window.t1_us, out);
+            let edges = if goal > 0 { self.edges.count(out, goal) } else { 0 };
+            if (read.events >= c.min_events && edges >= goal) || length_us >= max_us {
+                break (window, read, edges);
+            }
+            length_us = (2 * length_us).min(max_us);
+        };
         self.stats.truncated += read.truncated as u64;
         if tracing::enabled!(tracing::Level::TRACE) {
-            tracing::trace!(t1_us = end_us, events = read.events, edge = self.edges.count(out, usize::MAX), "window");
+            tracing::trace!(t1_us = end_us, length_us, events = read.events, edges, "window");
         }
-        let sparse = read.events < self.config.min_events
-            || (self.config.min_edge_events > 0
-                && self.edges.count(out, self.config.min_edge_events) < self.config.min_edge_events);
+        let sparse = read.events < c.min_events || edges < c.min_edge_events;
         let step = kind == FrameKind::Step;
         if sparse {
             self.stats.skipped_sparse += 1;
@@ -244,10 +341,16 @@ impl Slicer {
             return None;
         }
         match kind {
-            FrameKind::Published => self.stats.frames += 1,
+            FrameKind::Published => (self.stats.frames, self.published_since_start) = (self.stats.frames + 1, true),
             FrameKind::Step => self.stats.steps += 1,
         }
+        self.stats.stretched += (length_us > c.window_us) as u64;
         Some(window)
+    }
+
+    /// The settings.
+    pub fn config(&self) -> SlicerConfig {
+        self.config
     }
 }
 
@@ -299,8 +402,13 @@ impl EdgeCounter {
 pub struct SlicerSection {
     /// Time between frames, milliseconds.
     pub period_ms: f64,
-    /// Window length Δt, milliseconds.
+    /// Window length Δt, milliseconds: the shortest window, the model's.
     pub window_ms: f64,
+    /// Longest a window is stretched to when it shows too little structure,
+    /// milliseconds (`window_ms`: a fixed window).
+    pub max_window_ms: f64,
+    /// Edge events per sensor pixel below which a window is stretched.
+    pub stretch_edge_density: f64,
     /// Windows with fewer events are skipped.
     pub min_events: usize,
     /// Windows with fewer events beside another event (isolated noise left out) are
@@ -318,6 +426,8 @@ impl Default for SlicerSection {
         Self {
             period_ms: 50.0,
             window_ms: 10.0,
+            max_window_ms: DEFAULT_MAX_WINDOW_US as f64 / 1e3,
+            stretch_edge_density: DEFAULT_STRETCH_EDGE_DENSITY,
             min_events: 100,
             min_edge_events: DEFAULT_MIN_EDGE_EVENTS,
             max_step_ms: DEFAULT_MAX_STEP_US as f64 / 1e3,
@@ -352,11 +462,14 @@ impl SlicerSection {
 }
 
 impl SlicerSection {
-    /// The slicer's settings in microseconds.
-    pub fn config(&self) -> SlicerConfig {
+    /// The slicer's settings in microseconds, for a sensor of `sensor`.
+    pub fn config(&self, sensor: crate::events::SensorSize) -> SlicerConfig {
+        let pixels = sensor.width as f64 * sensor.height as f64;
         SlicerConfig {
             period_us: (self.period_ms * 1e3).round() as i64,
             window_us: (self.window_ms * 1e3).round() as i64,
+            max_window_us: (self.max_window_ms * 1e3).round() as i64,
+            stretch_edge_events: (self.stretch_edge_density * pixels).round() as usize,
             min_events: self.min_events,
             min_edge_events: self.min_edge_events,
             max_step_us: (self.max_step_ms * 1e3).round() as i64,
@@ -375,6 +488,15 @@ impl SlicerSection {
                 return Err(format!("{key} = {v} must be positive"));
             }
         }
+        if !(self.max_window_ms >= self.window_ms) {
+            return Err(format!(
+                "slicer.max_window_ms = {} must be at least slicer.window_ms = {} (equal: a fixed window)",
+                self.max_window_ms, self.window_ms
+            ));
+        }
+        if !(self.stretch_edge_density.is_finite() && (0.0..=1.0).contains(&self.stretch_edge_density)) {
+            return Err(format!("slicer.stretch_edge_density = {} must be within 0 and 1", self.stretch_edge_density));
+        }
         Ok(())
     }
 }
@@ -384,13 +506,18 @@ mod tests {
     use super::*;
     use crate::events::Event;
 
+    /// The default settings with a fixed window: what the tests below slice.
+    fn fixed() -> SlicerConfig {
+        SlicerConfig { max_window_us: 10_000, ..SlicerConfig::default() }
+    }
+
     #[test]
     fn windows_on_the_event_clock_and_sparse_ones_skipped() {
         let ring = EventRing::new(10_000);
         // Dense from 0 to 100 ms, nothing from 100 to 200 ms, dense again to 300 ms.
         let times = (0..100_000).step_by(50).chain((200_000..300_000).step_by(50));
         ring.append(&times.map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..SlicerConfig::default() });
+        let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..fixed() });
         let mut out = EventBatch::default();
         let mut ends = Vec::new();
         while let Some((w, _)) = s.next_frame(&ring, 299_950, &mut out) {
@@ -415,7 +542,7 @@ mod tests {
     fn a_period_longer_than_the_step_is_cut_into_steps_on_both_clocks() {
         let ring = EventRing::new(100_000);
         ring.append(&(0..400_000).step_by(50).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let config = SlicerConfig { period_us: 100_000, min_edge_events: 0, ..SlicerConfig::default() };
+        let config = SlicerConfig { period_us: 100_000, min_edge_events: 0, ..fixed() };
         assert_eq!((config.windows_per_period(), config.tick_us()), (2, 50_000));
         let mut s = Slicer::new(config);
         let mut out = EventBatch::default();
@@ -463,7 +590,7 @@ mod tests {
             on: true,
         }));
         ring.append(&events.into_iter().collect());
-        let config = SlicerConfig { min_edge_events: 500, ..SlicerConfig::default() };
+        let config = SlicerConfig { min_edge_events: 500, ..fixed() };
         let mut s = Slicer::new(config);
         let mut out = EventBatch::default();
         let (w, _) = s.next_frame(&ring, 60_000, &mut out).expect("the edge's window");
@@ -481,7 +608,7 @@ mod tests {
     #[test]
     fn after_a_clock_reset_both_clocks_slice_the_new_events() {
         let events = |range: std::ops::Range<i64>| range.step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true });
-        let config = SlicerConfig { min_edge_events: 0, ..SlicerConfig::default() };
+        let config = SlicerConfig { min_edge_events: 0, ..fixed() };
         let mut out = EventBatch::default();
         for wall_clock in [false, true] {
             let ring = EventRing::new(100_000);
@@ -511,7 +638,7 @@ mod tests {
     fn wall_clock_frames_show_the_newest_events_once() {
         let ring = EventRing::new(10_000);
         ring.append(&(0..20_000).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
-        let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..SlicerConfig::default() });
+        let mut s = Slicer::new(SlicerConfig { min_edge_events: 0, ..fixed() });
         let mut out = EventBatch::default();
         let (w, _) = s.frame_ending_at(&ring, 19_980, &mut out).unwrap();
         assert_eq!((w.t0_us, w.t1_us, out.len()), (9_981, 19_981, 500));
@@ -519,5 +646,38 @@ mod tests {
         ring.append(&(20_000..20_100).step_by(20).map(|t| Event { t_us: t, x: 1, y: 1, on: true }).collect());
         assert!(s.frame_ending_at(&ring, 20_080, &mut out).is_some());
         assert_eq!(s.stats(), SlicerStats { frames: 2, skipped_idle: 1, ..SlicerStats::default() });
+    }
+
+    #[test]
+    fn sparse_windows_stretch_until_they_show_structure() {
+        let ring = EventRing::new(100_000);
+        // An edge sweeping right, 40 events a millisecond (rows 0–39 of one column each
+        // millisecond): 400 edge events in 10 ms.
+        let events = (0..100_000i64).step_by(25).map(|t| Event {
+            t_us: t,
+            x: (t / 1000) as u16,
+            y: (t % 1000 / 25) as u16,
+            on: true,
+        });
+        ring.append(&events.collect());
+        let config = SlicerConfig { stretch_edge_events: 1_500, min_edge_events: 200, ..SlicerConfig::default() };
+        let mut s = Slicer::new(config);
+        let mut out = EventBatch::default();
+        // The first window ends at 10 ms; 400 edge events there, 1 500 wanted: stretched to
+        // 40 ms reaches back before the first event (400 events), so up to the longest.
+        let (w, _) = s.next_frame(&ring, 99_975, &mut out).expect("a frame");
+        assert_eq!((w.t0_us, w.t1_us), (10_000 - 100_000, 10_000));
+        // At 60 ms: 20 ms holds 800 edge events, 40 ms 1 600.
+        let (w, _) = s.next_frame(&ring, 99_975, &mut out).expect("a frame");
+        assert_eq!((w.t0_us, w.t1_us, out.len()), (20_000, 60_000, 1_600));
+        assert_eq!(s.stats().stretched, 2);
+        // The same stream at a fixed window: frames of 10 ms, none stretched.
+        let mut s = Slicer::new(SlicerConfig { max_window_us: 10_000, ..config });
+        let (w, _) = s.next_frame(&ring, 99_975, &mut out).expect("a frame");
+        assert_eq!((w.t1_us - w.t0_us, out.len(), s.stats().stretched), (10_000, 400, 0));
+        // Too sparse even at the longest: skipped and counted.
+        let mut s = Slicer::new(SlicerConfig { min_edge_events: 5_000, ..config });
+        assert_eq!(s.next_frame(&ring, 99_975, &mut out), None);
+        assert_eq!((s.stats().skipped_sparse, s.stats().stretched), (2, 0));
     }
 }

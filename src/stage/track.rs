@@ -32,7 +32,8 @@
 //! frame is published without a keyframe homography, the keyframe stays, and its
 //! motion to the previous frame is carried on by the previous-frame homography. Half the
 //! tracking work is shed, counted (`keyframe_pairs_deferred`), instead of whole frames
-//! dropped at the inference queue.
+//! dropped at the inference queue. Further behind ([`Pace::FarBehind`]) the previous-frame
+//! pair is not refined either (`refinements_skipped`): its matches stay at the keypoints.
 
 use serde::Serialize;
 
@@ -151,6 +152,9 @@ pub enum Pace {
     /// Frames wait for the tracker or the model: the keyframe pair is deferred where the
     /// previous-frame pair held.
     Behind,
+    /// More than one frame waits: as [`Pace::Behind`], and the previous-frame pair is not
+    /// refined.
+    FarBehind,
 }
 
 /// Counters of a tracker.
@@ -177,6 +181,10 @@ pub struct TrackerStats {
     /// ([`Pace::Behind`]).
     #[serde(default)]
     pub keyframe_pairs_deferred: u64,
+    /// Frames whose pair to the previous frame was not refined because the tracker was
+    /// far behind ([`Pace::FarBehind`]).
+    #[serde(default)]
+    pub refinements_skipped: u64,
 }
 
 /// Tracks features across frames.
@@ -216,7 +224,18 @@ impl Tracker {
     /// Matches `earlier` to `current` where `prediction` says (when guided matching is on
     /// and there is one), over the whole frame when that keeps too few inliers.
     fn pair(&self, earlier: &Features, current: &Features, prediction: Option<Homography>) -> PairResult {
-        let (p, radius) = (&self.params.pair, self.params.guided_radius_px);
+        self.pair_with(&self.params.pair, earlier, current, prediction)
+    }
+
+    /// [`Tracker::pair`] with the matching and estimation settings `p`.
+    fn pair_with(
+        &self,
+        p: &PairParams,
+        earlier: &Features,
+        current: &Features,
+        prediction: Option<Homography>,
+    ) -> PairResult {
+        let radius = self.params.guided_radius_px;
         match prediction.filter(|_| radius > 0.0) {
             Some(predicted) => {
                 let guided = match_pair_guided(earlier, current, p, &predicted, radius);
@@ -301,9 +320,14 @@ impl Tracker {
                 let pair = this.pair(&prev.features, current, predicted_from_previous);
                 (Some(pair.clone()), Some(pair))
             }
-            // Behind: the previous frame first, and the keyframe only if that failed.
-            (Some(prev), key) if pace == Pace::Behind => {
-                let to_previous = this.pair(&prev.features, current, predicted_from_previous);
+            // Behind: the previous frame first (unrefined when far behind), and the keyframe
+            // only if that failed.
+            (Some(prev), key) if pace != Pace::OnTime => {
+                let unrefined = PairParams { refine: None, ..this.params.pair };
+                let to_previous = match pace {
+                    Pace::FarBehind => this.pair_with(&unrefined, &prev.features, current, predicted_from_previous),
+                    _ => this.pair(&prev.features, current, predicted_from_previous),
+                };
                 let to_keyframe = match held(&to_previous) {
                     true => None,
                     false => key.as_ref().map(|key| this.pair(&key.features, current, keyed_prediction)),
@@ -376,7 +400,12 @@ impl Tracker {
         // A deferred keyframe pair keeps the keyframe; its motion to this frame is the
         // previous one's carried on by this frame's pair.
         let deferred =
-            pace == Pace::Behind && self.previous.is_some() && self.keyframe.is_some() && to_keyframe.is_none();
+            pace != Pace::OnTime && self.previous.is_some() && self.keyframe.is_some() && to_keyframe.is_none();
+        let keyframe_is_previous =
+            self.keyframe.as_ref().zip(self.previous.as_ref()).is_some_and(|(k, p)| k.t_us == p.t_us);
+        if pace == Pace::FarBehind && self.previous.is_some() && !keyframe_is_previous {
+            self.stats.refinements_skipped += 1;
+        }
         let keyframe_ok = deferred || (to_keyframe.is_some() && inliers(&to_keyframe) >= needed);
         let frame = TrackedFrame { t_us, features, track_ids: track_ids.clone() };
         let new_keyframe = !keyframe_ok;

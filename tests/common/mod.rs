@@ -39,7 +39,7 @@ pub fn probe_model(dir: &std::path::Path) -> PathBuf {
 
 /// The results of `eventpoint::stage::chain::replay` over `events` with `model` (one
 /// thread), frames every `period_us` of 10 ms windows with at least 50 events (and the
-/// slicer's default of edge events).
+/// daemon's defaults of edge events and stretching for the file's sensor).
 #[allow(dead_code)] // not every test binary uses it
 pub fn replay_results(
     events: &std::path::Path,
@@ -51,15 +51,14 @@ pub fn replay_results(
         eventpoint::infer::SessionOptions { intra_threads: 1, ..Default::default() },
     )
     .unwrap();
-    let config = eventpoint::stage::chain::ReplayConfig {
-        slicer: eventpoint::stage::slicer::SlicerConfig {
-            period_us,
-            window_us: 10_000,
-            min_events: 50,
-            ..Default::default()
-        },
+    let sensor = eventpoint::formats::EventReader::open(events, &Default::default()).unwrap().sensor().unwrap();
+    let slicer = eventpoint::stage::slicer::SlicerSection {
+        period_ms: period_us as f64 / 1e3,
+        window_ms: 10.0,
+        min_events: 50,
         ..Default::default()
     };
+    let config = eventpoint::stage::chain::ReplayConfig { slicer: slicer.config(sensor), ..Default::default() };
     let mut frames = Vec::new();
     let stats = eventpoint::stage::chain::replay(events, &Default::default(), model, &config, |f, _| {
         frames.push(f);

@@ -12,6 +12,13 @@ uint64 wall_time_ns
 int64 t0_us
 int64 t_us
 uint64 events
+# Whether the window was stretched past the configured slicer.window_ms: that held too few
+# events to show the scene (t_us - t0_us is its length).
+bool window_stretched
+# How far behind the sensor's clock the frame was published, ms (from when its newest
+# events were made: a live source's receipt, a paced replay's due time); -1 without real
+# time (a replay as fast as it reads).
+float64 lag_ms
 Keypoint[] keypoints
 # Present when the daemon publishes descriptors ([zenoh] descriptors = true).
 Descriptors[<=1] descriptors
