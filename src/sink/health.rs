@@ -59,26 +59,32 @@ impl HealthMonitor {
         let b = &self.before;
         let mut overloaded = Vec::new();
         let mut degraded = Vec::new();
-        let count = |n: u64, what: &str| format!("{n} {what} since the last heartbeat");
-        let dropped = now.dropped_overload.saturating_sub(b.dropped_overload);
-        if dropped > 0 {
-            overloaded.push(count(dropped, "frames dropped at the inference queue"));
-        }
-        let overwritten = now.ring.overwritten.saturating_sub(b.ring.overwritten);
-        if overwritten > 0 {
-            overloaded.push(count(overwritten, "events overwritten in the ring before they were sliced"));
-        }
-        let steps = now.dropped_steps.saturating_sub(b.dropped_steps);
-        if steps > 0 {
-            degraded.push(count(steps, "steps between frames dropped"));
-        }
-        let deferred = now.tracker.keyframe_pairs_deferred.saturating_sub(b.tracker.keyframe_pairs_deferred);
-        if deferred > 0 {
-            degraded.push(count(deferred, "keyframe pairs deferred (the tracker was behind)"));
-        }
-        let unpublished = now.unpublished.saturating_sub(b.unpublished);
-        if unpublished > 0 {
-            degraded.push(count(unpublished, "frames not published (the network sink was full)"));
+        // Counters whose growth over the period marks trouble: (the count now, before,
+        // whether it means a loss, what it counts).
+        let counters: [(u64, u64, bool, &str); 6] = [
+            (now.dropped_overload, b.dropped_overload, true, "frames dropped at the inference queue"),
+            (now.ring.overwritten, b.ring.overwritten, true, "events overwritten in the ring before they were sliced"),
+            (now.dropped_steps, b.dropped_steps, false, "steps between frames dropped"),
+            (
+                now.tracker.keyframe_pairs_deferred,
+                b.tracker.keyframe_pairs_deferred,
+                false,
+                "keyframe pairs deferred (the tracker was behind)",
+            ),
+            (
+                now.tracker.refinements_skipped,
+                b.tracker.refinements_skipped,
+                false,
+                "pairs left unrefined (the tracker was far behind)",
+            ),
+            (now.unpublished, b.unpublished, false, "frames not published (the network sink was full)"),
+        ];
+        for (now, before, loss, what) in counters {
+            let grown = now.saturating_sub(before);
+            if grown > 0 {
+                let reason = format!("{grown} {what} since the last heartbeat");
+                if loss { overloaded.push(reason) } else { degraded.push(reason) }
+            }
         }
         match lag_ms {
             Some(lag) if lag > OVERLOADED_LAG_MS => {
