@@ -138,7 +138,7 @@ impl FrameMaker {
             let newest = ring.newest_t_us().unwrap_or(i64::MIN);
             while let Some((window, kind)) = slicer.next_frame(ring, newest, window_events) {
                 let seqs = (&mut *next_seq, &mut *next_published_seq);
-                let stretched = window.t1_us - window.t0_us > slicer.config().window_us;
+                let stretched = slicer.stretched(window);
                 let times = (*ros_offset_ns, *events_made_at);
                 on_frame(Self::numbered(seqs, *clock, (window, kind, stretched), window_events, times))?;
             }
@@ -152,7 +152,7 @@ impl FrameMaker {
     pub fn frame_now(&mut self) -> Option<Frame> {
         let newest = self.ring.newest_t_us()?;
         let (window, kind) = self.slicer.frame_ending_at(&self.ring, newest, &mut self.window_events)?;
-        let stretched = window.t1_us - window.t0_us > self.slicer.config().window_us;
+        let stretched = self.slicer.stretched(window);
         let seqs = (&mut self.next_seq, &mut self.next_published_seq);
         let times = (self.ros_offset_ns, self.events_made_at);
         Some(Self::numbered(seqs, self.clock, (window, kind, stretched), &self.window_events, times))
@@ -189,7 +189,7 @@ impl FrameMaker {
     pub fn finish(&mut self) -> Option<Frame> {
         let newest = self.ring.newest_t_us()?;
         let window = self.slicer.last_frame(&self.ring, newest, &mut self.window_events)?;
-        let stretched = window.t1_us - window.t0_us > self.slicer.config().window_us;
+        let stretched = self.slicer.stretched(window);
         let seqs = (&mut self.next_seq, &mut self.next_published_seq);
         let sliced = (window, FrameKind::Published, stretched);
         let times = (self.ros_offset_ns, self.events_made_at);

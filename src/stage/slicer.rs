@@ -352,6 +352,11 @@ impl Slicer {
     pub fn config(&self) -> SlicerConfig {
         self.config
     }
+
+    /// Whether `window` (one this slicer handed on) was stretched past `window_us`.
+    pub fn stretched(&self, window: Window) -> bool {
+        window.t1_us - window.t0_us > self.config.window_us
+    }
 }
 
 /// Counts a window's edge events: those with another event at one of the 8 neighbouring
