@@ -1,5 +1,6 @@
-//! Tencode encoding, ring-buffer insertion and the simulator per core, events per second;
-//! encoding and insertion beside a baseline in the same run (a plain copy of the columns).
+//! Tencode encoding, ring-buffer insertion, the filters before the ring and the simulator
+//! per core, events per second; encoding, insertion and filtering beside a baseline in the
+//! same run (a plain copy of the columns).
 //!
 //! `cargo bench --bench pipeline`
 
@@ -58,6 +59,64 @@ fn ring(c: &mut Criterion) {
     g.finish();
 }
 
+/// Each filter before the ring alone, and the default chain, on 1280×720 and 640×480
+/// streams with background activity (3 Hz a pixel) and 100 hot pixels, in packets of
+/// 10 000 events; beside a copy of each packet (the work every filter does at least).
+/// Prints the stream's size, so that throughput reads as real time too.
+fn filters(c: &mut Criterion) {
+    use eventpoint::filter::FilterSection;
+    use eventpoint::sim::noise::NoiseConfig;
+    let none = FilterSection::none;
+    for (w, h) in [(1280, 720), (640, 480)] {
+        let sensor = SensorSize::new(w, h);
+        let scene = Scene::new(SceneConfig::procedural(sensor, Procedural::Polygons, 4)).unwrap();
+        let (signal, _) = scene.simulate(100_000);
+        let noise = NoiseConfig { background_hz: 3.0, hot_pixels: 100, hot_rate_hz: 2000.0, seed: 1 };
+        let stream = noise.add_to(&signal, sensor, (0, 100_000)).events;
+        println!("filter_{w}x{h}: {} events in 100 ms ({:.1} Mev/s)", stream.len(), stream.len() as f64 / 1e5);
+        let mut g = c.benchmark_group(format!("filter_{w}x{h}"));
+        g.throughput(Throughput::Elements(stream.len() as u64));
+        let packets: Vec<EventBatch> =
+            (0..stream.len()).step_by(10_000).map(|i| stream.slice(i..(i + 10_000).min(stream.len()))).collect();
+        let mut packet = EventBatch::default();
+        g.bench_function("copy_of_columns", |b| {
+            b.iter(|| {
+                for p in &packets {
+                    packet.clear();
+                    packet.extend_from(p);
+                    packet.shift_time(1);
+                }
+            })
+        });
+        let sections = [
+            ("hot_pixels", FilterSection { hot_pixels: true, ..none() }),
+            ("refractory_1ms", FilterSection { refractory_us: 1000, ..none() }),
+            ("background_2ms", FilterSection { background_window_us: 2000, ..none() }),
+            ("rate_budget_random", FilterSection { max_rate_mev_s: 1.0, ..none() }),
+            ("roi_half", FilterSection { roi: vec![[0, 0, w / 2, h].into()], ..none() }),
+            ("default_chain", FilterSection::default()),
+        ];
+        for (name, section) in sections {
+            // One chain over every pass, each pass the stream again 100 ms later: the
+            // filters' maps warm and their clock going on, as in a long run.
+            let mut filters = section.build(sensor).unwrap();
+            let mut offset_us = 0;
+            g.bench_function(name, |b| {
+                b.iter(|| {
+                    offset_us += 100_000;
+                    for p in &packets {
+                        packet.clear();
+                        packet.extend_from(p);
+                        packet.shift_time(offset_us);
+                        filters.apply(&mut packet);
+                    }
+                })
+            });
+        }
+        g.finish();
+    }
+}
+
 /// The simulator at training-crop and VGA sizes: 100 ms of scene per iteration, so the
 /// time per iteration over 100 ms is the fraction of real time it needs.
 fn simulate(c: &mut Criterion) {
@@ -74,6 +133,6 @@ fn simulate(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10);
-    targets = encode, ring, simulate
+    targets = encode, ring, filters, simulate
 }
 criterion_main!(benches);

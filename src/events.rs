@@ -221,6 +221,52 @@ impl EventBatch {
         out
     }
 
+    /// Keeps the events for which `keep(t_us, x, y, p)` holds, in order, and returns
+    /// how many it removed. One pass, compacting the columns in place: what every filter
+    /// before the ring uses.
+    #[inline]
+    pub fn retain(&mut self, mut keep: impl FnMut(i64, u16, u16, u8) -> bool) -> usize {
+        let n = self.len();
+        let mut kept = 0;
+        for i in 0..n {
+            let (t, x, y, p) = (self.t_us[i], self.x[i], self.y[i], self.p[i]);
+            // Written either way, counted only when kept: no branch to mispredict on
+            // decisions as random as noise.
+            (self.t_us[kept], self.x[kept], self.y[kept], self.p[kept]) = (t, x, y, p);
+            kept += keep(t, x, y, p) as usize;
+        }
+        self.t_us.truncate(kept);
+        self.x.truncate(kept);
+        self.y.truncate(kept);
+        self.p.truncate(kept);
+        n - kept
+    }
+
+    /// [`EventBatch::retain`] for filters bound by random reads of a per-pixel map:
+    /// `keep` also gets the pixel of the event `ahead` places on (`None` near the end), so
+    /// that it can ask the cache for that pixel's entries, which are then on their way
+    /// from memory by the time they are read.
+    #[inline]
+    pub fn retain_looking_ahead(
+        &mut self,
+        ahead: usize,
+        mut keep: impl FnMut(Option<(u16, u16)>, i64, u16, u16, u8) -> bool,
+    ) -> usize {
+        let n = self.len();
+        let mut kept = 0;
+        for i in 0..n {
+            let next = (i + ahead < n).then(|| (self.x[i + ahead], self.y[i + ahead]));
+            let (t, x, y, p) = (self.t_us[i], self.x[i], self.y[i], self.p[i]);
+            (self.t_us[kept], self.x[kept], self.y[kept], self.p[kept]) = (t, x, y, p);
+            kept += keep(next, t, x, y, p) as usize;
+        }
+        self.t_us.truncate(kept);
+        self.x.truncate(kept);
+        self.y.truncate(kept);
+        self.p.truncate(kept);
+        n - kept
+    }
+
     /// Adds `offset_us` to every timestamp.
     pub fn shift_time(&mut self, offset_us: i64) {
         self.t_us.iter_mut().for_each(|t| *t += offset_us);
@@ -253,5 +299,14 @@ mod tests {
         assert_eq!(b.window(2, 5), 1..4);
         assert_eq!(b.window(0, 1), 0..0);
         assert_eq!(b.window(5, 9), 4..5);
+    }
+
+    #[test]
+    fn retain_keeps_order_and_counts_what_it_removed() {
+        let mut b: EventBatch = (0..6).map(|t| Event { t_us: t, x: t as u16, y: 1, on: t % 2 == 0 }).collect();
+        assert_eq!(b.retain(|t, _, _, p| t != 3 && p == 1), 3);
+        assert_eq!(b.t_us, [0, 2, 4]);
+        assert_eq!(b.x, [0, 2, 4]);
+        assert_eq!(b.p, [1, 1, 1]);
     }
 }

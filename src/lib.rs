@@ -14,6 +14,7 @@
 // `partial_cmp` spelling clippy suggests reads worse.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+mod blur;
 pub mod charts;
 pub mod daemon;
 pub mod dataset;
@@ -21,7 +22,7 @@ pub mod encode;
 pub mod eval;
 pub mod events;
 pub mod features;
-mod filter;
+pub mod filter;
 pub mod formats;
 pub mod geometry;
 pub mod infer;

@@ -557,6 +557,46 @@ fn eval_track_scores_every_published_homography() {
 /// `chart loss` draws a training run's loss log with axes, a legend and its stages; a
 /// malformed line is an error naming the file and line.
 #[test]
+fn eval_denoise_matches_dv_processing_background_filter() {
+    // Ours and dv-processing's background-activity filter on the same labelled streams:
+    // the same test, so the same events kept (up to ties in the rare equal timestamps).
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("denoise");
+    let args = [
+        "eval",
+        "denoise",
+        "--motion",
+        "translation",
+        "--sensor",
+        "160x120",
+        "--duration-ms",
+        "300",
+        "--noise-hz",
+        "5",
+        "--hot-pixels",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let table = ok(&args);
+    assert!(table.contains("dv-processing background 2000 µs"), "{table}");
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("denoise.json")).unwrap()).unwrap();
+    let row =
+        |method: &str| rows.iter().find(|r| r["method"] == method).unwrap_or_else(|| panic!("{method}: {rows:?}"));
+    let (ours, theirs) = (row("background 2000 µs"), row("dv-processing background 2000 µs"));
+    for key in ["noise_removed", "signal_kept"] {
+        let (a, b) = (ours[key].as_f64().unwrap(), theirs[key].as_f64().unwrap());
+        assert!((a - b).abs() < 0.005, "{key}: ours {a}, dv-processing {b}");
+    }
+    assert!(ours["noise_removed"].as_f64().unwrap() > 0.5, "{ours}");
+    // Hot pixels are the hot-pixel filter's: nearly all of them go, nearly no signal.
+    let hot = row("hot pixels (default)");
+    assert!(hot["hot_pixel_removed"].as_f64().unwrap() > 0.9, "{hot}");
+    assert!(hot["signal_kept"].as_f64().unwrap() > 0.99, "{hot}");
+}
+
+#[test]
 fn chart_loss_draws_the_shipped_models_loss_log() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("loss.svg");

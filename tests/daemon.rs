@@ -60,7 +60,7 @@ fn the_wall_clock_slicer_keeps_its_frame_rate_whatever_the_replay_speed() {
     // Three seconds of events in one second of wall time: 10 frames, not 30.
     c.source.speed = Speed::Factor(3.0);
     let mut windows = Vec::new();
-    let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| windows.push(r.window)).unwrap();
+    let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| windows.push((r.window, r.window_stretched))).unwrap();
     // (The run's wall time also holds start-up: count on the replay's one second.)
     assert!(
         (7..=13).contains(&windows.len()),
@@ -68,9 +68,11 @@ fn the_wall_clock_slicer_keeps_its_frame_rate_whatever_the_replay_speed() {
         windows.len(),
         stats.wall_s
     );
-    // Each frame shows the newest 10 ms of events: ends ~300 ms of event time apart (the
+    // Each frame shows the newest 10 ms of events (longer only where the slicer says it
+    // stretched a window too sparse to track): ends ~300 ms of event time apart (the
     // median; one late tick on a loaded machine stretches a single step, not the rate).
-    assert!(windows.iter().all(|w| w.len_us() == 10_000));
+    assert!(windows.iter().all(|(w, stretched)| w.len_us() == 10_000 || *stretched));
+    let windows: Vec<_> = windows.into_iter().map(|(w, _)| w).collect();
     let mut steps_us: Vec<i64> = windows.windows(2).map(|w| w[1].t1_us - w[0].t1_us).collect();
     steps_us.sort_unstable();
     let median_us = steps_us[steps_us.len() / 2];

@@ -35,6 +35,53 @@ enum Protocol {
     /// The paper's N-Caltech101 protocol (Sec. 4.3): two recordings of an object matched,
     /// DART's IOU matching score of the matches against the object contours.
     Ncaltech(NcaltechArgs),
+    /// The noise filters on simulated streams with every noise event labelled: noise
+    /// removed, signal kept and speed, beside dv-processing's background-activity filter.
+    Denoise(DenoiseArgs),
+}
+
+/// Arguments of `eventpoint eval denoise`.
+#[derive(clap::Args)]
+struct DenoiseArgs {
+    /// Textures: procedural kinds or image files.
+    #[arg(long, num_args = 1.., default_value = "blobs")]
+    texture: Vec<String>,
+    /// Kinds of motion.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "translation,rotation,zoom,mixed")]
+    motion: Vec<MotionKind>,
+    /// Peak speed, pixels per second.
+    #[arg(long, default_value_t = 450.0)]
+    speed: f64,
+    /// Background activity levels, events per pixel per second.
+    #[arg(long, value_delimiter = ',', default_value = "1,3,10")]
+    noise_hz: Vec<f64>,
+    /// Hot pixels per stream.
+    #[arg(long, default_value_t = 100)]
+    hot_pixels: usize,
+    /// Each hot pixel's rate, events per second.
+    #[arg(long, default_value_t = 2000.0)]
+    hot_rate_hz: f64,
+    /// The background-activity window (ours and dv-processing's), µs.
+    #[arg(long, default_value_t = 2000)]
+    background_window_us: u32,
+    /// The refractory period scored, µs.
+    #[arg(long, default_value_t = 1000)]
+    refractory_us: u32,
+    /// Sensor size.
+    #[arg(long, default_value = "480x360")]
+    sensor: SensorSize,
+    /// Length of each stream, milliseconds (hot pixels are learnt over the first second).
+    #[arg(long, default_value_t = 3000)]
+    duration_ms: i64,
+    /// Scene seed of the first stream.
+    #[arg(long, default_value_t = 9000)]
+    seed: u64,
+    /// Leave dv-processing out.
+    #[arg(long)]
+    no_dv_processing: bool,
+    /// Folder for `denoise.md` and `denoise.json`.
+    #[arg(long, default_value = "out/eval/denoise")]
+    out: PathBuf,
 }
 
 /// Arguments of `eventpoint eval ncaltech`.
@@ -137,6 +184,9 @@ struct TrackArgs {
     /// Correct-match threshold of the precision measure, pixels.
     #[arg(long, default_value_t = 3.0)]
     precision_px: f64,
+    /// The sensor's background activity, events per pixel per second.
+    #[arg(long, default_value_t = eventpoint::sim::CameraConfig::default().noise_rate_hz)]
+    noise_hz: f64,
     /// Folder for `track.md`, `track.json`, the chart `track.svg` and the scratch sequence.
     #[arg(long, default_value = "out/eval/track")]
     out: PathBuf,
@@ -261,6 +311,7 @@ pub fn run(args: Args) -> Result<()> {
         Protocol::Track(a) => track(a),
         Protocol::Dsec(a) => dsec(a),
         Protocol::Ncaltech(a) => ncaltech(a),
+        Protocol::Denoise(a) => denoise(a),
     }
 }
 
@@ -375,6 +426,27 @@ fn ncaltech(args: NcaltechArgs) -> Result<()> {
 }
 
 /// Textures named on the command line: procedural kinds, else image files.
+fn denoise(args: DenoiseArgs) -> Result<()> {
+    use eventpoint::eval::denoise::{DenoiseProtocol, evaluate, markdown};
+    let protocol = DenoiseProtocol {
+        sensor: args.sensor,
+        textures: textures(&args.texture),
+        motions: args.motion,
+        speed_px_s: args.speed,
+        duration_ms: args.duration_ms,
+        noise_hz: args.noise_hz,
+        hot_pixels: args.hot_pixels,
+        hot_rate_hz: args.hot_rate_hz,
+        background_window_us: args.background_window_us,
+        refractory_us: args.refractory_us,
+        seed: args.seed,
+        dv_processing: !args.no_dv_processing,
+    };
+    let rows = evaluate(&protocol, &args.out)?;
+    let json: Vec<_> = rows.iter().map(|r| serde_json::to_value(r).expect("row")).collect();
+    save_results(&args.out, "denoise", &markdown(&rows, &protocol), &json)
+}
+
 fn textures(names: &[String]) -> Vec<TextureSource> {
     names.iter().map(|t| TextureSource::from_name(t)).collect()
 }
@@ -415,6 +487,7 @@ fn track(args: TrackArgs) -> Result<()> {
         seed: args.seed,
         precision_px: args.precision_px,
         score_match: args.score_match,
+        noise_hz: args.noise_hz,
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let scratch = args.out.join("sequence.raw");

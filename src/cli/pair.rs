@@ -9,8 +9,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use eventpoint::encode::binning::Binning;
 use eventpoint::encode::{Window, tencode};
-use eventpoint::features::pair::{PairParams, extract};
+use eventpoint::features::pair::{PairParams, extract_binned};
 use eventpoint::features::{DetectorParams, Interpolation, MatchParams, RefineParams};
 use eventpoint::formats::read_windows;
 use eventpoint::infer::{Model, SessionOptions};
@@ -68,6 +69,11 @@ pub struct Args {
     /// homography; see `features::refine`).
     #[arg(long)]
     no_refine: bool,
+    /// The largest frame the model runs on, megapixels: larger sensors' events are binned
+    /// by a power of two until it fits, as the daemon's `[inference] max_input_megapixels`
+    /// (0: never binned).
+    #[arg(long, default_value_t = eventpoint::stage::infer::DEFAULT_MAX_INPUT_MEGAPIXELS)]
+    max_input_megapixels: f64,
     /// RANSAC inlier threshold, pixels.
     #[arg(long, default_value_t = 3.0)]
     ransac_px: f64,
@@ -184,6 +190,21 @@ pub fn run(args: Args) -> Result<()> {
         .zip(&read.windows)
         .map(|(w, ev)| input.encode(ev, 0..ev.len(), *w, sensor))
         .collect();
+    // What the model sees: the same windows binned for a large sensor (the daemon's rule).
+    let binning = Binning::for_sensor(sensor, args.max_input_megapixels);
+    let model_inputs: Vec<_> = match binning == Binning::NONE {
+        true => Vec::new(),
+        false => windows
+            .iter()
+            .chain(&steps)
+            .zip(&read.windows)
+            .map(|(w, ev)| {
+                let mut binned = eventpoint::EventBatch::default();
+                binning.bin_events(ev, 0..ev.len(), &mut binned);
+                input.encode(&binned, 0..binned.len(), *w, binning.input_size(sensor))
+            })
+            .collect(),
+    };
     timing.encode = t.elapsed().as_secs_f64() * 1e3;
     let params = PairParams {
         detector: DetectorParams {
@@ -201,8 +222,9 @@ pub fn run(args: Args) -> Result<()> {
         ransac: eventpoint::geometry::RansacParams { threshold_px: args.ransac_px, ..Default::default() },
     };
     let mut features = Vec::new();
-    for g in &grays {
-        let (f, tm) = extract(&mut model, g, &params)?;
+    for (k, g) in grays.iter().enumerate() {
+        let model_input = model_inputs.get(k).unwrap_or(g);
+        let (f, tm) = extract_binned(&mut model, model_input, g, binning, &params)?;
         timing.infer += tm.infer_ms;
         timing.postprocess += tm.postprocess_ms;
         features.push(f);

@@ -114,7 +114,7 @@ pub fn run(args: Args) -> Result<()> {
     for loss in stats.decode.losses() {
         eprintln!("warning: {}: {loss}", args.events.display());
     }
-    for note in stats.slicer.notes(&config.slicer) {
+    for note in stats.slicer.notes(&config.slicer).into_iter().chain(stats.filter.notes()) {
         eprintln!("note: {}: {note}", args.events.display());
     }
     eprintln!("{}", serde_json::to_string(&stats)?);

@@ -25,6 +25,8 @@ pub struct DaemonConfig {
     pub camera: CameraSection,
     /// Where events come from.
     pub source: SourceSection,
+    /// What is dropped before the ring: ROI, noise filters, the event-rate budget.
+    pub filter: crate::filter::FilterSection,
     /// The ring buffer.
     pub ring: RingSection,
     /// Which windows become frames.
@@ -70,12 +72,25 @@ impl DaemonConfig {
         Ok(config)
     }
 
+    /// `[filter]` as the pace of the source asks: the rate budget is a rate of sensor
+    /// time, which a file replayed ×N brings N times as fast, so it is divided by N (the
+    /// budget holds per second of wall time, as for a live camera); a replay as fast as
+    /// it reads has no real time to keep, and no budget.
+    pub fn filter_for_pace(&self) -> crate::filter::FilterSection {
+        let mut filter = self.filter.clone();
+        if self.source.kind == SourceKind::File {
+            filter.max_rate_mev_s *= self.source.speed.wall_per_event_s().unwrap_or(1.0);
+        }
+        filter
+    }
+
     /// Checks every value, naming the key of the first bad one.
     pub fn validate(&self) -> Result<(), String> {
         if self.camera.name.is_empty() || self.camera.name.contains(['/', '*', '?', '#', '$']) {
             return Err(format!("camera.name = {:?} must be non-empty without / * ? # $", self.camera.name));
         }
         self.source.validate()?;
+        self.filter.validate()?;
         self.ring.validate()?;
         self.slicer.validate()?;
         self.inference.validate()?;

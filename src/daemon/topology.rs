@@ -10,6 +10,7 @@ use tokio::sync::mpsc;
 
 use super::config::SourceKind;
 use super::{DaemonConfig, DaemonError, Shutdown};
+use crate::encode::binning::Binning;
 use crate::encode::tencode;
 use crate::events::SensorSize;
 use crate::formats::ReadError;
@@ -150,7 +151,8 @@ pub(super) fn run(
         // The slicer: batches into the ring, frames out on the event clock or the timer.
         let slicer = {
             let board = board.clone();
-            let mut maker = FrameMaker::new(config.ring.capacity_events, config.slicer.config(sensor));
+            let filters = config.filter_for_pace().build(sensor).map_err(DaemonError::Config)?;
+            let mut maker = FrameMaker::new(filters, config.ring.capacity_events, config.slicer.config(sensor));
             scope.spawn(move || {
                 while let Some(ingest) = ingest_rx.blocking_recv() {
                     let flow = match ingest {
@@ -168,9 +170,10 @@ pub(super) fn run(
                         },
                         Ingest::End => ControlFlow::Break(()),
                     };
-                    let (ring, slicer, waiting) = (maker.ring_stats(), maker.slicer_stats(), ingest_rx.len());
+                    let (filter, ring, slicer) = (maker.filter_stats(), maker.ring_stats(), maker.slicer_stats());
+                    let waiting = ingest_rx.len();
                     board.update(|s| {
-                        (s.ring, s.slicer) = (ring, slicer);
+                        (s.filter, s.ring, s.slicer) = (filter, ring, slicer);
                         s.queues.source_batches = waiting;
                         s.queues.frames = frames_tx.len();
                     });
@@ -192,7 +195,8 @@ pub(super) fn run(
         let workers: Vec<_> = models
             .into_iter()
             .map(|model| {
-                let extractor = FeatureExtractor::new(model, sensor, tracker_params.pair);
+                let binning = Binning::for_sensor(sensor, config.inference.max_input_megapixels);
+                let extractor = FeatureExtractor::new(model, sensor, tracker_params.pair, binning);
                 let (frames, out) = (frames_rx.clone(), inferred_tx.clone());
                 scope.spawn(move || run_worker(extractor, frames, out, shutdown))
             })
@@ -328,6 +332,7 @@ pub(super) fn run(
     s.wall_s = started.elapsed().as_secs_f64();
     s.recording = recording;
     s.notes = s.slicer.notes(&config.slicer.config(sensor));
+    s.notes.extend(s.filter.notes());
     drop(network);
     for loss in s.decode.losses() {
         tracing::warn!(source = %config.source.path.display(), "{loss}");

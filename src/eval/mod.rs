@@ -5,10 +5,12 @@
 //! the planar protocol over simulated scenes and tabulates it ([`plot`] charts it);
 //! [`rpg`] makes qualitative pictures on real recordings; [`baseline`] runs ORB, SIFT,
 //! ECC and, with [`corners`], the paper's event-corner detectors; [`track`] runs the
-//! daemon itself over simulated sequences and scores what it publishes.
+//! daemon itself over simulated sequences and scores what it publishes; [`denoise`] scores
+//! the noise filters on labelled streams.
 
 pub mod baseline;
 pub mod corners;
+pub mod denoise;
 #[cfg(feature = "dsec")]
 pub mod dsec;
 pub mod metrics;

@@ -130,6 +130,9 @@ pub struct TrackProtocol {
     pub precision_px: f64,
     /// Whether `eventpoint match` ([`MATCH`]) is scored on the daemon's windows too.
     pub score_match: bool,
+    /// Background activity of the sensor, events per pixel per second (the camera model's
+    /// default: 0.1).
+    pub noise_hz: f64,
 }
 
 /// The method name of the daemon's own pairs.
@@ -351,7 +354,7 @@ pub fn evaluate(
             sensor: protocol.sensor,
             texture: texture.clone(),
             motion: motion.motion(speed_px_s, protocol.sensor),
-            camera: CameraConfig::default(),
+            camera: CameraConfig { noise_rate_hz: protocol.noise_hz, ..CameraConfig::default() },
             seed: protocol.seed + index as u64,
             t_start_us: 0,
         })?;

@@ -12,6 +12,7 @@ use super::{
     DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
 };
 use crate::encode::GrayFrame;
+use crate::encode::binning::Binning;
 use crate::geometry::{Homography, HomographyEstimate, NoHomography, RansacParams, estimate_homography};
 use crate::infer::{Model, ModelError};
 
@@ -87,11 +88,27 @@ pub fn extract(
     frame: &GrayFrame,
     params: &PairParams,
 ) -> Result<(Features, ExtractTiming), ModelError> {
+    extract_binned(model, frame, frame, Binning::NONE, params)
+}
+
+/// Runs the model on `input`, the frame binned by `binning` ([`Binning`]), and
+/// post-processes its outputs: keypoints on the sensor's pixel grid, the refinement's
+/// patches from `frame` at full resolution.
+pub fn extract_binned(
+    model: &mut Model,
+    input: &GrayFrame,
+    frame: &GrayFrame,
+    binning: Binning,
+    params: &PairParams,
+) -> Result<(Features, ExtractTiming), ModelError> {
     let t0 = Instant::now();
-    let out = model.run(frame)?;
+    let out = model.run(input)?;
     let t1 = Instant::now();
-    let keypoints = detect(out.semi.view(), &params.detector);
+    let mut keypoints = detect(out.semi.view(), &params.detector);
     let descriptors = sample_descriptors(out.desc.view(), &keypoints, params.interpolation);
+    if binning != Binning::NONE {
+        keypoints.iter_mut().for_each(|k| (k.x, k.y) = (binning.to_sensor_px(k.x), binning.to_sensor_px(k.y)));
+    }
     let timing =
         ExtractTiming { infer_ms: (t1 - t0).as_secs_f64() * 1e3, postprocess_ms: t1.elapsed().as_secs_f64() * 1e3 };
     Ok((

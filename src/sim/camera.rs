@@ -229,15 +229,14 @@ impl EventCamera {
     }
 
     fn add_noise(&mut self, t0: i64, t1: i64) {
-        let n = self.sensor.pixel_count() as u64;
-        let expected = self.config.noise_rate_hz * n as f64 * (t1 - t0) as f64 * 1e-6;
-        let count = self.noise.poisson(expected);
-        for _ in 0..count {
-            let pixel = self.noise.below(n) as u32;
-            let t = t0 + self.noise.below((t1 - t0).max(1) as u64) as i64;
-            let on = self.noise.below(2) == 1;
-            self.step_events.push((t, pixel, on));
-        }
+        let events = &mut self.step_events;
+        let count = super::noise::background_activity(
+            &mut self.noise,
+            self.sensor.pixel_count(),
+            self.config.noise_rate_hz,
+            (t0, t1),
+            |t, pixel, on| events.push((t, pixel, on)),
+        );
         self.stats.noise_events += count;
     }
 }

@@ -8,6 +8,7 @@
 
 pub mod camera;
 pub mod ncaltech;
+pub mod noise;
 pub mod procedural;
 #[cfg(feature = "dsec")]
 pub mod stereo;

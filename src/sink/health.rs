@@ -61,8 +61,9 @@ impl HealthMonitor {
         let mut degraded = Vec::new();
         // Counters whose growth over the period marks trouble: (the count now, before,
         // whether it means a loss, what it counts).
-        let counters: [(u64, u64, bool, &str); 6] = [
+        let counters: [(u64, u64, bool, &str); 7] = [
             (now.dropped_overload, b.dropped_overload, true, "frames dropped at the inference queue"),
+            (now.filter.thinned, b.filter.thinned, false, "events thinned to the rate budget (a burst)"),
             (now.ring.overwritten, b.ring.overwritten, true, "events overwritten in the ring before they were sliced"),
             (now.dropped_steps, b.dropped_steps, false, "steps between frames dropped"),
             (

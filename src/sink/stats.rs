@@ -143,6 +143,10 @@ pub struct DaemonStats {
     /// tracker follows the motion over a longer step instead.
     #[serde(default)]
     pub dropped_steps: u64,
+    /// What the filters before the ring dropped (ROI, hot pixels, refractory, background
+    /// activity, thinning to the rate budget).
+    #[serde(default)]
+    pub filter: crate::filter::FilterStats,
     /// The ring buffer's counters (overwritten events, clamped times, clock resets).
     pub ring: RingStats,
     /// The slicer's counters (sparse windows skipped).

@@ -18,11 +18,13 @@ use std::time::Instant;
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
+use crate::encode::binning::Binning;
 use crate::encode::{GrayFrame, NetworkInput, Window};
 use crate::events::{EventBatch, SensorSize};
 use crate::features::Keypoint;
 use crate::features::matching::Descriptors;
-use crate::features::pair::{ExtractTiming, Features, PairParams, extract};
+use crate::features::pair::{ExtractTiming, Features, PairParams, extract_binned};
+use crate::filter::{EventFilters, FilterSection, FilterStats};
 use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
 use crate::infer::{Model, ModelError};
 use crate::stage::ring::{EventRing, RingStats};
@@ -30,19 +32,30 @@ use crate::stage::slicer::{FrameKind, Slicer, SlicerConfig, SlicerStats};
 use crate::stage::track::{Pace, Tracker, TrackerParams, TrackerStats};
 
 /// Settings of a replay.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ReplayConfig {
+    /// What is dropped before the ring.
+    pub filter: FilterSection,
     /// Which windows become frames.
     pub slicer: SlicerConfig,
     /// Matching, estimation and keyframes.
     pub tracker: TrackerParams,
     /// Ring-buffer capacity, events.
     pub ring_events: usize,
+    /// Sensors with more pixels than this run the model on binned frames
+    /// ([`Binning::for_sensor`]), megapixels.
+    pub max_input_megapixels: f64,
 }
 
 impl Default for ReplayConfig {
     fn default() -> Self {
-        Self { slicer: SlicerConfig::default(), tracker: TrackerParams::default(), ring_events: 4 << 20 }
+        Self {
+            filter: FilterSection::default(),
+            slicer: SlicerConfig::default(),
+            tracker: TrackerParams::default(),
+            ring_events: 4 << 20,
+            max_input_megapixels: crate::stage::infer::DEFAULT_MAX_INPUT_MEGAPIXELS,
+        }
     }
 }
 
@@ -80,6 +93,9 @@ pub struct Frame {
 /// and slices the windows due, so that a reset of the clock discards only windows
 /// already sliced.
 pub struct FrameMaker {
+    filters: EventFilters,
+    /// The batch being filtered (kept for its allocation).
+    filtered: EventBatch,
     ring: EventRing,
     slicer: Slicer,
     next_seq: u64,
@@ -91,9 +107,11 @@ pub struct FrameMaker {
 }
 
 impl FrameMaker {
-    /// A ring of `ring_events` and a slicer with `slicer` settings.
-    pub fn new(ring_events: usize, slicer: SlicerConfig) -> Self {
+    /// `filters` before a ring of `ring_events` and a slicer with `slicer` settings.
+    pub fn new(filters: EventFilters, ring_events: usize, slicer: SlicerConfig) -> Self {
         Self {
+            filters,
+            filtered: EventBatch::default(),
             ring: EventRing::new(ring_events),
             slicer: Slicer::new(slicer),
             next_seq: 0,
@@ -124,8 +142,26 @@ impl FrameMaker {
         slice: bool,
         mut on_frame: impl FnMut(Frame) -> ControlFlow<B>,
     ) -> ControlFlow<B> {
-        let Self { ring, slicer, next_seq, next_published_seq, clock, window_events, ros_offset_ns, events_made_at } =
-            self;
+        let batch = match self.filters.any() {
+            true => {
+                self.filtered.clear();
+                self.filtered.extend_from(batch);
+                self.filters.apply(&mut self.filtered);
+                &self.filtered
+            }
+            false => batch,
+        };
+        let Self {
+            ring,
+            slicer,
+            next_seq,
+            next_published_seq,
+            clock,
+            window_events,
+            ros_offset_ns,
+            events_made_at,
+            ..
+        } = self;
         ring.append_each_clock(batch, |change| {
             if let Some(t_us) = change.restart_at_us() {
                 tracing::warn!(t_us, "the event clock went back or jumped ahead; slicing and tracking start again");
@@ -205,6 +241,11 @@ impl FrameMaker {
     pub fn slicer_stats(&self) -> SlicerStats {
         self.slicer.stats()
     }
+
+    /// The filters' counters.
+    pub fn filter_stats(&self) -> FilterStats {
+        self.filters.stats()
+    }
 }
 
 /// A frame through the model: its events as the model's input, ONNX Runtime, then
@@ -212,8 +253,14 @@ impl FrameMaker {
 pub struct FeatureExtractor {
     model: Model,
     input: NetworkInput,
+    /// The window at full resolution: the model's input unbinned, the refinement's
+    /// patches either way.
     frame: GrayFrame,
     params: PairParams,
+    binning: Binning,
+    /// With binning: the window's events binned, and the model's input made of them.
+    binned_events: EventBatch,
+    binned_frame: GrayFrame,
 }
 
 /// Where one extraction's time went, ms.
@@ -227,18 +274,37 @@ pub struct ExtractionTiming {
 
 impl FeatureExtractor {
     /// An extractor of frames of `sensor` with `model`, detecting and describing by
-    /// `params`.
-    pub fn new(model: Model, sensor: SensorSize, params: PairParams) -> Self {
+    /// `params`, the model's input binned by `binning` ([`Binning::for_sensor`]).
+    pub fn new(model: Model, sensor: SensorSize, params: PairParams, binning: Binning) -> Self {
         let input = model.info().input;
-        Self { model, input, frame: GrayFrame::zeros(sensor), params }
+        let binned_frame = GrayFrame::zeros(binning.input_size(sensor));
+        Self {
+            model,
+            input,
+            frame: GrayFrame::zeros(sensor),
+            params,
+            binning,
+            binned_events: EventBatch::default(),
+            binned_frame,
+        }
     }
 
     /// The features of `frame`.
     pub fn extract(&mut self, frame: &Frame) -> Result<(Features, ExtractionTiming), ModelError> {
         let started = Instant::now();
-        self.input.encode_into(&frame.events, 0..frame.events.len(), frame.window, &mut self.frame);
+        let all = 0..frame.events.len();
+        let refined = self.params.refine.is_some();
+        if self.binning == Binning::NONE || refined {
+            self.input.encode_into(&frame.events, all.clone(), frame.window, &mut self.frame);
+        }
+        if self.binning != Binning::NONE {
+            self.binning.bin_events(&frame.events, all, &mut self.binned_events);
+            let binned = 0..self.binned_events.len();
+            self.input.encode_into(&self.binned_events, binned, frame.window, &mut self.binned_frame);
+        }
         let encode_ms = started.elapsed().as_secs_f64() * 1e3;
-        let (features, extract) = extract(&mut self.model, &self.frame, &self.params)?;
+        let input = if self.binning == Binning::NONE { &self.frame } else { &self.binned_frame };
+        let (features, extract) = extract_binned(&mut self.model, input, &self.frame, self.binning, &self.params)?;
         Ok((features, ExtractionTiming { encode_ms, extract }))
     }
 }
@@ -425,6 +491,8 @@ pub struct FrameResult {
 /// Counters of a replay.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct ReplayStats {
+    /// What the filters before the ring dropped.
+    pub filter: FilterStats,
     /// The ring buffer's counters.
     pub ring: RingStats,
     /// The slicer's counters.
@@ -448,6 +516,9 @@ pub enum ReplayError {
     /// The sink failed.
     #[error("{0}")]
     Sink(String),
+    /// A setting does not fit the file (an ROI off its sensor).
+    #[error("{0}")]
+    Config(String),
     /// The file gives no sensor size.
     #[error("{0}: no sensor size in the file; give one in the read options")]
     NoSensor(std::path::PathBuf),
@@ -472,8 +543,10 @@ pub fn replay(
 ) -> Result<ReplayStats, ReplayError> {
     let mut reader = EventReader::open(path, read)?;
     let sensor = reader.sensor().ok_or_else(|| ReplayError::NoSensor(path.to_path_buf()))?;
-    let mut frames = FrameMaker::new(config.ring_events, config.slicer);
-    let mut extractor = FeatureExtractor::new(model, sensor, config.tracker.pair);
+    let filters = config.filter.build(sensor).map_err(ReplayError::Config)?;
+    let mut frames = FrameMaker::new(filters, config.ring_events, config.slicer);
+    let binning = Binning::for_sensor(sensor, config.max_input_megapixels);
+    let mut extractor = FeatureExtractor::new(model, sensor, config.tracker.pair, binning);
     let mut tracking = TrackStep::new(config.tracker, false);
     let mut batch = EventBatch::default();
     let mut through = |frame: Frame| -> ControlFlow<ReplayError> {
@@ -499,11 +572,11 @@ pub fn replay(
     {
         return Err(e);
     }
-    let (ring, decode) = (frames.ring_stats(), reader.report());
-    if ring.appended == 0 {
+    let (ring, filter, decode) = (frames.ring_stats(), frames.filter_stats(), reader.report());
+    if filter.events_in == 0 && ring.appended == 0 {
         return Err(ReplayError::NoEvents { path: path.to_path_buf(), report: decode });
     }
-    Ok(ReplayStats { ring, slicer: frames.slicer_stats(), tracker: tracking.stats(), decode })
+    Ok(ReplayStats { filter, ring, slicer: frames.slicer_stats(), tracker: tracking.stats(), decode })
 }
 
 #[cfg(test)]
@@ -535,7 +608,7 @@ mod tests {
     #[test]
     fn frames_are_numbered_in_order_and_a_clock_reset_starts_a_new_clock() {
         let slicer = small_slicer();
-        let mut maker = FrameMaker::new(1 << 16, slicer);
+        let mut maker = FrameMaker::new(FilterSection::none().build(SensorSize::new(64, 64)).unwrap(), 1 << 16, slicer);
         let mut frames = Vec::new();
         // 100 ms of events, then the clock starts again from 0 (a log replayed again).
         for batch in [events(1_000_000, 1000, 100), events(0, 1000, 100)] {
@@ -558,7 +631,7 @@ mod tests {
     #[test]
     fn on_the_wall_clock_frames_come_only_when_asked_and_only_with_new_events() {
         let slicer = small_slicer();
-        let mut maker = FrameMaker::new(1 << 16, slicer);
+        let mut maker = FrameMaker::new(FilterSection::none().build(SensorSize::new(64, 64)).unwrap(), 1 << 16, slicer);
         let flow: ControlFlow<()> = maker.push(&events(0, 500, 100), false, |_| panic!("no slicing on the wall clock"));
         assert!(flow.is_continue());
         let frame = maker.frame_now().expect("the newest window");

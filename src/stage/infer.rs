@@ -34,11 +34,27 @@ pub struct InferenceSection {
     pub queue_frames: usize,
     /// Overload policy.
     pub overload: Overload,
+    /// The largest frame the model runs on, megapixels: a larger sensor's events are
+    /// binned by a power of two until their frame fits (1280×720 → 640×360), and the
+    /// keypoints put back on the sensor's grid (0: never binned).
+    pub max_input_megapixels: f64,
 }
+
+/// [`InferenceSection::max_input_megapixels`] by default: 640×480 (0.31 MP) runs whole,
+/// 1280×720 (0.92 MP) binned 2×2, at a quarter of the model's time.
+pub const DEFAULT_MAX_INPUT_MEGAPIXELS: f64 = 0.5;
 
 impl Default for InferenceSection {
     fn default() -> Self {
-        Self { model: None, threads: 0, workers: 1, spinning: false, queue_frames: 2, overload: Overload::DropOldest }
+        Self {
+            model: None,
+            threads: 0,
+            workers: 1,
+            spinning: false,
+            queue_frames: 2,
+            overload: Overload::DropOldest,
+            max_input_megapixels: DEFAULT_MAX_INPUT_MEGAPIXELS,
+        }
     }
 }
 
@@ -53,6 +69,12 @@ impl InferenceSection {
         }
         if self.workers == 0 {
             return Err("inference.workers must be at least 1".into());
+        }
+        if !(self.max_input_megapixels.is_finite() && self.max_input_megapixels >= 0.0) {
+            return Err(format!(
+                "inference.max_input_megapixels = {} must be 0 (never bin) or more",
+                self.max_input_megapixels
+            ));
         }
         Ok(())
     }
