@@ -226,20 +226,7 @@ impl EventBatch {
     /// before the ring uses.
     #[inline]
     pub fn retain(&mut self, mut keep: impl FnMut(i64, u16, u16, u8) -> bool) -> usize {
-        let n = self.len();
-        let mut kept = 0;
-        for i in 0..n {
-            let (t, x, y, p) = (self.t_us[i], self.x[i], self.y[i], self.p[i]);
-            // Written either way, counted only when kept: no branch to mispredict on
-            // decisions as random as noise.
-            (self.t_us[kept], self.x[kept], self.y[kept], self.p[kept]) = (t, x, y, p);
-            kept += keep(t, x, y, p) as usize;
-        }
-        self.t_us.truncate(kept);
-        self.x.truncate(kept);
-        self.y.truncate(kept);
-        self.p.truncate(kept);
-        n - kept
+        self.retain_looking_ahead(0, |_, t, x, y, p| keep(t, x, y, p))
     }
 
     /// [`EventBatch::retain`] for filters bound by random reads of a per-pixel map:
@@ -257,6 +244,8 @@ impl EventBatch {
         for i in 0..n {
             let next = (i + ahead < n).then(|| (self.x[i + ahead], self.y[i + ahead]));
             let (t, x, y, p) = (self.t_us[i], self.x[i], self.y[i], self.p[i]);
+            // Written either way, counted only when kept: no branch to mispredict on
+            // decisions as random as noise.
             (self.t_us[kept], self.x[kept], self.y[kept], self.p[kept]) = (t, x, y, p);
             kept += keep(next, t, x, y, p) as usize;
         }

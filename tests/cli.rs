@@ -570,7 +570,7 @@ fn eval_denoise_matches_dv_processing_background_filter() {
         "--sensor",
         "160x120",
         "--duration-ms",
-        "300",
+        "1000",
         "--noise-hz",
         "5",
         "--hot-pixels",
@@ -590,9 +590,10 @@ fn eval_denoise_matches_dv_processing_background_filter() {
         assert!((a - b).abs() < 0.005, "{key}: ours {a}, dv-processing {b}");
     }
     assert!(ours["noise_removed"].as_f64().unwrap() > 0.5, "{ours}");
-    // Hot pixels are the hot-pixel filter's: nearly all of them go, nearly no signal.
+    // Hot pixels are the hot-pixel filter's: all but what passes while they are learnt
+    // (~150 ms of the 1 s) go, and nearly no signal.
     let hot = row("hot pixels (default)");
-    assert!(hot["hot_pixel_removed"].as_f64().unwrap() > 0.9, "{hot}");
+    assert!(hot["hot_pixel_removed"].as_f64().unwrap() > 0.8, "{hot}");
     assert!(hot["signal_kept"].as_f64().unwrap() > 0.99, "{hot}");
 }
 

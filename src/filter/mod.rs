@@ -2,14 +2,15 @@
 //! the event-rate budget, in that order, each optional and each counting what it drops.
 //!
 //! - [`roi`]: keep the configured rectangles of the sensor;
+//! - [`budget`]: thin a burst to the configured rate (random, spatial or refractory);
 //! - [`hot_pixels`]: drop the pixels firing far above the rest, learnt as the stream goes;
 //! - [`refractory`]: at most one event per pixel per period;
-//! - [`background`]: drop events no neighbour supports (background activity);
-//! - [`budget`]: thin a burst to the configured rate (random, spatial or refractory).
+//! - [`background`]: drop events no neighbour supports (background activity).
 //!
-//! Spatial selection first (it is the cheapest and shrinks the rest's work), hot pixels
-//! before the background-activity test (a hot pixel would support its neighbours' noise),
-//! the budget last (it caps what the stages after it see).
+//! Spatial selection first (it is the cheapest and shrinks the rest's work), then the
+//! budget (a burst costs the filters after it no more than the budget: at 100 Mev/s the
+//! noise filters alone would fill a core), hot pixels before the background-activity
+//! test (a hot pixel would support its neighbours' noise).
 
 pub mod background;
 pub mod budget;
@@ -157,10 +158,10 @@ impl FilterStats {
         let mut notes = Vec::new();
         let dropped = [
             (self.outside_roi, "outside the region of interest".to_string()),
+            (self.thinned, "to the event-rate budget (filter.max_rate_mev_s)".to_string()),
             (self.hot_pixel, format!("from hot pixels ({} pixels hot at the end)", self.hot_pixels_now)),
             (self.refractory, "within a pixel's refractory period".to_string()),
             (self.background, "as background activity (no neighbour's support)".to_string()),
-            (self.thinned, "thinned to the event-rate budget (filter.max_rate_mev_s)".to_string()),
         ];
         for (count, why) in dropped.into_iter().filter(|(count, _)| *count > 0) {
             notes.push(format!("{count} of {} events ({:.2} %) dropped {why}", self.events_in, share(count)));
@@ -198,6 +199,10 @@ impl EventFilters {
         if let Some(f) = &self.roi {
             s.outside_roi += f.retain(batch) as u64;
         }
+        if let Some(f) = &mut self.budget {
+            s.thinned += f.retain(batch, w, h) as u64;
+            s.budget_keep_share = f.keep_share();
+        }
         if let Some(f) = &mut self.hot_pixels {
             s.hot_pixel += f.retain(batch) as u64;
             s.hot_pixels_now = f.hot_count() as u64;
@@ -207,12 +212,6 @@ impl EventFilters {
         }
         if let Some(f) = &mut self.background {
             s.background += f.retain(batch, w, h) as u64;
-        }
-        if let Some(f) = &mut self.budget {
-            s.thinned += f.retain(batch, w, h) as u64;
-            s.budget_keep_share = f.keep_share();
-        } else {
-            s.budget_keep_share = 1.0;
         }
     }
 
@@ -333,6 +332,9 @@ mod tests {
         assert_eq!(filters.stats().outside_roi as usize, stream.events.len() - expected);
         let off = FilterSection { roi: vec![Rect::from([150, 0, 20, 10])], ..FilterSection::none() }.build(SENSOR);
         assert!(off.err().unwrap().contains("filter.roi[0]"));
+        // As the config writes it.
+        let section: FilterSection = toml::from_str("roi = [[0, 0, 40, 30], [100, 60, 60, 60]]").unwrap();
+        assert_eq!(section.roi, rects);
     }
 
     #[test]

@@ -64,7 +64,13 @@ impl HealthMonitor {
         let counters: [(u64, u64, bool, &str); 7] = [
             (now.dropped_overload, b.dropped_overload, true, "frames dropped at the inference queue"),
             (now.filter.thinned, b.filter.thinned, false, "events thinned to the rate budget (a burst)"),
-            (now.ring.overwritten, b.ring.overwritten, true, "events overwritten in the ring before they were sliced"),
+            // Not `overwritten`: the ring overwrites its oldest events all the time once full.
+            (
+                now.ring.late_queries,
+                b.ring.late_queries,
+                true,
+                "windows whose events the ring had overwritten before they were sliced",
+            ),
             (now.dropped_steps, b.dropped_steps, false, "steps between frames dropped"),
             (
                 now.tracker.keyframe_pairs_deferred,
