@@ -18,3 +18,14 @@ pub fn raw_body(file: &str) -> Vec<u8> {
     }
     bytes[at..].to_vec()
 }
+
+/// A memory figure of this process from `/proc/self/status` (`VmHWM`: peak, `VmRSS`:
+/// now), MiB.
+pub fn status_mib(key: &str) -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix(key))
+        .and_then(|v| v.trim_start_matches(':').trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}

@@ -12,6 +12,11 @@
 
 use std::time::{Duration, Instant};
 
+#[allow(dead_code)] // only the memory figures of the benchmarks' shared helpers
+mod common;
+
+use common::status_mib;
+
 use eventpoint::SensorSize;
 use eventpoint::daemon::config::{SlicerClock, Speed};
 use eventpoint::daemon::{self, DaemonConfig, Overload};
@@ -19,17 +24,6 @@ use eventpoint::formats::{EventReader, Format, ReadOptions, write_file};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
 use eventpoint::stage::ring::EventRing;
-
-/// A memory figure of this process from `/proc/self/status` (`VmHWM`: peak, `VmRSS`:
-/// now), MiB.
-fn status_mib(key: &str) -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix(key))
-        .and_then(|v| v.trim_start_matches(':').trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
 
 /// Peak resident set size of this process, MiB.
 fn peak_rss_mib() -> f64 {

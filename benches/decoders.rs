@@ -13,6 +13,7 @@ use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::{EventBatch, SensorSize};
 
 #[path = "common.rs"]
+#[allow(dead_code)] // only the real data of the benchmarks' shared helpers
 mod common;
 
 fn read_all(bytes: &[u8], format: Format, sensor: Option<SensorSize>) -> usize {

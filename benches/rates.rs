@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-#[allow(dead_code)] // only `real_data` of the benchmarks' shared inputs
+#[allow(dead_code)] // only the real data and memory figures of the benchmarks' shared helpers
 mod common;
 
 use eventpoint::SensorSize;
@@ -26,14 +26,9 @@ use eventpoint::formats::{EventReader, Format, ReadOptions, write_file};
 use eventpoint::sim::{MotionConfig, Procedural, Scene, SceneConfig};
 use eventpoint::stage::ring::EventRing;
 
-/// Peak resident set since the last reset, MiB (`VmHWM`).
+/// Peak resident set since the last reset, MiB.
 fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
+    common::status_mib("VmHWM")
 }
 
 /// Starts the peak resident set again from now (Linux: `5` to `clear_refs`).
