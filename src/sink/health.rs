@@ -143,4 +143,19 @@ mod tests {
         assert_eq!(monitor.assess(&s, Some(1500.0)).state, HealthState::Overloaded, "far behind");
         assert_eq!(monitor.assess(&s, None).state, HealthState::Ok, "no real time: judged by counts only");
     }
+
+    #[test]
+    fn a_burst_thinned_to_the_budget_degrades_until_the_heartbeat_after_it() {
+        let mut monitor = HealthMonitor::new(50.0);
+        let mut s = DaemonStats::default();
+        s.filter.thinned = 1_000_000;
+        let h = monitor.assess(&s, Some(40.0));
+        assert_eq!(h.state, HealthState::Degraded);
+        assert!(h.reasons[0].contains("thinned to the rate budget"), "{:?}", h.reasons);
+        // The old overwritten-events counter grows whenever the ring is full: not a loss.
+        s.ring.overwritten = 5_000_000;
+        assert_eq!(monitor.assess(&s, Some(40.0)).state, HealthState::Ok, "the burst is over");
+        s.ring.late_queries = 1;
+        assert_eq!(monitor.assess(&s, Some(40.0)).state, HealthState::Overloaded, "a window lost events");
+    }
 }
