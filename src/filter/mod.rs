@@ -32,6 +32,10 @@ use crate::events::{EventBatch, SensorSize};
 pub struct FilterSection {
     /// Rectangles `[x, y, width, height]` of the sensor to keep (empty: the whole sensor).
     pub roi: Vec<Rect>,
+    /// Event-rate budget, million events per second of sensor time (0: none).
+    pub max_rate_mev_s: f64,
+    /// How a burst over the budget is thinned.
+    pub thinning: Thinning,
     /// Drop hot pixels' events, learnt from their rates.
     pub hot_pixels: bool,
     /// The lowest rate of a hot pixel, events per second.
@@ -43,23 +47,19 @@ pub struct FilterSection {
     /// Background-activity filter: an event without a neighbour event this recent is
     /// dropped, µs (0: off).
     pub background_window_us: u32,
-    /// Event-rate budget, million events per second of sensor time (0: none).
-    pub max_rate_mev_s: f64,
-    /// How a burst over the budget is thinned.
-    pub thinning: Thinning,
 }
 
 impl Default for FilterSection {
     fn default() -> Self {
         Self {
             roi: Vec::new(),
+            max_rate_mev_s: 30.0,
+            thinning: Thinning::Random,
             hot_pixels: true,
             hot_pixel_rate_hz: 500.0,
             hot_pixel_learn_s: 1.0,
             refractory_us: 0,
             background_window_us: 0,
-            max_rate_mev_s: 30.0,
-            thinning: Thinning::Random,
         }
     }
 }
