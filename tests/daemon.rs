@@ -149,7 +149,7 @@ fn overload_drops_frames_and_counts_every_one() {
     for workers in [1, 2] {
         let mut c = config(&source, &slow);
         c.slicer.period_ms = 5.0;
-        c.inference.queue_frames = 1;
+        c.inference.queue_ms = 0.0;
         c.inference.workers = workers;
         let mut ends = Vec::new();
         let stats = daemon::run(&c, &daemon::Shutdown::new(), |r| ends.push(r.window.t1_us)).unwrap();

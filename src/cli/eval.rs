@@ -152,6 +152,11 @@ struct TrackArgs {
     /// Time between frames instead of the configuration's `slicer.period_ms`.
     #[arg(long)]
     period_ms: Option<f64>,
+    /// Frames per second of wall time: each sequence replayed slower or faster than real
+    /// time so that the daemon publishes at this rate whatever the period (e.g. 20 with
+    /// `--period-ms 25`: half speed); default: the configuration's `source.speed`.
+    #[arg(long)]
+    frames_per_s: Option<f64>,
     /// Classical methods on the windows the daemon published, each to the previous one:
     /// OpenCV's on the Tencode frames (ecc: dense alignment, no matches), the event-corner
     /// detectors on the events.
@@ -459,6 +464,10 @@ fn track(args: TrackArgs) -> Result<()> {
     if let Some(period_ms) = args.period_ms {
         anyhow::ensure!(period_ms > 0.0, "--period-ms must be positive");
         config.slicer.period_ms = period_ms;
+    }
+    if let Some(frames_per_s) = args.frames_per_s {
+        anyhow::ensure!(frames_per_s > 0.0, "--frames-per-s must be positive");
+        config.source.speed = eventpoint::daemon::config::Speed::Factor(frames_per_s * config.slicer.period_ms / 1e3);
     }
     if let Some(model) = &config.inference.model {
         anyhow::ensure!(

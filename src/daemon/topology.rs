@@ -57,13 +57,21 @@ struct Network {
 }
 
 impl Network {
-    /// Publishes the heartbeat's stats, when the zenoh sink is on (failures logged).
+    /// Publishes the heartbeat's stats and health on zenoh, and its health on ROS 2,
+    /// where those sinks are on (failures logged).
     async fn publish_stats(&self, message: &crate::sink::messages::StatsMessage) {
         #[cfg(feature = "zenoh")]
-        if let Some(sink) = &self.sink
-            && let Err(e) = sink.stats(message).await
         {
-            tracing::warn!(error = %e, "zenoh stats publish failed");
+            if let Some(sink) = &self.sink
+                && let Err(e) = sink.stats(message).await
+            {
+                tracing::warn!(error = %e, "zenoh stats publish failed");
+            }
+            if let Some(sink) = &self.ros2
+                && let Err(e) = sink.health(&crate::sink::messages::HealthMessage::of(message)).await
+            {
+                tracing::warn!(error = %e, "ROS 2 health publish failed");
+            }
         }
         let _ = message;
     }
@@ -127,13 +135,14 @@ pub(super) fn run(
     // Sources → slicer.
     let (ingest_tx, mut ingest_rx) = mpsc::channel::<Ingest>(INGEST_QUEUE_BATCHES);
     let source_task = spawn_source(&runtime, source, ingest_tx.clone(), board.clone(), shutdown.clone());
+    let tick_us = config.slicer.config(sensor).tick_us();
     if wall_clock {
-        let tick_ms = config.slicer.config(sensor).tick_us() as f64 / 1e3;
-        runtime.spawn(wall_clock_timer(tick_ms, ingest_tx, shutdown.clone()));
+        runtime.spawn(wall_clock_timer(tick_us as f64 / 1e3, ingest_tx, shutdown.clone()));
     } else {
         drop(ingest_tx);
     }
-    let (frames_tx, frames_rx, dropped) = frame_queue(config.inference.queue_frames, config.inference.overload);
+    let queue_frames = config.inference.queue_capacity(tick_us);
+    let (frames_tx, frames_rx, dropped) = frame_queue(queue_frames, config.inference.overload);
     let (inferred_tx, inferred_rx) = crossbeam_channel::bounded::<Inferred>(INFERRED_QUEUE_FRAMES);
 
     // Sinks.

@@ -268,6 +268,9 @@ pub struct TrackResult {
     pub model: PathBuf,
     /// The slicer period, ms (the frame-to-frame gap when nothing is dropped).
     pub period_ms: f64,
+    /// Published frames per second of wall time the replay's pace asked for (`None`: as
+    /// fast as it reads).
+    pub wall_frames_per_s: Option<f64>,
     /// Per method, reference and gap: `(method, reference, summary)`.
     pub by_gap: Vec<(String, Reference, TrackSummary)>,
     /// Frame-to-previous pairs per method and motion kind.
@@ -396,7 +399,10 @@ pub fn evaluate(
         sequences.push(record);
     }
     let model = config.inference.model.clone().unwrap_or_else(|| "models/eventpoint.onnx (built in)".into());
-    Ok(summarize(model, period_ms, sequences, pairs, protocol))
+    // An invalid speed has already failed the daemon's validation.
+    let wall_per_event_s = config.source.speed.wall_per_event_s().unwrap_or(0.0);
+    let wall_frames_per_s = (wall_per_event_s > 0.0).then(|| 1e3 / (period_ms * wall_per_event_s));
+    Ok(summarize(model, (period_ms, wall_frames_per_s), sequences, pairs, protocol))
 }
 
 /// Scores each published homography of one sequence: to the previous frame, and to the
@@ -588,7 +594,7 @@ const GAP_CLASSES: i64 = 4;
 
 fn summarize(
     model: PathBuf,
-    period_ms: f64,
+    (period_ms, wall_frames_per_s): (f64, Option<f64>),
     sequences: Vec<SequenceRecord>,
     pairs: Vec<TrackPair>,
     protocol: &TrackProtocol,
@@ -663,7 +669,18 @@ fn summarize(
             stats(|d| d.stages.track_ms[0]),
         ],
     };
-    TrackResult { model, period_ms, by_gap, by_motion, by_motion_speed, by_speed, timing, sequences, pairs }
+    TrackResult {
+        model,
+        period_ms,
+        wall_frames_per_s,
+        by_gap,
+        by_motion,
+        by_motion_speed,
+        by_speed,
+        timing,
+        sequences,
+        pairs,
+    }
 }
 
 /// The summaries as markdown: per gap, per motion kind, and the frames and times.
@@ -682,7 +699,10 @@ pub fn markdown(result: &TrackResult, precision_px: f64) -> String {
             s.inliers
         )
     };
-    let mut md = format!("model `{}`, a frame every {} ms\n\n", result.model.display(), result.period_ms);
+    let pace = result
+        .wall_frames_per_s
+        .map_or("as fast as it reads".to_string(), |f| format!("{f:.1} per second of wall time"));
+    let mut md = format!("model `{}`, a frame every {} ms, {pace}\n\n", result.model.display(), result.period_ms);
     md += &format!("| method | reference | gap {header}|---|---|---|---|---|---|---|---|---|\n");
     for (method, reference, s) in &result.by_gap {
         let name = match reference {

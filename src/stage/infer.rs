@@ -30,8 +30,10 @@ pub struct InferenceSection {
     /// Let ONNX Runtime's threads spin between operators and frames: lower and steadier
     /// inference latency, for CPU time the other stages could have used.
     pub spinning: bool,
-    /// Frames that may wait for inference.
-    pub queue_frames: usize,
+    /// How much of the stream may wait for inference, ms of windows: the frame queue holds
+    /// this long a run of the slicer's windows ([`Self::queue_capacity`]), so a stall of
+    /// the model shorter than this drops nothing whatever the frame period.
+    pub queue_ms: f64,
     /// Overload policy.
     pub overload: Overload,
     /// The largest frame the model runs on, megapixels: a larger sensor's events are
@@ -39,6 +41,14 @@ pub struct InferenceSection {
     /// keypoints put back on the sensor's grid (0: never binned).
     pub max_input_megapixels: f64,
 }
+
+/// [`InferenceSection::queue_ms`] by default: two frames at the default 50 ms period, four
+/// at 25 ms, a bound on the lag a saturated model adds.
+pub const DEFAULT_QUEUE_MS: f64 = 100.0;
+
+/// The most frames the queue holds however short the windows' tick: each carries its
+/// window's events, so this bounds the queue's memory.
+pub const MAX_QUEUE_FRAMES: usize = 32;
 
 /// [`InferenceSection::max_input_megapixels`] by default: 640×480 (0.31 MP) runs whole,
 /// 1280×720 (0.92 MP) binned 2×2, at a quarter of the model's time.
@@ -51,7 +61,7 @@ impl Default for InferenceSection {
             threads: 0,
             workers: 1,
             spinning: false,
-            queue_frames: 2,
+            queue_ms: DEFAULT_QUEUE_MS,
             overload: Overload::DropOldest,
             max_input_megapixels: DEFAULT_MAX_INPUT_MEGAPIXELS,
         }
@@ -64,8 +74,8 @@ impl InferenceSection {
         if self.model.as_ref().is_some_and(|m| m.as_os_str().is_empty()) {
             return Err("inference.model is empty: name a model file, or leave the key out for the built-in one".into());
         }
-        if self.queue_frames == 0 {
-            return Err("inference.queue_frames must be at least 1".into());
+        if !(self.queue_ms.is_finite() && self.queue_ms >= 0.0) {
+            return Err(format!("inference.queue_ms = {} must be 0 (one frame) or more", self.queue_ms));
         }
         if self.workers == 0 {
             return Err("inference.workers must be at least 1".into());
@@ -77,6 +87,13 @@ impl InferenceSection {
             ));
         }
         Ok(())
+    }
+
+    /// Frames the queue holds when the slicer hands on a window every `tick_us`: `queue_ms`
+    /// of them, at least one, at most [`MAX_QUEUE_FRAMES`].
+    pub fn queue_capacity(&self, tick_us: i64) -> usize {
+        let frames = (self.queue_ms * 1e3 / tick_us.max(1) as f64).round();
+        (frames as usize).clamp(1, MAX_QUEUE_FRAMES)
     }
 
     /// The model, loaded once per worker (the built-in one when `model` is absent).
@@ -206,5 +223,16 @@ mod tests {
         assert_eq!(out, vec![1, 2, 3], "0 was dropped, so nothing waits for it");
         order.push(inferred(5), |i| out.push(i.frame.seq));
         assert_eq!(order.rest().map(|i| i.frame.seq).collect::<Vec<_>>(), vec![5], "what a failed worker left");
+    }
+
+    #[test]
+    fn the_queue_holds_a_time_not_a_count_of_frames() {
+        let section = InferenceSection::default();
+        assert_eq!(section.queue_capacity(50_000), 2, "the default period");
+        assert_eq!(section.queue_capacity(25_000), 4, "frames twice as often: twice as many wait");
+        assert_eq!(section.queue_capacity(1_000), MAX_QUEUE_FRAMES, "bounded memory");
+        let one = InferenceSection { queue_ms: 0.0, ..section };
+        assert_eq!(one.queue_capacity(50_000), 1, "never less than one frame");
+        assert!(InferenceSection { queue_ms: -1.0, ..one }.validate().is_err());
     }
 }
