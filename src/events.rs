@@ -249,11 +249,16 @@ impl EventBatch {
             (self.t_us[kept], self.x[kept], self.y[kept], self.p[kept]) = (t, x, y, p);
             kept += keep(next, t, x, y, p) as usize;
         }
-        self.t_us.truncate(kept);
-        self.x.truncate(kept);
-        self.y.truncate(kept);
-        self.p.truncate(kept);
+        self.truncate(kept);
         n - kept
+    }
+
+    /// Keeps the first `len` events.
+    pub fn truncate(&mut self, len: usize) {
+        self.t_us.truncate(len);
+        self.x.truncate(len);
+        self.y.truncate(len);
+        self.p.truncate(len);
     }
 
     /// Adds `offset_us` to every timestamp.

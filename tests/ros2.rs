@@ -185,7 +185,7 @@ fn ros2_tools_see_what_the_daemon_publishes() {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let listener = std::process::Command::new("python3")
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/ros2_listener.py"))
-        .args(["--listen", &endpoint, "--camera", "rosy", "--frames", "12"])
+        .args(["--listen", &endpoint, "--camera", "rosy", "--frames", "12", "--health", "2"])
         .stdout(std::process::Stdio::piped())
         .spawn()
         .expect("python3 (scripts/setup installs eclipse-zenoh and rosbags)");
@@ -203,6 +203,7 @@ fn ros2_tools_see_what_the_daemon_publishes() {
     c.inference.overload = Overload::Block;
     c.slicer.min_events = 50;
     c.ros2.enabled = true;
+    c.stats.period_s = 0.25;
     c.zenoh.connect = vec![endpoint];
     c.zenoh.multicast_scouting = false;
     let mut results = std::collections::BTreeMap::new();
@@ -214,7 +215,7 @@ fn ros2_tools_see_what_the_daemon_publishes() {
     let seen: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(seen["problems"], serde_json::json!([]), "{seen}");
     let features = seen["features"].as_array().unwrap();
-    assert_eq!(features.len(), 12, "{seen}");
+    assert!(features.len() >= 12, "{seen}");
     for f in features {
         let r = &results[&f["seq"].as_u64().unwrap()];
         assert_eq!(f["t_us"].as_i64().unwrap(), r.window.t1_us);
@@ -230,9 +231,17 @@ fn ros2_tools_see_what_the_daemon_publishes() {
     for topic in ["features", "matches", "homography"] {
         assert!(seen["received"][format!("/eventpoint/rosy/{topic}")].as_u64().unwrap() >= 11, "{seen}");
     }
+    // Every heartbeat's health, on its own topic.
+    let health = seen["health"].as_array().unwrap();
+    assert!(health.len() >= 2, "{seen}");
+    for h in health {
+        assert!(["ok", "degraded", "overloaded"].contains(&h["state"].as_str().unwrap()), "{h}");
+        assert_eq!(h["frame_id"], "rosy");
+        assert_eq!(h["reasons"].as_array().unwrap().is_empty(), h["state"] == "ok", "{h}");
+    }
     let tokens: Vec<&str> = seen["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
     assert!(tokens.iter().any(|t| t.contains("/NN/") && t.ends_with("/eventpoint_rosy")), "{tokens:?}");
-    for topic in ["features", "matches", "homography"] {
+    for topic in ["features", "matches", "homography", "health"] {
         assert!(
             tokens.iter().any(|t| t.contains("/MP/") && t.contains(&format!("%eventpoint%rosy%{topic}/"))),
             "{tokens:?}"

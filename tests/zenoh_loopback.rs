@@ -205,6 +205,57 @@ fn the_stats_heartbeat_beats_without_frames() {
     assert!(beats.iter().all(|l| l.contains("frames=0") && l.contains("events=0")), "{log}");
 }
 
+/// A burst past the event-rate budget, seen by a subscriber of the health topic: the
+/// heartbeats during it say `degraded` (events thinned, named), none says `overloaded`,
+/// and the quiet after it is `ok` again within a second.
+#[test]
+fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
+    use eventpoint::sim::noise::NoiseConfig;
+    let dir = tempfile::tempdir().unwrap();
+    let sensor = SensorSize::new(160, 120);
+    let (scene, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 3)).unwrap().simulate(4_000_000);
+    // 1.0–1.6 s: 0.5 Mev/s of uniform activity (26 Hz a pixel) over the scene (0.18 Mev/s,
+    // at most 0.37 in a 5 ms bucket) against a 0.5 Mev/s budget: a rate the tests' debug
+    // build still reads in real time beside the other tests.
+    let burst = NoiseConfig { background_hz: 26.0, hot_pixels: 0, hot_rate_hz: 0.0, seed: 8 };
+    let events = burst.add_to(&scene, sensor, (1_000_000, 1_600_000)).events;
+    let source = dir.path().join("burst.raw");
+    eventpoint::formats::write_file(&source, eventpoint::formats::Format::Evt3, Some(sensor), &events).unwrap();
+    let (endpoint, _) = free_endpoint();
+    let session = zenoh::open(listening_on(&endpoint).zenoh_config().unwrap()).wait().unwrap();
+    let health = session.declare_subscriber("eventpoint/burst/health").wait().unwrap();
+    let mut c = DaemonConfig::default();
+    c.camera.name = "burst".into();
+    c.source.path = source;
+    c.source.speed = Speed::Factor(1.0);
+    c.filter.max_rate_mev_s = 0.5;
+    c.inference.model = Some(common::probe_model(dir.path()));
+    c.inference.threads = 1;
+    c.stats.period_s = 0.25;
+    c.zenoh =
+        ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
+    let stats = daemon::run(&c, &daemon::Shutdown::new(), |_| {}).unwrap();
+    assert!(stats.filter.thinned > 50_000, "the burst was thinned: {:?}", stats.filter);
+    let mut states = Vec::new();
+    while let Ok(Some(sample)) = health.recv_timeout(Duration::from_millis(300)) {
+        let m: messages::HealthMessage = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        states.push(m.health);
+    }
+    let named: Vec<String> = states.iter().map(|h| format!("{:?} {:?}", h.state, h.reasons)).collect();
+    use eventpoint::sink::health::HealthState;
+    assert!(states.len() >= 12, "a heartbeat every 0.25 s of a 4 s run: {named:#?}");
+    assert!(states.iter().all(|h| h.state != HealthState::Overloaded), "{named:#?}");
+    let degraded: Vec<usize> = (0..states.len()).filter(|&i| states[i].state == HealthState::Degraded).collect();
+    let (first, last) = (degraded[0], *degraded.last().expect("the burst degrades"));
+    assert!(states[first].reasons.iter().any(|r| r.contains("thinned to the rate budget")), "{named:#?}");
+    // One run of degraded heartbeats: the 0.6 s burst and at most a second after it.
+    assert_eq!(degraded.len(), last - first + 1, "{named:#?}");
+    assert!(degraded.len() <= 8, "{named:#?}");
+    assert!(states[last + 1..].len() >= 2, "quiet heartbeats after the burst: {named:#?}");
+    assert!(states[last + 1..].iter().all(|h| h.state == HealthState::Ok && h.reasons.is_empty()), "{named:#?}");
+    assert!(states[..first].iter().all(|h| h.state == HealthState::Ok), "{named:#?}");
+}
+
 /// The camera's publisher restarts mid-stream (a new process, its clock from zero
 /// again): the daemon keeps its session, hears the new peer, counts the clock reset and
 /// slices and tracks the second stream too.

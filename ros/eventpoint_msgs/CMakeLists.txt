@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Matches.msg"
   "msg/HomographyEstimate.msg"
   "msg/Homography.msg"
+  "msg/Health.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -450,6 +450,16 @@ impl EventReader {
         Ok(true)
     }
 
+    /// Sets how many events [`EventReader::next_batch`] decodes at most from now on.
+    pub fn set_batch_events(&mut self, batch_events: usize) {
+        self.batch_events = batch_events.max(1);
+    }
+
+    /// How many events [`EventReader::next_batch`] decodes at most.
+    pub fn batch_events(&self) -> usize {
+        self.batch_events
+    }
+
     /// Reads every remaining event into one batch.
     pub fn read_all(&mut self) -> Result<EventBatch, ReadError> {
         let mut all = EventBatch::default();

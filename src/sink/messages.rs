@@ -204,6 +204,13 @@ pub struct HealthMessage {
     pub health: crate::sink::health::Health,
 }
 
+impl HealthMessage {
+    /// The health of the heartbeat `stats`, under its header.
+    pub fn of(stats: &StatsMessage) -> Self {
+        Self { header: stats.header.clone(), health: stats.stats.health.clone() }
+    }
+}
+
 /// The three messages of one frame.
 pub struct FrameMessages {
     /// Keypoints.

@@ -1,6 +1,7 @@
 //! The ROS 2 sink: every frame's features, matches and homographies as
 //! `eventpoint_msgs/msg/{Features,Matches,Homography}` (`ros/eventpoint_msgs`) on the
-//! ROS 2 topics `/eventpoint/<camera>/{features,matches,homography}`, published over
+//! ROS 2 topics `/eventpoint/<camera>/{features,matches,homography}`, and every
+//! heartbeat's `eventpoint_msgs/msg/Health` on `/eventpoint/<camera>/health`, published over
 //! rmw_zenoh's rules so that `ros2 topic list` / `echo` with rmw_zenoh see them: data keys
 //! `<domain>/<topic>/<type>/<RIHS01 hash>`, CDR payloads, an attachment on every sample
 //! (sequence number, source timestamp, GID), and liveliness tokens for the node and each
@@ -14,7 +15,7 @@ use tokio::sync::mpsc;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;
 
-use super::messages::{FrameMessages, Header};
+use super::messages::{FrameMessages, Header, HealthMessage};
 use super::ros2_types::Definitions;
 use super::stats::StatsBoard;
 use crate::stage::chain::FrameResult;
@@ -117,6 +118,7 @@ pub struct Ros2Sink {
     features: (&'static str, Ros2Publisher),
     matches: (&'static str, Ros2Publisher),
     homography: (&'static str, Ros2Publisher),
+    health: (&'static str, Ros2Publisher),
     _node: LivelinessToken,
 }
 
@@ -128,7 +130,7 @@ fn key_type(type_name: &str) -> String {
 }
 
 impl Ros2Sink {
-    /// Declares the node `eventpoint_<camera>` and its three publishers on `session`, with
+    /// Declares the node `eventpoint_<camera>` and its four publishers on `session`, with
     /// the `[zenoh] congestion_control` policy.
     pub async fn on(
         session: &zenoh::Session,
@@ -158,21 +160,20 @@ impl Ros2Sink {
             features: declare(10, "features", "eventpoint_msgs/msg/Features").await?,
             matches: declare(11, "matches", "eventpoint_msgs/msg/Matches").await?,
             homography: declare(12, "homography", "eventpoint_msgs/msg/Homography").await?,
+            health: declare(13, "health", "eventpoint_msgs/msg/Health").await?,
             camera: camera.into(),
             definitions,
             _node: node,
         })
     }
 
-    /// The ROS message of one of `result`'s typed messages: the JSON fields as they are,
-    /// the EventPoint header's fields lifted to the top and a `std_msgs/Header` (stamp:
-    /// the frame's ROS time where its events came from ROS 2, else its sensor time;
-    /// frame_id: the camera) in its place.
-    fn ros_value(&self, message: Value, header: &Header, t_us: i64) -> Value {
+    /// The ROS message of one of the typed messages: the JSON fields as they are, the
+    /// EventPoint header's fields lifted to the top and a `std_msgs/Header` (stamp:
+    /// `stamp_ns`; frame_id: the camera) in its place.
+    fn ros_value(&self, message: Value, header: &Header, stamp_ns: i64) -> Value {
         let mut v = message;
         let object = v.as_object_mut().expect("messages are objects");
         object.remove("header");
-        let stamp_ns = header.ros_time_ns.unwrap_or(t_us * 1000);
         object.insert(
             "header".into(),
             json!({"stamp": {"sec": stamp_ns.div_euclid(1_000_000_000), "nanosec": stamp_ns.rem_euclid(1_000_000_000)}, "frame_id": self.camera}),
@@ -190,18 +191,30 @@ impl Ros2Sink {
     /// Publishes one frame's three messages.
     pub async fn frame(&self, result: &FrameResult) -> Result<(), String> {
         let m = FrameMessages::of(&self.camera, result);
-        let t_us = result.window.t1_us;
         let header = m.features.header.clone();
+        // The frame's ROS time where its events came from ROS 2, else its sensor time.
+        let stamp_ns = header.ros_time_ns.unwrap_or(result.window.t1_us * 1000);
         let as_value = |v: serde_json::Result<Value>| v.expect("messages serialize");
         for ((type_name, publisher), value) in [
             (&self.features, as_value(serde_json::to_value(&m.features))),
             (&self.matches, as_value(serde_json::to_value(&m.matches))),
             (&self.homography, as_value(serde_json::to_value(&m.homography))),
         ] {
-            let cdr = self.definitions.cdr(type_name, &self.ros_value(value, &header, t_us))?;
+            let cdr = self.definitions.cdr(type_name, &self.ros_value(value, &header, stamp_ns))?;
             publisher.put(cdr).await?;
         }
         Ok(())
+    }
+
+    /// Publishes a heartbeat's health, stamped with its wall time.
+    pub async fn health(&self, message: &HealthMessage) -> Result<(), String> {
+        let value = json!({
+            "state": message.health.state,
+            "reasons": message.health.reasons,
+        });
+        let (type_name, publisher) = &self.health;
+        let stamp_ns = message.header.wall_time_ns as i64;
+        publisher.put(self.definitions.cdr(type_name, &self.ros_value(value, &message.header, stamp_ns))?).await
     }
 
     /// The sink's task: publishes every result from `results` until the tracker closes

@@ -29,6 +29,7 @@ const DEFINITIONS: &[(&str, &str)] = &[
     ("eventpoint_msgs/msg/Matches", include_str!("../../ros/eventpoint_msgs/msg/Matches.msg")),
     ("eventpoint_msgs/msg/HomographyEstimate", include_str!("../../ros/eventpoint_msgs/msg/HomographyEstimate.msg")),
     ("eventpoint_msgs/msg/Homography", include_str!("../../ros/eventpoint_msgs/msg/Homography.msg")),
+    ("eventpoint_msgs/msg/Health", include_str!("../../ros/eventpoint_msgs/msg/Health.msg")),
 ];
 
 /// The element type of a field.

@@ -69,8 +69,7 @@ impl ZenohSink {
     pub async fn stats(&self, message: &StatsMessage) -> Result<(), String> {
         let bytes = serde_json::to_vec(message).expect("messages serialize");
         self.stats.put(bytes).await.map_err(|e| format!("zenoh put: {e}"))?;
-        let health = HealthMessage { header: message.header.clone(), health: message.stats.health.clone() };
-        let bytes = serde_json::to_vec(&health).expect("messages serialize");
+        let bytes = serde_json::to_vec(&HealthMessage::of(message)).expect("messages serialize");
         self.health.put(bytes).await.map_err(|e| format!("zenoh put: {e}"))
     }
 

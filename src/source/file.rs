@@ -18,9 +18,14 @@ use crate::formats::{EventReader, ReadError, ReadOptions};
 use crate::sink::stats::StatsBoard;
 use crate::stage::ring::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
 
-/// Events per read batch when the source is paced (real time or a factor), so events
-/// arrive smoothly rather than in bursts.
+/// Events per read batch when the source is paced (real time or a factor), at first: so
+/// events arrive smoothly rather than in bursts. The batch then grows or shrinks to hold
+/// about [`PACED_BATCH_SPAN_US`] of events ([`paced_batch_events`]), so that a stream of
+/// 300 Mev/s is read in a few hundred batches a second, not tens of thousands.
 const PACED_BATCH_EVENTS: usize = 8192;
+
+/// The most events a paced batch grows to.
+const MAX_PACED_BATCH_EVENTS: usize = 1 << 20;
 
 /// Longest stretch of event time one paced batch carries: a sparse scene's 8192 events
 /// may span 70 ms, which would reach the slicer as one burst of several frames (and
@@ -69,9 +74,12 @@ impl FileSource {
             let mut reader = EventReader::open(&self.path, &self.read)?;
             let mut last = None::<i64>;
             loop {
-                let mut batch = crate::events::EventBatch::default();
+                let mut batch = crate::events::EventBatch::with_capacity(reader.batch_events());
                 if shutdown.is_triggered() || !reader.next_batch(&mut batch)? {
                     break;
+                }
+                if self.wall_per_event_s > 0.0 {
+                    reader.set_batch_events(paced_batch_events(&batch, reader.batch_events()));
                 }
                 batch.shift_time(shift_us);
                 let newest = *batch.t_us.last().expect("non-empty batch");
@@ -122,6 +130,25 @@ impl FileSource {
     }
 }
 
+/// The next paced batch's size after `batch`, read with `batch_events`: doubled while a
+/// full batch spans under a quarter of [`PACED_BATCH_SPAN_US`], halved while one spans
+/// more (it is then cut into pieces, a copy), between [`PACED_BATCH_EVENTS`] and [`MAX_PACED_BATCH_EVENTS`].
+fn paced_batch_events(batch: &crate::events::EventBatch, batch_events: usize) -> usize {
+    let span_us = match (batch.t_us.first(), batch.t_us.last()) {
+        (Some(first), Some(last)) => last - first,
+        _ => return batch_events,
+    };
+    let full = batch.len() >= batch_events;
+    let next = if full && span_us < PACED_BATCH_SPAN_US / 4 {
+        batch_events * 2
+    } else if span_us > PACED_BATCH_SPAN_US {
+        batch_events / 2
+    } else {
+        batch_events
+    };
+    next.clamp(PACED_BATCH_EVENTS, MAX_PACED_BATCH_EVENTS)
+}
+
 /// `batch` cut into consecutive pieces, each starting a new piece where an event lies
 /// `span_us` or more after the piece's first (a batch within the span stays whole).
 fn split_by_span(batch: crate::events::EventBatch, span_us: i64) -> Vec<crate::events::EventBatch> {
@@ -145,6 +172,18 @@ fn split_by_span(batch: crate::events::EventBatch, span_us: i64) -> Vec<crate::e
 mod tests {
     use super::*;
     use crate::events::EventBatch;
+
+    #[test]
+    fn paced_batches_grow_in_a_burst_and_shrink_after_it() {
+        let dense: EventBatch =
+            (0..8192).map(|k| crate::events::Event { t_us: k / 100, x: 0, y: 0, on: true }).collect();
+        assert_eq!(paced_batch_events(&dense, 8192), 16_384, "82 µs of events: read more at once");
+        let sparse: EventBatch = (0..8192).map(|k| crate::events::Event { t_us: k, x: 0, y: 0, on: true }).collect();
+        assert_eq!(paced_batch_events(&sparse, 65_536), 32_768, "8 ms of events: read fewer");
+        assert_eq!(paced_batch_events(&sparse, 8192), 8192, "never below the first size");
+        let short = dense.slice(0..100);
+        assert_eq!(paced_batch_events(&short, 8192), 8192, "a batch the file ended: no growth");
+    }
 
     #[test]
     fn a_sparse_batch_is_cut_into_pieces_of_at_most_the_span() {

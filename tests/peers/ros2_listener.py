@@ -6,10 +6,11 @@ the EventPoint daemon. It types the messages from the repository's .msg files
 those definitions, decodes every CDR payload, checks the attachments' sequence numbers,
 and lists the daemon's liveliness tokens.
 
-    python3 tests/peers/ros2_listener.py --listen tcp/127.0.0.1:PORT --camera cam --frames 10
+    python3 tests/peers/ros2_listener.py --listen tcp/127.0.0.1:PORT --camera cam --frames 10 --health 1
 
 Prints one JSON object: per topic the messages received, each features message's seq,
-keypoint count and first keypoint, and the node and publishers the tokens name.
+keypoint count and first keypoint, each health message's state and reasons, and the
+node and publishers the tokens name.
 """
 
 import argparse
@@ -31,6 +32,7 @@ def main():
     parser.add_argument("--camera", default="cam0")
     parser.add_argument("--domain", type=int, default=0)
     parser.add_argument("--frames", type=int, default=10)
+    parser.add_argument("--health", type=int, default=0, help="health messages to wait for")
     parser.add_argument("--timeout-s", type=float, default=60.0)
     args = parser.parse_args()
 
@@ -48,9 +50,9 @@ def main():
     subscriber = session.declare_subscriber(f"{args.domain}/eventpoint/{args.camera}/**")
     tokens = session.liveliness().declare_subscriber(f"@ros2_lv/{args.domain}/**", history=True)
 
-    received, features, seen_tokens, last_attachment_seq, problems = {}, [], set(), {}, []
+    received, features, health, seen_tokens, last_attachment_seq, problems = {}, [], [], set(), {}, []
     deadline = time.monotonic() + args.timeout_s
-    while len(features) < args.frames and time.monotonic() < deadline:
+    while (len(features) < args.frames or len(health) < args.health) and time.monotonic() < deadline:
         token = tokens.try_recv()
         if token is not None:
             seen_tokens.add(str(token.key_expr))
@@ -87,9 +89,17 @@ def main():
                 "keypoints": len(message.keypoints),
                 "first": None if first is None else [float(first.x), float(first.y), int(first.track_id)],
             })
+        elif type_name == "eventpoint_msgs/msg/Health":
+            health.append({
+                "seq": int(message.seq),
+                "frame_id": message.header.frame_id,
+                "state": message.state,
+                "reasons": list(message.reasons),
+            })
     print(json.dumps({
         "received": received,
         "features": features,
+        "health": health,
         "tokens": sorted(seen_tokens),
         "problems": problems,
     }))
