@@ -13,7 +13,7 @@
 //! the scalar level after one warning. [`with_level`] runs a closure at another level on
 //! the calling thread, which is how tests compare each fast path with the scalar one.
 //!
-//! [`multiversion!`] compiles one plain Rust function three times: for AVX-512, for AVX2
+//! `multiversion!` compiles one plain Rust function three times: for AVX-512, for AVX2
 //! and for the x86-64 baseline, and calls the build of the level in force. Rust never
 //! fuses or reorders float operations on its own, so the builds differ only in how many
 //! lanes run at once and give bit-identical results.

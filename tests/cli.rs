@@ -62,6 +62,45 @@ fn simulate_is_deterministic_and_writes_ground_truth() {
 }
 
 #[test]
+fn simulate_takes_jpeg_and_png_textures_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    // A photo-like texture: smooth gradients with a few edges, saved both ways.
+    let picture = image::RgbImage::from_fn(160, 120, |x, y| {
+        let v = ((x * 3 + y * 2) % 256) as u8 ^ if (x / 20 + y / 20) % 2 == 0 { 0 } else { 0x80 };
+        image::Rgb([v, v / 2, 255 - v])
+    });
+    let mut counts = Vec::new();
+    for name in ["texture.jpg", "texture.png"] {
+        let texture = dir.path().join(name);
+        picture.save(&texture).unwrap();
+        let out = dir.path().join(format!("{name}.raw"));
+        let args = ["simulate", "--texture", texture.to_str().unwrap(), "--sensor", "96x64", "--duration-ms", "60"];
+        ok(&[&args[..], &["--out", out.to_str().unwrap()]].concat());
+        let info: serde_json::Value = serde_json::from_str(&ok(&["info", "--json", out.to_str().unwrap()])).unwrap();
+        counts.push(info["count"].as_u64().unwrap());
+    }
+    assert!(counts.iter().all(|&n| n > 1000), "{counts:?}");
+    // JPEG's losses move the events a little, not the scene.
+    let ratio = counts[0] as f64 / counts[1] as f64;
+    assert!((0.8..1.25).contains(&ratio), "{counts:?}");
+}
+
+#[test]
+fn a_replay_of_pure_noise_warns_that_no_frame_came() {
+    let dir = tempfile::tempdir().unwrap();
+    let noise = dir.path().join("noise.raw");
+    let args = ["simulate", "--speed-px-s", "0", "--noise-hz", "0.05", "--sensor", "320x240", "--duration-ms", "500"];
+    ok(&[&args[..], &["--out", noise.to_str().unwrap()]].concat());
+    let (success, stdout, stderr) = eventpoint(&["replay", noise.to_str().unwrap()]);
+    assert!(success, "{stderr}");
+    let warning = stderr.lines().find(|l| l.starts_with("warning:")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(warning.contains("no frame") && warning.contains("too sparse") && warning.contains("noise"), "{warning}");
+    assert!(stdout.is_empty(), "no frame: nothing on stdout ({stdout})");
+    let summary: serde_json::Value = serde_json::from_str(stderr.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["slicer"]["frames"], 0, "the statistics still come: {summary}");
+}
+
+#[test]
 fn convert_then_encode_gives_pictures_of_the_sensor_size() {
     let dir = tempfile::tempdir().unwrap();
     let src = common::real_data().join("prophesee/gen41_street_evt3.raw");

@@ -115,7 +115,8 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!("warning: {}: {loss}", args.events.display());
     }
     for note in stats.slicer.notes(&config.slicer).into_iter().chain(stats.filter.notes()) {
-        eprintln!("note: {}: {note}", args.events.display());
+        let level = if note.starts_with(eventpoint::stage::slicer::NO_FRAME) { "warning" } else { "note" };
+        eprintln!("{level}: {}: {note}", args.events.display());
     }
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())

@@ -26,7 +26,8 @@ pub fn run(args: Args) -> Result<()> {
         }
     })?;
     for note in &stats.notes {
-        eprintln!("note: {note}");
+        let level = if note.starts_with(eventpoint::stage::slicer::NO_FRAME) { "warning" } else { "note" };
+        eprintln!("{level}: {note}");
     }
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())

@@ -1,5 +1,5 @@
 //! `eventpoint run`: the streaming daemon, components by role wired from the config
-//! ([`topology`]):
+//! (`topology`):
 //!
 //! ```text
 //! sources (tokio)            stages (threads)                               sinks

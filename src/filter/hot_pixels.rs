@@ -1,11 +1,11 @@
 //! Hot pixels, learnt from their rates as the stream goes: a pixel firing far more
-//! often than the pixels around the scene (at least [`RATE_FACTOR`] times the mean of
+//! often than the pixels around the scene (at least `RATE_FACTOR` times the mean of
 //! the active pixels, and at least the configured rate) is hot, and its events are
 //! dropped. A pixel must keep it up: one over the threshold in a learning period is a
 //! candidate, and a candidate that crosses it again in the next period turns hot at once
 //! (a high-contrast edge fires a burst of events as it passes, never period after
 //! period); each period's counts decide the next one's candidates and hot pixels, so a
-//! pixel that heals is let back in. The first period is short ([`FIRST_PERIOD_US`]) and
+//! pixel that heals is let back in. The first period is short (`FIRST_PERIOD_US`) and
 //! each next one twice as long up to the configured one, so that a stream's hot pixels
 //! are found within its first ~150 ms.
 

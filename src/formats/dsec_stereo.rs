@@ -16,7 +16,7 @@
 //! in µs on the events' clock (`t_offset` + `t`), one a line, in the maps' file order.
 //! `cam_to_cam.yaml` gives `intrinsics.camRect0` (`camera_matrix` [fx, fy, cx, cy],
 //! `resolution` [width, height]) and `disparity_to_depth.cams_03` (the 4×4 Q matrix of
-//! the left–right event pair, whose baseline is 1 / |Q[3][2]|).
+//! the left–right event pair, whose baseline is 1 / |Q\[3\]\[2\]|).
 //!
 //! [`StereoSequence::open`] reads one; [`StereoSequenceWriter`] writes one (our
 //! simulator's fixture, `eventpoint simulate --stereo`).

@@ -2,7 +2,7 @@
 //! size before the stages start, and then sends [`Ingest`] batches to the slicer stage
 //! until its end or the daemon's [`crate::daemon::Shutdown`]:
 //!
-//! - [`file`]: any event file the readers decode, paced (real time, ×N, max) and looped;
+//! - `file`: any event file the readers decode, paced (real time, ×N, max) and looped;
 //! - [`zenoh`]: event packets ([`wire`]) published on a zenoh key;
 //! - [`ros2`]: a ROS 2 camera's `EventPacket` topic over rmw_zenoh.
 

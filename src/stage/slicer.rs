@@ -2,7 +2,7 @@
 //! `window_us` ends every `period_us` of event time ([`Slicer::next_frame`]); on the wall
 //! clock (live) the caller's timer asks for the window ending at the newest event
 //! ([`Slicer::frame_ending_at`]). A window with fewer than `min_events` events, or fewer
-//! than `min_edge_events` events beside another one ([`EdgeCounter`]), is skipped and
+//! than `min_edge_events` events beside another one (`EdgeCounter`), is skipped and
 //! counted rather than sent to the model.
 //!
 //! Windows adapt to the event rate: a window that shows too little structure — fewer
@@ -165,6 +165,10 @@ pub struct SlicerStats {
     pub skipped_idle: u64,
 }
 
+/// How the note of a run that made no frame begins ([`SlicerStats::notes`]): what a
+/// person must not miss, which the command line prints as a warning.
+pub const NO_FRAME: &str = "no frame:";
+
 impl SlicerStats {
     /// What a person should know of these counts under `config`, in words (empty when
     /// every window was a frame of the configured length): no frame at all, windows
@@ -175,10 +179,10 @@ impl SlicerStats {
         let mut notes = Vec::new();
         if self.frames == 0 {
             notes.push(match self.skipped_sparse {
-                0 => "no frame: the stream is shorter than one frame period and has too few events".to_string(),
+                0 => format!("{NO_FRAME} the stream is shorter than one frame period and has too few events"),
                 n => format!(
-                    "no frame: all {n} windows were too sparse to track (under {} events, or under {} beside \
-                     another event, even stretched to {} ms)",
+                    "{NO_FRAME} all {n} windows were too sparse to track (under {} events, or under {} beside \
+                     another event, even stretched to {} ms) — is the stream noise? see slicer.min_edge_events",
                     config.min_events,
                     config.min_edge_events,
                     ms(config.max_window_us.max(config.window_us))

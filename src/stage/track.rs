@@ -70,7 +70,7 @@ pub const GUIDED_RADIUS_PX: f32 = 24.0;
 impl Default for TrackerParams {
     /// The daemon's defaults: match refinement on (about 4 ms a pair of 1000 matches
     /// with AVX2), which with the shipped strided-stem model fits 20 frames/s at 640×480
-    /// on a 2-core machine (README, Performance), and guided matching.
+    /// on a 2-core machine (docs/performance.md), and guided matching.
     fn default() -> Self {
         Self {
             pair: PairParams::default(),

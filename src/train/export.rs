@@ -1,5 +1,5 @@
 //! The trained net as an ONNX model of the inference contract ([`crate::infer::model`]),
-//! written by the project's own graph writer ([`crate::infer::Architecture::onnx`]).
+//! written by the project's own graph writer ([`crate::infer::architecture::Architecture::onnx`]).
 
 use super::config::TrainConfig;
 use super::net::EventPointNet;

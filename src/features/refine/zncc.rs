@@ -60,7 +60,7 @@ impl Template {
     }
 }
 
-/// Which kernel [`zncc_scores`] runs at the SIMD level in force, for reports.
+/// Which kernel `zncc_scores` runs at the SIMD level in force, for reports.
 pub fn kernel_name() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::level() >= crate::simd::Level::Avx2 {
