@@ -51,6 +51,45 @@ fn replay_is_deterministic_and_equals_match_offline() {
     }
 }
 
+/// Tracks in every result, as the shipped model makes them: each keypoint's track says
+/// the frame it began in, and its age grows by one a frame; a track that ends never
+/// comes back, and no id is given twice.
+#[test]
+fn tracks_carry_their_first_frame_and_age_and_no_id_comes_back() {
+    use std::collections::{HashMap, HashSet};
+    let dir = tempfile::tempdir().unwrap();
+    let path = recording(dir.path());
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
+    let frames = common::replay_results(&path, &model, 40_000);
+    assert!(frames.len() >= 6, "{} frames", frames.len());
+    let (mut born, mut ended, mut previous) = (HashMap::new(), HashSet::<u64>::new(), HashMap::<u64, u64>::new());
+    let mut continued = 0;
+    for f in &frames {
+        assert_eq!(f.track_born.len(), f.track_ids.len());
+        let messages = eventpoint::sink::messages::FrameMessages::of("cam0", f);
+        let mut ages = HashMap::new();
+        for (k, m) in f.track_ids.iter().zip(&messages.features.keypoints) {
+            let id = *k;
+            assert!(!ended.contains(&id), "frame {}: track {id} ended and came back", f.seq);
+            assert!(ages.insert(id, m.age_frames).is_none(), "frame {}: two keypoints of track {id}", f.seq);
+            match born.get(&id) {
+                Some(&(seq, t_us)) => {
+                    assert_eq!((m.born_seq, m.born_t_us), (seq, t_us), "track {id} keeps its first frame");
+                    assert_eq!(m.age_frames, previous[&id] + 1, "frame {}: track {id} one frame older", f.seq);
+                    continued += 1;
+                }
+                None => {
+                    assert_eq!((m.born_seq, m.born_t_us, m.age_frames), (f.seq, f.window.t1_us, 0), "a new track");
+                    born.insert(id, (f.seq, f.window.t1_us));
+                }
+            }
+        }
+        ended.extend(previous.keys().filter(|id| !ages.contains_key(*id)));
+        previous = ages;
+    }
+    assert!(continued > 100, "tracks continue: {continued}");
+}
+
 #[test]
 fn replay_records_an_mcap_that_reads_back_with_every_message() {
     let dir = tempfile::tempdir().unwrap();

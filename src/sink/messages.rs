@@ -56,8 +56,15 @@ pub struct KeypointMessage {
     pub y: f32,
     /// Detector probability, 0..1.
     pub score: f32,
-    /// Its track: the same id as the keypoint it matched in the previous frame.
+    /// Its track: the same id as the keypoint it matched in the previous frame; an id
+    /// is never given to another track.
     pub track_id: u64,
+    /// The `seq` of the track's first frame.
+    pub born_seq: u64,
+    /// The time (window end) of the track's first frame, sensor µs.
+    pub born_t_us: i64,
+    /// Frames since the track's first: 0 in it, one more in each frame after.
+    pub age_frames: u64,
 }
 
 /// Descriptors of a frame's keypoints, row after row.
@@ -230,7 +237,16 @@ impl FrameMessages {
             .keypoints
             .iter()
             .zip(&result.track_ids)
-            .map(|(k, &track_id)| KeypointMessage { x: k.x, y: k.y, score: k.score, track_id })
+            .zip(&result.track_born)
+            .map(|((k, &track_id), born)| KeypointMessage {
+                x: k.x,
+                y: k.y,
+                score: k.score,
+                track_id,
+                born_seq: born.seq,
+                born_t_us: born.t_us,
+                age_frames: result.seq.saturating_sub(born.seq),
+            })
             .collect();
         let descriptors = result
             .descriptors
@@ -346,6 +362,7 @@ mod tests {
             events: 1234,
             keypoints: vec![Keypoint { x: 1.5, y: 2.0, score: 0.9 }, Keypoint { x: 10.0, y: 20.0, score: 0.4 }],
             track_ids: vec![3, 11],
+            track_born: vec![FrameRef { seq: 7, t_us: 50_000 }, FrameRef { seq: 4, t_us: 20_000 }],
             descriptors: Some(ndarray::Array2::from_shape_vec((2, 2), vec![1.0, 0.0, 0.0, 1.0]).unwrap()),
             previous: Some(FrameRef { seq: 6, t_us: 0 }),
             keyframe: Some(FrameRef { seq: 2, t_us: -200_000 }),
@@ -359,6 +376,9 @@ mod tests {
         let m = FrameMessages::of("cam0", &result);
         assert_eq!(m.features.header.seq, 7);
         assert_eq!(m.features.keypoints[1].track_id, 11);
+        let k = m.features.keypoints[1];
+        assert_eq!((k.born_seq, k.born_t_us, k.age_frames), (4, 20_000, 3));
+        assert_eq!(m.features.keypoints[0].age_frames, 0, "a track born in this frame");
         assert_eq!(m.features.descriptors.as_ref().unwrap().values, vec![1.0, 0.0, 0.0, 1.0]);
         assert_eq!(m.matches.to_keyframe.as_ref().unwrap().earlier.seq, 2);
         let h = m.homography.to_previous.as_ref().unwrap();

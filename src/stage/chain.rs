@@ -82,7 +82,7 @@ pub struct Frame {
     pub events: EventBatch,
     /// When it was made (its window had ended): where latency is measured from.
     pub made_at: Instant,
-    /// When its newest events were made (a live or paced source's [`crate::source::Arrival::made_at`]):
+    /// When its newest events were made (a live or paced source's `source::Arrival::made_at`):
     /// where its lag behind the sensor is measured from.
     pub events_made_at: Option<Instant>,
     /// ROS time minus sensor time, ns, when the source is ROS 2 (packet header stamps).
@@ -123,7 +123,7 @@ impl FrameMaker {
         }
     }
 
-    /// When the events pushed next were made ([`crate::source::Arrival::made_at`]).
+    /// When the events pushed next were made (`source::Arrival::made_at`).
     pub fn set_events_made_at(&mut self, at: Option<Instant>) {
         self.events_made_at = at;
     }
@@ -327,6 +327,9 @@ pub struct TrackStep {
     keep_descriptors: bool,
     /// Where the newest published pair to the previous frame spent its time, ms.
     last_pair_ms: [f64; 3],
+    /// The frame each live track began in, by track id; a track missing from a frame has
+    /// ended and is forgotten (its id is never given again).
+    births: std::collections::HashMap<u64, FrameRef>,
 }
 
 impl TrackStep {
@@ -340,6 +343,7 @@ impl TrackStep {
             keyframe: None,
             keep_descriptors,
             last_pair_ms: [0.0; 3],
+            births: std::collections::HashMap::new(),
         }
     }
 
@@ -357,6 +361,7 @@ impl TrackStep {
             // unrelated to the ones before.
             self.tracker.restart();
             (self.clock, self.previous, self.keyframe) = (frame.clock, None, None);
+            self.births.clear();
         }
         let Some(seq) = frame.published_seq else {
             self.tracker.step(frame.window.t1_us, features);
@@ -375,6 +380,10 @@ impl TrackStep {
             p.as_ref().and_then(|p| p.homography.as_ref().ok()).map(|h| (h.homography.0, h.inlier_count))
         };
         let (to_previous, to_keyframe) = (estimate(&update.to_previous), estimate(&update.to_keyframe));
+        let track_born: Vec<FrameRef> =
+            update.track_ids.iter().map(|id| *self.births.entry(*id).or_insert(this)).collect();
+        let alive: std::collections::HashSet<u64> = update.track_ids.iter().copied().collect();
+        self.births.retain(|id, _| alive.contains(id));
         let result = FrameResult {
             seq,
             window: frame.window,
@@ -384,6 +393,7 @@ impl TrackStep {
             events: frame.events.len(),
             keypoints,
             track_ids: update.track_ids,
+            track_born,
             descriptors,
             previous: self.previous.filter(|_| update.to_previous.is_some()),
             keyframe: self.keyframe.filter(|_| update.to_keyframe.is_some()),
@@ -466,6 +476,8 @@ pub struct FrameResult {
     pub keypoints: Vec<Keypoint>,
     /// Track id of each keypoint.
     pub track_ids: Vec<u64>,
+    /// The frame each keypoint's track began in (this frame, for a track it starts).
+    pub track_born: Vec<FrameRef>,
     /// The keypoints' descriptors [keypoints, D], when asked for ([`TrackStep::new`]).
     #[serde(skip)]
     pub descriptors: Option<Array2<f32>>,
