@@ -38,9 +38,41 @@ fn print_machine() {
         eventpoint::simd::level(),
         eventpoint::simd::detected()
     );
-    for (kernel, path) in eventpoint::simd::kernel_paths() {
+    for (kernel, path) in kernel_paths() {
         println!("  {kernel}: {path}");
     }
+}
+
+/// The path each hot kernel takes at the level in force on this thread, for reports
+/// beside measurements (`cargo bench`): (kernel, path).
+fn kernel_paths() -> Vec<(&'static str, String)> {
+    let vector = |name: &str| match eventpoint::simd::level() {
+        Level::Scalar => "scalar".to_string(),
+        level => format!("{level} ({name})"),
+    };
+    vec![
+        ("EVT3 decoding", eventpoint::formats::evt3::kernel_name().to_string()),
+        ("detection (softmax, candidates)", vector("multiversion + compaction")),
+        (
+            "descriptor sampling",
+            match eventpoint::simd::level() {
+                Level::Avx512 => "avx512 (64-bit gathers)".to_string(),
+                Level::Avx2 => "avx2 (row loads + 4x4 transposes; bilinear: scalar)".to_string(),
+                Level::Scalar => "scalar".to_string(),
+            },
+        ),
+        ("matching (8-bit mutual nearest neighbours)", eventpoint::features::int8::kernel_name().to_string()),
+        ("match refinement (ZNCC)", eventpoint::features::refine::kernel_name().to_string()),
+        ("patch levels (blur, quantize)", vector("multiversion")),
+        (
+            "patch warping (bilinear)",
+            match eventpoint::simd::level() {
+                Level::Scalar => "scalar".to_string(),
+                _ => "avx2 (32-bit gathers)".to_string(),
+            },
+        ),
+        ("RANSAC scoring", vector("multiversion")),
+    ]
 }
 
 /// Runs `f` at `level` (which `Level::all_supported` listed).

@@ -201,38 +201,6 @@ pub fn cpu_features() -> Vec<&'static str> {
     found
 }
 
-/// The path each hot kernel takes at the level in force on this thread, for reports
-/// beside measurements (`cargo bench`): (kernel, path).
-pub fn kernel_paths() -> Vec<(&'static str, String)> {
-    let vector = |name: &str| match level() {
-        Level::Scalar => "scalar".to_string(),
-        level => format!("{level} ({name})"),
-    };
-    vec![
-        ("EVT3 decoding", crate::formats::evt3::kernel_name().to_string()),
-        ("detection (softmax, candidates)", vector("multiversion + compaction")),
-        (
-            "descriptor sampling",
-            match level() {
-                Level::Avx512 => "avx512 (64-bit gathers)".to_string(),
-                Level::Avx2 => "avx2 (row loads + 4x4 transposes; bilinear: scalar)".to_string(),
-                Level::Scalar => "scalar".to_string(),
-            },
-        ),
-        ("matching (8-bit mutual nearest neighbours)", crate::features::int8::kernel_name().to_string()),
-        ("match refinement (ZNCC)", crate::features::refine::kernel_name().to_string()),
-        ("patch levels (blur, quantize)", vector("multiversion")),
-        (
-            "patch warping (bilinear)",
-            match level() {
-                Level::Scalar => "scalar".to_string(),
-                _ => "avx2 (32-bit gathers)".to_string(),
-            },
-        ),
-        ("RANSAC scoring", vector("multiversion")),
-    ]
-}
-
 /// Defines `$name` as a dispatcher over vector-width builds of `$imp` (a function with
 /// the same signature, marked `#[inline(always)]` so each build gets its own copy; a
 /// path, so a generic one can be named with its parameters), calling the build of the

@@ -4,8 +4,8 @@
 mod common;
 
 use eventpoint::SensorSize;
+use eventpoint::events::stats::StreamStats;
 use eventpoint::formats::{EventReader, Format, ReadOptions};
-use eventpoint::stats::StreamStats;
 
 /// One row of the README's table.
 struct Reference {

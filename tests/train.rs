@@ -164,7 +164,7 @@ fn a_model_trained_on_another_representation_names_it_and_is_fed_it() {
     }
     // The samples differ by representation alone: same seed, same scenes.
     let sample = |input| {
-        let config = eventpoint::dataset::SampleConfig { representation: input, ..Default::default() };
+        let config = eventpoint::train::dataset::SampleConfig { representation: input, ..Default::default() };
         config.sample(3).unwrap()
     };
     let (surface, window) = (sample(NetworkInput::TimeSurface), sample(NetworkInput::TimeWindow));

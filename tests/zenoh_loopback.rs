@@ -11,10 +11,10 @@ use std::time::Duration;
 use eventpoint::SensorSize;
 use eventpoint::daemon::config::{SourceKind, Speed};
 use eventpoint::daemon::{self, DaemonConfig, Overload};
+use eventpoint::runtime::zenoh_session::ZenohSection;
 use eventpoint::sim::{Procedural, Scene, SceneConfig};
 use eventpoint::sink::messages;
 use eventpoint::stage::chain::FrameMatch;
-use eventpoint::zenoh_session::ZenohSection;
 use zenoh::Wait;
 
 #[test]

@@ -27,7 +27,7 @@ pub fn run(args: Args) -> Result<()> {
     match args.chart {
         Chart::Loss { csv, out } => {
             let out = out.unwrap_or_else(|| csv.with_extension("svg"));
-            let svg = eventpoint::charts::loss_svg(&csv)?;
+            let svg = eventpoint::draw::charts::loss_svg(&csv)?;
             std::fs::write(&out, svg).with_context(|| format!("writing {}", out.display()))?;
             println!("saved {}", out.display());
             Ok(())

@@ -6,8 +6,8 @@ use anyhow::{Context, Result, bail};
 use eventpoint::SensorSize;
 use eventpoint::encode::triplet::{self, TripletSpec};
 use eventpoint::encode::{EncodeParams, Representation, Window, encode};
+use eventpoint::events::stats::StreamStats;
 use eventpoint::formats::read_window;
-use eventpoint::stats::StreamStats;
 
 use super::InputArgs;
 

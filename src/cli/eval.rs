@@ -370,7 +370,10 @@ fn save_results(out: &std::path::Path, stem: &str, table: &str, json: &[serde_js
 /// A progress bar counting `what`, with a message of what runs.
 fn progress_bar(what: &str) -> indicatif::ProgressBar {
     let template = format!("{{bar:30}} {{pos}}/{{len}} {what}, {{elapsed}} {{msg}}");
-    indicatif::ProgressBar::new(0).with_style(indicatif::ProgressStyle::with_template(&template).expect("template"))
+    // Cleared however it ends, so that an error is printed on a line of its own.
+    indicatif::ProgressBar::new(0)
+        .with_style(indicatif::ProgressStyle::with_template(&template).expect("template"))
+        .with_finish(indicatif::ProgressFinish::AndClear)
 }
 
 /// A protocol's progress callback (done, total) moving `bar`.
@@ -501,9 +504,12 @@ fn track(args: TrackArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let scratch = args.out.join("sequence.raw");
     let total = protocol.textures.len() * protocol.motions.len() * protocol.speeds_px_s.len();
-    let bar = indicatif::ProgressBar::new(total as u64).with_style(
-        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} sequences, {elapsed} {msg}").expect("template"),
-    );
+    let bar = indicatif::ProgressBar::new(total as u64)
+        .with_style(
+            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} sequences, {elapsed} {msg}")
+                .expect("template"),
+        )
+        .with_finish(indicatif::ProgressFinish::AndClear);
     let mut worker = if args.baselines.is_empty() { None } else { Some(CvWorker::start()?) };
     let baselines = worker.as_mut().map(|w| (args.baselines.as_slice(), w));
     let result = eventpoint::eval::track::evaluate(&config, &protocol, &scratch, baselines, |_, record| {

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use eventpoint::events::Trigger;
+use eventpoint::events::stats::StreamStats;
 use eventpoint::formats::{DecodeReport, EventReader, Format};
-use eventpoint::stats::StreamStats;
 use eventpoint::{EventBatch, SensorSize};
 use serde::Serialize;
 

@@ -104,7 +104,8 @@ impl InputArgs {
 /// A byte-progress bar on stderr for reading `path` (hidden when stderr is no terminal).
 fn file_progress(path: &std::path::Path) -> indicatif::ProgressBar {
     let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    let bar = indicatif::ProgressBar::new(len);
+    // Cleared however it ends, so that an error is printed on a line of its own.
+    let bar = indicatif::ProgressBar::new(len).with_finish(indicatif::ProgressFinish::AndClear);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {bytes}/{total_bytes} {wide_bar} {eta}")
             .expect("valid template"),
@@ -114,7 +115,7 @@ fn file_progress(path: &std::path::Path) -> indicatif::ProgressBar {
 
 /// What is logged unless `RUST_LOG` says otherwise: warnings, and the daemon's
 /// components and the commands at info (the stats heartbeat, sources starting and ending).
-const DEFAULT_LOG: &str = "warn,eventpoint::cli=info,eventpoint::daemon=info,eventpoint::source=info,eventpoint::stage=info,eventpoint::sink=info,eventpoint::zenoh_session=info";
+const DEFAULT_LOG: &str = "warn,eventpoint::cli=info,eventpoint::daemon=info,eventpoint::source=info,eventpoint::stage=info,eventpoint::sink=info,eventpoint::runtime::zenoh_session=info";
 
 /// Parses and runs the command line.
 pub fn run() -> ExitCode {

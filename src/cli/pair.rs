@@ -9,16 +9,17 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use eventpoint::SensorSize;
+use eventpoint::draw::pairs;
 use eventpoint::encode::binning::Binning;
 use eventpoint::encode::{Window, tencode};
+use eventpoint::events::stats::StreamStats;
 use eventpoint::features::pair::{PairParams, extract_binned};
 use eventpoint::features::{DetectorParams, Interpolation, MatchParams, RefineParams};
 use eventpoint::formats::read_windows;
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::stage::slicer::{DEFAULT_MAX_STEP_US, step_windows};
 use eventpoint::stage::track::{TrackerParams, pair_through_steps};
-use eventpoint::stats::StreamStats;
-use eventpoint::{SensorSize, viz};
 use serde::Serialize;
 
 use super::InputArgs;
@@ -240,7 +241,7 @@ pub fn run(args: Args) -> Result<()> {
     timing.homography = pair.homography_ms;
     let (a, b) = (&a, &b);
     if let Some(path) = &args.png {
-        let pic = viz::pair_picture(&frames[0], &frames[1], a, b, &pair);
+        let pic = pairs::pair_picture(&frames[0], &frames[1], a, b, &pair);
         pic.save_png(path).with_context(|| format!("writing {}", path.display()))?;
     }
     timing.total = started.elapsed().as_secs_f64() * 1e3;

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use eventpoint::EventBatch;
 use eventpoint::formats::EventReader;
+use eventpoint::runtime::zenoh_session::ZenohSection;
 use eventpoint::source::wire;
-use eventpoint::zenoh_session::ZenohSection;
 use zenoh::Wait;
 
 use super::InputArgs;
@@ -103,7 +103,7 @@ fn publish_ros2(args: &Args, ros_topic: &str) -> Result<()> {
     let (domain, node) = (args.ros_domain_id, "eventpoint_publish");
     let (sent, recorded_topic) = runtime.block_on(async {
         let session = zenoh::open(config).await.map_err(|e| anyhow!("zenoh: {e}"))?;
-        let hash = eventpoint::sink::ros2_types::Definitions::shipped().type_hash(EVENT_PACKET);
+        let hash = eventpoint::formats::ros2_types::Definitions::shipped().type_hash(EVENT_PACKET);
         let _node = declare_node(&session, domain, node).await.map_err(anyhow::Error::msg)?;
         // A replay waits for the network rather than lose packets.
         let block = zenoh::qos::CongestionControl::Block;

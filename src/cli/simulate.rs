@@ -187,7 +187,8 @@ pub fn simulate(args: &Args) -> Result<Outcome> {
     }
     let duration_us = args.duration_ms.max(0) * 1000;
     let mut writer = open_writer(&args.out, format, Some(sensor))?;
-    let bar = indicatif::ProgressBar::new(duration_us as u64);
+    // Cleared however it ends, so that an error is printed on a line of its own.
+    let bar = indicatif::ProgressBar::new(duration_us as u64).with_finish(indicatif::ProgressFinish::AndClear);
     let started = Instant::now();
     let mut events = 0u64;
     scene.simulate_into(duration_us, 10_000, |batch, t| {

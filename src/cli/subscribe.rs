@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use anyhow::{Result, anyhow};
-use eventpoint::zenoh_session::ZenohSection;
+use eventpoint::runtime::zenoh_session::ZenohSection;
 use zenoh::Wait;
 
 /// Arguments of `eventpoint subscribe`.

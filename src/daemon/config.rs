@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+#[cfg(feature = "zenoh")]
+pub use crate::runtime::zenoh_session::ZenohSection;
 pub use crate::sink::mcap::RecordSection;
 pub use crate::sink::stats::StatsSection;
 pub use crate::source::{SourceKind, SourceSection, Speed};
@@ -14,8 +16,6 @@ pub use crate::stage::queue::Overload;
 pub use crate::stage::ring::RingSection;
 pub use crate::stage::slicer::{SlicerClock, SlicerSection};
 pub use crate::stage::track::TrackerSection;
-#[cfg(feature = "zenoh")]
-pub use crate::zenoh_session::ZenohSection;
 
 /// Everything `eventpoint run` needs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

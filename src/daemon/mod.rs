@@ -19,11 +19,10 @@
 //! source ends, every stage drains, and the MCAP file is closed valid.
 
 pub mod config;
-mod shutdown;
 mod topology;
 
+pub use crate::runtime::Shutdown;
 pub use config::{DaemonConfig, Overload};
-pub use shutdown::Shutdown;
 
 use crate::sink::mcap::RecordError;
 pub use crate::sink::stats::{DaemonStats, StageLatencies};

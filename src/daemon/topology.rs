@@ -18,6 +18,7 @@ use crate::sink::health::HealthMonitor;
 use crate::sink::mcap::{McapRecorder, RecordError};
 use crate::sink::stats::{DaemonStats, QueueDepths, StatsBoard};
 use crate::source::Ingest;
+use crate::source::SourceCounters;
 use crate::source::file::FileSource;
 use crate::stage::chain::{FeatureExtractor, Frame, FrameMaker, FrameResult, TrackStep};
 use crate::stage::infer::{InOrder, Inferred, run_worker};
@@ -130,11 +131,11 @@ pub(super) fn run(
         None => None,
     };
     let board = Arc::new(StatsBoard::default());
-    let wall_clock = config.slicer.wall_clock(config.source.kind);
+    let wall_clock = config.slicer.wall_clock(config.source.kind != SourceKind::File);
 
     // Sources → slicer.
     let (ingest_tx, mut ingest_rx) = mpsc::channel::<Ingest>(INGEST_QUEUE_BATCHES);
-    let source_task = spawn_source(&runtime, source, ingest_tx.clone(), board.clone(), shutdown.clone());
+    let source_task = spawn_source(&runtime, source, ingest_tx.clone(), board.source_counters(), shutdown.clone());
     let tick_us = config.slicer.config(sensor).tick_us();
     if wall_clock {
         runtime.spawn(wall_clock_timer(tick_us as f64 / 1e3, ingest_tx, shutdown.clone()));
@@ -447,24 +448,24 @@ fn spawn_source(
     runtime: &tokio::runtime::Runtime,
     source: Source,
     out: mpsc::Sender<Ingest>,
-    board: Arc<StatsBoard>,
+    counters: Arc<SourceCounters>,
     shutdown: Shutdown,
 ) -> tokio::task::JoinHandle<Result<(), ReadError>> {
     match source {
         Source::File(file) => runtime.spawn_blocking(move || {
-            let result = file.run(&out, &board, &shutdown);
+            let result = file.run(&out, &counters, &shutdown);
             let _ = out.blocking_send(Ingest::End);
             result
         }),
         #[cfg(feature = "zenoh")]
         Source::Zenoh(zenoh) => runtime.spawn(async move {
-            let result = zenoh.run(out.clone(), &board, &shutdown).await;
+            let result = zenoh.run(out.clone(), &counters, &shutdown).await;
             let _ = out.send(Ingest::End).await;
             result
         }),
         #[cfg(feature = "zenoh")]
         Source::Ros2(ros2) => runtime.spawn(async move {
-            let result = ros2.run(out.clone(), &board, &shutdown).await;
+            let result = ros2.run(out.clone(), &counters, &shutdown).await;
             let _ = out.send(Ingest::End).await;
             result
         }),
@@ -531,7 +532,7 @@ fn spawn_network_sinks(
 /// Whether the tracker waits for the zenoh sink when its queue is full.
 fn sink_blocks(config: &DaemonConfig) -> bool {
     #[cfg(feature = "zenoh")]
-    return config.zenoh.congestion_control == crate::zenoh_session::Congestion::Block;
+    return config.zenoh.congestion_control == crate::runtime::zenoh_session::Congestion::Block;
     #[cfg(not(feature = "zenoh"))]
     {
         let _ = config;

@@ -8,6 +8,7 @@
 //! Windows are half-open, `[t0_us, t1_us)`, everywhere.
 
 pub mod binning;
+pub mod blur;
 pub mod frame;
 pub mod tencode;
 pub mod time_surface;

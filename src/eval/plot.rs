@@ -1,10 +1,10 @@
-//! The evaluation charts, drawn through [`crate::charts`]: the planar protocol's success
+//! The evaluation charts, drawn through [`crate::draw::charts`]: the planar protocol's success
 //! rate and match precision against the gap, one line per method; `eval track`'s
 //! against the peak speed.
 
 use super::planar::GapSummary;
 use super::track::{DAEMON, TrackResult, TrackSummary};
-use crate::charts::{COLOURS, Panel, Series, padded, svg};
+use crate::draw::charts::{COLOURS, Panel, Series, padded, svg};
 
 /// A panel of shares (0 to 1) over `x`, one line per named list of points.
 fn share_panel(caption: String, x_desc: &str, x: (f64, f64), lines: Vec<(String, Vec<(f64, f64)>)>) -> Panel {

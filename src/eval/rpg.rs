@@ -10,11 +10,11 @@ use serde::Serialize;
 
 use super::EvalFrame;
 use super::planar::{EvalError, Method};
+use crate::draw::pairs;
 use crate::encode::{Window, tencode};
 use crate::events::SensorSize;
 use crate::features::pair::{PairParams, match_pair};
 use crate::formats::{ReadError, read_file};
-use crate::viz;
 
 /// The RPG dataset's camera.
 pub const DAVIS240: SensorSize = SensorSize::new(240, 180);
@@ -92,7 +92,7 @@ pub fn pictures(
         let pair = match_pair(&a, &b, params);
         let scene = dir.file_name().and_then(|n| n.to_str()).unwrap_or("scene").to_string();
         let png = out.join(format!("{scene}_{tag}.png"));
-        viz::pair_picture(&frames[0], &frames[1], &a, &b, &pair)
+        pairs::pair_picture(&frames[0], &frames[1], &a, &b, &pair)
             .save_png(&png)
             .map_err(|source| RpgError::Write { path: png.clone(), source })?;
         results.push(SliceResult {

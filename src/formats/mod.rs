@@ -18,6 +18,7 @@ pub mod mcap_events;
 pub mod ncaltech;
 pub mod npy;
 mod prophesee_header;
+pub mod ros2_types;
 pub mod rosbag2;
 mod source;
 pub mod text;

@@ -66,7 +66,7 @@ impl Texture {
         let kernel: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
         let norm: f32 = kernel.iter().sum();
         let kernel: Vec<f32> = kernel.iter().map(|k| k / norm).collect();
-        self.data = crate::blur::separable_blur(&self.data, self.width, self.height, &kernel);
+        self.data = crate::encode::blur::separable_blur(&self.data, self.width, self.height, &kernel);
     }
 
     /// A `width` × `height` view of this texture, `scale` texture pixels per view pixel,

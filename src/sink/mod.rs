@@ -1,9 +1,10 @@
 //! Where results go. Every sink sends the typed [`messages`]: [`zenoh`] publishes them
-//! under `eventpoint/<camera>/{features,matches,homography,stats}` (cargo feature
+//! under `eventpoint/<camera>/{features,matches,homography,stats,health}` (cargo feature
 //! `zenoh`), [`mcap`] records them with the Tencode frames to an MCAP log that Foxglove
-//! opens, [`foxglove`] serves them live to the Foxglove app, `ros2` publishes them as ROS 2 messages over rmw_zenoh ([`ros2_types`]: their
-//! definitions, type hashes and CDR), [`stats`] gathers every component's counters for
-//! the heartbeat.
+//! opens, [`foxglove`] serves them live to the Foxglove app, `ros2` publishes them as
+//! ROS 2 messages over rmw_zenoh (their definitions, type hashes and CDR:
+//! [`crate::formats::ros2_types`]), [`stats`] gathers every component's counters for the
+//! heartbeat and [`health`] judges them.
 
 pub mod foxglove;
 pub mod health;
@@ -11,7 +12,6 @@ pub mod mcap;
 pub mod messages;
 #[cfg(feature = "zenoh")]
 pub mod ros2;
-pub mod ros2_types;
 pub mod stats;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;

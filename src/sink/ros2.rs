@@ -16,8 +16,8 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;
 
 use super::messages::{FrameMessages, Header, HealthMessage};
-use super::ros2_types::Definitions;
 use super::stats::StatsBoard;
+use crate::formats::ros2_types::Definitions;
 use crate::stage::chain::FrameResult;
 
 /// `[ros2]`.
@@ -136,7 +136,7 @@ impl Ros2Sink {
         session: &zenoh::Session,
         camera: &str,
         section: &Ros2Section,
-        congestion: crate::zenoh_session::Congestion,
+        congestion: crate::runtime::zenoh_session::Congestion,
     ) -> Result<Self, String> {
         let definitions = Definitions::shipped();
         let domain = section.domain_id;

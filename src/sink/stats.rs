@@ -4,14 +4,16 @@
 //! its summary.
 
 use std::collections::{BTreeMap, VecDeque};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::formats::DecodeReport;
+use crate::source::{PacketCounts, SourceCounters};
 use crate::stage::ring::RingStats;
 use crate::stage::slicer::SlicerStats;
+use crate::stage::timing::StageTiming;
 use crate::stage::track::TrackerStats;
 
 /// `[stats]`.
@@ -37,35 +39,6 @@ impl StatsSection {
         }
         Ok(())
     }
-}
-
-/// Where one frame's time went, ms.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct StageTiming {
-    /// From when the window's newest events were made to when the slicer cut it: how
-    /// late the events reached the pipeline (`None` without real time: a replay as fast
-    /// as it reads).
-    pub source_ms: Option<f64>,
-    /// From when the window's newest events were made to when its result went to the
-    /// sinks: the frame's lag behind the sensor.
-    pub lag_ms: Option<f64>,
-    /// Waiting in the frame queue for a worker.
-    pub queue_wait_ms: f64,
-    /// The model's input from the window's events.
-    pub encode_ms: f64,
-    /// ONNX Runtime.
-    pub infer_ms: f64,
-    /// Keypoints and descriptors from the network outputs.
-    pub postprocess_ms: f64,
-    /// Matching, homographies and handing the result to the sinks.
-    pub track_ms: f64,
-    /// Of the tracking, the pair to the previous frame: matching, refining the matches,
-    /// estimating the homography.
-    pub match_ms: f64,
-    /// See `match_ms`.
-    pub refine_ms: f64,
-    /// See `match_ms`.
-    pub homography_ms: f64,
 }
 
 /// Median and 99th percentile of each stage's time over the recent frames, ms: what the
@@ -110,24 +83,6 @@ pub struct QueueDepths {
     pub zenoh: usize,
     /// Results waiting for the MCAP recorder.
     pub mcap: usize,
-}
-
-/// What a zenoh source heard on one key.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-pub struct PacketCounts {
-    /// Samples received.
-    pub received: u64,
-    /// Of which not an event packet we decode (each logged with its reason).
-    pub malformed: u64,
-    /// Packets that never came: gaps in a ROS 2 publisher's sequence numbers.
-    pub lost: u64,
-    /// ROS 2 samples whose rmw_zenoh attachment could not be read.
-    pub bad_attachments: u64,
-    /// ROS 2 samples whose sequence number is not after the one before (decoded anyway).
-    pub out_of_order: u64,
-    /// ROS 2 samples of an EventPacket type whose hash is not the definition's we decode
-    /// (another version of event_camera_msgs; decoded anyway, warned once).
-    pub type_hash_mismatches: u64,
 }
 
 /// Counters and latencies of a run, as the periodic stats and the final summary.
@@ -253,14 +208,21 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// The one place every component reports to.
+/// The one place every component reports to (the source through its own
+/// [`SourceCounters`], which the board reads).
 #[derive(Default)]
 pub struct StatsBoard {
     counters: Mutex<DaemonStats>,
     latencies: Mutex<RecentLatencies>,
+    source: Arc<SourceCounters>,
 }
 
 impl StatsBoard {
+    /// Where the source counts what it reads and hears.
+    pub fn source_counters(&self) -> Arc<SourceCounters> {
+        self.source.clone()
+    }
+
     /// Changes the counters (each component its own).
     pub fn update(&self, change: impl FnOnce(&mut DaemonStats)) {
         change(&mut self.counters.lock().expect("stats lock"));
@@ -286,6 +248,8 @@ impl StatsBoard {
     /// Every counter now, with the latency percentiles.
     pub fn snapshot(&self) -> DaemonStats {
         let mut s = self.counters.lock().expect("stats lock").clone();
+        let source = self.source.snapshot();
+        (s.events, s.decode, s.packets) = (source.events, source.decode, source.packets);
         let recent = self.latencies.lock().expect("latencies lock");
         ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
         s.lag_ms = recent.lag();

@@ -15,8 +15,8 @@ use zenoh::pubsub::Publisher;
 
 use super::messages::{FrameMessages, HealthMessage, StatsMessage, encoding_schema};
 use super::stats::StatsBoard;
+use crate::runtime::zenoh_session::ZenohSection;
 use crate::stage::chain::FrameResult;
-use crate::zenoh_session::ZenohSection;
 
 /// Results waiting for the sink before the tracker drops or waits (by the congestion policy).
 pub const QUEUE_FRAMES: usize = 8;

@@ -11,12 +11,12 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 
+use super::SourceCounters;
 use super::{Arrival, Ingest, SourceSection};
-use crate::daemon::Shutdown;
 use crate::events::SensorSize;
+use crate::events::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
 use crate::formats::{EventReader, ReadError, ReadOptions};
-use crate::sink::stats::StatsBoard;
-use crate::stage::ring::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
+use crate::runtime::Shutdown;
 
 /// Events per read batch when the source is paced (real time or a factor), at first: so
 /// events arrive smoothly rather than in bursts. The batch then grows or shrinks to hold
@@ -66,8 +66,13 @@ impl FileSource {
     }
 
     /// Reads the file (every pass, when looped) into `out` until its end or `shutdown`;
-    /// counts events and the reader's repairs on `board`.
-    pub fn run(self, out: &mpsc::Sender<Ingest>, board: &StatsBoard, shutdown: &Shutdown) -> Result<(), ReadError> {
+    /// counts events and the reader's repairs on `counters`.
+    pub fn run(
+        self,
+        out: &mpsc::Sender<Ingest>,
+        counters: &SourceCounters,
+        shutdown: &Shutdown,
+    ) -> Result<(), ReadError> {
         let (mut t0, mut shift_us) = (None::<i64>, 0i64);
         let mut paced_from = None::<(Instant, i64)>;
         loop {
@@ -116,11 +121,11 @@ impl FileSource {
                         // The stages have stopped (an error, reported by them).
                         return Ok(());
                     }
-                    board.update(|s| s.events += events);
+                    counters.update(|c| c.events += events);
                 }
             }
             let report = reader.report();
-            board.update(|s| s.decode = report);
+            counters.update(|c| c.decode = report);
             match (self.looped, last, t0) {
                 // `end` is already shifted: the next pass starts right after it.
                 (true, Some(end), Some(start)) if !shutdown.is_triggered() => shift_us = end - start + 1,

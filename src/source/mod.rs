@@ -1,6 +1,6 @@
 //! Where events come from. Each source owns its part of `[source]`, learns the sensor
 //! size before the stages start, and then sends [`Ingest`] batches to the slicer stage
-//! until its end or the daemon's [`crate::daemon::Shutdown`]:
+//! until its end or the daemon's [`crate::runtime::Shutdown`]:
 //!
 //! - `file`: any event file the readers decode, paced (real time, ×N, max) and looped;
 //! - [`zenoh`]: event packets ([`wire`]) published on a zenoh key;
@@ -13,12 +13,15 @@ pub mod wire;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Mutex;
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::events::EventBatch;
-use crate::formats::Format;
+use crate::formats::{DecodeReport, Format};
 
 /// What flows into the slicer stage: from the source, and from the wall-clock timer.
 #[derive(Debug)]
@@ -43,6 +46,54 @@ pub struct Arrival {
     /// it reads, which has no real time to fall behind. What a frame's lag is measured
     /// from.
     pub made_at: Option<std::time::Instant>,
+}
+
+/// What a zenoh source heard on one key.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct PacketCounts {
+    /// Samples received.
+    pub received: u64,
+    /// Of which not an event packet we decode (each logged with its reason).
+    pub malformed: u64,
+    /// Packets that never came: gaps in a ROS 2 publisher's sequence numbers.
+    pub lost: u64,
+    /// ROS 2 samples whose rmw_zenoh attachment could not be read.
+    pub bad_attachments: u64,
+    /// ROS 2 samples whose sequence number is not after the one before (decoded anyway).
+    pub out_of_order: u64,
+    /// ROS 2 samples of an EventPacket type whose hash is not the definition's we decode
+    /// (another version of event_camera_msgs; decoded anyway, warned once).
+    pub type_hash_mismatches: u64,
+}
+
+/// What a source has read and heard so far.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SourceCounts {
+    /// Events handed on.
+    pub events: u64,
+    /// What the reader (or a ROS 2 stream's decoder) repaired or skipped.
+    pub decode: DecodeReport,
+    /// A zenoh or ROS 2 source's packets, by key.
+    pub packets: BTreeMap<String, PacketCounts>,
+}
+
+/// Where a source counts, shared with whoever reports the run (the daemon's stats
+/// board reads it at every heartbeat).
+#[derive(Debug, Default)]
+pub struct SourceCounters {
+    counts: Mutex<SourceCounts>,
+}
+
+impl SourceCounters {
+    /// Changes the counts.
+    pub fn update(&self, change: impl FnOnce(&mut SourceCounts)) {
+        change(&mut self.counts.lock().expect("source counters lock"));
+    }
+
+    /// The counts now.
+    pub fn snapshot(&self) -> SourceCounts {
+        self.counts.lock().expect("source counters lock").clone()
+    }
 }
 
 /// Replay pace of a file source.
@@ -158,7 +209,7 @@ impl SourceSection {
     }
 
     /// `source.sensor` parsed (`None` when not given).
-    pub fn sensor_size(&self) -> Result<Option<crate::SensorSize>, String> {
+    pub fn sensor_size(&self) -> Result<Option<crate::events::SensorSize>, String> {
         self.sensor.as_ref().map(|s| s.parse().map_err(|e| format!("source.sensor: {e}"))).transpose()
     }
 }

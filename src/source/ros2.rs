@@ -24,11 +24,11 @@ use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
 
 use super::{Ingest, SourceSection};
-use crate::daemon::Shutdown;
+use super::{PacketCounts, SourceCounters};
 use crate::events::{EventBatch, SensorSize};
 use crate::formats::event_packet::{PacketStream, parse_event_packet};
 use crate::formats::{OutOfSensor, ReadError};
-use crate::sink::stats::{PacketCounts, StatsBoard};
+use crate::runtime::Shutdown;
 
 /// The ROS 2 type of event packets as rmw_zenoh writes it in keys.
 const EVENT_PACKET_KEY_TYPE: &str = "event_camera_msgs::msg::dds_::EventPacket_";
@@ -127,7 +127,7 @@ impl Ros2Source {
             first: None,
             counts: PacketCounts::default(),
             last_seq: HashMap::new(),
-            expected_hash: crate::sink::ros2_types::Definitions::shipped()
+            expected_hash: crate::formats::ros2_types::Definitions::shipped()
                 .type_hash("event_camera_msgs/msg/EventPacket"),
         })
     }
@@ -198,11 +198,11 @@ impl Ros2Source {
     }
 
     /// Sends every packet's events to `out` until the idle timeout, the session's end or
-    /// the shutdown; counts them on `board` under the topic's key.
+    /// the shutdown; counts them on `counters` under the topic's key.
     pub async fn run(
         mut self,
         out: mpsc::Sender<Ingest>,
-        board: &StatsBoard,
+        counters: &SourceCounters,
         shutdown: &Shutdown,
     ) -> Result<(), ReadError> {
         let path = std::path::PathBuf::from(&self.key);
@@ -229,10 +229,10 @@ impl Ros2Source {
                 continue;
             }
             let (events, counts, decode) = (batch.len() as u64, self.counts.clone(), self.stream.report());
-            board.update(|s| {
-                s.events += events;
-                s.packets.insert(self.key.clone(), counts);
-                s.decode = decode;
+            counters.update(|c| {
+                c.events += events;
+                c.packets.insert(self.key.clone(), counts);
+                c.decode = decode;
             });
             let arrival = super::Arrival { batch, ros_offset_ns: self.stream.ros_offset_ns(), made_at };
             if !arrival.batch.is_empty() && out.send(Ingest::Events(arrival)).await.is_err() {
@@ -240,8 +240,8 @@ impl Ros2Source {
             }
         }
         let counts = self.counts.clone();
-        board.update(|s| {
-            s.packets.insert(self.key.clone(), counts);
+        counters.update(|c| {
+            c.packets.insert(self.key.clone(), counts);
         });
         Ok(())
     }

@@ -12,11 +12,11 @@ use zenoh::sample::Sample;
 
 use super::wire::{self, Packet};
 use super::{Ingest, SourceSection};
-use crate::daemon::Shutdown;
+use super::{PacketCounts, SourceCounters};
 use crate::events::{EventBatch, SensorSize};
 use crate::formats::evt3::Evt3Decoder;
 use crate::formats::{OutOfSensor, ReadError};
-use crate::sink::stats::{PacketCounts, StatsBoard};
+use crate::runtime::Shutdown;
 
 /// Why no first packet came.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -117,11 +117,11 @@ impl ZenohSource {
     }
 
     /// Sends every packet's events to `out` until the idle timeout, the session's end or
-    /// the shutdown; counts them on `board`.
+    /// the shutdown; counts them on `counters`.
     pub async fn run(
         mut self,
         out: mpsc::Sender<Ingest>,
-        board: &StatsBoard,
+        counters: &SourceCounters,
         shutdown: &Shutdown,
     ) -> Result<(), ReadError> {
         loop {
@@ -148,9 +148,9 @@ impl ZenohSource {
                 }
             }
             let (events, counts) = (batch.len() as u64, self.counts.clone());
-            board.update(|s| {
-                s.events += events;
-                s.packets.insert(self.key.clone(), counts);
+            counters.update(|c| {
+                c.events += events;
+                c.packets.insert(self.key.clone(), counts);
             });
             let arrival = super::Arrival { batch, ros_offset_ns: None, made_at };
             if !arrival.batch.is_empty() && out.send(Ingest::Events(arrival)).await.is_err() {
@@ -158,8 +158,8 @@ impl ZenohSource {
             }
         }
         let counts = self.counts.clone();
-        board.update(|s| {
-            s.packets.insert(self.key.clone(), counts);
+        counters.update(|c| {
+            c.packets.insert(self.key.clone(), counts);
         });
         Ok(())
     }

@@ -11,10 +11,10 @@ use crossbeam_channel::Sender;
 
 use super::chain::{FeatureExtractor, Frame};
 use super::queue::{DroppedFrames, FrameReceiver, Overload};
-use crate::daemon::Shutdown;
 use crate::features::pair::Features;
 use crate::infer::ModelError;
-use crate::sink::stats::StageTiming;
+use crate::runtime::Shutdown;
+use crate::stage::timing::StageTiming;
 
 /// `[inference]`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -18,15 +18,7 @@ use std::sync::{Arc, RwLock};
 
 use crate::events::EventBatch;
 
-/// A step back of the event clock beyond this is a new clock, not jitter: two slicer
-/// periods, far beyond the microseconds real sensors step back.
-pub const CLOCK_RESET_BACK_US: i64 = 100_000;
-
-/// A step ahead of the event clock beyond this is a jump (a corrupt timestamp, a camera
-/// reset to a later time), from which the slicer resumes rather than walk the empty gap
-/// one window at a time. A minute: longer than any pause of a live sensor, which sends
-/// noise events even when nothing moves.
-pub const CLOCK_JUMP_AHEAD_US: i64 = 60_000_000;
+pub use crate::events::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
 
 /// How the event clock moved in one append.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -460,10 +460,11 @@ pub enum SlicerClock {
 }
 
 impl SlicerSection {
-    /// Whether frames follow the wall clock for a source of `kind`.
-    pub fn wall_clock(&self, kind: crate::source::SourceKind) -> bool {
+    /// Whether frames follow the wall clock, for a `live` source (a camera heard over
+    /// the network) or not (a file).
+    pub fn wall_clock(&self, live: bool) -> bool {
         match self.clock {
-            SlicerClock::Auto => kind != crate::source::SourceKind::File,
+            SlicerClock::Auto => live,
             SlicerClock::Event => false,
             SlicerClock::Wall => true,
         }

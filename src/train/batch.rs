@@ -4,11 +4,11 @@
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
-use crate::dataset::{DUSTBIN, FRAMES, LOW, PARTNER, Sample, cell_labels};
 use crate::encode::GrayFrame;
 use crate::features::keypoints::heatmap;
 use crate::geometry::Homography;
 use crate::rng::Rng;
+use crate::train::dataset::{DUSTBIN, FRAMES, LOW, PARTNER, Sample, cell_labels};
 
 use super::net::EventPointNet;
 
@@ -25,7 +25,7 @@ pub const ACTIVE_CELL_PIXELS: usize = 2;
 pub struct Batch {
     /// Frames [B·4, 1, H, W], sample-major in [`FRAMES`] order.
     pub images: Tensor<4>,
-    /// Cell labels per image (as [`crate::dataset::Sample::labels`]).
+    /// Cell labels per image (as [`crate::train::dataset::Sample::labels`]).
     pub labels: Vec<Vec<u8>>,
     /// Per image: whether its labels train the detector (false for exact labels of a
     /// scene whose corners are unknown, e.g. a photograph).
@@ -293,7 +293,7 @@ mod tests {
     #[test]
     fn pair_weights_scale_the_cell_pairs_of_their_frame_pair_only() {
         let config =
-            crate::dataset::SampleConfig { crop: crate::events::SensorSize::new(48, 32), ..Default::default() };
+            crate::train::dataset::SampleConfig { crop: crate::events::SensorSize::new(48, 32), ..Default::default() };
         let samples = vec![config.sample(5).unwrap()];
         let labels: Vec<Vec<u8>> = samples[0].labels.to_vec();
         let device = Device::flex();

@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use super::batch::AdaptationParams;
 use super::loss::{FocalParams, HingeParams};
-use crate::dataset::SampleConfig;
 use crate::infer::architecture::Architecture;
+use crate::train::dataset::SampleConfig;
 
 /// A whole training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -4,7 +4,7 @@
 use burn::tensor::activation::{log_softmax, relu};
 use burn::tensor::{Tensor, TensorData};
 
-use crate::dataset::DUSTBIN;
+use crate::train::dataset::DUSTBIN;
 
 /// Focal-loss parameters (the paper: α = 0.75, γ = 2).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -31,8 +31,8 @@ use super::config::{Labels, OptimizerKind, TrainConfig};
 use super::distill::{Teacher, distill_loss};
 use super::loss::{descriptor_loss, focal_loss, one_hot};
 use super::net::EventPointNet;
-use crate::dataset::{FRAMES, Sample};
 use crate::rng::Rng;
+use crate::train::dataset::{FRAMES, Sample};
 
 /// How `train` runs (besides the configuration).
 #[derive(Clone, Debug)]
@@ -431,7 +431,7 @@ fn save_checkpoint(
     let tmp = dir.join("model.onnx.new");
     std::fs::write(&tmp, onnx)?;
     std::fs::rename(&tmp, dir.join("model.onnx"))?;
-    std::fs::write(dir.join("loss.svg"), crate::charts::loss_svg(&dir.join("loss.csv"))?)?;
+    std::fs::write(dir.join("loss.svg"), crate::draw::charts::loss_svg(&dir.join("loss.csv"))?)?;
     Ok(())
 }
 

@@ -83,7 +83,7 @@ fn patch_levels_impl(frame: &GrayFrame) -> PatchFrame {
         return PatchFrame { fine: empty.clone(), coarse: empty };
     }
     const BINOMIAL: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
-    let smooth = crate::blur::separable_blur(&frame.data, w, h, &BINOMIAL);
+    let smooth = crate::encode::blur::separable_blur(&frame.data, w, h, &BINOMIAL);
     let (cw, ch) = (w / 2, h / 2);
     let mut half = vec![0.0f32; cw * ch];
     for y in 0..ch {

@@ -4,7 +4,19 @@
 //! pixel whose centre is at the continuous coordinate `(x, y)` (integer coordinates are
 //! pixel centres, as in OpenCV and SuperPoint); `x` grows to the right, `y` downwards.
 
+pub mod stats;
+
 use serde::{Deserialize, Serialize};
+
+/// A step back of the event clock beyond this is a new clock, not jitter: two slicer
+/// periods, far beyond the microseconds real sensors step back.
+pub const CLOCK_RESET_BACK_US: i64 = 100_000;
+
+/// A step ahead of the event clock beyond this is a jump (a corrupt timestamp, a camera
+/// reset to a later time), from which the slicer resumes rather than walk the empty gap
+/// one window at a time. A minute: longer than any pause of a live sensor, which sends
+/// noise events even when nothing moves.
+pub const CLOCK_JUMP_AHEAD_US: i64 = 60_000_000;
 
 /// Width and height of an event sensor in pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use zenoh::qos::CongestionControl;
 
-use crate::daemon::Shutdown;
+use crate::runtime::Shutdown;
 
 /// First wait of a client before it tries its router again.
 const FIRST_ROUTER_RETRY: Duration = Duration::from_millis(500);
