@@ -22,21 +22,21 @@ use eventpoint::features::{
 use eventpoint::infer::architecture::{Architecture, Stem};
 use eventpoint::infer::{Model, SessionOptions};
 use eventpoint::rng::Rng;
-use eventpoint::simd::{Level, with_level};
+use eventpoint::runtime::simd::{Level, with_level};
 use ndarray::Array3;
 
 /// The CPU, its SIMD level and the path each kernel takes, before any figure.
 fn print_machine() {
     println!(
         "CPU: {} ({} cores)",
-        eventpoint::simd::cpu_name(),
+        eventpoint::runtime::simd::cpu_name(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
-    println!("CPU features: {}", eventpoint::simd::cpu_features().join(" "));
+    println!("CPU features: {}", eventpoint::runtime::simd::cpu_features().join(" "));
     println!(
         "SIMD level in force: {} (widest this CPU has: {})",
-        eventpoint::simd::level(),
-        eventpoint::simd::detected()
+        eventpoint::runtime::simd::level(),
+        eventpoint::runtime::simd::detected()
     );
     for (kernel, path) in kernel_paths() {
         println!("  {kernel}: {path}");
@@ -46,7 +46,7 @@ fn print_machine() {
 /// The path each hot kernel takes at the level in force on this thread, for reports
 /// beside measurements (`cargo bench`): (kernel, path).
 fn kernel_paths() -> Vec<(&'static str, String)> {
-    let vector = |name: &str| match eventpoint::simd::level() {
+    let vector = |name: &str| match eventpoint::runtime::simd::level() {
         Level::Scalar => "scalar".to_string(),
         level => format!("{level} ({name})"),
     };
@@ -55,7 +55,7 @@ fn kernel_paths() -> Vec<(&'static str, String)> {
         ("detection (softmax, candidates)", vector("multiversion + compaction")),
         (
             "descriptor sampling",
-            match eventpoint::simd::level() {
+            match eventpoint::runtime::simd::level() {
                 Level::Avx512 => "avx512 (64-bit gathers)".to_string(),
                 Level::Avx2 => "avx2 (row loads + 4x4 transposes; bilinear: scalar)".to_string(),
                 Level::Scalar => "scalar".to_string(),
@@ -66,7 +66,7 @@ fn kernel_paths() -> Vec<(&'static str, String)> {
         ("patch levels (blur, quantize)", vector("multiversion")),
         (
             "patch warping (bilinear)",
-            match eventpoint::simd::level() {
+            match eventpoint::runtime::simd::level() {
                 Level::Scalar => "scalar".to_string(),
                 _ => "avx2 (32-bit gathers)".to_string(),
             },
@@ -159,7 +159,7 @@ fn postprocess_and_match(c: &mut Criterion) {
         let desc = Array3::from_shape_fn((dim, hc, wc), |_| rng.normal() as f32);
         // Every level at the shipped model's D = 128; the others at the level in force.
         let levels: Vec<Level> =
-            if dim == 128 { Level::all_supported().collect() } else { vec![eventpoint::simd::level()] };
+            if dim == 128 { Level::all_supported().collect() } else { vec![eventpoint::runtime::simd::level()] };
         for &level in &levels {
             g.bench_function(format!("sample_bicubic_d{dim}/{level}"), |b| {
                 b.iter(|| at(level, || sample_descriptors(desc.view(), &kps, Interpolation::Bicubic)))

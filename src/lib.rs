@@ -28,7 +28,6 @@ pub mod infer;
 pub mod rng;
 pub mod runtime;
 pub mod sim;
-pub mod simd;
 pub mod sink;
 pub mod source;
 pub mod stage;

@@ -463,7 +463,7 @@ fn a_forced_simd_level_is_checked_before_the_command_runs() {
     let (code, scalar, stderr) = run("scalar");
     assert_eq!(code, Some(0), "{stderr}");
     assert_eq!(scalar, run("auto").1);
-    for level in eventpoint::simd::Level::ALL.into_iter().filter(|l| !l.supported()) {
+    for level in eventpoint::runtime::simd::Level::ALL.into_iter().filter(|l| !l.supported()) {
         let (code, _, stderr) = run(level.name());
         assert_eq!(code, Some(2));
         assert!(stderr.contains(&format!("this CPU cannot run {level}")), "{stderr}");

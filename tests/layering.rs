@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// building blocks, the data path (filters → sources → stages → sinks), the daemon that
 /// assembles it, and what stands beside it.
 const LAYERS: &[&str] = &[
-    "events", "rng", "simd", "runtime", "encode", "geometry", "formats", "infer", "features", "sim", "draw", "filter",
+    "events", "rng", "runtime", "encode", "geometry", "formats", "infer", "features", "sim", "draw", "filter",
     "source", "stage", "sink", "daemon", "eval", "train",
 ];
 

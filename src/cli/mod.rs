@@ -128,7 +128,7 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     // A forced SIMD level this CPU cannot run (or a misspelt one) stops every command
     // before it starts, rather than running silently on other kernels.
-    if let Err(e) = eventpoint::simd::selection() {
+    if let Err(e) = eventpoint::runtime::simd::selection() {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }

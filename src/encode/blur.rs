@@ -1,7 +1,7 @@
 //! Separable filters over row-major `f32` planes: the simulator's anti-aliasing and the
 //! match refinement's smoothing share one convolution.
 
-use crate::simd::multiversion;
+use crate::runtime::simd::multiversion;
 
 multiversion! {
     /// `values` (`width` × `height`, row by row) convolved with the odd-length `kernel`
@@ -83,8 +83,8 @@ mod tests {
                     }
                 }
             }
-            for level in crate::simd::Level::all_supported() {
-                let got = crate::simd::with_level(level, || separable_blur(&values, w, h, &kernel)).unwrap();
+            for level in crate::runtime::simd::Level::all_supported() {
+                let got = crate::runtime::simd::with_level(level, || separable_blur(&values, w, h, &kernel)).unwrap();
                 assert!(got == want, "{level} {w}x{h}");
             }
         }

@@ -7,8 +7,8 @@ use serde::Serialize;
 
 use super::keypoints::Keypoint;
 #[cfg(target_arch = "x86_64")]
-use crate::simd::Level;
-use crate::simd::multiversion;
+use crate::runtime::simd::Level;
+use crate::runtime::simd::multiversion;
 
 /// How descriptors are sampled between grid cells.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -41,7 +41,7 @@ fn cubic_weights(t: f32) -> [f32; 4] {
 fn channels_last(planes: &[f32], d: usize, cells: usize) -> Vec<f32> {
     let mut out = vec![0f32; cells * d];
     #[cfg(target_arch = "x86_64")]
-    let done = match crate::simd::level() {
+    let done = match crate::runtime::simd::level() {
         // SAFETY: the level in force is one the CPU has.
         Level::Avx512 => unsafe { channels_last_avx512(planes, d, cells, &mut out) },
         // SAFETY: as above.
@@ -268,7 +268,7 @@ impl Taps {
 fn accumulate_taps(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if taps.adjacent_pairs {
-        match crate::simd::level() {
+        match crate::runtime::simd::level() {
             // Bi-cubic taps (the default) take the gather-free AVX2 kernel at AVX-512 too:
             // the gathers of the AVX-512 one made it slower than the AVX2 kernel on AMD
             // Zen 4/5 (0.49 against 0.39 ms for 1000 keypoints).
@@ -305,7 +305,7 @@ fn accumulate_taps_portable(planes: &[f32], cells: usize, taps: &Taps, by_channe
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn accumulate_taps_avx512(planes: &[f32], cells: usize, taps: &Taps, by_channel: &mut [f32]) {
-    use crate::simd::lanes32::{EVENS, ODDS};
+    use crate::runtime::simd::lanes32::{EVENS, ODDS};
     use std::arch::x86_64::*;
     let lanes = taps.lanes;
     assert!(taps.adjacent_pairs && by_channel.len() * cells == planes.len() * lanes);
@@ -407,7 +407,7 @@ fn accumulate_bicubic_avx2(planes: &[f32], cells: usize, taps: &Taps, by_channel
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simd::Level;
+    use crate::runtime::simd::Level;
     use ndarray::Array3;
 
     /// `n` keypoints at random whole pixels of a grid of `hc` × `wc` cells.
@@ -428,8 +428,10 @@ mod tests {
             let keypoints = random_keypoints(&mut rng, 45, hc, wc);
             for interpolation in [Interpolation::Bicubic, Interpolation::Bilinear] {
                 let run = |level| {
-                    crate::simd::with_level(level, || sample_descriptors(desc.view(), &keypoints, interpolation))
-                        .unwrap()
+                    crate::runtime::simd::with_level(level, || {
+                        sample_descriptors(desc.view(), &keypoints, interpolation)
+                    })
+                    .unwrap()
                 };
                 let reference = run(Level::Scalar);
                 for level in Level::all_supported() {
@@ -458,7 +460,8 @@ mod tests {
             accumulate_taps_portable(&planes, cells, &taps, &mut portable);
             for level in Level::all_supported() {
                 let mut dispatched = vec![0f32; d * taps.lanes];
-                crate::simd::with_level(level, || accumulate_taps(&planes, cells, &taps, &mut dispatched)).unwrap();
+                crate::runtime::simd::with_level(level, || accumulate_taps(&planes, cells, &taps, &mut dispatched))
+                    .unwrap();
                 assert!(portable == dispatched, "{interpolation:?} at {level}: vector and portable sums differ");
             }
             // Reference: every tap at its own clamped cell.

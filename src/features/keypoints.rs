@@ -13,8 +13,8 @@ use ndarray::{Array2, ArrayView3};
 use serde::Serialize;
 
 #[cfg(target_arch = "x86_64")]
-use crate::simd::Level;
-use crate::simd::multiversion;
+use crate::runtime::simd::Level;
+use crate::runtime::simd::multiversion;
 
 /// A detected interest point.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -217,7 +217,7 @@ fn compact_candidates(
     assert!(offset.len() >= logits.len() && keys.len() >= logits.len() + 16);
     assert!(first_index + 8 * logits.len() <= u32::MAX as usize);
     #[cfg(target_arch = "x86_64")]
-    let n = match crate::simd::level() {
+    let n = match crate::runtime::simd::level() {
         // SAFETY: the level in force is one the CPU has.
         Level::Avx512 => unsafe { compact_candidates_avx512(logits, offset, ln_threshold, first_index as u32, keys) },
         // SAFETY: as above.
@@ -261,7 +261,7 @@ fn compact_candidates_avx512(
     first_index: u32,
     keys: &mut [u64],
 ) -> usize {
-    use crate::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
+    use crate::runtime::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
     use std::arch::x86_64::*;
     const EIGHTS: [u32; 16] = [0, 8, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120];
     // SAFETY: each table holds 16 u32.
@@ -374,7 +374,7 @@ fn compact_candidates_avx2(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simd::Level;
+    use crate::runtime::simd::Level;
     use ndarray::Array3;
 
     /// A `semi` whose cells all say "nothing" except chosen pixels.
@@ -399,7 +399,7 @@ mod tests {
         let semi =
             Array3::from_shape_fn((65, 30, 41), |(k, _, _)| if k == 64 { 3.0 } else { rng.normal() as f32 * 2.0 });
         for params in [DetectorParams { threshold: 0.002, ..Default::default() }, DetectorParams::default()] {
-            let run = |level| crate::simd::with_level(level, || detect(semi.view(), &params)).unwrap();
+            let run = |level| crate::runtime::simd::with_level(level, || detect(semi.view(), &params)).unwrap();
             let reference = run(Level::Scalar);
             assert!(reference.len() > 50, "{} keypoints", reference.len());
             for level in Level::all_supported() {

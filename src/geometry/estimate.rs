@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::Homography;
 use crate::rng::Rng;
-use crate::simd::multiversion;
+use crate::runtime::simd::multiversion;
 
 /// RANSAC settings.
 #[derive(Clone, Copy, Debug, PartialEq)]

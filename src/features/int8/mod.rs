@@ -18,7 +18,7 @@
 
 use ndarray::ArrayView2;
 
-use crate::simd::multiversion;
+use crate::runtime::simd::multiversion;
 
 /// The largest code of the first operand: a descriptor's largest component maps to ±127.
 const FIRST_CODE_MAX: f32 = 127.0;
@@ -181,13 +181,13 @@ pub struct Nearest {
 
 /// Nearest neighbours both ways between `a` and `b` (same dimension, neither empty),
 /// without keeping the similarity matrix. Runs on AMX tiles, AVX-512 VNNI or AVX2 as
-/// the SIMD level in force allows ([`crate::simd`]), on portable code otherwise; all
+/// the SIMD level in force allows ([`crate::runtime::simd`]), on portable code otherwise; all
 /// give the same answer.
 pub fn nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
     assert_eq!(a.stride, b.stride, "descriptors of different dimensions");
     assert!(a.rows > 0 && b.rows > 0, "nothing to match");
     #[cfg(target_arch = "x86_64")]
-    if let Some(kernel) = x86::Kernel::for_level(crate::simd::level()) {
+    if let Some(kernel) = x86::Kernel::for_level(crate::runtime::simd::level()) {
         // SAFETY: `for_level` returns only kernels whose features the CPU (and, for
         // AMX, the kernel's permission) provides.
         return unsafe { x86::nearest(kernel, a, b) };
@@ -198,7 +198,7 @@ pub fn nearest(a: &QuantizedDescriptors, b: &QuantizedDescriptors) -> Nearest {
 /// The kernel [`nearest`] runs at the SIMD level in force, for reports.
 pub fn kernel_name() -> &'static str {
     #[cfg(target_arch = "x86_64")]
-    if let Some(kernel) = x86::Kernel::for_level(crate::simd::level()) {
+    if let Some(kernel) = x86::Kernel::for_level(crate::runtime::simd::level()) {
         return kernel.name();
     }
     "scalar"
@@ -284,8 +284,8 @@ mod tests {
                 checked.insert(kernel.name());
             }
             // And what each SIMD level dispatches to.
-            for level in crate::simd::Level::all_supported() {
-                let got = crate::simd::with_level(level, || nearest(&qa, &qb)).unwrap();
+            for level in crate::runtime::simd::Level::all_supported() {
+                let got = crate::runtime::simd::with_level(level, || nearest(&qa, &qb)).unwrap();
                 assert_eq!(got, reference, "level {level}: n {n} m {m} d {d}");
             }
             // And the integers are the cosines to quantization accuracy.
@@ -297,7 +297,7 @@ mod tests {
         // On an x86-64 CPU with AVX2 (every one this project is measured on) at least
         // the AVX2 kernel was compared with the portable one.
         #[cfg(target_arch = "x86_64")]
-        assert!(!crate::simd::Level::Avx2.supported() || checked.contains("avx2"), "{checked:?}");
+        assert!(!crate::runtime::simd::Level::Avx2.supported() || checked.contains("avx2"), "{checked:?}");
         eprintln!("int8 kernels checked against the portable loop: {checked:?}");
     }
 }

@@ -8,7 +8,7 @@ use std::arch::x86_64::*;
 use std::sync::OnceLock;
 
 use super::{Nearest, PANEL, Panels, QuantizedDescriptors, RowNearest};
-use crate::simd::Level;
+use crate::runtime::simd::Level;
 
 /// Which kernel computes the sums.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -23,7 +23,7 @@ mod zncc;
 pub use plane::PatchFrame;
 pub use zncc::kernel_name;
 
-use crate::simd::multiversion;
+use crate::runtime::simd::multiversion;
 use plane::Plane;
 use zncc::{Template, zncc_one, zncc_scores};
 

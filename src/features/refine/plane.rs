@@ -3,7 +3,7 @@
 
 use crate::encode::GrayFrame;
 use crate::geometry::Homography;
-use crate::simd::multiversion;
+use crate::runtime::simd::multiversion;
 
 /// One resolution of a frame, quantized to 8 bits.
 #[derive(Clone, Debug, PartialEq, Eq)]

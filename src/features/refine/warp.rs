@@ -48,7 +48,7 @@ pub(super) fn resample(values: &[u8], width: usize, height: usize, back: &Homogr
 /// first: how many.
 fn vector_part(padded: &[u8], w: usize, h: usize, map: RowMap, row: &mut [u8]) -> usize {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::level() >= crate::simd::Level::Avx2 {
+    if crate::runtime::simd::level() >= crate::runtime::simd::Level::Avx2 {
         // SAFETY: the level in force is one the CPU has; `padded` holds w·h + w + 4 bytes.
         // AVX-512 runs this kernel too: its gathers are no faster per pixel.
         return unsafe { x86::resample_row_avx2(padded, w, h, map, row) };
@@ -180,8 +180,8 @@ mod tests {
         let values = plane(w, h, 4);
         // Output (x, y) reads source (x + 3, y − 2).
         let back = Homography([[1.0, 0.0, 3.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]]);
-        for level in crate::simd::Level::all_supported() {
-            let out = crate::simd::with_level(level, || resample(&values, w, h, &back)).unwrap();
+        for level in crate::runtime::simd::Level::all_supported() {
+            let out = crate::runtime::simd::with_level(level, || resample(&values, w, h, &back)).unwrap();
             for y in 0..h {
                 for x in 0..w {
                     let source = (x + 3 < w && y >= 2).then(|| values[(y - 2) * w + x + 3]);
@@ -208,10 +208,12 @@ mod tests {
                 motion(45.0, 2.0, (w as f64, 0.0), 1e-2, centre),
             ];
             for back in motions {
-                let reference =
-                    crate::simd::with_level(crate::simd::Level::Scalar, || resample(&values, w, h, &back)).unwrap();
-                for level in crate::simd::Level::all_supported() {
-                    let got = crate::simd::with_level(level, || resample(&values, w, h, &back)).unwrap();
+                let reference = crate::runtime::simd::with_level(crate::runtime::simd::Level::Scalar, || {
+                    resample(&values, w, h, &back)
+                })
+                .unwrap();
+                for level in crate::runtime::simd::Level::all_supported() {
+                    let got = crate::runtime::simd::with_level(level, || resample(&values, w, h, &back)).unwrap();
                     assert_eq!(got, reference, "{level}: {w}x{h} {back:?}");
                     compared += 1;
                 }

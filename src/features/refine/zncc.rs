@@ -3,7 +3,7 @@
 
 use super::LANES;
 use super::plane::Plane;
-use crate::simd::multiversion;
+use crate::runtime::simd::multiversion;
 
 /// ZNCC of `template` (`side` × `side`) against the patches of `b` whose top-left pixel
 /// is `origin` plus an offset in `0..span` on each axis, row by row (−1 where the patch
@@ -14,7 +14,7 @@ use crate::simd::multiversion;
 /// those on demand. Every score given is the portable loop's, bit for bit.
 pub(super) fn zncc_scores(template: &Template, b: &Plane, origin: (usize, usize), span: usize) -> Option<Vec<f32>> {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::level() >= crate::simd::Level::Avx2 {
+    if crate::runtime::simd::level() >= crate::runtime::simd::Level::Avx2 {
         // SAFETY: the level in force is one the CPU has.
         return unsafe { x86::zncc_grid_avx2(template, b, origin, span) };
     }
@@ -29,7 +29,7 @@ pub(super) fn zncc_scores(template: &Template, b: &Plane, origin: (usize, usize)
 /// flat, as [`zncc_scores`] gives it.
 pub(super) fn zncc_one(template: &Template, b: &Plane, origin: (usize, usize)) -> f32 {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::level() >= crate::simd::Level::Avx2 {
+    if crate::runtime::simd::level() >= crate::runtime::simd::Level::Avx2 {
         // SAFETY: the level in force is one the CPU has.
         return unsafe { x86::zncc_one_avx2(template, b, origin) };
     }
@@ -63,7 +63,7 @@ impl Template {
 /// Which kernel `zncc_scores` runs at the SIMD level in force, for reports.
 pub fn kernel_name() -> &'static str {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::level() >= crate::simd::Level::Avx2 {
+    if crate::runtime::simd::level() >= crate::runtime::simd::Level::Avx2 {
         return "avx2 (vpmaddwd)";
     }
     "scalar"
@@ -404,9 +404,10 @@ mod tests {
                     (rng.below((96 - side - span) as u64) as usize, rng.below((80 - side - span) as u64) as usize);
                 let prepared = Template::new(template.clone(), side);
                 let reference = zncc_grid_lanes::<LANES>(&prepared, &b, origin, span).unwrap();
-                for level in crate::simd::Level::all_supported() {
-                    let got =
-                        crate::simd::with_level(level, || zncc_scores(&prepared, &b, origin, span)).unwrap().unwrap();
+                for level in crate::runtime::simd::Level::all_supported() {
+                    let got = crate::runtime::simd::with_level(level, || zncc_scores(&prepared, &b, origin, span))
+                        .unwrap()
+                        .unwrap();
                     for (k, (&g, &r)) in got.iter().zip(&reference).enumerate() {
                         // Left out only in the sub-pixel step's grid or as the last column
                         // of a width one past a register; then computed on its own.
@@ -415,7 +416,7 @@ mod tests {
                             let edge = row == 0 || row == span - 1 || (col == span - 1 && span % 8 == 1);
                             assert!(span <= 3 || edge, "{level}: score {k} of span {span} left out");
                             let origin = (origin.0 + k % span, origin.1 + k / span);
-                            crate::simd::with_level(level, || zncc_one(&prepared, &b, origin)).unwrap()
+                            crate::runtime::simd::with_level(level, || zncc_one(&prepared, &b, origin)).unwrap()
                         } else {
                             g
                         };
@@ -431,7 +432,7 @@ mod tests {
         let points: Vec<[f32; 2]> =
             (0..40).map(|_| [rng.range(5.0, 155.0) as f32, rng.range(5.0, 115.0) as f32]).collect();
         let run = |level| {
-            crate::simd::with_level(level, || {
+            crate::runtime::simd::with_level(level, || {
                 points
                     .iter()
                     .map(|&p| refine_point(&a, p, &b, [p[0] + 2.0, p[1] - 1.0], &RefineParams::default()))
@@ -439,10 +440,10 @@ mod tests {
             })
             .unwrap()
         };
-        let reference = run(crate::simd::Level::Scalar);
-        for level in crate::simd::Level::all_supported() {
+        let reference = run(crate::runtime::simd::Level::Scalar);
+        for level in crate::runtime::simd::Level::all_supported() {
             assert_eq!(run(level), reference, "{level}");
         }
-        eprintln!("refinement compared at: {:?}", crate::simd::Level::all_supported().collect::<Vec<_>>());
+        eprintln!("refinement compared at: {:?}", crate::runtime::simd::Level::all_supported().collect::<Vec<_>>());
     }
 }

@@ -297,7 +297,7 @@ impl Evt3Decoder {
     }
 }
 
-crate::simd::multiversion! {
+crate::runtime::simd::multiversion! {
     /// Splits the packed addresses into the x, y and polarity columns and returns the
     /// largest x and y (for the sensor-bounds check): one pass, built per SIMD level so
     /// that it vectorizes at the width the CPU has.
@@ -594,12 +594,12 @@ mod tests {
     /// TIME_HIGH steps forward, small steps back and rollovers, and every word type.
     #[test]
     fn chunk_decoders_match_the_word_loop() {
-        for level in crate::simd::Level::all_supported() {
-            crate::simd::with_level(level, || chunk_decoder_matches_the_word_loop(level)).unwrap();
+        for level in crate::runtime::simd::Level::all_supported() {
+            crate::runtime::simd::with_level(level, || chunk_decoder_matches_the_word_loop(level)).unwrap();
         }
     }
 
-    fn chunk_decoder_matches_the_word_loop(level: crate::simd::Level) {
+    fn chunk_decoder_matches_the_word_loop(level: crate::runtime::simd::Level) {
         eprintln!("SIMD level {}: {}", level.name(), kernel_name());
         let mut rng = crate::rng::Rng::new(7);
         for (case, vector_share) in [0.0, 0.0005, 0.02, 0.15, 0.4].into_iter().enumerate() {
@@ -691,8 +691,8 @@ mod tests {
             assert_eq!(decoder.report().trigger_events, triggers.len() as u64);
             triggers
         };
-        for level in crate::simd::Level::all_supported() {
-            let triggers = crate::simd::with_level(level, || {
+        for level in crate::runtime::simd::Level::all_supported() {
+            let triggers = crate::runtime::simd::with_level(level, || {
                 eprintln!("SIMD level {}: {}", level.name(), kernel_name());
                 decode(Evt3Decoder::new(None, OutOfSensor::Error, 0))
             })

@@ -11,11 +11,11 @@
 use std::arch::x86_64::*;
 
 use super::{ChunkOffers, MAX_WORD_RUN_CHUNKS, Registers, Scratch, TIME_HIGH_HALF_RANGE, decode_word_run};
-use crate::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
+use crate::runtime::simd::lanes32::{INTERLEAVE_HIGH, INTERLEAVE_LOW};
 
 /// Whether the CPU has what [`chunk`] uses, and the SIMD level in force allows it.
 pub(super) fn avx512_available() -> bool {
-    crate::simd::level() >= crate::simd::Level::Avx512
+    crate::runtime::simd::level() >= crate::runtime::simd::Level::Avx512
         && std::is_x86_feature_detected!("avx512f")
         && std::is_x86_feature_detected!("avx512bw")
         && std::is_x86_feature_detected!("avx512bitalg")
@@ -24,7 +24,7 @@ pub(super) fn avx512_available() -> bool {
 
 /// Whether the CPU has what [`chunk_avx2`] uses, and the SIMD level in force allows it.
 pub(super) fn avx2_available() -> bool {
-    crate::simd::level() >= crate::simd::Level::Avx2
+    crate::runtime::simd::level() >= crate::runtime::simd::Level::Avx2
         && std::is_x86_feature_detected!("avx2")
         && std::is_x86_feature_detected!("bmi2")
         && std::is_x86_feature_detected!("popcnt")

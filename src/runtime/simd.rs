@@ -219,12 +219,12 @@ macro_rules! multiversion {
                 fn avx2($($arg: $ty),*) -> $ret {
                     $imp($($arg),*)
                 }
-                match $crate::simd::level() {
+                match $crate::runtime::simd::level() {
                     // SAFETY: a level in force is one the CPU has (`Level::supported`).
-                    $crate::simd::Level::Avx512 => return unsafe { avx512($($arg),*) },
+                    $crate::runtime::simd::Level::Avx512 => return unsafe { avx512($($arg),*) },
                     // SAFETY: as above.
-                    $crate::simd::Level::Avx2 => return unsafe { avx2($($arg),*) },
-                    $crate::simd::Level::Scalar => {}
+                    $crate::runtime::simd::Level::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::runtime::simd::Level::Scalar => {}
                 }
             }
             $imp($($arg),*)
