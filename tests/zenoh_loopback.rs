@@ -91,6 +91,11 @@ fn a_subscriber_receives_what_the_daemon_computed() {
                 let m: messages::StatsMessage = serde_json::from_slice(&bytes).unwrap();
                 assert!(m.stats.events > 0 || m.stats.frames == 0);
             }
+            // A heartbeat's health beside its stats (a slow machine may see one).
+            "health" => {
+                let m: messages::HealthMessage = serde_json::from_slice(&bytes).unwrap();
+                assert_eq!(m.header.camera, "left");
+            }
             other => panic!("unexpected key {other}"),
         }
     }
