@@ -29,7 +29,7 @@ fn read_all(bytes: &[u8], format: Format, sensor: Option<SensorSize>) -> usize {
 
 /// EVT3 on a dense scene (vector words, 1.4 words an event) and a sparse one (3.8 words
 /// an event, mostly time words), against the `evt3` crate and a copy of the input; our
-/// decoder also without its AVX-512 chunk decoder.
+/// decoder also without its chunk decoders, and skipping every block undecoded.
 fn evt3(c: &mut Criterion) {
     let sensor = Some(SensorSize::new(1280, 720));
     for (name, file) in
@@ -49,6 +49,16 @@ fn evt3(c: &mut Criterion) {
         g.throughput(Throughput::Elements(count as u64));
         g.bench_function("eventpoint", |b| b.iter(|| decode(&mut out, false)));
         g.bench_function("eventpoint_word_loop_only", |b| b.iter(|| decode(&mut out, true)));
+        // What a reader that falls behind pays for the blocks it skips undecoded.
+        g.bench_function("eventpoint_skipped_undecoded", |b| {
+            b.iter(|| {
+                let mut d = Evt3Decoder::new(sensor, OutOfSensor::Error, 0);
+                d.set_keep_share(0.0);
+                out.clear();
+                d.decode(&body, 0, Path::new("bench"), &mut out).unwrap();
+                assert_eq!(d.skipped_events() as usize + out.len(), count);
+            })
+        });
         let mut sink = evt3::ColumnarEventSink::with_cd_capacity(1 << 21);
         g.bench_function("evt3_crate", |b| {
             b.iter(|| {

@@ -10,7 +10,7 @@
 //! the same run is the ingest path alone (decode + filters + ring, as fast as it goes).
 //!
 //! `cargo bench --bench rates` (about 2 minutes); `EVENTPOINT_BENCH_SECONDS` sets each
-//! run's length (default 10).
+//! run's length (default 10); `EVENTPOINT_BENCH_RATES=30,300` runs only those rates.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -57,10 +57,11 @@ fn row(name: &str, offered_mev_s: f64, s: &DaemonStats, period_ms: f64) -> Strin
     let lag = s.lag_ms.map_or("–".to_string(), |[p50, p99]| format!("{p50:.0} / {p99:.0}"));
     let wall_frames = s.wall_s * 1e3 / period_ms;
     format!(
-        "| {name} | {offered_mev_s:.2} | {:.1} ({:.0} %) | {} | {} | {} | {lag} | {:.0} / {:.0} | {:.1} | {:.1} | {:.0} | {} |",
+        "| {name} | {offered_mev_s:.2} | {:.1} ({:.0} %) | {} | {} | {} | {} | {lag} | {:.0} / {:.0} | {:.1} | {:.1} | {:.0} | {} |",
         s.frames as f64 / s.wall_s,
         100.0 * s.frames as f64 / wall_frames.max(1.0),
         s.dropped_overload,
+        s.skipped_to_keep_up + s.unread_to_keep_up,
         s.filter.thinned,
         s.filter.dropped() - s.filter.thinned,
         s.latency_p50_ms,
@@ -72,7 +73,7 @@ fn row(name: &str, offered_mev_s: f64, s: &DaemonStats, period_ms: f64) -> Strin
     )
 }
 
-const HEADER: &str = "| stream | offered Mev/s | frames/s (of the period's) | dropped | thinned | other filters | lag p50 / p99 ms | latency p50 / p99 ms | infer p50 ms | track p50 ms | peak RSS MiB | health at the end |\n|---|---|---|---|---|---|---|---|---|---|---|---|";
+const HEADER: &str = "| stream | offered Mev/s | frames/s (of the period's) | dropped | skipped undecoded (and jumped over) | thinned | other filters | lag p50 / p99 ms | latency p50 / p99 ms | infer p50 ms | track p50 ms | peak RSS MiB | health at the end |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 
 fn main() {
     let seconds: f64 = std::env::var("EVENTPOINT_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(10.0);
@@ -115,7 +116,16 @@ fn main() {
 
     let period_ms = DaemonConfig::default().slicer.period_ms;
     println!("{HEADER}");
-    for rate_mev_s in [0.05, 0.5, 5.0, 30.0, 100.0, 300.0] {
+    // EVENTPOINT_BENCH_RATES=30,300 runs only those rates (Mev/s), and no recording.
+    let chosen = std::env::var("EVENTPOINT_BENCH_RATES").ok();
+    let rates: Vec<f64> = chosen
+        .clone()
+        .ok_or(())
+        .map(|r| {
+            r.split(',').map(|v| v.trim().parse().expect("EVENTPOINT_BENCH_RATES: Mev/s, comma-separated")).collect()
+        })
+        .unwrap_or_else(|_| vec![0.05, 0.5, 5.0, 30.0, 100.0, 300.0]);
+    for rate_mev_s in rates {
         let mut c = DaemonConfig::default();
         c.camera.name = "bench".into();
         c.source.path = file.clone();
@@ -127,10 +137,13 @@ fn main() {
         let s = run_for(&c, seconds);
         println!("{}", row("simulated 1280x720", rate_mev_s, &s, period_ms));
         for note in &s.notes {
-            println!("|   note: {note} |||||||||||");
+            println!("|   note: {note} ||||||||||||");
         }
     }
 
+    if chosen.is_some() {
+        return;
+    }
     println!("\nreal recordings at real time, default configuration (event-clock slicer, as `eventpoint run`):\n");
     println!("{HEADER}");
     let data = common::real_data();
@@ -148,7 +161,7 @@ fn main() {
     for (name, sensor) in files {
         let path: PathBuf = data.join(name);
         if !path.is_file() {
-            println!("| {name} | (not found under {}) |||||||||||", data.display());
+            println!("| {name} | (not found under {}) ||||||||||||", data.display());
             continue;
         }
         let mut c = DaemonConfig::default();
@@ -162,7 +175,7 @@ fn main() {
         let offered = s.events as f64 / span_s.max(1e-3) / 1e6;
         println!("{}", row(name, offered, &s, period_ms));
         for note in &s.notes {
-            println!("|   note: {note} |||||||||||");
+            println!("|   note: {note} ||||||||||||");
         }
     }
 }

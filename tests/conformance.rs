@@ -168,6 +168,54 @@ fn evt3_chunk_decoder_and_word_loop_agree_on_real_recordings() {
     }
 }
 
+/// A reader keeping up with a fast sensor: decoding a share of the blocks gives exactly
+/// the full decode's events of those blocks, the skipped ones counted to the event; after
+/// a jump over unread bytes it finds its footing and then gives exactly the full
+/// decode's events from there on, on both real EVT3 recordings.
+#[test]
+fn evt3_skipping_and_jumping_keep_every_decoded_event_exact() {
+    use eventpoint::formats::OutOfSensor;
+    use eventpoint::formats::evt3::Evt3Decoder;
+    use std::path::Path;
+    let sensor = Some(SensorSize::new(1280, 720));
+    for file in ["imx636_sky_evt3.raw", "gen41_street_evt3.raw"] {
+        let body = common::raw_body(&common::real_data().join("prophesee").join(file));
+        let decode = |share: f64| {
+            let mut d = Evt3Decoder::new(sensor, OutOfSensor::Error, 0);
+            d.set_keep_share(share);
+            let mut out = eventpoint::EventBatch::default();
+            d.decode(&body, 0, Path::new(file), &mut out).unwrap();
+            (out, d.skipped_events())
+        };
+        let (full, none_skipped) = decode(1.0);
+        assert_eq!(none_skipped, 0);
+        let (part, skipped) = decode(0.3);
+        assert_eq!(part.len() as u64 + skipped, full.len() as u64, "{file}: every event decoded or counted");
+        let share = part.len() as f64 / full.len() as f64;
+        assert!((0.2..0.4).contains(&share), "{file}: {share:.3} of the events decoded at a share of 0.3");
+        // Every decoded event is the full decode's, in order.
+        let mut k = 0;
+        for i in 0..part.len() {
+            while (full.t_us[k], full.x[k], full.y[k], full.p[k]) != (part.t_us[i], part.x[i], part.y[i], part.p[i]) {
+                k += 1;
+                assert!(k < full.len(), "{file}: decoded event {i} is not in the full decode");
+            }
+            k += 1;
+        }
+        // A jump from a third of the file to two thirds.
+        let (a, b) = ((body.len() / 3) & !1, (2 * body.len() / 3) & !1);
+        let mut d = Evt3Decoder::new(sensor, OutOfSensor::Error, 0);
+        let mut before = eventpoint::EventBatch::default();
+        d.decode(&body[..a], 0, Path::new(file), &mut before).unwrap();
+        d.lose_footing();
+        let mut after = eventpoint::EventBatch::default();
+        d.decode(&body[b..], b as u64, Path::new(file), &mut after).unwrap();
+        assert!(after.len() > full.len() / 10, "{file}: {} events after the jump", after.len());
+        let tail = full.slice(full.len() - after.len()..full.len());
+        assert_eq!((&after.t_us, &after.x, &after.y, &after.p), (&tail.t_us, &tail.x, &tail.y, &tail.p), "{file}");
+    }
+}
+
 #[test]
 fn what_was_skipped_is_reported() {
     let dir = common::real_data();

@@ -211,7 +211,7 @@ fn the_stats_heartbeat_beats_without_frames() {
 }
 
 /// A burst past the event-rate budget, seen by a subscriber of the health topic: the
-/// heartbeats during it say `degraded` (events thinned, named), none says `overloaded`,
+/// heartbeats during it say `degraded` (events thinned or skipped, named), none says `overloaded`,
 /// and the quiet after it is `ok` again within a second.
 #[test]
 fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
@@ -240,7 +240,10 @@ fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
     c.zenoh =
         ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
     let stats = daemon::run(&c, &daemon::Shutdown::new(), |_| {}).unwrap();
-    assert!(stats.filter.thinned > 50_000, "the burst was thinned: {:?}", stats.filter);
+    // Thinned by the budget, most of it already by the reader, which skips undecoded the
+    // blocks the budget would thin.
+    let shed = stats.filter.thinned + stats.skipped_to_keep_up;
+    assert!(shed > 50_000 && stats.skipped_to_keep_up > 0, "the burst was thinned: {stats:?}");
     let mut states = Vec::new();
     while let Ok(Some(sample)) = health.recv_timeout(Duration::from_millis(300)) {
         let m: messages::HealthMessage = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
@@ -252,7 +255,8 @@ fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
     assert!(states.iter().all(|h| h.state != HealthState::Overloaded), "{named:#?}");
     let degraded: Vec<usize> = (0..states.len()).filter(|&i| states[i].state == HealthState::Degraded).collect();
     let (first, last) = (degraded[0], *degraded.last().expect("the burst degrades"));
-    assert!(states[first].reasons.iter().any(|r| r.contains("thinned to the rate budget")), "{named:#?}");
+    let shedding = |r: &String| r.contains("thinned to the rate budget") || r.contains("skipped undecoded");
+    assert!(states[first].reasons.iter().any(shedding), "{named:#?}");
     // One run of degraded heartbeats: the 0.6 s burst and at most a second after it.
     assert_eq!(degraded.len(), last - first + 1, "{named:#?}");
     assert!(degraded.len() <= 8, "{named:#?}");

@@ -343,6 +343,17 @@ pub(super) fn run(
     s.recording = recording;
     s.notes = s.slicer.notes(&config.slicer.config(sensor));
     s.notes.extend(s.filter.notes());
+    if s.skipped_to_keep_up + s.unread_to_keep_up > 0 {
+        let offered = s.events + s.skipped_to_keep_up + s.unread_to_keep_up;
+        let share = |n: u64| 100.0 * n as f64 / offered as f64;
+        s.notes.push(format!(
+            "{} of ~{offered} events ({:.1} %) skipped undecoded and ~{} ({:.1} %) jumped over unread to keep up with the sensor's clock (a stream faster than this host decodes, or than the rate budget)",
+            s.skipped_to_keep_up,
+            share(s.skipped_to_keep_up),
+            s.unread_to_keep_up,
+            share(s.unread_to_keep_up),
+        ));
+    }
     drop(network);
     for loss in s.decode.losses() {
         tracing::warn!(source = %config.source.path.display(), "{loss}");
@@ -382,7 +393,13 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
     }
     let (source, sensor) = match config.source.kind {
         SourceKind::File => {
-            let file = FileSource::new(&config.source).map_err(DaemonError::Config)?;
+            // The budget holds per second of wall time, the pace the reader keeps; the
+            // reader skips blocks only for a budget that thins at random, as skipping does.
+            let budget_mev_s = match config.filter.thinning {
+                crate::filter::Thinning::Random => config.filter.max_rate_mev_s,
+                _ => 0.0,
+            };
+            let file = FileSource::new(&config.source, budget_mev_s).map_err(DaemonError::Config)?;
             let sensor = file.sensor()?;
             (Source::File(file), sensor)
         }

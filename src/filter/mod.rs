@@ -53,7 +53,7 @@ impl Default for FilterSection {
     fn default() -> Self {
         Self {
             roi: Vec::new(),
-            max_rate_mev_s: 30.0,
+            max_rate_mev_s: 20.0,
             thinning: Thinning::Random,
             hot_pixels: true,
             hot_pixel_rate_hz: 500.0,

@@ -319,6 +319,20 @@ pub(crate) trait Decoder: Send {
     fn ros_offset_ns(&self) -> Option<i64> {
         None
     }
+    /// Decodes only `share` of the input from now on, skipping the rest undecoded
+    /// (counted in [`Decoder::skipped_events`]); `false` where the format cannot skip.
+    fn set_keep_share(&mut self, _share: f64) -> bool {
+        false
+    }
+    /// Events skipped undecoded so far.
+    fn skipped_events(&self) -> u64 {
+        0
+    }
+    /// Jumps over up to `bytes` of the input unread, to go on where the stream is
+    /// now: returns the bytes jumped over (`None` where the format cannot jump).
+    fn jump(&mut self, _bytes: u64) -> Result<Option<u64>, ReadError> {
+        Ok(None)
+    }
 }
 
 /// A streaming reader over one event file of any supported format.
@@ -459,6 +473,29 @@ impl EventReader {
     /// How many events [`EventReader::next_batch`] decodes at most.
     pub fn batch_events(&self) -> usize {
         self.batch_events
+    }
+
+    /// Decodes only `share` (0 to 1) of the input from now on, spread evenly through it,
+    /// and skips the rest undecoded, counting its events ([`EventReader::skipped_events`]):
+    /// how a reader keeps up with a sensor faster than it can decode. `false` where the
+    /// format cannot skip (every event is then decoded). EVT 3.0 skips blocks of ~1000 words.
+    pub fn set_keep_share(&mut self, share: f64) -> bool {
+        self.decoder.set_keep_share(share)
+    }
+
+    /// Events skipped undecoded so far ([`EventReader::set_keep_share`]).
+    pub fn skipped_events(&self) -> u64 {
+        self.decoder.skipped_events()
+    }
+
+    /// Jumps over up to `bytes` of the input unread and unscanned (the events in them
+    /// are not known, only the bytes), then finds its footing again in the stream:
+    /// what a reader far behind a sensor does when even skipping blocks cannot catch
+    /// up. Returns the bytes jumped over, `None` where the format cannot jump (EVT 3.0
+    /// can: it resumes decoding once a TIME_HIGH, an ADDR_Y and a VECT_BASE_X have set
+    /// its registers again, the events before that skipped and counted).
+    pub fn jump(&mut self, bytes: u64) -> Result<Option<u64>, ReadError> {
+        self.decoder.jump(bytes)
     }
 
     /// Reads every remaining event into one batch.

@@ -127,6 +127,21 @@ impl ByteSource {
         Ok(a)
     }
 
+    /// Skips up to `n` bytes, fewer where the input ends first; returns how many.
+    pub fn skip_up_to(&mut self, n: u64) -> Result<u64, ReadError> {
+        let mut left = n;
+        while left > 0 {
+            let want = left.min(CHUNK_BYTES as u64) as usize;
+            let got = self.peek(want)?.len().min(want);
+            if got == 0 {
+                break;
+            }
+            self.consume(got);
+            left -= got as u64;
+        }
+        Ok(n - left)
+    }
+
     /// Skips exactly `n` bytes, or fails with a truncation error.
     pub fn skip(&mut self, n: u64, what: &str) -> Result<(), ReadError> {
         let at = self.offset;

@@ -61,9 +61,21 @@ impl HealthMonitor {
         let mut degraded = Vec::new();
         // Counters whose growth over the period marks trouble: (the count now, before,
         // whether it means a loss, what it counts).
-        let counters: [(u64, u64, bool, &str); 7] = [
+        let counters: [(u64, u64, bool, &str); 9] = [
             (now.dropped_overload, b.dropped_overload, true, "frames dropped at the inference queue"),
             (now.filter.thinned, b.filter.thinned, false, "events thinned to the rate budget (a burst)"),
+            (
+                now.skipped_to_keep_up,
+                b.skipped_to_keep_up,
+                false,
+                "events skipped undecoded to keep up with the sensor (a burst)",
+            ),
+            (
+                now.unread_to_keep_up,
+                b.unread_to_keep_up,
+                false,
+                "events (estimated) jumped over unread to keep up with the sensor (a burst)",
+            ),
             // Not `overwritten`: the ring overwrites its oldest events all the time once full.
             (
                 now.ring.late_queries,

@@ -90,6 +90,14 @@ pub struct QueueDepths {
 pub struct DaemonStats {
     /// Events read from the source.
     pub events: u64,
+    /// Events a paced replay skipped undecoded, to keep up with the sensor's clock or
+    /// because the rate budget would have thinned them anyway (not in `events`).
+    #[serde(default)]
+    pub skipped_to_keep_up: u64,
+    /// Events estimated in the bytes a paced replay jumped over unread, when it fell
+    /// behind even skipping blocks (an estimate: bytes × the stream's events per byte).
+    #[serde(default)]
+    pub unread_to_keep_up: u64,
     /// Published frames that reached the tracker.
     pub frames: u64,
     /// Published frames dropped at the inference queue (overload).
@@ -249,7 +257,8 @@ impl StatsBoard {
     pub fn snapshot(&self) -> DaemonStats {
         let mut s = self.counters.lock().expect("stats lock").clone();
         let source = self.source.snapshot();
-        (s.events, s.decode, s.packets) = (source.events, source.decode, source.packets);
+        (s.events, s.skipped_to_keep_up, s.unread_to_keep_up, s.decode, s.packets) =
+            (source.events, source.skipped_to_keep_up, source.unread_to_keep_up, source.decode, source.packets);
         let recent = self.latencies.lock().expect("latencies lock");
         ([s.latency_p50_ms, s.latency_p99_ms], s.stages) = recent.summary();
         s.lag_ms = recent.lag();

@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 
-use super::SourceCounters;
-use super::{Arrival, Ingest, SourceSection};
+use super::keep_up::KeepUp;
+use super::{Arrival, Ingest, SourceCounters, SourceSection};
 use crate::events::SensorSize;
 use crate::events::{CLOCK_JUMP_AHEAD_US, CLOCK_RESET_BACK_US};
 use crate::formats::{EventReader, ReadError, ReadOptions};
@@ -27,9 +27,10 @@ const PACED_BATCH_EVENTS: usize = 8192;
 /// The most events a paced batch grows to.
 const MAX_PACED_BATCH_EVENTS: usize = 1 << 20;
 
-/// Longest stretch of event time one paced batch carries: a sparse scene's 8192 events
+/// Longest stretch of wall time one paced batch carries: a sparse scene's 8192 events
 /// may span 70 ms, which would reach the slicer as one burst of several frames (and
 /// overflow the frame queue) where a camera delivers a packet every millisecond or so.
+/// In wall time, so that a replay ×100 is not cut into pieces of 10 µs.
 const PACED_BATCH_SPAN_US: i64 = 1000;
 
 /// An event file to replay.
@@ -39,11 +40,15 @@ pub struct FileSource {
     looped: bool,
     /// Wall seconds per event second; 0 for as fast as it reads.
     wall_per_event_s: f64,
+    /// The rate budget, million events per second of wall time (0: none).
+    budget_mev_s: f64,
 }
 
 impl FileSource {
-    /// The file of a validated `[source]`.
-    pub fn new(section: &SourceSection) -> Result<Self, String> {
+    /// The file of a validated `[source]`, under a rate budget of `budget_mev_s`
+    /// million events per second of wall time (0: none): a paced replay skips blocks
+    /// undecoded that the budget would thin anyway, and those it cannot decode in time.
+    pub fn new(section: &SourceSection, budget_mev_s: f64) -> Result<Self, String> {
         let wall_per_event_s = section.speed.wall_per_event_s()?;
         let read = ReadOptions {
             format: section.format,
@@ -52,7 +57,7 @@ impl FileSource {
             batch_events: if wall_per_event_s > 0.0 { PACED_BATCH_EVENTS } else { ReadOptions::default().batch_events },
             ..ReadOptions::default()
         };
-        Ok(Self { path: section.path.clone(), read, looped: section.looped, wall_per_event_s })
+        Ok(Self { path: section.path.clone(), read, looped: section.looped, wall_per_event_s, budget_mev_s })
     }
 
     /// The file.
@@ -66,7 +71,7 @@ impl FileSource {
     }
 
     /// Reads the file (every pass, when looped) into `out` until its end or `shutdown`;
-    /// counts events and the reader's repairs on `counters`.
+    /// counts events, those skipped to keep up, and the reader's repairs on `counters`.
     pub fn run(
         self,
         out: &mpsc::Sender<Ingest>,
@@ -75,8 +80,20 @@ impl FileSource {
     ) -> Result<(), ReadError> {
         let (mut t0, mut shift_us) = (None::<i64>, 0i64);
         let mut paced_from = None::<(Instant, i64)>;
+        let mut keep_up = KeepUp::new(self.budget_mev_s, self.wall_per_event_s);
+        // Events handed on and skipped undecoded, over every pass.
+        let (mut offered, mut skipped_before, mut unread_estimate) = (0u64, 0u64, 0u64);
+        // Sensor time a jump wanted past the end of the file.
+        let mut jumped_past_end_us = 0i64;
+        let mut batch_events = self.read.batch_events;
+        // A paced batch's span in event time.
+        let span_us = (PACED_BATCH_SPAN_US as f64 / self.wall_per_event_s.max(1e-9)).round() as i64;
         loop {
             let mut reader = EventReader::open(&self.path, &self.read)?;
+            // A looped pass goes on at the share and batch size the last one ended with.
+            let can_skip = self.wall_per_event_s > 0.0 && reader.set_keep_share(keep_up.share());
+            reader.set_batch_events(batch_events);
+            keep_up.new_pass();
             let mut last = None::<i64>;
             loop {
                 let mut batch = crate::events::EventBatch::with_capacity(reader.batch_events());
@@ -84,7 +101,7 @@ impl FileSource {
                     break;
                 }
                 if self.wall_per_event_s > 0.0 {
-                    reader.set_batch_events(paced_batch_events(&batch, reader.batch_events()));
+                    reader.set_batch_events(paced_batch_events(&batch, reader.batch_events(), span_us));
                 }
                 batch.shift_time(shift_us);
                 let newest = *batch.t_us.last().expect("non-empty batch");
@@ -100,35 +117,61 @@ impl FileSource {
                 last = Some(newest);
                 let paced = paced_from.filter(|_| self.wall_per_event_s > 0.0);
                 let pieces = match paced {
-                    Some(_) => split_by_span(batch, PACED_BATCH_SPAN_US),
+                    Some(_) => split_by_span(batch, span_us),
                     None => vec![batch],
                 };
                 for piece in pieces {
                     // Paced on the event clock: a piece is due when its last event is (and
                     // a reader that falls behind sends it late: the frames' lag says so).
-                    let made_at = paced.map(|(wall, first)| {
-                        let newest = *piece.t_us.last().expect("non-empty piece");
+                    let newest = *piece.t_us.last().expect("non-empty piece");
+                    let events = piece.len() as u64;
+                    let skipped = skipped_before + reader.skipped_events();
+                    offered += events;
+                    let mut made_at = None;
+                    if let Some((wall, first)) = paced {
                         let due =
                             Duration::from_secs_f64(((newest - first) as f64 * 1e-6 * self.wall_per_event_s).max(0.0));
-                        if let Some(wait) = due.checked_sub(wall.elapsed()) {
+                        let elapsed = wall.elapsed();
+                        if can_skip {
+                            let (now, late) = (Instant::now(), elapsed.saturating_sub(due));
+                            if let Some(share) = keep_up.after_piece(now, late, offered + skipped, newest) {
+                                reader.set_keep_share(share);
+                            }
+                            let position = reader.position();
+                            if let Some(jump) = keep_up.jump(now, late, position, offered + skipped, newest) {
+                                let jumped = reader.jump(jump.bytes)?.unwrap_or(0);
+                                unread_estimate += (jump.bytes as f64 * jump.events_per_byte).round() as u64;
+                                // Past the end of a looped file: the next pass starts as
+                                // much later.
+                                jumped_past_end_us += ((jump.bytes - jumped) as f64 / jump.bytes_per_us) as i64;
+                            }
+                        }
+                        if let Some(wait) = due.checked_sub(elapsed) {
                             std::thread::sleep(wait);
                         }
-                        wall + due
-                    });
-                    let events = piece.len() as u64;
+                        made_at = Some(wall + due);
+                    }
                     let arrival = Arrival { batch: piece, ros_offset_ns: reader.ros_offset_ns(), made_at };
                     if out.blocking_send(Ingest::Events(arrival)).is_err() {
                         // The stages have stopped (an error, reported by them).
                         return Ok(());
                     }
-                    counters.update(|c| c.events += events);
+                    counters.update(|c| {
+                        c.events += events;
+                        c.skipped_to_keep_up = skipped;
+                        c.unread_to_keep_up = unread_estimate;
+                    });
                 }
             }
+            skipped_before += reader.skipped_events();
+            batch_events = reader.batch_events();
             let report = reader.report();
             counters.update(|c| c.decode = report);
             match (self.looped, last, t0) {
                 // `end` is already shifted: the next pass starts right after it.
-                (true, Some(end), Some(start)) if !shutdown.is_triggered() => shift_us = end - start + 1,
+                (true, Some(end), Some(start)) if !shutdown.is_triggered() => {
+                    shift_us = end - start + 1 + std::mem::take(&mut jumped_past_end_us);
+                }
                 _ => return Ok(()),
             }
         }
@@ -136,17 +179,20 @@ impl FileSource {
 }
 
 /// The next paced batch's size after `batch`, read with `batch_events`: doubled while a
-/// full batch spans under a quarter of [`PACED_BATCH_SPAN_US`], halved while one spans
-/// more (it is then cut into pieces, a copy), between [`PACED_BATCH_EVENTS`] and [`MAX_PACED_BATCH_EVENTS`].
-fn paced_batch_events(batch: &crate::events::EventBatch, batch_events: usize) -> usize {
-    let span_us = match (batch.t_us.first(), batch.t_us.last()) {
+/// batch spans under a quarter of `span_us` (of event time: [`PACED_BATCH_SPAN_US`] of
+/// wall time at the replay's pace), halved while one spans more
+/// (it is then cut into pieces, a copy), between [`PACED_BATCH_EVENTS`] and
+/// [`MAX_PACED_BATCH_EVENTS`]. By span alone, not by how full the batch came: a reader
+/// may give fewer events than asked (EVT 3.0 reads words, of which an event takes 1–4,
+/// and skips blocks when it keeps up by decoding fewer).
+fn paced_batch_events(batch: &crate::events::EventBatch, batch_events: usize, span_us: i64) -> usize {
+    let spans_us = match (batch.t_us.first(), batch.t_us.last()) {
         (Some(first), Some(last)) => last - first,
         _ => return batch_events,
     };
-    let full = batch.len() >= batch_events;
-    let next = if full && span_us < PACED_BATCH_SPAN_US / 4 {
+    let next = if spans_us < span_us / 4 {
         batch_events * 2
-    } else if span_us > PACED_BATCH_SPAN_US {
+    } else if spans_us > span_us {
         batch_events / 2
     } else {
         batch_events
@@ -182,12 +228,13 @@ mod tests {
     fn paced_batches_grow_in_a_burst_and_shrink_after_it() {
         let dense: EventBatch =
             (0..8192).map(|k| crate::events::Event { t_us: k / 100, x: 0, y: 0, on: true }).collect();
-        assert_eq!(paced_batch_events(&dense, 8192), 16_384, "82 µs of events: read more at once");
+        assert_eq!(paced_batch_events(&dense, 8192, 1000), 16_384, "82 µs of events: read more at once");
         let sparse: EventBatch = (0..8192).map(|k| crate::events::Event { t_us: k, x: 0, y: 0, on: true }).collect();
-        assert_eq!(paced_batch_events(&sparse, 65_536), 32_768, "8 ms of events: read fewer");
-        assert_eq!(paced_batch_events(&sparse, 8192), 8192, "never below the first size");
-        let short = dense.slice(0..100);
-        assert_eq!(paced_batch_events(&short, 8192), 8192, "a batch the file ended: no growth");
+        assert_eq!(paced_batch_events(&sparse, 65_536, 1000), 32_768, "8 ms of events: read fewer");
+        assert_eq!(paced_batch_events(&sparse, 8192, 1000), 8192, "never below the first size");
+        let fewer = dense.slice(0..100);
+        assert_eq!(paced_batch_events(&fewer, 8192, 1000), 16_384, "fewer events than asked, as briefly: read more");
+        assert_eq!(paced_batch_events(&dense, 1 << 20, 1000), 1 << 20, "never past the largest size");
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! - [`ros2`]: a ROS 2 camera's `EventPacket` topic over rmw_zenoh.
 
 pub mod file;
+pub mod keep_up;
 #[cfg(feature = "zenoh")]
 pub mod ros2;
 pub mod wire;
@@ -71,6 +72,12 @@ pub struct PacketCounts {
 pub struct SourceCounts {
     /// Events handed on.
     pub events: u64,
+    /// Events a paced replay skipped undecoded to keep up with the sensor's clock, or
+    /// because the rate budget would have thinned them anyway.
+    pub skipped_to_keep_up: u64,
+    /// Events estimated in the bytes a paced replay jumped over unread, when it fell
+    /// behind even skipping (from the bytes and the stream's events per byte).
+    pub unread_to_keep_up: u64,
     /// What the reader (or a ROS 2 stream's decoder) repaired or skipped.
     pub decode: DecodeReport,
     /// A zenoh or ROS 2 source's packets, by key.

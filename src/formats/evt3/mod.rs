@@ -95,6 +95,16 @@ pub struct Evt3Decoder {
     chunk_offers: Option<ChunkOffers>,
     /// EXT_TRIGGER edges not yet taken.
     triggers: PendingTriggers,
+    /// The share of blocks decoded; the others are skipped undecoded (counted).
+    keep_share: f64,
+    /// Blocks owed to decoding: grows by `keep_share` a block, and a block is decoded
+    /// when it reaches one, so the decoded blocks are spread evenly through the stream.
+    keep_credit: f64,
+    /// CD events in the blocks skipped.
+    skipped_events: u64,
+    /// After a jump over unread words: the registers not set again yet (TIME_HIGH,
+    /// ADDR_Y, VECT_BASE_X), and blocks are skipped until they are.
+    footing: Option<skip::Footing>,
 }
 
 impl Evt3Decoder {
@@ -119,6 +129,10 @@ impl Evt3Decoder {
             scratch,
             chunk_offers: ChunkOffers::for_this_cpu(),
             triggers: PendingTriggers::default(),
+            keep_share: 1.0,
+            keep_credit: 0.0,
+            skipped_events: 0,
+            footing: None,
         }
     }
 
@@ -181,6 +195,16 @@ impl Evt3Decoder {
                         )
                     };
                 }
+            }
+            if self.footing.is_some() && self.find_footing(block) {
+                continue;
+            }
+            if self.keep_share < 1.0 {
+                self.keep_credit += self.keep_share;
+                if self.keep_credit < 1.0 && self.skip_block(block).is_some() {
+                    continue;
+                }
+                self.keep_credit = (self.keep_credit - 1.0).max(0.0);
             }
             let n = self.decode_block(block, offset + (k * 2 * BLOCK_WORDS) as u64, path)?;
             let s = &self.scratch;
@@ -488,6 +512,7 @@ fn decode_word_run(r: &mut Registers, s: &mut Scratch, bytes: &[u8], n: &mut usi
     (*n, *tally) = (slot, counts);
 }
 
+mod skip;
 mod writer;
 #[cfg(target_arch = "x86_64")]
 mod x86;
@@ -545,6 +570,21 @@ impl Decoder for Evt3FileDecoder {
 
     fn take_triggers(&mut self) -> Vec<Trigger> {
         self.words.take_triggers()
+    }
+
+    fn set_keep_share(&mut self, share: f64) -> bool {
+        self.words.set_keep_share(share);
+        true
+    }
+
+    fn skipped_events(&self) -> u64 {
+        self.words.skipped_events()
+    }
+
+    fn jump(&mut self, bytes: u64) -> Result<Option<u64>, ReadError> {
+        let jumped = self.src.skip_up_to(bytes & !1)?;
+        self.words.lose_footing();
+        Ok(Some(jumped))
     }
 }
 
