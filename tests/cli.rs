@@ -470,6 +470,41 @@ fn a_forced_simd_level_is_checked_before_the_command_runs() {
     }
 }
 
+/// `eval tracks`: the feature-age table of the same runs, per sequence and over all.
+#[test]
+fn eval_tracks_tables_the_feature_age() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("daemon.toml");
+    std::fs::write(
+        &config,
+        "[source]\npath = \"replaced\"\nspeed = \"max\"\n[inference]\nmodel = \"models/eventpoint.onnx\"\noverload = \"block\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("tracks");
+    let (config, out_arg) = (config.to_str().unwrap(), out.to_str().unwrap());
+    let table = ok(&[
+        "eval",
+        "tracks",
+        "--config",
+        config,
+        "--out",
+        out_arg,
+        "--texture",
+        "shapes",
+        "--motion",
+        "translation",
+        "--speed",
+        "250",
+        "--sensor",
+        "240x180",
+        "--duration-ms",
+        "300",
+    ]);
+    assert!(table.contains("| shapes translation 250 px/s |") && table.contains("| **all** |"), "{table}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("tracks.json")).unwrap()).unwrap();
+    assert_eq!(json.as_array().unwrap().len(), 1, "{json}");
+}
+
 /// `eval track` runs the daemon on each sequence and scores what it publishes: the
 /// shipped model tracks slow translation and rotation of the shapes scene, every pair
 /// is in the summaries, and bad input names the file.
@@ -523,6 +558,16 @@ fn eval_track_scores_every_published_homography() {
             .filter(|p| p["method"] == "eventpoint" && p["sequence"] == k && p["reference"] == "previous")
             .count();
         assert_eq!(to_previous as u64, frames - 1, "every frame after the first is scored");
+    }
+    // Each sequence's feature age at 5 and 3 px: the stricter threshold never ages more,
+    // and slow shapes keep some tracks.
+    for s in sequences {
+        let age = |i: usize, key: &str| s["feature_age"][i][key].as_f64().unwrap();
+        assert_eq!((age(0, "threshold_px"), age(1, "threshold_px")), (5.0, 3.0), "{s}");
+        assert!(s["feature_age"][0]["seeds"].as_u64().unwrap() > 50, "{s}");
+        assert!(age(1, "expected_feature_age") <= age(0, "expected_feature_age"), "{s}");
+        assert!(age(0, "expected_feature_age") <= age(0, "feature_age") && age(0, "feature_age") <= 1.0, "{s}");
+        assert!(age(0, "expected_feature_age") > 0.05, "{s}");
     }
     // The baselines see the same windows: one pair per published frame after the first.
     let daemon_pairs = pairs.iter().filter(|p| p["method"] == "eventpoint" && p["reference"] == "previous").count();

@@ -29,6 +29,10 @@ enum Protocol {
     /// The daemon itself (its config file, pacing, slicer, model, tracker) over simulated
     /// sequences; every published homography scored against the truth.
     Track(TrackArgs),
+    /// Feature age of the daemon's tracks on the same sequences as `track`: how long a
+    /// track seeded at the first frame's keypoints stays within 5 (and 3) px of its point,
+    /// over the time the point stays in view (the Event Camera / EDS benchmark's measure).
+    Tracks(TrackArgs),
     /// The paper's stereo protocol on DSEC sequences (Sec. 4.2): left ↔ right matches
     /// scored by the ground-truth disparity at σ = 3, 6, 9 px. Needs the `dsec` feature.
     Dsec(DsecArgs),
@@ -313,7 +317,8 @@ pub fn run(args: Args) -> Result<()> {
     match args.protocol {
         Protocol::Planar(a) => planar(a),
         Protocol::Rpg(a) => rpg(a),
-        Protocol::Track(a) => track(a),
+        Protocol::Track(a) => track(a, false),
+        Protocol::Tracks(a) => track(a, true),
         Protocol::Dsec(a) => dsec(a),
         Protocol::Ncaltech(a) => ncaltech(a),
         Protocol::Denoise(a) => denoise(a),
@@ -459,7 +464,8 @@ fn textures(names: &[String]) -> Vec<TextureSource> {
     names.iter().map(|t| TextureSource::from_name(t)).collect()
 }
 
-fn track(args: TrackArgs) -> Result<()> {
+/// `eval track`, or with `feature_age` `eval tracks` (the same runs, the tracks' table).
+fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
     let mut config = DaemonConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
     if let Some(model) = &args.model {
         config.inference.model = Some(model.clone());
@@ -525,6 +531,16 @@ fn track(args: TrackArgs) -> Result<()> {
     bar.finish_and_clear();
     let _ = std::fs::remove_file(&scratch);
     let result = result?;
+    if feature_age {
+        let table = eventpoint::eval::feature_age::markdown(&result.sequences);
+        print!("{table}");
+        std::fs::write(args.out.join("tracks.md"), &table)?;
+        let ages: Vec<_> =
+            result.sequences.iter().map(|r| (r.texture.name(), r.motion, r.speed_px_s, r.feature_age)).collect();
+        std::fs::write(args.out.join("tracks.json"), serde_json::to_string_pretty(&ages)?)?;
+        println!("saved {}", args.out.join("tracks.{md,json}").display());
+        return Ok(());
+    }
     let table = eventpoint::eval::track::markdown(&result, args.precision_px);
     print!("{table}");
     std::fs::write(args.out.join("track.md"), &table)?;

@@ -13,6 +13,7 @@ pub mod corners;
 pub mod denoise;
 #[cfg(feature = "dsec")]
 pub mod dsec;
+pub mod feature_age;
 pub mod metrics;
 pub mod ncaltech;
 pub mod planar;

@@ -195,6 +195,8 @@ pub struct SequenceRecord {
     pub frames_due: u64,
     /// The daemon's counters and latencies.
     pub daemon: DaemonStats,
+    /// How long its tracks held, at 5 and at 3 px ([`super::feature_age`]).
+    pub feature_age: [super::feature_age::FeatureAge; 2],
 }
 
 /// Averages over a group of pairs.
@@ -394,6 +396,7 @@ pub fn evaluate(
             events,
             frames_due: (protocol.duration_ms as f64 / period_ms).floor() as u64,
             daemon: stats,
+            feature_age: [5.0, 3.0].map(|px| super::feature_age::feature_age(&scene, &results, px)),
         };
         progress(index, &record);
         sequences.push(record);

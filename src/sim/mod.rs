@@ -46,6 +46,16 @@ impl TextureSource {
             Err(_) => Self::Image(PathBuf::from(name)),
         }
     }
+
+    /// A short name for tables: the procedural kind, or the image's file stem.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Procedural(kind) => {
+                clap::ValueEnum::to_possible_value(kind).map_or("procedural".into(), |v| v.get_name().to_string())
+            }
+            Self::Image(path) => path.file_stem().map_or("image".into(), |s| s.to_string_lossy().into_owned()),
+        }
+    }
 }
 
 /// Everything that defines a simulated recording. In TOML (see `config/sim/`), every

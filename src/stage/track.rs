@@ -101,6 +101,57 @@ struct StepFrame {
     origin: Vec<Option<usize>>,
 }
 
+/// A keypoint no match carried a track to takes the track of the previous frame's
+/// keypoint the pair's homography carries this close to it, pixels ...
+const LINK_PX: f32 = 4.0;
+
+/// ... when their descriptors are at least this similar (cosine).
+const LINK_MIN_SIMILARITY: f32 = 0.5;
+
+/// Links the keypoints of `current` that no match carried a track to (`u64::MAX` in
+/// `track_ids`) to the tracks of the previous frame's keypoints that none continued:
+/// each such previous keypoint, carried into this frame by `h` (previous → current), takes
+/// the nearest unlinked keypoint within [`LINK_PX`] whose descriptor agrees with its own
+/// ([`LINK_MIN_SIMILARITY`]), strongest first. Matching keeps only unambiguous pairs (a
+/// ratio test, mutual nearest neighbours), which a repetitive texture rarely gives; the
+/// frame's homography says where the point went, and the descriptor that it is the same.
+fn link_by_homography(prev: &TrackedFrame, current: &Features, h: &Homography, track_ids: &mut [u64]) {
+    use crate::features::matching::Descriptors;
+    let (Descriptors::Float(a), Descriptors::Float(b)) = (&prev.features.descriptors, &current.descriptors) else {
+        return;
+    };
+    let continued: std::collections::HashSet<u64> = track_ids.iter().copied().filter(|&id| id != u64::MAX).collect();
+    // Unlinked keypoints of this frame by cell of LINK_PX.
+    let cell = |x: f32, y: f32| ((x / LINK_PX).floor() as i64, (y / LINK_PX).floor() as i64);
+    let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = std::collections::HashMap::new();
+    for (j, k) in current.keypoints.iter().enumerate().filter(|&(j, _)| track_ids[j] == u64::MAX) {
+        grid.entry(cell(k.x, k.y)).or_default().push(j);
+    }
+    for (i, k) in prev.features.keypoints.iter().enumerate() {
+        let id = prev.track_ids[i];
+        let Some((x, y)) = h.apply(k.x as f64, k.y as f64).map(|(x, y)| (x as f32, y as f32)) else { continue };
+        if continued.contains(&id) {
+            continue;
+        }
+        let (cx, cy) = cell(x, y);
+        let mut best: Option<(f32, usize)> = None;
+        for (gx, gy) in (cx - 1..=cx + 1).flat_map(|gx| (cy - 1..=cy + 1).map(move |gy| (gx, gy))) {
+            for &j in grid.get(&(gx, gy)).into_iter().flatten() {
+                let q = &current.keypoints[j];
+                let d2 = (q.x - x).powi(2) + (q.y - y).powi(2);
+                if track_ids[j] == u64::MAX && d2 <= LINK_PX * LINK_PX && best.is_none_or(|(b, _)| d2 < b) {
+                    best = Some((d2, j));
+                }
+            }
+        }
+        if let Some((_, j)) = best
+            && a.values().row(i).dot(&b.values().row(j)) >= LINK_MIN_SIMILARITY
+        {
+            track_ids[j] = id;
+        }
+    }
+}
+
 /// Most times a measured motion is composed with itself to predict across a longer gap
 /// (windows skipped as sparse, frames dropped): farther out a constant-velocity guess
 /// constrains little, and the unguided match takes over.
@@ -388,6 +439,9 @@ impl Tracker {
                 }
             }
         }
+        if let (Some(prev), Some(Ok(estimate))) = (&self.previous, to_previous.as_ref().map(|p| &p.homography)) {
+            link_by_homography(prev, &features, &estimate.homography, &mut track_ids);
+        }
         for id in track_ids.iter_mut().filter(|id| **id == u64::MAX) {
             *id = self.next_id;
             self.next_id += 1;
@@ -562,6 +616,34 @@ mod tests {
             d[[r, i]] = 1.0;
         }
         Features { keypoints, descriptors: Descriptors::Float(FloatDescriptors::new(d)), patches: None }
+    }
+
+    /// Keypoints no match continued take the track of the previous keypoint the
+    /// homography carries next to them when their descriptors agree; a keypoint whose
+    /// descriptor differs, one too far away and a track continued already are left alone.
+    #[test]
+    fn unmatched_keypoints_are_linked_by_the_homography_and_their_descriptors() {
+        let previous = TrackedFrame { t_us: 0, features: frame(0.0, 0.0, 0), track_ids: (100..130).collect() };
+        let mut current = frame(5.0, -3.0, 0);
+        // Keypoint 3 moved away from where the motion carries it; 4 looks like another point.
+        current.keypoints[3].x += 10.0;
+        if let Descriptors::Float(d) = &mut current.descriptors {
+            let mut v = d.values().clone();
+            v.row_mut(4).fill(0.0);
+            v[[4, 31]] = 1.0;
+            *d = FloatDescriptors::new(v);
+        }
+        let shift = Homography([[1.0, 0.0, 5.0], [0.0, 1.0, -3.0], [0.0, 0.0, 1.0]]);
+        // Keypoint 0 was matched already (to track 100), keypoint 1 to another track.
+        let mut ids = vec![u64::MAX; 30];
+        (ids[0], ids[1]) = (100, 7);
+        link_by_homography(&previous, &current, &shift, &mut ids);
+        assert_eq!((ids[0], ids[1]), (100, 7), "matched keypoints keep their tracks");
+        assert_eq!((ids[3], ids[4]), (u64::MAX, u64::MAX), "too far, and another descriptor: not linked");
+        for j in [2].into_iter().chain(5..30) {
+            assert_eq!(ids[j], 100 + j as u64, "keypoint {j}");
+        }
+        assert!(!ids.contains(&101), "a track continued elsewhere is not linked again");
     }
 
     #[test]

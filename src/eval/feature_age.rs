@@ -1,0 +1,160 @@
+//! Feature age: how long the daemon's tracks stay on their points, the measure of the
+//! Event Camera / EDS feature-tracking benchmark, on simulated scenes whose truth carries
+//! every point exactly.
+//!
+//! Tracks are seeded at the first published frame's keypoints. A seed's true position in
+//! each later frame is its first position carried by the scene's homography between the
+//! two frames' feature times; the seed is in view while that lies on the sensor. Its
+//! track is the keypoint with the same `track_id` in each frame. The track's age is the
+//! time from the first frame to the last frame before the track is missing or its error
+//! passes the threshold; its feature age that age over the time the true point stays in
+//! view (1 for a track that holds as long as the point is seen), averaged over the tracks
+//! that reached the next frame within the threshold; the expected feature age weighs it
+//! by their share of the seeds. A jump is a frame whose error exceeds [`JUMP_PX`] right after a frame
+//! within the threshold: a new detection taking over the id.
+
+use std::collections::HashMap;
+
+use serde::Serialize;
+
+use super::track::SequenceRecord;
+use crate::sim::Scene;
+use crate::stage::chain::FrameResult;
+
+/// An error past this right after a correct frame is a jump, pixels.
+pub const JUMP_PX: f64 = 10.0;
+
+/// The feature-age figures of one sequence (or a group of them) at one threshold.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct FeatureAge {
+    /// Error threshold, pixels.
+    pub threshold_px: f64,
+    /// Seeds whose point stays in view past the first frame.
+    pub seeds: usize,
+    /// Mean over the tracks that reached the next frame within the threshold of their
+    /// age over their point's time in view.
+    pub feature_age: f64,
+    /// The feature age times the share of seeds whose track reached the next frame
+    /// within the threshold (the mean over every seed, lost ones at 0).
+    pub expected_feature_age: f64,
+    /// Mean frames a track held (the first frame counted).
+    pub mean_track_frames: f64,
+    /// Share of tracks that jumped (an error over [`JUMP_PX`] right after a correct frame).
+    pub jump_share: f64,
+}
+
+impl FeatureAge {
+    /// The mean of `ages` weighted by their seeds.
+    pub fn mean(ages: &[FeatureAge]) -> FeatureAge {
+        let seeds: usize = ages.iter().map(|a| a.seeds).sum();
+        let weighted =
+            |f: fn(&FeatureAge) -> f64| ages.iter().map(|a| f(a) * a.seeds as f64).sum::<f64>() / seeds.max(1) as f64;
+        FeatureAge {
+            threshold_px: ages.first().map_or(0.0, |a| a.threshold_px),
+            seeds,
+            feature_age: weighted(|a| a.feature_age),
+            expected_feature_age: weighted(|a| a.expected_feature_age),
+            mean_track_frames: weighted(|a| a.mean_track_frames),
+            jump_share: weighted(|a| a.jump_share),
+        }
+    }
+}
+
+/// The feature age of the tracks in `results` (one sequence of `scene`, in order) at
+/// `threshold_px`.
+pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) -> FeatureAge {
+    let Some(first) = results.first() else {
+        return FeatureAge { threshold_px, ..FeatureAge::default() };
+    };
+    let sensor = scene.config.sensor;
+    let in_view = |(x, y): (f64, f64)| x >= 0.0 && y >= 0.0 && x < sensor.width as f64 && y < sensor.height as f64;
+    let t0_us = first.window.features_t_us();
+    // Each later frame: its time, the truth from the first frame, its keypoints by track.
+    let frames: Vec<_> = results[1..]
+        .iter()
+        .filter_map(|r| {
+            let t_us = r.window.features_t_us();
+            let truth = scene.sensor_homography(t0_us, t_us)?;
+            let by_id: HashMap<u64, usize> = r.track_ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+            Some((t_us, truth, by_id, r))
+        })
+        .collect();
+    let (mut seeds, mut started, mut jumped) = (0usize, 0usize, 0usize);
+    let (mut age_sum, mut frames_sum) = (0.0, 0.0);
+    for (k, &id) in first.keypoints.iter().zip(&first.track_ids) {
+        let (x0, y0) = (k.x as f64, k.y as f64);
+        // The point's time in view: up to the last frame it is on the sensor, in a row.
+        let truths: Vec<(f64, f64)> =
+            frames.iter().map_while(|(_, truth, _, _)| truth.apply(x0, y0).filter(|&p| in_view(p))).collect();
+        if truths.is_empty() {
+            continue;
+        }
+        seeds += 1;
+        let seen_us = (frames[truths.len() - 1].0 - t0_us) as f64;
+        let (mut held, mut was_correct, mut jumps) = (0usize, true, false);
+        for ((_, _, by_id, r), &(tx, ty)) in frames.iter().zip(&truths) {
+            let Some(&i) = by_id.get(&id) else { break };
+            let error = ((r.keypoints[i].x as f64 - tx).powi(2) + (r.keypoints[i].y as f64 - ty).powi(2)).sqrt();
+            jumps |= was_correct && error > JUMP_PX;
+            was_correct = error <= threshold_px;
+            if !was_correct {
+                break;
+            }
+            held += 1;
+        }
+        let age_us = if held == 0 { 0.0 } else { (frames[held - 1].0 - t0_us) as f64 };
+        age_sum += (age_us / seen_us).min(1.0);
+        frames_sum += (held + 1) as f64;
+        started += (held > 0) as usize;
+        jumped += jumps as usize;
+    }
+    let n = seeds.max(1) as f64;
+    FeatureAge {
+        threshold_px,
+        seeds,
+        feature_age: age_sum / started.max(1) as f64,
+        expected_feature_age: age_sum / n,
+        mean_track_frames: frames_sum / n,
+        jump_share: jumped as f64 / n,
+    }
+}
+
+/// The feature-age table of `sequences` (`eventpoint eval tracks`): every sequence, per
+/// motion kind and per speed, and over all.
+pub fn markdown(sequences: &[SequenceRecord]) -> String {
+    let header = "| seeds | feature age 5 px | expected 5 px | feature age 3 px | expected 3 px | mean track frames | tracks that jump |\n";
+    let row = |group: String, records: Vec<&SequenceRecord>| {
+        let at = |i: usize| FeatureAge::mean(&records.iter().map(|r| r.feature_age[i]).collect::<Vec<_>>());
+        let (five, three) = (at(0), at(1));
+        format!(
+            "| {group} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1} % |\n",
+            five.seeds,
+            five.feature_age,
+            five.expected_feature_age,
+            three.feature_age,
+            three.expected_feature_age,
+            five.mean_track_frames,
+            100.0 * five.jump_share
+        )
+    };
+    let mut md = format!("| sequence {header}|---|---|---|---|---|---|---|---|\n");
+    for r in sequences {
+        md += &row(format!("{} {} {} px/s", r.texture.name(), r.motion.name(), r.speed_px_s), vec![r]);
+    }
+    md += &format!("\n| group {header}|---|---|---|---|---|---|---|---|\n");
+    let mut motions: Vec<_> = sequences.iter().map(|r| r.motion).collect();
+    motions.dedup();
+    motions.sort_by_key(|m| m.name());
+    motions.dedup();
+    for motion in motions {
+        md += &row(motion.name().to_string(), sequences.iter().filter(|r| r.motion == motion).collect());
+    }
+    let mut speeds: Vec<f64> = sequences.iter().map(|r| r.speed_px_s).collect();
+    speeds.sort_by(f64::total_cmp);
+    speeds.dedup();
+    for speed in speeds {
+        md += &row(format!("{speed} px/s"), sequences.iter().filter(|r| r.speed_px_s == speed).collect());
+    }
+    md += &row("**all**".to_string(), sequences.iter().collect());
+    md
+}
