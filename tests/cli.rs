@@ -470,36 +470,30 @@ fn a_forced_simd_level_is_checked_before_the_command_runs() {
     }
 }
 
-/// `eval tracks`: the feature-age table of the same runs, per sequence and over all.
-#[test]
-fn eval_tracks_tables_the_feature_age() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("daemon.toml");
+/// The daemon's defaults for `eval track` and `eval tracks`, except that the source
+/// waits for the model rather than dropping frames and is read as fast as it goes: a
+/// debug build is slower than real time, and every frame must be scored here.
+fn eval_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let config = dir.join("daemon.toml");
     std::fs::write(
         &config,
         "[source]\npath = \"replaced\"\nspeed = \"max\"\n[inference]\nmodel = \"models/eventpoint.onnx\"\noverload = \"block\"\n",
     )
     .unwrap();
+    config
+}
+
+/// `eval tracks`: the feature-age table of the same runs, per sequence and over all.
+#[test]
+fn eval_tracks_tables_the_feature_age() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = eval_config(dir.path());
     let out = dir.path().join("tracks");
     let (config, out_arg) = (config.to_str().unwrap(), out.to_str().unwrap());
-    let table = ok(&[
-        "eval",
-        "tracks",
-        "--config",
-        config,
-        "--out",
-        out_arg,
-        "--texture",
-        "shapes",
-        "--motion",
-        "translation",
-        "--speed",
-        "250",
-        "--sensor",
-        "240x180",
-        "--duration-ms",
-        "300",
-    ]);
+    let flags = "--texture shapes --motion translation --speed 250 --sensor 240x180 --duration-ms 300";
+    let mut run = vec!["eval", "tracks", "--config", config, "--out", out_arg];
+    run.extend(flags.split(' '));
+    let table = ok(&run);
     assert!(table.contains("| shapes translation 250 px/s |") && table.contains("| **all** |"), "{table}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("tracks.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().unwrap().len(), 1, "{json}");
@@ -511,15 +505,7 @@ fn eval_tracks_tables_the_feature_age() {
 #[test]
 fn eval_track_scores_every_published_homography() {
     let dir = tempfile::tempdir().unwrap();
-    // The daemon's defaults, except that the source waits for the model rather than
-    // dropping frames and is read as fast as it goes: a debug build is slower than real
-    // time, and every frame must be scored here.
-    let config = dir.path().join("daemon.toml");
-    std::fs::write(
-        &config,
-        "[source]\npath = \"replaced\"\nspeed = \"max\"\n[inference]\nmodel = \"models/eventpoint.onnx\"\noverload = \"block\"\n",
-    )
-    .unwrap();
+    let config = eval_config(dir.path());
     let out = dir.path().join("track");
     let args = |extra: &[&str]| {
         let mut a = vec!["eval", "track", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()];
