@@ -56,38 +56,48 @@ fn replay_is_deterministic_and_equals_match_offline() {
 /// comes back, and no id is given twice.
 #[test]
 fn tracks_carry_their_first_frame_and_age_and_no_id_comes_back() {
-    use std::collections::{HashMap, HashSet};
+    use eventpoint::stage::track::MAX_MISSED_FRAMES;
+    use std::collections::HashMap;
     let dir = tempfile::tempdir().unwrap();
     let path = recording(dir.path());
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/eventpoint.onnx");
     let frames = common::replay_results(&path, &model, 40_000);
     assert!(frames.len() >= 6, "{} frames", frames.len());
-    let (mut born, mut ended, mut previous) = (HashMap::new(), HashSet::<u64>::new(), HashMap::<u64, u64>::new());
-    let mut continued = 0;
+    // Per track: its first frame, and the last frame that showed it.
+    let (mut born, mut last_seen) = (HashMap::new(), HashMap::<u64, u64>::new());
+    let (mut continued, mut came_back) = (0, 0);
     for f in &frames {
         assert_eq!(f.track_born.len(), f.track_ids.len());
         let messages = eventpoint::sink::messages::FrameMessages::of("cam0", f);
-        let mut ages = HashMap::new();
+        let mut here = std::collections::HashSet::new();
         for (k, m) in f.track_ids.iter().zip(&messages.features.keypoints) {
             let id = *k;
-            assert!(!ended.contains(&id), "frame {}: track {id} ended and came back", f.seq);
-            assert!(ages.insert(id, m.age_frames).is_none(), "frame {}: two keypoints of track {id}", f.seq);
+            assert!(here.insert(id), "frame {}: two keypoints of track {id}", f.seq);
             match born.get(&id) {
                 Some(&(seq, t_us)) => {
                     assert_eq!((m.born_seq, m.born_t_us), (seq, t_us), "track {id} keeps its first frame");
-                    assert_eq!(m.age_frames, previous[&id] + 1, "frame {}: track {id} one frame older", f.seq);
+                    assert_eq!(
+                        m.age_frames,
+                        f.seq - seq,
+                        "frame {}: track {id}'s age counts frames since its first",
+                        f.seq
+                    );
+                    // A track missed in a few frames may come back; one missed longer has ended.
+                    let gap = f.seq - last_seen[&id];
+                    assert!(gap <= 1 + MAX_MISSED_FRAMES as u64, "frame {}: track {id} came back after {gap}", f.seq);
                     continued += 1;
+                    came_back += (gap > 1) as usize;
                 }
                 None => {
                     assert_eq!((m.born_seq, m.born_t_us, m.age_frames), (f.seq, f.window.t1_us, 0), "a new track");
                     born.insert(id, (f.seq, f.window.t1_us));
                 }
             }
+            last_seen.insert(id, f.seq);
         }
-        ended.extend(previous.keys().filter(|id| !ages.contains_key(*id)));
-        previous = ages;
     }
     assert!(continued > 100, "tracks continue: {continued}");
+    assert!(came_back > 0, "some tracks survive a missed frame");
 }
 
 #[test]

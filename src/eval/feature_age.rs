@@ -6,10 +6,11 @@
 //! each later frame is its first position carried by the scene's homography between the
 //! two frames' feature times; the seed is in view while that lies on the sensor. Its
 //! track is the keypoint with the same `track_id` in each frame. The track's age is the
-//! time from the first frame to the last frame before the track is missing or its error
-//! passes the threshold; its feature age that age over the time the true point stays in
+//! time from the first frame to its last frame within the threshold before it is missing
+//! for more frames in a row than the tracker carries it ([`MAX_MISSED_FRAMES`]) or its
+//! error passes the threshold; its feature age that age over the time the true point stays in
 //! view (1 for a track that holds as long as the point is seen), averaged over the tracks
-//! that reached the next frame within the threshold; the expected feature age weighs it
+//! that reached a later frame within the threshold; the expected feature age weighs it
 //! by their share of the seeds. A jump is a frame whose error exceeds [`JUMP_PX`] right after a frame
 //! within the threshold: a new detection taking over the id.
 
@@ -20,6 +21,7 @@ use serde::Serialize;
 use super::track::SequenceRecord;
 use crate::sim::Scene;
 use crate::stage::chain::FrameResult;
+use crate::stage::track::MAX_MISSED_FRAMES;
 
 /// An error past this right after a correct frame is a jump, pixels.
 pub const JUMP_PX: f64 = 10.0;
@@ -31,10 +33,10 @@ pub struct FeatureAge {
     pub threshold_px: f64,
     /// Seeds whose point stays in view past the first frame.
     pub seeds: usize,
-    /// Mean over the tracks that reached the next frame within the threshold of their
+    /// Mean over the tracks that reached a later frame within the threshold of their
     /// age over their point's time in view.
     pub feature_age: f64,
-    /// The feature age times the share of seeds whose track reached the next frame
+    /// The feature age times the share of seeds whose track reached a later frame
     /// within the threshold (the mean over every seed, lost ones at 0).
     pub expected_feature_age: f64,
     /// Mean frames a track held (the first frame counted).
@@ -91,18 +93,27 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
         }
         seeds += 1;
         let seen_us = (frames[truths.len() - 1].0 - t0_us) as f64;
-        let (mut held, mut was_correct, mut jumps) = (0usize, true, false);
-        for ((_, _, by_id, r), &(tx, ty)) in frames.iter().zip(&truths) {
-            let Some(&i) = by_id.get(&id) else { break };
+        // Frames the track held to (index + 1 of the last correct one), and those it held.
+        let (mut last_correct, mut held, mut missed, mut was_correct, mut jumps) = (0usize, 0usize, 0u32, true, false);
+        for (f, ((_, _, by_id, r), &(tx, ty))) in frames.iter().zip(&truths).enumerate() {
+            // A track may miss its point in a few frames in a row and come back.
+            let Some(&i) = by_id.get(&id) else {
+                missed += 1;
+                if missed > MAX_MISSED_FRAMES {
+                    break;
+                }
+                continue;
+            };
+            missed = 0;
             let error = ((r.keypoints[i].x as f64 - tx).powi(2) + (r.keypoints[i].y as f64 - ty).powi(2)).sqrt();
             jumps |= was_correct && error > JUMP_PX;
             was_correct = error <= threshold_px;
             if !was_correct {
                 break;
             }
-            held += 1;
+            (last_correct, held) = (f + 1, held + 1);
         }
-        let age_us = if held == 0 { 0.0 } else { (frames[held - 1].0 - t0_us) as f64 };
+        let age_us = if last_correct == 0 { 0.0 } else { (frames[last_correct - 1].0 - t0_us) as f64 };
         age_sum += (age_us / seen_us).min(1.0);
         frames_sum += (held + 1) as f64;
         started += (held > 0) as usize;

@@ -382,7 +382,9 @@ impl TrackStep {
         let (to_previous, to_keyframe) = (estimate(&update.to_previous), estimate(&update.to_keyframe));
         let track_born: Vec<FrameRef> =
             update.track_ids.iter().map(|id| *self.births.entry(*id).or_insert(this)).collect();
-        let alive: std::collections::HashSet<u64> = update.track_ids.iter().copied().collect();
+        // A track missed in this frame may come back with its first frame.
+        let alive: std::collections::HashSet<u64> =
+            update.track_ids.iter().chain(&update.coasting_ids).copied().collect();
         self.births.retain(|id, _| alive.contains(id));
         let result = FrameResult {
             seq,
