@@ -51,12 +51,12 @@ fn replay_is_deterministic_and_equals_match_offline() {
     }
 }
 
-/// Tracks in every result, as the shipped model makes them: each keypoint's track says
-/// the frame it began in, and its age grows by one a frame; a track that ends never
+/// Tracks in every result, as the shipped model makes them: each track, on a keypoint or
+/// carried where no keypoint showed it, says the frame it began in, and its age grows by
+/// one a frame; a track is in every frame from its first to its last, an ended one never
 /// comes back, and no id is given twice.
 #[test]
 fn tracks_carry_their_first_frame_and_age_and_no_id_comes_back() {
-    use eventpoint::stage::track::MAX_MISSED_FRAMES;
     use std::collections::HashMap;
     let dir = tempfile::tempdir().unwrap();
     let path = recording(dir.path());
@@ -65,39 +65,41 @@ fn tracks_carry_their_first_frame_and_age_and_no_id_comes_back() {
     assert!(frames.len() >= 6, "{} frames", frames.len());
     // Per track: its first frame, and the last frame that showed it.
     let (mut born, mut last_seen) = (HashMap::new(), HashMap::<u64, u64>::new());
-    let (mut continued, mut came_back) = (0, 0);
+    let (mut continued, mut taken_up_again) = (0, 0);
+    let mut carried_before = std::collections::HashSet::new();
     for f in &frames {
         assert_eq!(f.track_born.len(), f.track_ids.len());
         let messages = eventpoint::sink::messages::FrameMessages::of("cam0", f);
+        let features = &messages.features;
+        // Each keypoint's track is a live track that this keypoint shows, with its first frame.
+        for (j, k) in features.keypoints.iter().enumerate() {
+            let t = features.tracks.iter().find(|t| t.track_id == k.track_id).expect("a keypoint's track is live");
+            assert_eq!((t.keypoint, t.born_seq, t.age_frames), (j as i32, k.born_seq, k.age_frames));
+        }
         let mut here = std::collections::HashSet::new();
-        for (k, m) in f.track_ids.iter().zip(&messages.features.keypoints) {
-            let id = *k;
-            assert!(here.insert(id), "frame {}: two keypoints of track {id}", f.seq);
+        for t in &features.tracks {
+            let (id, born_seq, born_t_us, age_frames) = (t.track_id, t.born_seq, t.born_t_us, t.age_frames);
+            assert!(here.insert(id), "frame {}: track {id} twice", f.seq);
             match born.get(&id) {
                 Some(&(seq, t_us)) => {
-                    assert_eq!((m.born_seq, m.born_t_us), (seq, t_us), "track {id} keeps its first frame");
-                    assert_eq!(
-                        m.age_frames,
-                        f.seq - seq,
-                        "frame {}: track {id}'s age counts frames since its first",
-                        f.seq
-                    );
-                    // A track missed in a few frames may come back; one missed longer has ended.
+                    assert_eq!((born_seq, born_t_us), (seq, t_us), "track {id} keeps its first frame");
+                    assert_eq!(age_frames, f.seq - seq, "frame {}: track {id}'s age counts frames since its first", f.seq);
                     let gap = f.seq - last_seen[&id];
-                    assert!(gap <= 1 + MAX_MISSED_FRAMES as u64, "frame {}: track {id} came back after {gap}", f.seq);
+                    assert_eq!(gap, 1, "frame {}: track {id} came back after {gap} frames", f.seq);
                     continued += 1;
-                    came_back += (gap > 1) as usize;
                 }
                 None => {
-                    assert_eq!((m.born_seq, m.born_t_us, m.age_frames), (f.seq, f.window.t1_us, 0), "a new track");
+                    assert_eq!((born_seq, born_t_us, age_frames), (f.seq, f.window.t1_us, 0), "a new track");
                     born.insert(id, (f.seq, f.window.t1_us));
                 }
             }
             last_seen.insert(id, f.seq);
         }
+        taken_up_again += features.keypoints.iter().filter(|k| carried_before.contains(&k.track_id)).count();
+        carried_before = features.tracks.iter().filter(|t| t.keypoint < 0).map(|t| t.track_id).collect();
     }
     assert!(continued > 100, "tracks continue: {continued}");
-    assert!(came_back > 0, "some tracks survive a missed frame");
+    assert!(taken_up_again > 0, "a keypoint shows a track again after frames without one");
 }
 
 #[test]

@@ -7,6 +7,7 @@ find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Keypoint.msg"
+  "msg/TrackPoint.msg"
   "msg/Descriptors.msg"
   "msg/Features.msg"
   "msg/FrameRef.msg"

@@ -5,10 +5,10 @@
 //! Tracks are seeded at the first published frame's keypoints. A seed's true position in
 //! each later frame is its first position carried by the scene's homography between the
 //! two frames' feature times; the seed is in view while that lies on the sensor. Its
-//! track is the keypoint with the same `track_id` in each frame. The track's age is the
-//! time from the first frame to its last frame within the threshold before it is missing
-//! for more frames in a row than the tracker carries it ([`MAX_MISSED_FRAMES`]) or its
-//! error passes the threshold; its feature age that age over the time the true point stays in
+//! track is the keypoint with the same `track_id` in each frame, or the point the tracker
+//! carried it to where no keypoint showed it. The track's age is the time from the first
+//! frame to its last frame within the threshold before it ends or its error passes the
+//! threshold; its feature age that age over the time the true point stays in
 //! view (1 for a track that holds as long as the point is seen), averaged over the tracks
 //! that reached a later frame within the threshold; the expected feature age weighs it
 //! by their share of the seeds. A jump is a frame whose error exceeds [`JUMP_PX`] right after a frame
@@ -21,7 +21,6 @@ use serde::Serialize;
 use super::track::SequenceRecord;
 use crate::sim::Scene;
 use crate::stage::chain::FrameResult;
-use crate::stage::track::MAX_MISSED_FRAMES;
 
 /// An error past this right after a correct frame is a jump, pixels.
 pub const JUMP_PX: f64 = 10.0;
@@ -77,8 +76,9 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
         .filter_map(|r| {
             let t_us = r.window.features_t_us();
             let truth = scene.sensor_homography(t0_us, t_us)?;
-            let by_id: HashMap<u64, usize> = r.track_ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
-            Some((t_us, truth, by_id, r))
+            // A track is where the tracker carried its point, shown by a keypoint or not.
+            let by_id: HashMap<u64, (f32, f32)> = r.tracks.iter().map(|p| (p.track_id, (p.x, p.y))).collect();
+            Some((t_us, truth, by_id))
         })
         .collect();
     let (mut seeds, mut started, mut jumped) = (0usize, 0usize, 0usize);
@@ -87,25 +87,18 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
         let (x0, y0) = (k.x as f64, k.y as f64);
         // The point's time in view: up to the last frame it is on the sensor, in a row.
         let truths: Vec<(f64, f64)> =
-            frames.iter().map_while(|(_, truth, _, _)| truth.apply(x0, y0).filter(|&p| in_view(p))).collect();
+            frames.iter().map_while(|(_, truth, _)| truth.apply(x0, y0).filter(|&p| in_view(p))).collect();
         if truths.is_empty() {
             continue;
         }
         seeds += 1;
         let seen_us = (frames[truths.len() - 1].0 - t0_us) as f64;
         // Frames the track held to (index + 1 of the last correct one), and those it held.
-        let (mut last_correct, mut held, mut missed, mut was_correct, mut jumps) = (0usize, 0usize, 0u32, true, false);
-        for (f, ((_, _, by_id, r), &(tx, ty))) in frames.iter().zip(&truths).enumerate() {
-            // A track may miss its point in a few frames in a row and come back.
-            let Some(&i) = by_id.get(&id) else {
-                missed += 1;
-                if missed > MAX_MISSED_FRAMES {
-                    break;
-                }
-                continue;
-            };
-            missed = 0;
-            let error = ((r.keypoints[i].x as f64 - tx).powi(2) + (r.keypoints[i].y as f64 - ty).powi(2)).sqrt();
+        let (mut last_correct, mut held, mut was_correct, mut jumps) = (0usize, 0usize, true, false);
+        for (f, ((_, _, by_id), &(tx, ty))) in frames.iter().zip(&truths).enumerate() {
+            // A live track is in every frame, detected or carried: one missing has ended.
+            let Some(&(x, y)) = by_id.get(&id) else { break };
+            let error = ((x as f64 - tx).powi(2) + (y as f64 - ty).powi(2)).sqrt();
             jumps |= was_correct && error > JUMP_PX;
             was_correct = error <= threshold_px;
             if !was_correct {

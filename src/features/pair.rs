@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::matching::{Descriptors, FloatDescriptors, match_any, match_guided};
-use super::refine::refine_point;
+use super::refine::{Refined, refine_point};
 use super::{
     DetectorParams, Interpolation, Keypoint, Match, MatchParams, PatchFrame, RefineParams, detect, sample_descriptors,
 };
@@ -122,13 +122,40 @@ pub fn extract_binned(
 }
 
 /// Whether `h` departs from a translation by more than [`WARP_FROM_DEFORMATION`] at the
-/// centre of the matched keypoints of `a`.
-fn deforms(h: &Homography, a: &[Keypoint], matches: &[Match]) -> bool {
-    let n = matches.len().max(1) as f64;
-    let (x, y) = matches.iter().fold((0.0, 0.0), |(x, y), m| (x + a[m.i].x as f64 / n, y + a[m.i].y as f64 / n));
+/// centre of `points` (frame-1 pixels).
+fn deforms(h: &Homography, points: impl ExactSizeIterator<Item = [f32; 2]>) -> bool {
+    let n = points.len().max(1) as f64;
+    let (x, y) = points.fold((0.0, 0.0), |(x, y), p| (x + p[0] as f64 / n, y + p[1] as f64 / n));
     h.jacobian(x, y).is_some_and(|j| {
         (j[0][0] - 1.0).abs().max((j[1][1] - 1.0).abs()).max(j[0][1].abs()).max(j[1][0].abs()) > WARP_FROM_DEFORMATION
     })
+}
+
+/// Where `h` (frame 1 → frame 2) carries each of `points` (frame-1 pixels), refined on
+/// the two frames' patches as a match is: from frame 1 warped by `h` where it deforms.
+/// `None` for a point `h` cannot carry, or where refinement has no answer (a flat patch,
+/// too near the border); nothing without both frames' patches.
+pub fn refine_carried(
+    a: &Features,
+    b: &Features,
+    refine: &RefineParams,
+    h: &Homography,
+    points: &[[f32; 2]],
+) -> Option<Vec<Option<Refined>>> {
+    let (patches_a, patches_b) = (a.patches.as_ref()?, b.patches.as_ref()?);
+    let warped = deforms(h, points.iter().copied()).then(|| patches_a.warped(h)).flatten();
+    let refined = points
+        .iter()
+        .map(|p| {
+            let (x, y) = h.apply(p[0] as f64, p[1] as f64)?;
+            let guess = [x as f32, y as f32];
+            match &warped {
+                Some(w) => refine_point(w, guess, patches_b, guess, refine),
+                None => refine_point(patches_a, *p, patches_b, guess, refine),
+            }
+        })
+        .collect();
+    Some(refined)
 }
 
 /// Matches between two frames and the homography mapping frame-1 pixels to frame-2 pixels.
@@ -216,7 +243,7 @@ fn refine_and_estimate(
     let point = |k: &Keypoint| [k.x as f64, k.y as f64];
     let mut pb: Vec<[f64; 2]> = matches.iter().map(|m| point(&b.keypoints[m.j])).collect();
     if let (Some(refine), Some(patches_a), Some(patches_b)) = (&params.refine, &a.patches, &b.patches) {
-        let warp = predicted.filter(|h| deforms(h, &a.keypoints, &matches));
+        let warp = predicted.filter(|h| deforms(h, matches.iter().map(|m| [a.keypoints[m.i].x, a.keypoints[m.i].y])));
         let warped = warp.and_then(|h| patches_a.warped(h).map(|w| (h, w)));
         let mut kept = 0;
         for k in 0..matches.len() {

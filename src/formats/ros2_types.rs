@@ -21,6 +21,7 @@ const DEFINITIONS: &[(&str, &str)] = &[
     ),
     ("std_msgs/msg/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
     ("eventpoint_msgs/msg/Keypoint", include_str!("../../ros/eventpoint_msgs/msg/Keypoint.msg")),
+    ("eventpoint_msgs/msg/TrackPoint", include_str!("../../ros/eventpoint_msgs/msg/TrackPoint.msg")),
     ("eventpoint_msgs/msg/Descriptors", include_str!("../../ros/eventpoint_msgs/msg/Descriptors.msg")),
     ("eventpoint_msgs/msg/Features", include_str!("../../ros/eventpoint_msgs/msg/Features.msg")),
     ("eventpoint_msgs/msg/FrameRef", include_str!("../../ros/eventpoint_msgs/msg/FrameRef.msg")),

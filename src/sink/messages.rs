@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::stage::chain::{FrameMatch, FrameRef, FrameResult};
 
 /// Version of every message's layout; a consumer checks it before reading the rest.
-pub const MESSAGES_VERSION: u32 = 2;
+pub const MESSAGES_VERSION: u32 = 3;
 
 /// What every message starts with.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -67,6 +67,34 @@ pub struct KeypointMessage {
     pub age_frames: u64,
 }
 
+/// A live track's point in a frame: carried on from the previous frame by the homography
+/// and refined on the frame's patches, so that it follows the point the track was born
+/// on, whether or not a keypoint shows it in this frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TrackPointMessage {
+    /// The track.
+    pub track_id: u64,
+    /// Column, pixels.
+    pub x: f32,
+    /// Row, pixels.
+    pub y: f32,
+    /// The `seq` of the track's first frame.
+    pub born_seq: u64,
+    /// The time (window end) of the track's first frame, sensor µs.
+    pub born_t_us: i64,
+    /// Frames since the track's first: 0 in it, one more in each frame after.
+    pub age_frames: u64,
+    /// The index in `keypoints` of the keypoint that shows it in this frame, −1 for none.
+    pub keypoint: i32,
+    /// Frames in a row without a keypoint of its own, this one included (0: it has one).
+    pub missed_frames: u32,
+    /// Whether the patches placed it in this frame (else it was born here, or the
+    /// homography or its keypoint alone placed it).
+    pub refined: bool,
+    /// ZNCC of its patches in the previous frame and this one, −1..1 (0 when not refined).
+    pub zncc: f32,
+}
+
 /// Descriptors of a frame's keypoints, row after row.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct DescriptorsMessage {
@@ -99,7 +127,10 @@ pub struct FeaturesMessage {
     pub lag_ms: Option<f64>,
     /// The keypoints.
     pub keypoints: Vec<KeypointMessage>,
-    /// Their descriptors, when `[zenoh] descriptors = true`.
+    /// Every live track's point, oldest track first: the tracks to follow.
+    #[serde(default)]
+    pub tracks: Vec<TrackPointMessage>,
+    /// The keypoints' descriptors, when `[zenoh] descriptors = true`.
     pub descriptors: Option<DescriptorsMessage>,
 }
 
@@ -248,6 +279,23 @@ impl FrameMessages {
                 age_frames: result.seq.saturating_sub(born.seq),
             })
             .collect();
+        let tracks = result
+            .tracks
+            .iter()
+            .zip(&result.tracks_born)
+            .map(|(p, born)| TrackPointMessage {
+                track_id: p.track_id,
+                x: p.x,
+                y: p.y,
+                born_seq: born.seq,
+                born_t_us: born.t_us,
+                age_frames: result.seq.saturating_sub(born.seq),
+                keypoint: p.keypoint.map_or(-1, |j| j as i32),
+                missed_frames: p.missed_frames,
+                refined: p.zncc.is_some(),
+                zncc: p.zncc.unwrap_or(0.0),
+            })
+            .collect();
         let descriptors = result
             .descriptors
             .as_ref()
@@ -275,6 +323,7 @@ impl FrameMessages {
                 window_stretched: result.window_stretched,
                 lag_ms: result.lag_ms,
                 keypoints,
+                tracks,
                 descriptors,
             },
             matches: MatchesMessage {
@@ -335,6 +384,7 @@ pub fn encoding_schema(key: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stage::carry::TrackPoint;
 
     /// The shipped schemas are what the types generate: run `eventpoint schema` after
     /// changing a message.
@@ -363,6 +413,11 @@ mod tests {
             keypoints: vec![Keypoint { x: 1.5, y: 2.0, score: 0.9 }, Keypoint { x: 10.0, y: 20.0, score: 0.4 }],
             track_ids: vec![3, 11],
             track_born: vec![FrameRef { seq: 7, t_us: 50_000 }, FrameRef { seq: 4, t_us: 20_000 }],
+            tracks: vec![
+                TrackPoint { track_id: 2, x: 30.0, y: 4.5, zncc: Some(0.7), keypoint: None, missed_frames: 2 },
+                TrackPoint { track_id: 11, x: 10.2, y: 19.9, zncc: Some(0.8), keypoint: Some(1), missed_frames: 0 },
+            ],
+            tracks_born: vec![FrameRef { seq: 1, t_us: -10_000 }, FrameRef { seq: 4, t_us: 20_000 }],
             descriptors: Some(ndarray::Array2::from_shape_vec((2, 2), vec![1.0, 0.0, 0.0, 1.0]).unwrap()),
             previous: Some(FrameRef { seq: 6, t_us: 0 }),
             keyframe: Some(FrameRef { seq: 2, t_us: -200_000 }),
@@ -379,6 +434,9 @@ mod tests {
         let k = m.features.keypoints[1];
         assert_eq!((k.born_seq, k.born_t_us, k.age_frames), (4, 20_000, 3));
         assert_eq!(m.features.keypoints[0].age_frames, 0, "a track born in this frame");
+        let [carried, shown] = [m.features.tracks[0], m.features.tracks[1]];
+        assert_eq!((carried.track_id, carried.born_seq, carried.age_frames, carried.keypoint), (2, 1, 6, -1));
+        assert_eq!((shown.track_id, shown.age_frames, shown.keypoint, shown.missed_frames), (11, 3, 1, 0));
         assert_eq!(m.features.descriptors.as_ref().unwrap().values, vec![1.0, 0.0, 0.0, 1.0]);
         assert_eq!(m.matches.to_keyframe.as_ref().unwrap().earlier.seq, 2);
         let h = m.homography.to_previous.as_ref().unwrap();

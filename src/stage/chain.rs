@@ -27,6 +27,7 @@ use crate::features::pair::{ExtractTiming, Features, PairParams, extract_binned}
 use crate::filter::{EventFilters, FilterSection, FilterStats};
 use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
 use crate::infer::{Model, ModelError};
+use crate::stage::carry::TrackPoint;
 use crate::stage::ring::{EventRing, RingStats};
 use crate::stage::slicer::{FrameKind, Slicer, SlicerConfig, SlicerStats};
 use crate::stage::track::{Pace, Tracker, TrackerParams, TrackerStats};
@@ -382,9 +383,9 @@ impl TrackStep {
         let (to_previous, to_keyframe) = (estimate(&update.to_previous), estimate(&update.to_keyframe));
         let track_born: Vec<FrameRef> =
             update.track_ids.iter().map(|id| *self.births.entry(*id).or_insert(this)).collect();
-        // A track missed in this frame may come back with its first frame.
-        let alive: std::collections::HashSet<u64> =
-            update.track_ids.iter().chain(&update.coasting_ids).copied().collect();
+        let tracks_born: Vec<FrameRef> =
+            update.tracks.iter().map(|t| *self.births.entry(t.track_id).or_insert(this)).collect();
+        let alive: std::collections::HashSet<u64> = update.tracks.iter().map(|t| t.track_id).collect();
         self.births.retain(|id, _| alive.contains(id));
         let result = FrameResult {
             seq,
@@ -396,6 +397,8 @@ impl TrackStep {
             keypoints,
             track_ids: update.track_ids,
             track_born,
+            tracks: update.tracks,
+            tracks_born,
             descriptors,
             previous: self.previous.filter(|_| update.to_previous.is_some()),
             keyframe: self.keyframe.filter(|_| update.to_keyframe.is_some()),
@@ -480,6 +483,11 @@ pub struct FrameResult {
     pub track_ids: Vec<u64>,
     /// The frame each keypoint's track began in (this frame, for a track it starts).
     pub track_born: Vec<FrameRef>,
+    /// Every live track's point in this frame, carried on by the homography and refined
+    /// on the frame ([`crate::stage::carry`]), oldest first.
+    pub tracks: Vec<TrackPoint>,
+    /// The frame each of those tracks began in.
+    pub tracks_born: Vec<FrameRef>,
     /// The keypoints' descriptors [keypoints, D], when asked for ([`TrackStep::new`]).
     #[serde(skip)]
     pub descriptors: Option<Array2<f32>>,

@@ -3,6 +3,7 @@
 //! encode → infer → track path that `run`, `replay`, `demo` and `eval` all call; each
 //! frame's [`timing`] by stage on the way.
 
+pub mod carry;
 pub mod chain;
 pub mod infer;
 pub mod queue;

@@ -37,6 +37,7 @@
 
 use serde::Serialize;
 
+use super::carry::{LiveTrack, TrackEnds, TrackPoint, births, follow};
 use crate::features::Match;
 use crate::features::pair::{
     Features, PairParams, PairResult, match_pair, match_pair_guided, pair_from_predicted_matches,
@@ -101,97 +102,6 @@ struct StepFrame {
     origin: Vec<Option<usize>>,
 }
 
-/// A keypoint no match carried a track to takes the track of the previous frame's
-/// keypoint the pair's homography carries this close to it, pixels ...
-const LINK_PX: f32 = 4.0;
-
-/// ... when their descriptors are at least this similar (cosine).
-const LINK_MIN_SIMILARITY: f32 = 0.5;
-
-/// A frame may miss this many detections of a track's point in a row: the track is
-/// carried by the frames' homographies meanwhile, and ends after.
-pub const MAX_MISSED_FRAMES: u32 = 4;
-
-/// A track whose point the last frames did not show: where the homographies carried
-/// it, in the previous frame's pixels, and its last descriptor.
-#[derive(Clone, Debug)]
-struct Coasting {
-    id: u64,
-    x: f32,
-    y: f32,
-    descriptor: Vec<f32>,
-    /// Frames in a row without it (1: the previous frame's point was its last).
-    missed: u32,
-}
-
-/// Links the keypoints of `current` that no match carried a track to (`u64::MAX` in
-/// `track_ids`) to `candidates` (tracks that no match continued, at their positions in
-/// the previous frame, freshest first): each candidate, carried into this frame by `h`
-/// (previous → current), takes the nearest unlinked keypoint within [`LINK_PX`] whose
-/// descriptor agrees with its own ([`LINK_MIN_SIMILARITY`]). Matching keeps only
-/// unambiguous pairs (a ratio test, mutual nearest neighbours), which a repetitive
-/// texture rarely gives; the frame's homography says where the point went, and the
-/// descriptor that it is the same. Returns the candidates left unlinked, carried into
-/// this frame, one more frame missed.
-fn link_by_homography(
-    candidates: Vec<Coasting>,
-    current: &Features,
-    h: &Homography,
-    track_ids: &mut [u64],
-) -> Vec<Coasting> {
-    use crate::features::matching::Descriptors;
-    let Descriptors::Float(b) = &current.descriptors else {
-        return Vec::new();
-    };
-    // Unlinked keypoints of this frame by cell of LINK_PX.
-    let cell = |x: f32, y: f32| ((x / LINK_PX).floor() as i64, (y / LINK_PX).floor() as i64);
-    let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = std::collections::HashMap::new();
-    for (j, k) in current.keypoints.iter().enumerate().filter(|&(j, _)| track_ids[j] == u64::MAX) {
-        grid.entry(cell(k.x, k.y)).or_default().push(j);
-    }
-    let mut left = Vec::new();
-    for mut c in candidates {
-        let Some((x, y)) = h.apply(c.x as f64, c.y as f64).map(|(x, y)| (x as f32, y as f32)) else { continue };
-        let (cx, cy) = cell(x, y);
-        let mut best: Option<(f32, usize)> = None;
-        for (gx, gy) in (cx - 1..=cx + 1).flat_map(|gx| (cy - 1..=cy + 1).map(move |gy| (gx, gy))) {
-            for &j in grid.get(&(gx, gy)).into_iter().flatten() {
-                let q = &current.keypoints[j];
-                let d2 = (q.x - x).powi(2) + (q.y - y).powi(2);
-                if track_ids[j] == u64::MAX && d2 <= LINK_PX * LINK_PX && best.is_none_or(|(b, _)| d2 < b) {
-                    best = Some((d2, j));
-                }
-            }
-        }
-        let similar = |j: usize| b.values().row(j).iter().zip(&c.descriptor).map(|(a, b)| a * b).sum::<f32>();
-        match best {
-            Some((_, j)) if similar(j) >= LINK_MIN_SIMILARITY => track_ids[j] = c.id,
-            _ if c.missed < MAX_MISSED_FRAMES => {
-                (c.x, c.y, c.missed) = (x, y, c.missed + 1);
-                left.push(c);
-            }
-            _ => {}
-        }
-    }
-    left
-}
-
-/// The tracks of `prev` that `track_ids` (this frame's) does not continue, as
-/// candidates for [`link_by_homography`], strongest keypoint first, then `coasting`.
-fn candidates(prev: &TrackedFrame, track_ids: &[u64], coasting: Vec<Coasting>) -> Vec<Coasting> {
-    use crate::features::matching::Descriptors;
-    let Descriptors::Float(a) = &prev.features.descriptors else {
-        return Vec::new();
-    };
-    let continued: std::collections::HashSet<u64> = track_ids.iter().copied().filter(|&id| id != u64::MAX).collect();
-    let fresh =
-        prev.features.keypoints.iter().zip(&prev.track_ids).enumerate().filter(|(_, (_, id))| !continued.contains(id));
-    fresh
-        .map(|(i, (k, &id))| Coasting { id, x: k.x, y: k.y, descriptor: a.values().row(i).to_vec(), missed: 0 })
-        .chain(coasting.into_iter().filter(|c| !continued.contains(&c.id)))
-        .collect()
-}
-
 /// Most times a measured motion is composed with itself to predict across a longer gap
 /// (windows skipped as sparse, frames dropped): farther out a constant-velocity guess
 /// constrains little, and the unguided match takes over.
@@ -224,8 +134,8 @@ pub struct TrackUpdate {
     pub t_us: i64,
     /// Track id of each keypoint, in keypoint order.
     pub track_ids: Vec<u64>,
-    /// Tracks this frame did not show but that may come back ([`MAX_MISSED_FRAMES`]).
-    pub coasting_ids: Vec<u64>,
+    /// Every live track's point in this frame (`super::carry`), oldest first.
+    pub tracks: Vec<TrackPoint>,
     /// Matches and homography to the previous frame (`None` for the first frame).
     pub to_previous: Option<PairResult>,
     /// Matches and homography to the keyframe (`None` when this frame is the first).
@@ -278,6 +188,9 @@ pub struct TrackerStats {
     /// far behind ([`Pace::FarBehind`]).
     #[serde(default)]
     pub refinements_skipped: u64,
+    /// Tracks ended, by reason.
+    #[serde(default)]
+    pub ended: TrackEnds,
 }
 
 /// Tracks features across frames.
@@ -294,8 +207,8 @@ pub struct Tracker {
     /// The keyframe's homography to the previous frame.
     keyframe_to_previous: Option<Homography>,
     next_id: u64,
-    /// Tracks whose point the last frames missed ([`MAX_MISSED_FRAMES`] at most).
-    coasting: Vec<Coasting>,
+    /// The live tracks, at their points in the previous frame.
+    tracks: Vec<LiveTrack>,
     stats: TrackerStats,
 }
 
@@ -483,16 +396,23 @@ impl Tracker {
                 }
             }
         }
-        let coasting = std::mem::take(&mut self.coasting);
-        if let (Some(prev), Some(Ok(estimate))) = (&self.previous, to_previous.as_ref().map(|p| &p.homography)) {
-            let candidates = candidates(prev, &track_ids, coasting);
-            self.coasting = link_by_homography(candidates, &features, &estimate.homography, &mut track_ids);
+        let live = std::mem::take(&mut self.tracks);
+        if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
+            // Far behind, track points are not refined either. Without a homography the
+            // points stay where they were, carried a few frames unrefined.
+            let refine = self.params.pair.refine.as_ref().filter(|_| pace != Pace::FarBehind);
+            let (h, refine) = match &pair.homography {
+                Ok(estimate) => (estimate.homography, refine),
+                Err(_) => (Homography::translation(0.0, 0.0), None),
+            };
+            let ends = &mut self.stats.ended;
+            self.tracks = follow(live, &prev.features, &features, &h, refine, &mut track_ids, ends);
+        } else {
+            self.stats.ended.lost += live.len() as u64;
         }
-        for id in track_ids.iter_mut().filter(|id| **id == u64::MAX) {
-            *id = self.next_id;
-            self.next_id += 1;
-            self.stats.tracks_started += 1;
-        }
+        let born = births(&features, &mut track_ids, &mut self.next_id);
+        self.stats.tracks_started += born.len() as u64;
+        self.tracks.extend(born);
         let needed = self
             .params
             .min_keyframe_inliers
@@ -524,8 +444,8 @@ impl Tracker {
             (false, false) => estimate(&to_keyframe),
         };
         self.previous = Some(frame);
-        let coasting_ids = self.coasting.iter().map(|c| c.id).collect();
-        TrackUpdate { t_us, track_ids, coasting_ids, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
+        let tracks = self.tracks.iter().map(|t| t.point).collect();
+        TrackUpdate { t_us, track_ids, tracks, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
     }
 }
 
@@ -663,50 +583,6 @@ mod tests {
             d[[r, i]] = 1.0;
         }
         Features { keypoints, descriptors: Descriptors::Float(FloatDescriptors::new(d)), patches: None }
-    }
-
-    /// Keypoints no match continued take the track of the previous keypoint the
-    /// homography carries next to them when their descriptors agree; a keypoint whose
-    /// descriptor differs, one too far away and a track continued already are left alone.
-    #[test]
-    fn unmatched_keypoints_are_linked_by_the_homography_and_their_descriptors() {
-        let previous = TrackedFrame { t_us: 0, features: frame(0.0, 0.0, 0), track_ids: (100..130).collect() };
-        let mut current = frame(5.0, -3.0, 0);
-        // Keypoint 3 moved away from where the motion carries it; 4 looks like another point.
-        current.keypoints[3].x += 10.0;
-        if let Descriptors::Float(d) = &mut current.descriptors {
-            let mut v = d.values().clone();
-            v.row_mut(4).fill(0.0);
-            v[[4, 31]] = 1.0;
-            *d = FloatDescriptors::new(v);
-        }
-        let shift = Homography([[1.0, 0.0, 5.0], [0.0, 1.0, -3.0], [0.0, 0.0, 1.0]]);
-        // Keypoint 0 was matched already (to track 100), keypoint 1 to another track.
-        let mut ids = vec![u64::MAX; 30];
-        (ids[0], ids[1]) = (100, 7);
-        let left = link_by_homography(candidates(&previous, &ids, Vec::new()), &current, &shift, &mut ids);
-        assert_eq!((ids[0], ids[1]), (100, 7), "matched keypoints keep their tracks");
-        assert_eq!((ids[3], ids[4]), (u64::MAX, u64::MAX), "too far, and another descriptor: not linked");
-        for j in [2].into_iter().chain(5..30) {
-            assert_eq!(ids[j], 100 + j as u64, "keypoint {j}");
-        }
-        assert!(!ids.contains(&101), "a track continued elsewhere is not linked again");
-        // Tracks 101, 103 and 104 coast, carried into this frame; 103's point comes back
-        // in the next frame where the motion carries it, and takes its track again.
-        let mut coasting: Vec<u64> = left.iter().map(|c| c.id).collect();
-        coasting.sort();
-        assert_eq!(coasting, [101, 103, 104]);
-        assert!(left.iter().all(|c| c.missed == 1));
-        let c103 = left.iter().find(|c| c.id == 103).unwrap();
-        assert_eq!((c103.x, c103.y), (previous.features.keypoints[3].x + 5.0, previous.features.keypoints[3].y - 3.0));
-        let now = TrackedFrame { t_us: 1, features: current, track_ids: ids };
-        let mut next = frame(10.0, -6.0, 0);
-        next.keypoints.truncate(4);
-        let mut ids = vec![u64::MAX; 4];
-        let left = link_by_homography(candidates(&now, &ids, left), &next, &shift, &mut ids);
-        assert_eq!(ids[3], 103, "missed one frame, found again: {ids:?}");
-        assert!(left.iter().all(|c| c.id != 103 && c.missed <= MAX_MISSED_FRAMES));
-        assert!(left.iter().filter(|c| c.id == 101).all(|c| c.missed == 2), "missed twice");
     }
 
     #[test]

@@ -20,5 +20,7 @@ bool window_stretched
 # time (a replay as fast as it reads).
 float64 lag_ms
 Keypoint[] keypoints
+# Every live track's point, oldest track first: the tracks to follow.
+TrackPoint[] tracks
 # Present when the daemon publishes descriptors ([zenoh] descriptors = true).
 Descriptors[<=1] descriptors

@@ -49,6 +49,11 @@ pub struct PatchFrame {
 }
 
 impl PatchFrame {
+    /// Width and height of the frame, pixels.
+    pub fn size(&self) -> (usize, usize) {
+        (self.fine.width, self.fine.height)
+    }
+
     /// Both levels of `frame` (values in [0, 1]).
     pub fn from_gray(frame: &GrayFrame) -> Self {
         patch_levels(frame)

@@ -1,0 +1,398 @@
+//! Tracks carried frame to frame. Every live track has a point of its own, which the
+//! frame's homography carries on from the previous frame and the patch refinement moves
+//! to where the two Tencode frames correlate best: the track follows the physical point
+//! it was born on, not the detections near it. A keypoint takes a track when it matched
+//! the track's keypoint of the previous frame, or lies where the track's point went and
+//! looks like it; the others start tracks. A track goes on, with or without a keypoint,
+//! while the frames agree on its point, and ends with a reason ([`TrackEnds`]): its point
+//! left the view, the frames stopped agreeing on it (lost), or an older track holds the
+//! same point (replaced).
+//!
+//! Why: a detector finds the same corner again only in some frames and only to within a
+//! few pixels — the events a structure fires depend on how it moves, and a frame is a
+//! sparse sample of them — so a track made of detections jitters and breaks off after
+//! two or three frames. The homography says where the point went, the patches that it is
+//! still there, and where exactly.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::features::RefineParams;
+use crate::features::matching::Descriptors;
+use crate::features::pair::{Features, refine_carried};
+use crate::geometry::Homography;
+
+/// A keypoint without a track takes the track whose point was carried this close to it,
+/// pixels ...
+const LINK_PX: f32 = 4.0;
+
+/// ... when their descriptors are at least this similar (cosine), or when it lies within
+/// [`SAME_POINT_PX`] of the refined point (the patches already say it is the same).
+const LINK_MIN_SIMILARITY: f32 = 0.5;
+
+/// Two tracks whose points lie this close are on the same point, pixels: the younger ends
+/// (replaced), and a keypoint this close to a refined point takes its track.
+const SAME_POINT_PX: f32 = 1.5;
+
+/// Without refinement (no patches, or the tracker far behind) a track without a keypoint
+/// is carried by the homographies alone for at most this many frames in a row.
+pub const MAX_MISSED_FRAMES: u32 = 4;
+
+/// A track's point is confirmed where the patches around it in the previous frame and
+/// this one correlate at least this well (ZNCC at the refined position) ...
+pub const MIN_CARRY_ZNCC: f32 = 0.15;
+
+/// ... and a track without a keypoint goes on unconfirmed for at most this many frames in
+/// a row: a Tencode frame's look of a structure flips when its motion turns (the edges'
+/// polarity and time order reverse), for a frame or two, while the homography still
+/// carries its point.
+pub const MAX_UNCONFIRMED_FRAMES: u32 = 4;
+
+/// The patch refinement's search radius for a track's point ([`RefineParams`]): none
+/// beyond the sub-pixel step, which reaches about ±2 px in the frame from where the
+/// homography carried it. The homography is that good wherever the pair holds; the
+/// matches' ±6 px finds neighbouring structures on repetitive textures instead (it
+/// halved the expected feature age's gain).
+const TRACK_SEARCH_RADIUS: usize = 0;
+
+/// Refinement without an answer this close to the border means the point is leaving the
+/// view, pixels (the smallest patch and search no longer fit).
+const BORDER_PX: f32 = 8.0;
+
+/// A live track's point in a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TrackPoint {
+    /// The track.
+    pub track_id: u64,
+    /// Column, pixels.
+    pub x: f32,
+    /// Row, pixels.
+    pub y: f32,
+    /// ZNCC of its patches in the previous frame and this one (`None`: the track's first
+    /// frame, or carried by the homography alone).
+    pub zncc: Option<f32>,
+    /// The frame's keypoint that shows it, if one does.
+    pub keypoint: Option<u32>,
+    /// Frames in a row without a keypoint of its own, this one included (0: it has one).
+    pub missed_frames: u32,
+}
+
+/// How tracks ended, counted by reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct TrackEnds {
+    /// Their point left the sensor.
+    pub left_view: u64,
+    /// The frames stopped agreeing on their point (its patches no longer correlate, no
+    /// homography carried it, or it went without a keypoint too long unrefined).
+    pub lost: u64,
+    /// An older track holds the same point.
+    pub replaced: u64,
+}
+
+/// A live track as the tracker keeps it: its point in the newest frame and the
+/// descriptor of its newest keypoint.
+#[derive(Clone, Debug)]
+pub(super) struct LiveTrack {
+    pub(super) point: TrackPoint,
+    descriptor: Vec<f32>,
+    unconfirmed: u32,
+}
+
+/// Tracks born at the keypoints of `features` whose `track_ids` are `u64::MAX`, numbered
+/// from `next_id` on (which moves past them): the ids go into `track_ids`.
+pub(super) fn births(features: &Features, track_ids: &mut [u64], next_id: &mut u64) -> Vec<LiveTrack> {
+    let Descriptors::Float(d) = &features.descriptors else {
+        return Vec::new();
+    };
+    let mut born = Vec::new();
+    for (j, (k, id)) in features.keypoints.iter().zip(track_ids.iter_mut()).enumerate() {
+        if *id == u64::MAX {
+            *id = *next_id;
+            *next_id += 1;
+            let point =
+                TrackPoint { track_id: *id, x: k.x, y: k.y, zncc: None, keypoint: Some(j as u32), missed_frames: 0 };
+            born.push(LiveTrack { point, descriptor: d.values().row(j).to_vec(), unconfirmed: 0 });
+        }
+    }
+    born
+}
+
+/// Follows the `live` tracks (their points in `previous`'s pixels) into `current`, oldest
+/// first: each point carried by `h` (previous → current) and, with `refine`, moved to
+/// where the patches correlate best within about 2 px ([`TRACK_SEARCH_RADIUS`]). `track_ids` holds the
+/// tracks the matches gave this frame's keypoints (`u64::MAX`: none). A track without a
+/// matched keypoint takes the nearest keypoint without a track within [`LINK_PX`] whose
+/// descriptor agrees (or within [`SAME_POINT_PX`] of its confirmed point). A track goes
+/// on with a keypoint, or without one while the patches confirm it ([`MIN_CARRY_ZNCC`])
+/// or have failed to for at most [`MAX_UNCONFIRMED_FRAMES`] in a row (unrefined: at most
+/// [`MAX_MISSED_FRAMES`] without a keypoint); it ends on the same point as an older one.
+/// Returns the tracks that go on, in `current`'s pixels; counts the ended in `ends`.
+pub(super) fn follow(
+    mut live: Vec<LiveTrack>,
+    previous: &Features,
+    current: &Features,
+    h: &Homography,
+    refine: Option<&RefineParams>,
+    track_ids: &mut [u64],
+    ends: &mut TrackEnds,
+) -> Vec<LiveTrack> {
+    let Descriptors::Float(descriptors) = &current.descriptors else {
+        ends.lost += live.len() as u64;
+        return Vec::new();
+    };
+    live.sort_by_key(|t| t.point.track_id);
+    let points: Vec<[f32; 2]> = live.iter().map(|t| [t.point.x, t.point.y]).collect();
+    let refine = refine.map(|r| RefineParams { search_radius: TRACK_SEARCH_RADIUS, ..*r });
+    let refined = refine.and_then(|r| refine_carried(previous, current, &r, h, &points));
+    let size = current.patches.as_ref().map(|p| p.size());
+    let in_view = |x: f32, y: f32| {
+        size.is_none_or(|(w, hh)| x >= -0.5 && y >= -0.5 && x < w as f32 - 0.5 && y < hh as f32 - 0.5)
+    };
+    let by_border =
+        |x: f32, y: f32| size.is_some_and(|(w, hh)| x.min(y).min(w as f32 - x).min(hh as f32 - y) < BORDER_PX);
+    let matched: std::collections::HashMap<u64, usize> =
+        track_ids.iter().enumerate().filter(|(_, id)| **id != u64::MAX).map(|(j, &id)| (id, j)).collect();
+    let mut free = Grid::new(LINK_PX);
+    for (j, k) in current.keypoints.iter().enumerate().filter(|&(j, _)| track_ids[j] == u64::MAX) {
+        free.insert(k.x, k.y, j);
+    }
+    let mut kept: Vec<LiveTrack> = Vec::with_capacity(live.len());
+    let mut taken = Grid::new(SAME_POINT_PX);
+    for (n, mut track) in live.into_iter().enumerate() {
+        let id = track.point.track_id;
+        let answer = refined.as_ref().map(|r| r[n]);
+        let carried = h.apply(track.point.x as f64, track.point.y as f64).map(|(x, y)| (x as f32, y as f32));
+        let confirmed = answer.flatten().filter(|r| r.zncc >= MIN_CARRY_ZNCC);
+        // Where the patches confirm it, else where the homography carried it.
+        let Some((x, y)) = confirmed.map(|r| (r.x, r.y)).or(carried) else {
+            ends.lost += 1;
+            continue;
+        };
+        let similar = |j: usize| descriptors.values().row(j).iter().zip(&track.descriptor).map(|(a, b)| a * b).sum::<f32>();
+        let linked = || {
+            let (d, j) = free.nearest(x, y, LINK_PX, |j| track_ids[j] == u64::MAX)?;
+            (similar(j) >= LINK_MIN_SIMILARITY || (confirmed.is_some() && d <= SAME_POINT_PX)).then_some(j)
+        };
+        let (keypoint, (x, y)) = match matched.get(&id) {
+            Some(&j) => (Some(j), (x, y)),
+            // A keypoint that looks like it, where the patches did not confirm the point:
+            // the point is where that keypoint is.
+            None => match linked() {
+                Some(j) if confirmed.is_none() => (Some(j), (current.keypoints[j].x, current.keypoints[j].y)),
+                j => (j, (x, y)),
+            },
+        };
+        if !in_view(x, y) {
+            ends.left_view += 1;
+            continue;
+        }
+        track.unconfirmed = if confirmed.is_some() { 0 } else { track.unconfirmed + 1 };
+        let goes_on = keypoint.is_some()
+            || match answer {
+                // A correlation too weak, or a flat patch (its structure fired no events
+                // in the previous window).
+                Some(_) => track.unconfirmed <= MAX_UNCONFIRMED_FRAMES,
+                None => track.point.missed_frames < MAX_MISSED_FRAMES,
+            };
+        if !goes_on {
+            match answer {
+                Some(None) if by_border(x, y) => ends.left_view += 1,
+                _ => ends.lost += 1,
+            }
+            continue;
+        }
+        let shown_by = |track: &mut LiveTrack, j: usize, track_ids: &mut [u64]| {
+            track_ids[j] = track.point.track_id;
+            track.point.keypoint = Some(j as u32);
+            track.point.missed_frames = 0;
+            track.descriptor.iter_mut().zip(descriptors.values().row(j)).for_each(|(d, v)| *d = *v);
+        };
+        if let Some((_, older)) = taken.nearest(x, y, SAME_POINT_PX, |_| true) {
+            // An older track holds this point: it ends this one, and takes its keypoint
+            // where it has none of its own.
+            if let Some(j) = keypoint {
+                match kept[older].point.keypoint {
+                    None => shown_by(&mut kept[older], j, track_ids),
+                    Some(_) if track_ids[j] == id => track_ids[j] = u64::MAX,
+                    Some(_) => {}
+                }
+            }
+            ends.replaced += 1;
+            continue;
+        }
+        taken.insert(x, y, kept.len());
+        track.point = TrackPoint {
+            x,
+            y,
+            zncc: answer.flatten().map(|r| r.zncc),
+            keypoint: None,
+            missed_frames: track.point.missed_frames + 1,
+            ..track.point
+        };
+        if let Some(j) = keypoint {
+            shown_by(&mut track, j, track_ids);
+        }
+        kept.push(track);
+    }
+    // A keypoint matched to a track that ended has none: it starts one.
+    let alive: std::collections::HashSet<u64> = kept.iter().map(|t| t.point.track_id).collect();
+    track_ids.iter_mut().filter(|id| !alive.contains(id)).for_each(|id| *id = u64::MAX);
+    kept
+}
+
+/// A point and its index.
+type Indexed = (f32, f32, usize);
+
+/// Points (with an index each) by square cell, for the nearest within a radius of at
+/// most the cell.
+struct Grid {
+    cell_px: f32,
+    cells: std::collections::HashMap<(i64, i64), Vec<Indexed>>,
+}
+
+impl Grid {
+    fn new(cell_px: f32) -> Self {
+        Self { cell_px, cells: std::collections::HashMap::new() }
+    }
+
+    fn cell(&self, x: f32, y: f32) -> (i64, i64) {
+        ((x / self.cell_px).floor() as i64, (y / self.cell_px).floor() as i64)
+    }
+
+    fn insert(&mut self, x: f32, y: f32, index: usize) {
+        self.cells.entry(self.cell(x, y)).or_default().push((x, y, index));
+    }
+
+    /// The nearest point to `(x, y)` within `radius_px` whose index `wanted` accepts: its
+    /// distance and index.
+    fn nearest(&self, x: f32, y: f32, radius_px: f32, wanted: impl Fn(usize) -> bool) -> Option<(f32, usize)> {
+        let (cx, cy) = self.cell(x, y);
+        let around = (cx - 1..=cx + 1).flat_map(|gx| (cy - 1..=cy + 1).map(move |gy| (gx, gy)));
+        around
+            .flat_map(|c| self.cells.get(&c).into_iter().flatten().copied())
+            .filter(|&(_, _, i)| wanted(i))
+            .map(|(px, py, i)| ((px - x).hypot(py - y), i))
+            .filter(|&(d, _)| d <= radius_px)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use ndarray::Array2;
+
+    use super::*;
+    use crate::encode::GrayFrame;
+    use crate::features::{FloatDescriptors, Keypoint, PatchFrame};
+
+    /// `points` as keypoints with descriptors `dims` (a unit vector along each), over
+    /// `patches`.
+    fn features(points: &[(f32, f32)], dims: &[usize], patches: Option<Arc<PatchFrame>>) -> Features {
+        let keypoints = points.iter().map(|&(x, y)| Keypoint { x, y, score: 1.0 }).collect();
+        let mut d = Array2::<f32>::zeros((points.len(), 32));
+        dims.iter().enumerate().for_each(|(r, &i)| d[[r, i]] = 1.0);
+        Features { keypoints, descriptors: Descriptors::Float(FloatDescriptors::new(d)), patches }
+    }
+
+    /// A textured 240×120 frame (smooth blobs) moved by `(dx, dy)`, flat around `flat_at`
+    /// when given.
+    fn texture(dx: f32, dy: f32, flat_at: Option<(f32, f32)>) -> Arc<PatchFrame> {
+        let (w, h) = (240, 120);
+        let blobs: Vec<(f32, f32, f32)> = (0..90)
+            .map(|i| ((i * 97 % 320) as f32 - 40.0, (i * 61 % 200) as f32 - 40.0, 2.0 + (i % 5) as f32))
+            .collect();
+        let value = |px: usize, py: usize| {
+            let (x, y) = (px as f32 - dx, py as f32 - dy);
+            if flat_at.is_some_and(|(fx, fy)| (px as f32 - fx).abs() < 40.0 && (py as f32 - fy).abs() < 40.0) {
+                return 0.0;
+            }
+            let v: f32 = blobs.iter().map(|&(bx, by, r)| (-((x - bx).powi(2) + (y - by).powi(2)) / (r * r)).exp()).sum();
+            v.min(1.0)
+        };
+        let data = (0..w * h).map(|i| value(i % w, i / w)).collect();
+        Arc::new(PatchFrame::from_gray(&GrayFrame { width: w, height: h, data }))
+    }
+
+    /// Live tracks at `points` of a previous frame, ids from `first_id` on.
+    fn live(points: &[(f32, f32)], first_id: u64) -> Vec<LiveTrack> {
+        let mut ids = vec![u64::MAX; points.len()];
+        let mut next = first_id;
+        births(&features(points, &(0..points.len()).collect::<Vec<_>>(), None), &mut ids, &mut next)
+    }
+
+    /// Without patches: a matched track goes on at its keypoint, an unmatched one takes a
+    /// keypoint where the homography carries it when their descriptors agree, and the
+    /// others are carried by the homography for [`MAX_MISSED_FRAMES`] frames, then lost.
+    #[test]
+    fn tracks_are_linked_by_the_homography_and_carried_a_few_frames_without_patches() {
+        let shift = Homography::translation(5.0, -3.0);
+        let points = [(20.0, 20.0), (60.0, 40.0), (100.0, 80.0), (30.0, 90.0)];
+        let previous = features(&points, &[0, 1, 2, 3], None);
+        // 0 was matched (track 100); 1 is where the motion says with its descriptor; 2 is
+        // 10 px off; 3 has another descriptor.
+        let current = features(&[(25.0, 17.0), (65.5, 37.0), (115.0, 77.0), (35.0, 87.0)], &[0, 1, 2, 9], None);
+        let mut track_ids = vec![100, u64::MAX, u64::MAX, u64::MAX];
+        let mut ends = TrackEnds::default();
+        let mut tracks = follow(live(&points, 100), &previous, &current, &shift, None, &mut track_ids, &mut ends);
+        assert_eq!(track_ids, [100, 101, u64::MAX, u64::MAX]);
+        let at = |t: &LiveTrack| (t.point.track_id, t.point.x, t.point.y, t.point.keypoint, t.point.missed_frames);
+        let now: Vec<_> = tracks.iter().map(at).collect();
+        assert_eq!(
+            now,
+            [
+                (100, 25.0, 17.0, Some(0), 0),
+                (101, 65.5, 37.0, Some(1), 0), // unrefined: at the keypoint that looks like it
+                (102, 105.0, 77.0, None, 1),   // carried by the homography
+                (103, 35.0, 87.0, None, 1),
+            ]
+        );
+        // Frames without their points: carried, then lost after MAX_MISSED_FRAMES.
+        let empty = features(&[], &[], None);
+        for frame in 1..=MAX_MISSED_FRAMES + 1 {
+            tracks = follow(tracks, &empty, &empty, &shift, None, &mut [], &mut ends);
+            // 102 and 103 have missed one frame more than 100 and 101.
+            let alive: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
+            let expected: &[u64] = match frame {
+                f if f < MAX_MISSED_FRAMES => &[100, 101, 102, 103],
+                f if f == MAX_MISSED_FRAMES => &[100, 101],
+                _ => &[],
+            };
+            assert_eq!(alive, expected, "{frame} frames without them");
+        }
+        assert_eq!(ends, TrackEnds { lost: 4, ..TrackEnds::default() });
+    }
+
+    /// With patches: a point carried by a homography 2 px off lands on the truth; a point
+    /// whose patch went flat goes on unconfirmed for [`MAX_UNCONFIRMED_FRAMES`] frames,
+    /// then is lost; a point carried off the frame left the view; of two tracks on one
+    /// point the older goes on.
+    #[test]
+    fn track_points_are_refined_on_the_patches_and_end_with_a_reason() {
+        let rough = Homography::translation(6.9, 3.3);
+        let refine = RefineParams::default();
+        let points = [(40.0, 40.0), (150.0, 70.0), (235.0, 60.0), (40.5, 40.5)];
+        let previous = features(&points, &[0, 1, 2, 3], Some(texture(0.0, 0.0, None)));
+        // This frame: the texture moved by (6, 4), but flat where (150, 70) went.
+        let current = features(&[], &[], Some(texture(6.0, 4.0, Some((156.0, 74.0)))));
+        let mut ends = TrackEnds::default();
+        let mut tracks = follow(live(&points, 7), &previous, &current, &rough, Some(&refine), &mut [], &mut ends);
+        assert_eq!(ends, TrackEnds { left_view: 1, lost: 0, replaced: 1 });
+        let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
+        assert_eq!(ids, [7, 8], "the older of two tracks on one point goes on");
+        let p = tracks[0].point;
+        // 1.1 px off as the homography carried it, within 0.5 px refined.
+        assert!((p.x - 46.0).abs() < 0.5 && (p.y - 44.0).abs() < 0.5, "refined to the truth: {p:?}");
+        assert!(p.zncc.unwrap() > 0.8 && p.missed_frames == 1, "{p:?}");
+        assert_eq!((tracks[1].point.x, tracks[1].point.y), (156.9, 73.3), "unconfirmed: where the homography says");
+        let still = Homography::translation(0.0, 0.0);
+        for frame in 2..=MAX_UNCONFIRMED_FRAMES + 1 {
+            tracks = follow(tracks, &current, &current, &still, Some(&refine), &mut [], &mut ends);
+            let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
+            let expected: &[u64] = if frame <= MAX_UNCONFIRMED_FRAMES { &[7, 8] } else { &[7] };
+            assert_eq!(ids, expected, "frame {frame}");
+        }
+        assert_eq!(ends.lost, 1);
+    }
+}
