@@ -83,7 +83,12 @@ fn tracks_carry_their_first_frame_and_age_and_no_id_comes_back() {
             match born.get(&id) {
                 Some(&(seq, t_us)) => {
                     assert_eq!((born_seq, born_t_us), (seq, t_us), "track {id} keeps its first frame");
-                    assert_eq!(age_frames, f.seq - seq, "frame {}: track {id}'s age counts frames since its first", f.seq);
+                    assert_eq!(
+                        age_frames,
+                        f.seq - seq,
+                        "frame {}: track {id}'s age counts frames since its first",
+                        f.seq
+                    );
                     let gap = f.seq - last_seen[&id];
                     assert_eq!(gap, 1, "frame {}: track {id} came back after {gap} frames", f.seq);
                     continued += 1;

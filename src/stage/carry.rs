@@ -145,9 +145,8 @@ pub(super) fn follow(
     let refine = refine.map(|r| RefineParams { search_radius: TRACK_SEARCH_RADIUS, ..*r });
     let refined = refine.and_then(|r| refine_carried(previous, current, &r, h, &points));
     let size = current.patches.as_ref().map(|p| p.size());
-    let in_view = |x: f32, y: f32| {
-        size.is_none_or(|(w, hh)| x >= -0.5 && y >= -0.5 && x < w as f32 - 0.5 && y < hh as f32 - 0.5)
-    };
+    let in_view =
+        |x: f32, y: f32| size.is_none_or(|(w, hh)| x >= -0.5 && y >= -0.5 && x < w as f32 - 0.5 && y < hh as f32 - 0.5);
     let by_border =
         |x: f32, y: f32| size.is_some_and(|(w, hh)| x.min(y).min(w as f32 - x).min(hh as f32 - y) < BORDER_PX);
     let matched: std::collections::HashMap<u64, usize> =
@@ -168,7 +167,8 @@ pub(super) fn follow(
             ends.lost += 1;
             continue;
         };
-        let similar = |j: usize| descriptors.values().row(j).iter().zip(&track.descriptor).map(|(a, b)| a * b).sum::<f32>();
+        let similar =
+            |j: usize| descriptors.values().row(j).iter().zip(&track.descriptor).map(|(a, b)| a * b).sum::<f32>();
         let linked = || {
             let (d, j) = free.nearest(x, y, LINK_PX, |j| track_ids[j] == u64::MAX)?;
             (similar(j) >= LINK_MIN_SIMILARITY || (confirmed.is_some() && d <= SAME_POINT_PX)).then_some(j)
@@ -308,7 +308,8 @@ mod tests {
             if flat_at.is_some_and(|(fx, fy)| (px as f32 - fx).abs() < 40.0 && (py as f32 - fy).abs() < 40.0) {
                 return 0.0;
             }
-            let v: f32 = blobs.iter().map(|&(bx, by, r)| (-((x - bx).powi(2) + (y - by).powi(2)) / (r * r)).exp()).sum();
+            let v: f32 =
+                blobs.iter().map(|&(bx, by, r)| (-((x - bx).powi(2) + (y - by).powi(2)) / (r * r)).exp()).sum();
             v.min(1.0)
         };
         let data = (0..w * h).map(|i| value(i % w, i / w)).collect();
