@@ -497,6 +497,18 @@ fn eval_tracks_tables_the_feature_age() {
     assert!(table.contains("| shapes translation 250 px/s |") && table.contains("| **all** |"), "{table}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("tracks.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().unwrap().len(), 1, "{json}");
+    assert!(!table.contains("given points"), "no given points asked for: {table}");
+    // With a grid of given points: they are scored too, and followed ones are in view.
+    run.extend(["--given-grid-px", "40"]);
+    let table = ok(&run);
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("| **all** | ") && l.ends_with("%) |"))
+        .unwrap_or_else(|| panic!("{table}"));
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    let in_view: usize = cells[2].parse().unwrap();
+    let followed: usize = cells[3].split(' ').next().unwrap().parse().unwrap();
+    assert!(in_view > 0 && followed <= in_view && followed > 0, "{row}");
 }
 
 /// `eval track` runs the daemon on each sequence and scores what it publishes: the
@@ -548,9 +560,9 @@ fn eval_track_scores_every_published_homography() {
     // Each sequence's feature age at 5 and 3 px: the stricter threshold never ages more,
     // and slow shapes keep some tracks.
     for s in sequences {
-        let age = |i: usize, key: &str| s["feature_age"][i][key].as_f64().unwrap();
+        let age = |i: usize, key: &str| s["feature_age"]["at"][i][key].as_f64().unwrap();
         assert_eq!((age(0, "threshold_px"), age(1, "threshold_px")), (5.0, 3.0), "{s}");
-        assert!(s["feature_age"][0]["seeds"].as_u64().unwrap() > 50, "{s}");
+        assert!(s["feature_age"]["at"][0]["seeds"].as_u64().unwrap() > 50, "{s}");
         assert!(age(1, "expected_feature_age") <= age(0, "expected_feature_age"), "{s}");
         assert!(age(0, "expected_feature_age") <= age(0, "feature_age") && age(0, "feature_age") <= 1.0, "{s}");
         assert!(age(0, "expected_feature_age") > 0.05, "{s}");
@@ -680,4 +692,52 @@ fn chart_loss_draws_the_shipped_models_loss_log() {
     std::fs::write(&bad, "step,stage,split,loss\n1,a,train,0.5\n2,a,train,lots\n").unwrap();
     let (success, _, stderr) = eventpoint(&["chart", "loss", bad.to_str().unwrap()]);
     assert!(!success && stderr.contains("bad.csv:3") && stderr.contains("lots"), "{stderr}");
+}
+
+/// `eventpoint track --points` follows each given point through the frames of a
+/// simulated scene: a row a frame while followed (on the sensor, in order of time), at
+/// most one `lost` row and nothing after it; a points file that is not `x,y` is an error
+/// naming its line.
+#[test]
+fn track_follows_given_points_frame_by_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene.raw");
+    ok(&["simulate", "--out", scene.to_str().unwrap(), "--sensor", "240x180", "--duration-ms", "400"]);
+    let points = dir.path().join("points.csv");
+    std::fs::write(&points, "x,y\n120,90\n60.5,45\n180,135\n").unwrap();
+    let out = dir.path().join("tracks.csv");
+    let (success, _, stderr) = eventpoint(&[
+        "track",
+        scene.to_str().unwrap(),
+        "--points",
+        points.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(success, "{stderr}");
+    assert!(stderr.contains("points followed to the end"), "{stderr}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("point,t_us,x,y,state"));
+    let mut rows: Vec<Vec<(i64, String)>> = vec![Vec::new(); 3];
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let (point, t_us, state) = (f[0].parse::<usize>().unwrap(), f[1].parse::<i64>().unwrap(), f[4]);
+        assert!(["given", "detected", "refined", "carried", "lost"].contains(&state), "{line}");
+        if state != "lost" {
+            let (x, y) = (f[2].parse::<f32>().unwrap(), f[3].parse::<f32>().unwrap());
+            assert!((-0.5..239.5).contains(&x) && (-0.5..179.5).contains(&y), "on the sensor: {line}");
+        }
+        rows[point].push((t_us, state.to_string()));
+    }
+    for (i, r) in rows.iter().enumerate() {
+        assert!(r.len() >= 5, "point {i} followed through the frames: {r:?}");
+        assert!(r.windows(2).all(|w| w[0].0 < w[1].0 && w[0].1 != "lost"), "point {i}: in order, nothing after lost");
+    }
+    // The first point, at the centre, starts where it was given.
+    let first = text.lines().nth(1).unwrap();
+    assert!(first.starts_with("0,") && first.ends_with(",120.000,90.000,given"), "{first}");
+    std::fs::write(&points, "1,2\n3;4\n").unwrap();
+    let (success, _, stderr) = eventpoint(&["track", scene.to_str().unwrap(), "--points", points.to_str().unwrap()]);
+    assert!(!success && stderr.contains("points.csv:2"), "{stderr}");
 }

@@ -161,6 +161,11 @@ struct TrackArgs {
     /// `--period-ms 25`: half speed); default: the configuration's `source.speed`.
     #[arg(long)]
     frames_per_s: Option<f64>,
+    /// Also follow given points (`[tracker] points`): a grid this many pixels apart,
+    /// from the first frame; `eval tracks` scores how many stay within 3 px of the truth
+    /// to the end.
+    #[arg(long)]
+    given_grid_px: Option<f32>,
     /// Classical methods on the windows the daemon published, each to the previous one:
     /// OpenCV's on the Tencode frames (ecc: dense alignment, no matches), the event-corner
     /// detectors on the events.
@@ -464,6 +469,23 @@ fn textures(names: &[String]) -> Vec<TextureSource> {
     names.iter().map(|t| TextureSource::from_name(t)).collect()
 }
 
+/// A grid of points `spacing_px` apart over `sensor` (half a spacing from its borders),
+/// written as `given_points.csv` in `out` for `[tracker] points`: its path.
+fn given_grid(out: &std::path::Path, sensor: SensorSize, spacing_px: f32) -> Result<PathBuf> {
+    anyhow::ensure!(spacing_px >= 1.0, "--given-grid-px must be at least 1");
+    let along = |n: u16| (0..).map(move |k| (k as f32 + 0.5) * spacing_px).take_while(move |&v| v < n as f32);
+    let mut csv = String::from("x,y\n");
+    for y in along(sensor.height) {
+        for x in along(sensor.width) {
+            csv += &format!("{x},{y}\n");
+        }
+    }
+    std::fs::create_dir_all(out)?;
+    let path = out.join("given_points.csv");
+    std::fs::write(&path, csv).with_context(|| format!("{}", path.display()))?;
+    Ok(path)
+}
+
 /// `eval track`, or with `feature_age` `eval tracks` (the same runs, the tracks' table).
 fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
     let mut config = DaemonConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
@@ -477,6 +499,10 @@ fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
     if let Some(frames_per_s) = args.frames_per_s {
         anyhow::ensure!(frames_per_s > 0.0, "--frames-per-s must be positive");
         config.source.speed = eventpoint::daemon::config::Speed::Factor(frames_per_s * config.slicer.period_ms / 1e3);
+    }
+    if let Some(spacing_px) = args.given_grid_px {
+        config.tracker.points = Some(given_grid(&args.out, args.sensor, spacing_px)?);
+        config.tracker.points_start_us = i64::MIN;
     }
     if let Some(model) = &config.inference.model {
         anyhow::ensure!(

@@ -17,6 +17,7 @@ mod schema;
 mod simulate;
 #[cfg(feature = "zenoh")]
 mod subscribe;
+mod track;
 #[cfg(feature = "train")]
 mod train;
 
@@ -54,6 +55,9 @@ enum Command {
     Chart(chart::Args),
     /// Run a file through the processing chain (slicer, model, tracker); record MCAP.
     Replay(replay::Args),
+    /// Follow given points through an event file: each point's position in every frame,
+    /// and when it is lost.
+    Track(track::Args),
     /// The streaming daemon: source, ring buffer, slicer, inference, tracker, sinks.
     Run(run::Args),
     /// Write the JSON Schemas of the messages the daemon publishes and records.
@@ -142,6 +146,7 @@ pub fn run() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Chart(a) => chart::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Track(a) => track::run(a),
         Command::Run(a) => run::run(a),
         Command::Schema(a) => schema::run(a),
         #[cfg(feature = "zenoh")]

@@ -116,6 +116,7 @@ pub(super) fn run(
     };
     let models = config.inference.load_models()?;
     let tracker_params = config.tracker.params(models[0].info());
+    let given = config.tracker.given_points().map_err(|e| DaemonError::Config(e.to_string()))?;
     // A new file per run: a restarted service keeps what it recorded before.
     let recorder = config.record.mcap.as_ref().map(|p| McapRecorder::create_new(p, &config.camera.name)).transpose()?;
     let recording = recorder.as_ref().map(|r| r.path().to_path_buf());
@@ -253,6 +254,9 @@ pub(super) fn run(
         // The tracker, on this thread (the callback need not be Send), handing each
         // result to the sinks in frame order.
         let mut tracking = TrackStep::new(tracker_params, descriptors_published(config));
+        if let Some(given) = given.clone() {
+            tracking.follow_given(given);
+        }
         let mut track = |inferred: Inferred| {
             let Inferred { frame, features, mut timing } = inferred;
             let started = Instant::now();

@@ -61,6 +61,67 @@ impl FeatureAge {
     }
 }
 
+/// How long a sequence's tracks held, at 5 and at 3 px, and how well its given points
+/// were followed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TrackAges {
+    /// [`feature_age`] at 5 px and at 3 px.
+    pub at: [FeatureAge; 2],
+    /// [`given_score`], where the sequence followed given points.
+    pub given: Option<GivenScore>,
+}
+
+impl TrackAges {
+    /// The ages and the given points' score of `results` (one sequence of `scene`).
+    pub fn of(scene: &Scene, results: &[FrameResult]) -> Self {
+        Self { at: [5.0, 3.0].map(|px| feature_age(scene, results, px)), given: given_score(scene, results) }
+    }
+}
+
+/// A given point is followed when its track lies this close to the truth at the end, px.
+pub const GIVEN_PX: f64 = 3.0;
+
+/// How well the points given to the tracker ([`crate::stage::carry::GivenPoints`]) were
+/// followed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct GivenScore {
+    /// Given points whose truth stays on the sensor from their first frame to the last.
+    pub in_view: usize,
+    /// Of those, the points whose track the last frame shows within [`GIVEN_PX`] of it.
+    pub followed: usize,
+}
+
+impl GivenScore {
+    /// The sum of `scores`.
+    pub fn sum(scores: impl Iterator<Item = GivenScore>) -> Option<GivenScore> {
+        scores.reduce(|a, b| GivenScore { in_view: a.in_view + b.in_view, followed: a.followed + b.followed })
+    }
+}
+
+/// The given points of `results` (one sequence of `scene`, in order): each starts where
+/// it was given in the first frame that shows given tracks, and its truth is that
+/// position carried by the scene's homography. `None` without given points.
+pub fn given_score(scene: &Scene, results: &[FrameResult]) -> Option<GivenScore> {
+    let start = results.iter().position(|r| r.tracks.iter().any(|p| p.given.is_some()))?;
+    let (first, last) = (&results[start], results.last()?);
+    let sensor = scene.config.sensor;
+    let in_view = |(x, y): (f64, f64)| x >= 0.0 && y >= 0.0 && x < sensor.width as f64 && y < sensor.height as f64;
+    let t0_us = first.window.features_t_us();
+    let mut score = GivenScore::default();
+    for p in first.tracks.iter().filter(|p| p.given.is_some()) {
+        let (x0, y0) = (p.x as f64, p.y as f64);
+        let truth = |r: &FrameResult| scene.sensor_homography(t0_us, r.window.features_t_us())?.apply(x0, y0);
+        if !results[start..].iter().all(|r| truth(r).is_some_and(in_view)) {
+            continue;
+        }
+        score.in_view += 1;
+        let (tx, ty) = truth(last).expect("in view");
+        let end = last.tracks.iter().find(|q| q.track_id == p.track_id);
+        score.followed += end.is_some_and(|q| (q.x as f64 - tx).hypot(q.y as f64 - ty) <= GIVEN_PX) as usize;
+    }
+    Some(score)
+}
+
 /// The feature age of the tracks in `results` (one sequence of `scene`, in order) at
 /// `threshold_px`.
 pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) -> FeatureAge {
@@ -128,7 +189,7 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
 pub fn markdown(sequences: &[SequenceRecord]) -> String {
     let header = "| seeds | feature age 5 px | expected 5 px | feature age 3 px | expected 3 px | mean track frames | tracks that jump |\n";
     let row = |group: String, records: Vec<&SequenceRecord>| {
-        let at = |i: usize| FeatureAge::mean(&records.iter().map(|r| r.feature_age[i]).collect::<Vec<_>>());
+        let at = |i: usize| FeatureAge::mean(&records.iter().map(|r| r.feature_age.at[i]).collect::<Vec<_>>());
         let (five, three) = (at(0), at(1));
         format!(
             "| {group} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1} % |\n",
@@ -150,7 +211,7 @@ pub fn markdown(sequences: &[SequenceRecord]) -> String {
     motions.dedup();
     motions.sort_by_key(|m| m.name());
     motions.dedup();
-    for motion in motions {
+    for &motion in &motions {
         md += &row(motion.name().to_string(), sequences.iter().filter(|r| r.motion == motion).collect());
     }
     let mut speeds: Vec<f64> = sequences.iter().map(|r| r.speed_px_s).collect();
@@ -160,5 +221,17 @@ pub fn markdown(sequences: &[SequenceRecord]) -> String {
         md += &row(format!("{speed} px/s"), sequences.iter().filter(|r| r.speed_px_s == speed).collect());
     }
     md += &row("**all**".to_string(), sequences.iter().collect());
+    if sequences.iter().any(|r| r.feature_age.given.is_some()) {
+        md += &format!("\n| given points | in view throughout | within {GIVEN_PX} px at the end |\n|---|---|---|\n");
+        let given_row = |group: String, records: Vec<&SequenceRecord>| {
+            let s = GivenScore::sum(records.iter().filter_map(|r| r.feature_age.given)).unwrap_or_default();
+            let share = 100.0 * s.followed as f64 / s.in_view.max(1) as f64;
+            format!("| {group} | {} | {} ({share:.1} %) |\n", s.in_view, s.followed)
+        };
+        for motion in &motions {
+            md += &given_row(motion.name().to_string(), sequences.iter().filter(|r| r.motion == *motion).collect());
+        }
+        md += &given_row("**all**".to_string(), sequences.iter().collect());
+    }
     md
 }

@@ -195,8 +195,8 @@ pub struct SequenceRecord {
     pub frames_due: u64,
     /// The daemon's counters and latencies.
     pub daemon: DaemonStats,
-    /// How long its tracks held, at 5 and at 3 px ([`super::feature_age`]).
-    pub feature_age: [super::feature_age::FeatureAge; 2],
+    /// How long its tracks held, at 5 and at 3 px, and its given points ([`super::feature_age`]).
+    pub feature_age: super::feature_age::TrackAges,
 }
 
 /// Averages over a group of pairs.
@@ -396,7 +396,7 @@ pub fn evaluate(
             events,
             frames_due: (protocol.duration_ms as f64 / period_ms).floor() as u64,
             daemon: stats,
-            feature_age: [5.0, 3.0].map(|px| super::feature_age::feature_age(&scene, &results, px)),
+            feature_age: super::feature_age::TrackAges::of(&scene, &results),
         };
         progress(index, &record);
         sequences.push(record);

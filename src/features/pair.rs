@@ -131,28 +131,28 @@ fn deforms(h: &Homography, points: impl ExactSizeIterator<Item = [f32; 2]>) -> b
     })
 }
 
-/// Where `h` (frame 1 → frame 2) carries each of `points` (frame-1 pixels), refined on
-/// the two frames' patches as a match is: from frame 1 warped by `h` where it deforms.
-/// `None` for a point `h` cannot carry, or where refinement has no answer (a flat patch,
-/// too near the border); nothing without both frames' patches.
+/// Each of `points` — a frame-1 pixel and where it should be in frame 2 — refined on the
+/// two frames' patches as a match is: searched around that guess for frame 1's patch
+/// around the pixel, taken from frame 1 warped by `h` (frame 1 → frame 2) where `h`
+/// deforms. `None` where refinement has no answer (a flat patch, too near the border);
+/// nothing without both frames' patches.
 pub fn refine_carried(
     a: &Features,
     b: &Features,
     refine: &RefineParams,
     h: &Homography,
-    points: &[[f32; 2]],
+    points: &[([f32; 2], [f32; 2])],
 ) -> Option<Vec<Option<Refined>>> {
     let (patches_a, patches_b) = (a.patches.as_ref()?, b.patches.as_ref()?);
-    let warped = deforms(h, points.iter().copied()).then(|| patches_a.warped(h)).flatten();
+    let warped = deforms(h, points.iter().map(|p| p.0)).then(|| patches_a.warped(h)).flatten();
     let refined = points
         .iter()
-        .map(|p| {
-            let (x, y) = h.apply(p[0] as f64, p[1] as f64)?;
-            let guess = [x as f32, y as f32];
-            match &warped {
-                Some(w) => refine_point(w, guess, patches_b, guess, refine),
-                None => refine_point(patches_a, *p, patches_b, guess, refine),
+        .map(|&(at, guess)| match &warped {
+            Some(w) => {
+                let (x, y) = h.apply(at[0] as f64, at[1] as f64)?;
+                refine_point(w, [x as f32, y as f32], patches_b, guess, refine)
             }
+            None => refine_point(patches_a, at, patches_b, guess, refine),
         })
         .collect();
     Some(refined)

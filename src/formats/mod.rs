@@ -17,6 +17,7 @@ pub mod evt3;
 pub mod mcap_events;
 pub mod ncaltech;
 pub mod npy;
+pub mod points;
 mod prophesee_header;
 pub mod ros2_types;
 pub mod rosbag2;

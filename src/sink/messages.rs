@@ -93,6 +93,15 @@ pub struct TrackPointMessage {
     pub refined: bool,
     /// ZNCC of its patches in the previous frame and this one, −1..1 (0 when not refined).
     pub zncc: f32,
+    /// For a point a user asked to follow (`[tracker] points`, `eventpoint track
+    /// --points`), its index in that list; −1 for a track a keypoint started.
+    #[serde(default = "no_given_point")]
+    pub given: i32,
+}
+
+/// [`TrackPointMessage::given`] of a track a keypoint started.
+fn no_given_point() -> i32 {
+    -1
 }
 
 /// Descriptors of a frame's keypoints, row after row.
@@ -294,6 +303,7 @@ impl FrameMessages {
                 missed_frames: p.missed_frames,
                 refined: p.zncc.is_some(),
                 zncc: p.zncc.unwrap_or(0.0),
+                given: p.given.map_or(-1, |i| i as i32),
             })
             .collect();
         let descriptors = result
@@ -414,8 +424,24 @@ mod tests {
             track_ids: vec![3, 11],
             track_born: vec![FrameRef { seq: 7, t_us: 50_000 }, FrameRef { seq: 4, t_us: 20_000 }],
             tracks: vec![
-                TrackPoint { track_id: 2, x: 30.0, y: 4.5, zncc: Some(0.7), keypoint: None, missed_frames: 2 },
-                TrackPoint { track_id: 11, x: 10.2, y: 19.9, zncc: Some(0.8), keypoint: Some(1), missed_frames: 0 },
+                TrackPoint {
+                    track_id: 2,
+                    x: 30.0,
+                    y: 4.5,
+                    zncc: Some(0.7),
+                    keypoint: None,
+                    missed_frames: 2,
+                    given: Some(0),
+                },
+                TrackPoint {
+                    track_id: 11,
+                    x: 10.2,
+                    y: 19.9,
+                    zncc: Some(0.8),
+                    keypoint: Some(1),
+                    missed_frames: 0,
+                    given: None,
+                },
             ],
             tracks_born: vec![FrameRef { seq: 1, t_us: -10_000 }, FrameRef { seq: 4, t_us: 20_000 }],
             descriptors: Some(ndarray::Array2::from_shape_vec((2, 2), vec![1.0, 0.0, 0.0, 1.0]).unwrap()),
@@ -437,6 +463,7 @@ mod tests {
         let [carried, shown] = [m.features.tracks[0], m.features.tracks[1]];
         assert_eq!((carried.track_id, carried.born_seq, carried.age_frames, carried.keypoint), (2, 1, 6, -1));
         assert_eq!((shown.track_id, shown.age_frames, shown.keypoint, shown.missed_frames), (11, 3, 1, 0));
+        assert_eq!((carried.given, shown.given), (0, -1));
         assert_eq!(m.features.descriptors.as_ref().unwrap().values, vec![1.0, 0.0, 0.0, 1.0]);
         assert_eq!(m.matches.to_keyframe.as_ref().unwrap().earlier.seq, 2);
         let h = m.homography.to_previous.as_ref().unwrap();

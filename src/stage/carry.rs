@@ -75,6 +75,19 @@ pub struct TrackPoint {
     pub keypoint: Option<u32>,
     /// Frames in a row without a keypoint of its own, this one included (0: it has one).
     pub missed_frames: u32,
+    /// For a track a user asked for ([`GivenPoints`]), the index of its point there.
+    pub given: Option<u32>,
+}
+
+/// Points a user asks the tracker to follow, from the first frame at or after
+/// `start_us`: each becomes a track as a detection does, placed where it is given, never
+/// replaced by another track, and lost as any track is.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GivenPoints {
+    /// The sensor time from which they are followed, µs.
+    pub start_us: i64,
+    /// Their positions in that frame, pixels.
+    pub points: Vec<[f32; 2]>,
 }
 
 /// How tracks ended, counted by reason.
@@ -96,6 +109,27 @@ pub(super) struct LiveTrack {
     pub(super) point: TrackPoint,
     descriptor: Vec<f32>,
     unconfirmed: u32,
+    /// Its point in the keyframe's pixels, and the keyframe's time: carried from there by
+    /// the keyframe's homography, which is measured directly, drift does not add up frame
+    /// after frame. `None`: to be set from where the track is now ([`anchor`]).
+    anchor: Option<(i64, [f32; 2])>,
+}
+
+impl LiveTrack {
+    /// The track `track_id` of given point `index` at `at`: no descriptor to link a
+    /// keypoint by (`dim` zeros), only its patches.
+    pub(super) fn given(track_id: u64, index: u32, at: [f32; 2], dim: usize) -> Self {
+        let point = TrackPoint {
+            track_id,
+            x: at[0],
+            y: at[1],
+            zncc: None,
+            keypoint: None,
+            missed_frames: 0,
+            given: Some(index),
+        };
+        Self { point, descriptor: vec![0.0; dim], unconfirmed: 0, anchor: None }
+    }
 }
 
 /// Tracks born at the keypoints of `features` whose `track_ids` are `u64::MAX`, numbered
@@ -109,9 +143,16 @@ pub(super) fn births(features: &Features, track_ids: &mut [u64], next_id: &mut u
         if *id == u64::MAX {
             *id = *next_id;
             *next_id += 1;
-            let point =
-                TrackPoint { track_id: *id, x: k.x, y: k.y, zncc: None, keypoint: Some(j as u32), missed_frames: 0 };
-            born.push(LiveTrack { point, descriptor: d.values().row(j).to_vec(), unconfirmed: 0 });
+            let point = TrackPoint {
+                track_id: *id,
+                x: k.x,
+                y: k.y,
+                zncc: None,
+                keypoint: Some(j as u32),
+                missed_frames: 0,
+                given: None,
+            };
+            born.push(LiveTrack { point, descriptor: d.values().row(j).to_vec(), unconfirmed: 0, anchor: None });
         }
     }
     born
@@ -127,11 +168,13 @@ pub(super) fn births(features: &Features, track_ids: &mut [u64], next_id: &mut u
 /// or have failed to for at most [`MAX_UNCONFIRMED_FRAMES`] in a row (unrefined: at most
 /// [`MAX_MISSED_FRAMES`] without a keypoint); it ends on the same point as an older one.
 /// Returns the tracks that go on, in `current`'s pixels; counts the ended in `ends`.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn follow(
     mut live: Vec<LiveTrack>,
     previous: &Features,
     current: &Features,
     h: &Homography,
+    keyframe: Option<(i64, &Homography)>,
     refine: Option<&RefineParams>,
     track_ids: &mut [u64],
     ends: &mut TrackEnds,
@@ -140,8 +183,18 @@ pub(super) fn follow(
         ends.lost += live.len() as u64;
         return Vec::new();
     };
-    live.sort_by_key(|t| t.point.track_id);
-    let points: Vec<[f32; 2]> = live.iter().map(|t| [t.point.x, t.point.y]).collect();
+    // Given points first: no detected track replaces one.
+    live.sort_by_key(|t| (t.point.given.is_none(), t.point.track_id));
+    // Where each point should be: from its keyframe point by the keyframe's homography
+    // where it has one, else from its previous point by the previous frame's.
+    let carry = |t: &LiveTrack| {
+        let from_keyframe = t.anchor.zip(keyframe).filter(|((at_us, _), (key_us, _))| at_us == key_us);
+        let (from, by) = from_keyframe.map_or(([t.point.x, t.point.y], h), |((_, p), (_, hk))| (p, hk));
+        by.apply(from[0] as f64, from[1] as f64).map(|(x, y)| [x as f32, y as f32])
+    };
+    let carried: Vec<Option<[f32; 2]>> = live.iter().map(carry).collect();
+    let points: Vec<([f32; 2], [f32; 2])> =
+        live.iter().zip(&carried).map(|(t, c)| ([t.point.x, t.point.y], c.unwrap_or([t.point.x, t.point.y]))).collect();
     let refine = refine.map(|r| RefineParams { search_radius: TRACK_SEARCH_RADIUS, ..*r });
     let refined = refine.and_then(|r| refine_carried(previous, current, &r, h, &points));
     let size = current.patches.as_ref().map(|p| p.size());
@@ -160,7 +213,7 @@ pub(super) fn follow(
     for (n, mut track) in live.into_iter().enumerate() {
         let id = track.point.track_id;
         let answer = refined.as_ref().map(|r| r[n]);
-        let carried = h.apply(track.point.x as f64, track.point.y as f64).map(|(x, y)| (x as f32, y as f32));
+        let carried = carried[n].map(|c| (c[0], c[1]));
         let confirmed = answer.flatten().filter(|r| r.zncc >= MIN_CARRY_ZNCC);
         // Where the patches confirm it, else where the homography carried it.
         let Some((x, y)) = confirmed.map(|r| (r.x, r.y)).or(carried) else {
@@ -191,7 +244,9 @@ pub(super) fn follow(
             || match answer {
                 // A correlation too weak, or a flat patch (its structure fired no events
                 // in the previous window).
-                Some(_) => track.unconfirmed <= MAX_UNCONFIRMED_FRAMES,
+                // A given point is followed wherever the homography carries it: a flat
+                // patch (no structure there) gives the patches nothing to confirm.
+                Some(_) => track.unconfirmed <= MAX_UNCONFIRMED_FRAMES || track.point.given.is_some(),
                 None => track.point.missed_frames < MAX_MISSED_FRAMES,
             };
         if !goes_on {
@@ -205,9 +260,13 @@ pub(super) fn follow(
             track_ids[j] = track.point.track_id;
             track.point.keypoint = Some(j as u32);
             track.point.missed_frames = 0;
-            track.descriptor.iter_mut().zip(descriptors.values().row(j)).for_each(|(d, v)| *d = *v);
+            // A given point stays where it was given, never snapped to a keypoint's look.
+            if track.point.given.is_none() {
+                track.descriptor.iter_mut().zip(descriptors.values().row(j)).for_each(|(d, v)| *d = *v);
+            }
         };
-        if let Some((_, older)) = taken.nearest(x, y, SAME_POINT_PX, |_| true) {
+        let older = taken.nearest(x, y, SAME_POINT_PX, |_| true).filter(|_| track.point.given.is_none());
+        if let Some((_, older)) = older {
             // An older track holds this point: it ends this one, and takes its keypoint
             // where it has none of its own.
             if let Some(j) = keypoint {
@@ -221,6 +280,10 @@ pub(super) fn follow(
             continue;
         }
         taken.insert(x, y, kept.len());
+        // A point the patches or a keypoint placed is anchored again where it is now.
+        if confirmed.is_some() || keypoint.is_some() {
+            track.anchor = None;
+        }
         track.point = TrackPoint {
             x,
             y,
@@ -238,6 +301,17 @@ pub(super) fn follow(
     let alive: std::collections::HashSet<u64> = kept.iter().map(|t| t.point.track_id).collect();
     track_ids.iter_mut().filter(|id| !alive.contains(id)).for_each(|id| *id = u64::MAX);
     kept
+}
+
+/// Sets the keyframe point of every track in `tracks` without one (or with one of an
+/// older keyframe): where `to_keyframe` (this frame → the keyframe of time
+/// `keyframe_t_us`) carries its point; without it, the track is carried frame to frame.
+pub(super) fn anchor(tracks: &mut [LiveTrack], keyframe_t_us: i64, to_keyframe: Option<&Homography>) {
+    for t in tracks.iter_mut().filter(|t| t.anchor.is_none_or(|(at_us, _)| at_us != keyframe_t_us)) {
+        t.anchor = to_keyframe
+            .and_then(|h| h.apply(t.point.x as f64, t.point.y as f64))
+            .map(|(x, y)| (keyframe_t_us, [x as f32, y as f32]));
+    }
 }
 
 /// A point and its index.
@@ -336,7 +410,7 @@ mod tests {
         let current = features(&[(25.0, 17.0), (65.5, 37.0), (115.0, 77.0), (35.0, 87.0)], &[0, 1, 2, 9], None);
         let mut track_ids = vec![100, u64::MAX, u64::MAX, u64::MAX];
         let mut ends = TrackEnds::default();
-        let mut tracks = follow(live(&points, 100), &previous, &current, &shift, None, &mut track_ids, &mut ends);
+        let mut tracks = follow(live(&points, 100), &previous, &current, &shift, None, None, &mut track_ids, &mut ends);
         assert_eq!(track_ids, [100, 101, u64::MAX, u64::MAX]);
         let at = |t: &LiveTrack| (t.point.track_id, t.point.x, t.point.y, t.point.keypoint, t.point.missed_frames);
         let now: Vec<_> = tracks.iter().map(at).collect();
@@ -352,7 +426,7 @@ mod tests {
         // Frames without their points: carried, then lost after MAX_MISSED_FRAMES.
         let empty = features(&[], &[], None);
         for frame in 1..=MAX_MISSED_FRAMES + 1 {
-            tracks = follow(tracks, &empty, &empty, &shift, None, &mut [], &mut ends);
+            tracks = follow(tracks, &empty, &empty, &shift, None, None, &mut [], &mut ends);
             // 102 and 103 have missed one frame more than 100 and 101.
             let alive: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
             let expected: &[u64] = match frame {
@@ -378,7 +452,7 @@ mod tests {
         // This frame: the texture moved by (6, 4), but flat where (150, 70) went.
         let current = features(&[], &[], Some(texture(6.0, 4.0, Some((156.0, 74.0)))));
         let mut ends = TrackEnds::default();
-        let mut tracks = follow(live(&points, 7), &previous, &current, &rough, Some(&refine), &mut [], &mut ends);
+        let mut tracks = follow(live(&points, 7), &previous, &current, &rough, None, Some(&refine), &mut [], &mut ends);
         assert_eq!(ends, TrackEnds { left_view: 1, lost: 0, replaced: 1 });
         let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
         assert_eq!(ids, [7, 8], "the older of two tracks on one point goes on");
@@ -389,7 +463,7 @@ mod tests {
         assert_eq!((tracks[1].point.x, tracks[1].point.y), (156.9, 73.3), "unconfirmed: where the homography says");
         let still = Homography::translation(0.0, 0.0);
         for frame in 2..=MAX_UNCONFIRMED_FRAMES + 1 {
-            tracks = follow(tracks, &current, &current, &still, Some(&refine), &mut [], &mut ends);
+            tracks = follow(tracks, &current, &current, &still, None, Some(&refine), &mut [], &mut ends);
             let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
             let expected: &[u64] = if frame <= MAX_UNCONFIRMED_FRAMES { &[7, 8] } else { &[7] };
             assert_eq!(ids, expected, "frame {frame}");

@@ -27,7 +27,7 @@ use crate::features::pair::{ExtractTiming, Features, PairParams, extract_binned}
 use crate::filter::{EventFilters, FilterSection, FilterStats};
 use crate::formats::{DecodeReport, EventReader, ReadError, ReadOptions};
 use crate::infer::{Model, ModelError};
-use crate::stage::carry::TrackPoint;
+use crate::stage::carry::{GivenPoints, TrackPoint};
 use crate::stage::ring::{EventRing, RingStats};
 use crate::stage::slicer::{FrameKind, Slicer, SlicerConfig, SlicerStats};
 use crate::stage::track::{Pace, Tracker, TrackerParams, TrackerStats};
@@ -46,6 +46,8 @@ pub struct ReplayConfig {
     /// Sensors with more pixels than this run the model on binned frames
     /// ([`Binning::for_sensor`]), megapixels.
     pub max_input_megapixels: f64,
+    /// Points a user asks the tracker to follow.
+    pub given: Option<GivenPoints>,
 }
 
 impl Default for ReplayConfig {
@@ -56,6 +58,7 @@ impl Default for ReplayConfig {
             tracker: TrackerParams::default(),
             ring_events: 4 << 20,
             max_input_megapixels: crate::stage::infer::DEFAULT_MAX_INPUT_MEGAPIXELS,
+            given: None,
         }
     }
 }
@@ -331,6 +334,8 @@ pub struct TrackStep {
     /// The frame each live track began in, by track id; a track missing from a frame has
     /// ended and is forgotten (its id is never given again).
     births: std::collections::HashMap<u64, FrameRef>,
+    /// Points to follow from their start on, until they are.
+    given: Option<GivenPoints>,
 }
 
 impl TrackStep {
@@ -345,7 +350,13 @@ impl TrackStep {
             keep_descriptors,
             last_pair_ms: [0.0; 3],
             births: std::collections::HashMap::new(),
+            given: None,
         }
+    }
+
+    /// Follows `given` from the first published frame at or after its start.
+    pub fn follow_given(&mut self, given: GivenPoints) {
+        self.given = Some(given);
     }
 
     /// Where the newest published frame's pair to the previous frame spent its time, ms:
@@ -374,7 +385,10 @@ impl TrackStep {
             _ => None,
         };
         let keypoints = features.keypoints.clone();
-        let update = self.tracker.update(frame.window.t1_us, features, pace);
+        let mut update = self.tracker.update(frame.window.t1_us, features, pace);
+        if let Some(given) = self.given.take_if(|g| frame.window.t1_us >= g.start_us) {
+            update.tracks.extend(self.tracker.follow_given(&given.points));
+        }
         self.last_pair_ms =
             update.to_previous.as_ref().map_or([0.0; 3], |p| [p.match_ms, p.refine_ms, p.homography_ms]);
         let estimate = |p: &Option<crate::features::pair::PairResult>| {
@@ -570,6 +584,9 @@ pub fn replay(
     let binning = Binning::for_sensor(sensor, config.max_input_megapixels);
     let mut extractor = FeatureExtractor::new(model, sensor, config.tracker.pair, binning);
     let mut tracking = TrackStep::new(config.tracker, false);
+    if let Some(given) = &config.given {
+        tracking.follow_given(given.clone());
+    }
     let mut batch = EventBatch::default();
     let mut through = |frame: Frame| -> ControlFlow<ReplayError> {
         let features = match extractor.extract(&frame) {

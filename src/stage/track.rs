@@ -37,8 +37,9 @@
 
 use serde::Serialize;
 
-use super::carry::{LiveTrack, TrackEnds, TrackPoint, births, follow};
+use super::carry::{GivenPoints, LiveTrack, TrackEnds, TrackPoint, anchor, births, follow};
 use crate::features::Match;
+use crate::features::matching::Descriptors;
 use crate::features::pair::{
     Features, PairParams, PairResult, match_pair, match_pair_guided, pair_from_predicted_matches,
 };
@@ -229,6 +230,33 @@ impl Tracker {
         *self = Self { params: self.params, next_id: self.next_id, stats: self.stats, ..Self::default() };
     }
 
+    /// Starts tracks at `points` (pixels) of the newest frame, given by a user rather than
+    /// detected: followed as every track is, never replaced by another, each with its
+    /// index in `points` ([`TrackPoint::given`]). Nothing before the first frame.
+    pub fn follow_given(&mut self, points: &[[f32; 2]]) -> Vec<TrackPoint> {
+        let Some(previous) = &self.previous else { return Vec::new() };
+        let dim = match &previous.features.descriptors {
+            Descriptors::Float(d) => d.values().ncols(),
+            _ => 0,
+        };
+        let first_id = self.next_id;
+        let given: Vec<LiveTrack> =
+            points.iter().enumerate().map(|(i, &p)| LiveTrack::given(first_id + i as u64, i as u32, p, dim)).collect();
+        self.next_id += points.len() as u64;
+        self.stats.tracks_started += points.len() as u64;
+        let mut given = given;
+        if let Some(key) = &self.keyframe {
+            let to_keyframe = match key.t_us == previous.t_us {
+                true => Some(Homography::translation(0.0, 0.0)),
+                false => self.keyframe_to_previous.and_then(|h| h.inverse()),
+            };
+            anchor(&mut given, key.t_us, to_keyframe.as_ref());
+        }
+        let started = given.iter().map(|t| t.point).collect();
+        self.tracks.extend(given);
+        started
+    }
+
     /// Matches `earlier` to `current` where `prediction` says (when guided matching is on
     /// and there is one), over the whole frame when that keeps too few inliers.
     fn pair(&self, earlier: &Features, current: &Features, prediction: Option<Homography>) -> PairResult {
@@ -396,6 +424,16 @@ impl Tracker {
                 }
             }
         }
+        let needed = self
+            .params
+            .min_keyframe_inliers
+            .max((self.params.min_keyframe_inlier_share * inliers(&to_previous) as f32).ceil() as usize);
+        // The keyframe's homography to this frame where its pair held: points anchored in
+        // the keyframe are carried by it.
+        let held_keyframe = match (&self.keyframe, estimate(&to_keyframe)) {
+            (Some(key), Some(hk)) if inliers(&to_keyframe) >= needed => Some((key.t_us, hk)),
+            _ => None,
+        };
         let live = std::mem::take(&mut self.tracks);
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
             // Far behind, track points are not refined either. Without a homography the
@@ -405,18 +443,14 @@ impl Tracker {
                 Ok(estimate) => (estimate.homography, refine),
                 Err(_) => (Homography::translation(0.0, 0.0), None),
             };
-            let ends = &mut self.stats.ended;
-            self.tracks = follow(live, &prev.features, &features, &h, refine, &mut track_ids, ends);
+            let (ends, key) = (&mut self.stats.ended, held_keyframe.as_ref().map(|(t, hk)| (*t, hk)));
+            self.tracks = follow(live, &prev.features, &features, &h, key, refine, &mut track_ids, ends);
         } else {
             self.stats.ended.lost += live.len() as u64;
         }
         let born = births(&features, &mut track_ids, &mut self.next_id);
         self.stats.tracks_started += born.len() as u64;
         self.tracks.extend(born);
-        let needed = self
-            .params
-            .min_keyframe_inliers
-            .max((self.params.min_keyframe_inlier_share * inliers(&to_previous) as f32).ceil() as usize);
         // A deferred keyframe pair keeps the keyframe; its motion to this frame is the
         // previous one's carried on by this frame's pair.
         let deferred =
@@ -443,6 +477,12 @@ impl Tracker {
             }
             (false, false) => estimate(&to_keyframe),
         };
+        // Tracks placed in this frame anchor in the keyframe (this frame, when it is new).
+        let to_keyframe_now = match new_keyframe {
+            true => Some(Homography::translation(0.0, 0.0)),
+            false => self.keyframe_to_previous.and_then(|h| h.inverse()),
+        };
+        anchor(&mut self.tracks, keyframe_t_us, to_keyframe_now.as_ref());
         self.previous = Some(frame);
         let tracks = self.tracks.iter().map(|t| t.point).collect();
         TrackUpdate { t_us, track_ids, tracks, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
@@ -493,9 +533,22 @@ pub struct TrackerSection {
     /// How far from where the motion so far predicts a match may lie, pixels (0: every
     /// pair matched over the whole frame); see [`crate::stage::track`].
     pub guided_radius_px: usize,
+    /// A CSV of points to follow (`x,y` a line, pixels; [`crate::formats::points`]):
+    /// each becomes a track of its own in `features.tracks`, with its index there.
+    pub points: Option<std::path::PathBuf>,
+    /// The sensor time from which `points` are followed (the first frame at or after
+    /// it), µs.
+    pub points_start_us: i64,
 }
 
 impl TrackerSection {
+    /// The points to follow, read from `points`.
+    pub fn given_points(&self) -> Result<Option<GivenPoints>, crate::formats::points::PointsError> {
+        let Some(path) = &self.points else { return Ok(None) };
+        let points = crate::formats::points::read_points_csv(path)?;
+        Ok(Some(GivenPoints { start_us: self.points_start_us, points }))
+    }
+
     /// The refinement settings, `None` when off.
     pub fn refine_params(&self) -> Option<crate::features::RefineParams> {
         self.refine.then_some(crate::features::RefineParams {
@@ -518,6 +571,8 @@ impl Default for TrackerSection {
             refine_patch_radius: refine.patch_radius,
             refine_search_radius: refine.search_radius,
             guided_radius_px: GUIDED_RADIUS_PX as usize,
+            points: None,
+            points_start_us: i64::MIN,
         }
     }
 }

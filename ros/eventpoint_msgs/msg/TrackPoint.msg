@@ -19,3 +19,6 @@ uint32 missed_frames
 bool refined
 # ZNCC of its patches in the previous frame and this one, -1..1 (0 when not refined).
 float32 zncc
+# For a point a user asked to follow ([tracker] points, eventpoint track --points), its
+# index in that list; -1 for a track a keypoint started.
+int32 given
