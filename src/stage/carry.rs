@@ -100,6 +100,34 @@ pub struct TrackEnds {
     pub lost: u64,
     /// An older track holds the same point.
     pub replaced: u64,
+    /// Carried without a keypoint when the frame had more tracks than it follows
+    /// ([`MAX_TRACKS`]): the youngest of those end.
+    #[serde(default)]
+    pub over_capacity: u64,
+}
+
+/// Most tracks a frame follows, a bound on the tracker's time: refining a track's point
+/// costs about 4 µs. At 480×360 with the daemon's 1 000 keypoints about 2 500 tracks
+/// live; ending carried tracks sooner ends the long ones (1 500 halved the expected
+/// feature age). Tracks a keypoint shows and given points always stay.
+pub const MAX_TRACKS: usize = 4000;
+
+/// Ends the youngest tracks without a keypoint (given points aside) while `tracks` holds
+/// more than [`MAX_TRACKS`], counting them in `ends`.
+pub(super) fn keep_within_capacity(tracks: &mut Vec<LiveTrack>, ends: &mut TrackEnds) {
+    let excess = tracks.len().saturating_sub(MAX_TRACKS);
+    if excess == 0 {
+        return;
+    }
+    let mut carried: Vec<u64> = tracks
+        .iter()
+        .filter(|t| t.point.keypoint.is_none() && t.point.given.is_none())
+        .map(|t| t.point.track_id)
+        .collect();
+    carried.sort_unstable_by(|a, b| b.cmp(a));
+    let ending: std::collections::HashSet<u64> = carried.into_iter().take(excess).collect();
+    tracks.retain(|t| !ending.contains(&t.point.track_id));
+    ends.over_capacity += ending.len() as u64;
 }
 
 /// A live track as the tracker keeps it: its point in the newest frame and the
@@ -394,7 +422,7 @@ mod tests {
     fn live(points: &[(f32, f32)], first_id: u64) -> Vec<LiveTrack> {
         let mut ids = vec![u64::MAX; points.len()];
         let mut next = first_id;
-        births(&features(points, &(0..points.len()).collect::<Vec<_>>(), None), &mut ids, &mut next)
+        births(&features(points, &(0..points.len()).map(|i| i % 32).collect::<Vec<_>>(), None), &mut ids, &mut next)
     }
 
     /// Without patches: a matched track goes on at its keypoint, an unmatched one takes a
@@ -439,6 +467,25 @@ mod tests {
         assert_eq!(ends, TrackEnds { lost: 4, ..TrackEnds::default() });
     }
 
+    /// Past [`MAX_TRACKS`], the youngest tracks without a keypoint end; tracks a keypoint
+    /// shows and given points stay.
+    #[test]
+    fn the_youngest_carried_tracks_end_past_the_capacity() {
+        let mut tracks = live(&vec![(10.0, 10.0); MAX_TRACKS + 3], 0);
+        for t in &mut tracks {
+            t.point.keypoint = None;
+        }
+        tracks[MAX_TRACKS + 2].point.keypoint = Some(0);
+        tracks[MAX_TRACKS + 1].point.given = Some(0);
+        let mut ends = TrackEnds::default();
+        keep_within_capacity(&mut tracks, &mut ends);
+        assert_eq!((tracks.len(), ends.over_capacity), (MAX_TRACKS, 3));
+        let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
+        let mut expected: Vec<u64> = (0..MAX_TRACKS as u64 - 2).collect();
+        expected.extend([MAX_TRACKS as u64 + 1, MAX_TRACKS as u64 + 2]);
+        assert_eq!(ids, expected);
+    }
+
     /// With patches: a point carried by a homography 2 px off lands on the truth; a point
     /// whose patch went flat goes on unconfirmed for [`MAX_UNCONFIRMED_FRAMES`] frames,
     /// then is lost; a point carried off the frame left the view; of two tracks on one
@@ -453,7 +500,7 @@ mod tests {
         let current = features(&[], &[], Some(texture(6.0, 4.0, Some((156.0, 74.0)))));
         let mut ends = TrackEnds::default();
         let mut tracks = follow(live(&points, 7), &previous, &current, &rough, None, Some(&refine), &mut [], &mut ends);
-        assert_eq!(ends, TrackEnds { left_view: 1, lost: 0, replaced: 1 });
+        assert_eq!(ends, TrackEnds { left_view: 1, lost: 0, replaced: 1, over_capacity: 0 });
         let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
         assert_eq!(ids, [7, 8], "the older of two tracks on one point goes on");
         let p = tracks[0].point;

@@ -37,7 +37,7 @@
 
 use serde::Serialize;
 
-use super::carry::{GivenPoints, LiveTrack, TrackEnds, TrackPoint, anchor, births, follow};
+use super::carry::{GivenPoints, LiveTrack, TrackEnds, TrackPoint, anchor, births, follow, keep_within_capacity};
 use crate::features::Match;
 use crate::features::matching::Descriptors;
 use crate::features::pair::{
@@ -451,6 +451,7 @@ impl Tracker {
         let born = births(&features, &mut track_ids, &mut self.next_id);
         self.stats.tracks_started += born.len() as u64;
         self.tracks.extend(born);
+        keep_within_capacity(&mut self.tracks, &mut self.stats.ended);
         // A deferred keyframe pair keeps the keyframe; its motion to this frame is the
         // previous one's carried on by this frame's pair.
         let deferred =
