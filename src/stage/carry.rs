@@ -508,7 +508,7 @@ mod tests {
         assert!((p.x - 46.0).abs() < 0.5 && (p.y - 44.0).abs() < 0.5, "refined to the truth: {p:?}");
         assert!(p.zncc.unwrap() > 0.8 && p.missed_frames == 1, "{p:?}");
         assert_eq!((tracks[1].point.x, tracks[1].point.y), (156.9, 73.3), "unconfirmed: where the homography says");
-        let still = Homography::translation(0.0, 0.0);
+        let still = Homography::IDENTITY;
         for frame in 2..=MAX_UNCONFIRMED_FRAMES + 1 {
             tracks = follow(tracks, &current, &current, &still, None, Some(&refine), &mut [], &mut ends);
             let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();

@@ -240,21 +240,27 @@ impl Tracker {
             _ => 0,
         };
         let first_id = self.next_id;
-        let given: Vec<LiveTrack> =
+        let mut given: Vec<LiveTrack> =
             points.iter().enumerate().map(|(i, &p)| LiveTrack::given(first_id + i as u64, i as u32, p, dim)).collect();
         self.next_id += points.len() as u64;
         self.stats.tracks_started += points.len() as u64;
-        let mut given = given;
-        if let Some(key) = &self.keyframe {
-            let to_keyframe = match key.t_us == previous.t_us {
-                true => Some(Homography::translation(0.0, 0.0)),
-                false => self.keyframe_to_previous.and_then(|h| h.inverse()),
-            };
-            anchor(&mut given, key.t_us, to_keyframe.as_ref());
+        if let Some((key_t_us, to_keyframe)) = self.newest_to_keyframe(previous.t_us) {
+            anchor(&mut given, key_t_us, to_keyframe.as_ref());
         }
         let started = given.iter().map(|t| t.point).collect();
         self.tracks.extend(given);
         started
+    }
+
+    /// The keyframe's time and the homography from the newest frame (of time
+    /// `newest_t_us`, the keyframe itself or the one `keyframe_to_previous` leads to) to it.
+    fn newest_to_keyframe(&self, newest_t_us: i64) -> Option<(i64, Option<Homography>)> {
+        let key = self.keyframe.as_ref()?;
+        let to_keyframe = match key.t_us == newest_t_us {
+            true => Some(Homography::IDENTITY),
+            false => self.keyframe_to_previous.and_then(|h| h.inverse()),
+        };
+        Some((key.t_us, to_keyframe))
     }
 
     /// Matches `earlier` to `current` where `prediction` says (when guided matching is on
@@ -441,7 +447,7 @@ impl Tracker {
             let refine = self.params.pair.refine.as_ref().filter(|_| pace != Pace::FarBehind);
             let (h, refine) = match &pair.homography {
                 Ok(estimate) => (estimate.homography, refine),
-                Err(_) => (Homography::translation(0.0, 0.0), None),
+                Err(_) => (Homography::IDENTITY, None),
             };
             let (ends, key) = (&mut self.stats.ended, held_keyframe.as_ref().map(|(t, hk)| (*t, hk)));
             self.tracks = follow(live, &prev.features, &features, &h, key, refine, &mut track_ids, ends);
@@ -479,11 +485,9 @@ impl Tracker {
             (false, false) => estimate(&to_keyframe),
         };
         // Tracks placed in this frame anchor in the keyframe (this frame, when it is new).
-        let to_keyframe_now = match new_keyframe {
-            true => Some(Homography::translation(0.0, 0.0)),
-            false => self.keyframe_to_previous.and_then(|h| h.inverse()),
-        };
-        anchor(&mut self.tracks, keyframe_t_us, to_keyframe_now.as_ref());
+        if let Some((key_t_us, to_keyframe)) = self.newest_to_keyframe(t_us) {
+            anchor(&mut self.tracks, key_t_us, to_keyframe.as_ref());
+        }
         self.previous = Some(frame);
         let tracks = self.tracks.iter().map(|t| t.point).collect();
         TrackUpdate { t_us, track_ids, tracks, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
