@@ -358,6 +358,8 @@ pub(super) fn run(
             share(s.unread_to_keep_up),
         ));
     }
+    // The zenoh session closes here, after its sinks; a build without zenoh holds nothing.
+    #[cfg_attr(not(feature = "zenoh"), allow(clippy::drop_non_drop))]
     drop(network);
     for loss in s.decode.losses() {
         tracing::warn!(source = %config.source.path.display(), "{loss}");
