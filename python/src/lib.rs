@@ -63,6 +63,8 @@ pub(crate) fn message(error: &dyn std::fmt::Display) -> String {
 #[pymodule]
 fn _eventpoint(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
+    // Benchmarks refuse a debug build (the test command's).
+    m.add("_debug_build", cfg!(debug_assertions))?;
     m.add("EventPointError", py.get_type::<EventPointError>())?;
     m.add("ReadError", py.get_type::<ReadError>())?;
     m.add("ModelError", py.get_type::<ModelError>())?;
