@@ -56,8 +56,10 @@ fn warn_losses(py: Python<'_>, path: &std::path::Path, report: &DecodeReport) ->
 
 /// Appends `batch[range]` to `out` as records.
 fn append_records(batch: &EventBatch, range: std::ops::Range<usize>, out: &mut Vec<EventRecord>) {
-    out.reserve(range.len());
-    out.extend(range.map(|k| EventRecord::new(batch.t_us[k], batch.x[k], batch.y[k], batch.p[k])));
+    let (t, x) = (&batch.t_us[range.clone()], &batch.x[range.clone()]);
+    let (y, p) = (&batch.y[range.clone()], &batch.p[range]);
+    out.reserve(t.len());
+    out.extend(t.iter().zip(x).zip(y).zip(p).map(|(((&t, &x), &y), &p)| EventRecord::new(t, x, y, p)));
 }
 
 /// Every event of `path` as a structured array with fields ``t`` (int64, µs), ``x``,
@@ -122,6 +124,14 @@ fn count_events(
         Ok(n)
     })
     .map_err(read_error)
+}
+
+/// The benchmarks' baseline: the Rust reader loading `path` into its own columns
+/// ([`formats::read_file`]) and dropping them, as a Rust program reading a whole file
+/// does; the count.
+#[pyfunction]
+fn _read_into_columns(py: Python<'_>, path: PathBuf) -> PyResult<usize> {
+    py.detach(|| formats::read_file(&path).map(|(events, _)| events.len())).map_err(read_error)
 }
 
 /// How an [`EventReader`] cuts the stream.
@@ -378,6 +388,7 @@ pub fn batch_from_events(events: &Bound<'_, PyAny>, window: Option<(i64, i64)>) 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(count_events, m)?)?;
+    m.add_function(wrap_pyfunction!(_read_into_columns, m)?)?;
     m.add_class::<EventReader>()?;
     m.add("EVENT_DTYPE", event_dtype(m.py())?)?;
     m.add("TRACK_DTYPE", track_dtype(m.py())?)?;
