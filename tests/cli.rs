@@ -493,11 +493,19 @@ fn eval_tracks_tables_the_feature_age() {
     let flags = "--texture shapes --motion translation --speed 250 --sensor 240x180 --duration-ms 300";
     let mut run = vec!["eval", "tracks", "--config", config, "--out", out_arg];
     run.extend(flags.split(' '));
-    let table = ok(&run);
+    let table = ok(&[run.as_slice(), &["--baselines", "klt"]].concat());
     assert!(table.contains("| shapes translation 250 px/s |") && table.contains("| **all** |"), "{table}");
+    // The KLT baseline's table follows, from the same seeds: as many seeds, its own ages.
+    let (ours, klt) = table.split_once("## KLT").unwrap_or_else(|| panic!("no KLT table: {table}"));
+    let all = |t: &str| t.lines().find(|l| l.starts_with("| **all** | ")).map(String::from).unwrap();
+    let seeds = |row: String| row.split('|').nth(2).unwrap().trim().to_string();
+    assert_eq!(seeds(all(ours)), seeds(all(klt)), "{table}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("tracks.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().unwrap().len(), 1, "{json}");
+    assert!(json[0][4]["at"][0]["seeds"].as_u64().unwrap() > 0, "{json}");
     assert!(!table.contains("given points"), "no given points asked for: {table}");
+    let (refused, _, stderr) = eventpoint(&["eval", "track", "--baselines", "klt", "--config", config]);
+    assert!(!refused && stderr.contains("baseline of `eval tracks`"), "{stderr}");
     // With a grid of given points: they are scored too, and followed ones are in view.
     run.extend(["--given-grid-px", "40"]);
     let table = ok(&run);

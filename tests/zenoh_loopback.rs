@@ -17,8 +17,14 @@ use eventpoint::sink::messages;
 use eventpoint::stage::chain::FrameMatch;
 use zenoh::Wait;
 
+/// The test that times the daemon's health against the wall clock runs alone (it takes
+/// this lock to write, the others to read): beside the other tests' daemons a debug
+/// build on 2 cores falls behind the sensor, which its health rightly reports.
+static WALL_CLOCK: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
 #[test]
 fn a_subscriber_receives_what_the_daemon_computed() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let sensor = SensorSize::new(160, 120);
     let (events, _) = Scene::new(SceneConfig::procedural(sensor, Procedural::Shapes, 5)).unwrap().simulate(1_500_000);
@@ -106,6 +112,7 @@ fn a_subscriber_receives_what_the_daemon_computed() {
 
 #[test]
 fn events_published_over_zenoh_give_the_same_results_as_the_file() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (file, events) = camera_file(dir.path(), 6, 800_000);
     let model = common::probe_model(dir.path());
@@ -153,6 +160,7 @@ fn events_published_over_zenoh_give_the_same_results_as_the_file() {
 /// in use", 0 frames): the camera's events come in and the features go out on it.
 #[test]
 fn the_source_and_the_publisher_share_one_listening_session() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (file, events) = camera_file(dir.path(), 6, 1_000_000);
     let (endpoint, _) = free_endpoint();
@@ -184,6 +192,7 @@ fn the_source_and_the_publisher_share_one_listening_session() {
 /// nothing yet), with every counter at zero, and stops with the daemon.
 #[test]
 fn the_stats_heartbeat_beats_without_frames() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, _) = free_endpoint();
     let config = dir.path().join("daemon.toml");
@@ -215,6 +224,7 @@ fn the_stats_heartbeat_beats_without_frames() {
 /// and the quiet after it is `ok` again within a second.
 #[test]
 fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
+    let _alone = WALL_CLOCK.write().unwrap_or_else(|p| p.into_inner());
     use eventpoint::sim::noise::NoiseConfig;
     let dir = tempfile::tempdir().unwrap();
     let sensor = SensorSize::new(160, 120);
@@ -236,6 +246,9 @@ fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
     c.filter.max_rate_mev_s = 0.5;
     c.inference.model = Some(common::probe_model(dir.path()));
     c.inference.threads = 1;
+    // A frame every 100 ms: half the debug build's tracking work, so that its reader
+    // keeps up with real time after the burst on 2 cores.
+    c.slicer.period_ms = 100.0;
     c.stats.period_s = 0.25;
     c.zenoh =
         ZenohSection { enabled: true, connect: vec![endpoint], multicast_scouting: false, ..ZenohSection::default() };
@@ -270,6 +283,7 @@ fn a_burst_degrades_health_and_the_quiet_after_it_is_ok_again() {
 /// slices and tracks the second stream too.
 #[test]
 fn a_camera_that_restarts_mid_stream_is_heard_again() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (file, events) = camera_file(dir.path(), 7, 600_000);
     let (endpoint, _) = free_endpoint();
@@ -296,6 +310,7 @@ fn a_camera_that_restarts_mid_stream_is_heard_again() {
 /// no publisher the daemon says that no packet came, naming the key.
 #[test]
 fn a_stop_before_the_first_packet_ends_the_daemon_at_once() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, _) = free_endpoint();
     let mut c = DaemonConfig::default();
@@ -423,6 +438,7 @@ fn listening_on(endpoint: &str) -> ZenohSection {
 
 #[test]
 fn a_router_carries_two_cameras_to_one_subscriber() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, port) = free_endpoint();
     let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/zenoh-router.json5");
@@ -466,6 +482,7 @@ fn a_router_carries_two_cameras_to_one_subscriber() {
 /// gave up at once before), then publishes through it.
 #[test]
 fn a_client_waits_for_its_router() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, port) = free_endpoint();
     let client = ZenohSection {
@@ -501,6 +518,7 @@ fn a_client_waits_for_its_router() {
 
 #[test]
 fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, _) = free_endpoint();
     let listen = listening_on(&endpoint);
@@ -541,6 +559,7 @@ fn a_subscriber_that_leaves_and_comes_back_is_reconnected() {
 /// encoding, sequence numbers grow, and matches point at keypoints that exist.
 #[test]
 fn the_python_subscriber_validates_what_the_daemon_publishes() {
+    let _shared = WALL_CLOCK.read().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let (endpoint, port) = free_endpoint();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));

@@ -65,6 +65,8 @@ fn _eventpoint(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     // Benchmarks refuse a debug build (the test command's).
     m.add("_debug_build", cfg!(debug_assertions))?;
+    // The optional formats built in (tests skip what a build lacks).
+    m.add("_features", if cfg!(feature = "dsec") { vec!["dsec"] } else { Vec::new() })?;
     m.add("EventPointError", py.get_type::<EventPointError>())?;
     m.add("ReadError", py.get_type::<ReadError>())?;
     m.add("ModelError", py.get_type::<ModelError>())?;

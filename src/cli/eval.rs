@@ -168,7 +168,8 @@ struct TrackArgs {
     given_grid_px: Option<f32>,
     /// Classical methods on the windows the daemon published, each to the previous one:
     /// OpenCV's on the Tencode frames (ecc: dense alignment, no matches), the event-corner
-    /// detectors on the events.
+    /// detectors on the events; `eval tracks` takes klt (pyramidal Lucas–Kanade from the
+    /// daemon's first-frame keypoints on the same frames), the baseline of its tracks.
     #[arg(long, value_enum, value_delimiter = ',')]
     baselines: Vec<Baseline>,
     /// Textures: procedural kinds or image files (e.g. `out/textures/*.png` from
@@ -542,6 +543,12 @@ fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
                 .expect("template"),
         )
         .with_finish(indicatif::ProgressFinish::AndClear);
+    if !feature_age && let Some(b) = args.baselines.iter().find(|b| b.is_tracker()) {
+        anyhow::bail!(
+            "--baselines {}: it follows points, not frame pairs; it is a baseline of `eval tracks`",
+            b.name()
+        );
+    }
     let mut worker = if args.baselines.is_empty() { None } else { Some(CvWorker::start()?) };
     let baselines = worker.as_mut().map(|w| (args.baselines.as_slice(), w));
     let result = eventpoint::eval::track::evaluate(&config, &protocol, &scratch, baselines, |_, record| {
@@ -558,16 +565,25 @@ fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
     let _ = std::fs::remove_file(&scratch);
     let result = result?;
     if feature_age {
-        let table = eventpoint::eval::feature_age::markdown(&result.sequences);
+        let mut table = eventpoint::eval::feature_age::markdown(&result.sequences, |r| r.feature_age);
+        if result.sequences.iter().any(|r| r.klt_feature_age.is_some()) {
+            let klt =
+                eventpoint::eval::feature_age::markdown(&result.sequences, |r| r.klt_feature_age.unwrap_or_default());
+            table +=
+                &format!("\n## KLT (OpenCV pyramidal Lucas–Kanade) from the same seeds on the same frames\n\n{klt}");
+        }
         print!("{table}");
         std::fs::write(args.out.join("tracks.md"), &table)?;
-        let ages: Vec<_> =
-            result.sequences.iter().map(|r| (r.texture.name(), r.motion, r.speed_px_s, r.feature_age)).collect();
+        let ages: Vec<_> = result
+            .sequences
+            .iter()
+            .map(|r| (r.texture.name(), r.motion, r.speed_px_s, r.feature_age, r.klt_feature_age))
+            .collect();
         std::fs::write(args.out.join("tracks.json"), serde_json::to_string_pretty(&ages)?)?;
         println!("saved {}", args.out.join("tracks.{md,json}").display());
         return Ok(());
     }
-    let table = eventpoint::eval::track::markdown(&result, args.precision_px);
+    let table = eventpoint::eval::track_summary::markdown(&result, args.precision_px);
     print!("{table}");
     std::fs::write(args.out.join("track.md"), &table)?;
     std::fs::write(args.out.join("track.json"), serde_json::to_string_pretty(&result)?)?;

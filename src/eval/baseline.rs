@@ -49,6 +49,10 @@ pub enum Baseline {
     /// every millisecond and looked up per event.
     #[value(name = "luvharris")]
     LuvHarris,
+    /// KLT: OpenCV's pyramidal Lucas–Kanade following the daemon's first-frame keypoints
+    /// from Tencode frame to Tencode frame (`eval tracks`'s baseline; it gives tracks, not
+    /// homographies).
+    Klt,
 }
 
 /// Pyramid levels of [`Baseline::Ecc`]: the coarsest is an eighth of the frame, where a
@@ -70,6 +74,7 @@ impl Baseline {
             Baseline::EvFast => "evfast",
             Baseline::ArcStar => "arcstar",
             Baseline::LuvHarris => "luvharris",
+            Baseline::Klt => "klt",
         }
     }
 
@@ -80,13 +85,18 @@ impl Baseline {
             Baseline::EvFast => Some(CornerDetector::EvFast),
             Baseline::ArcStar => Some(CornerDetector::ArcStar),
             Baseline::LuvHarris => Some(CornerDetector::LuvHarris),
-            Baseline::Orb | Baseline::Sift | Baseline::Ecc => None,
+            Baseline::Orb | Baseline::Sift | Baseline::Ecc | Baseline::Klt => None,
         }
     }
 
     /// Whether it aligns frame pairs directly instead of giving features per frame.
     pub fn is_dense(self) -> bool {
         self == Baseline::Ecc
+    }
+
+    /// Whether it follows points (tracks) rather than giving a frame pair's homography.
+    pub fn is_tracker(self) -> bool {
+        self == Baseline::Klt
     }
 }
 
@@ -182,6 +192,31 @@ impl CvWorker {
         let rows =
             rows.ok_or_else(|| BaselineError::Frame { method: method.name(), message: format!("bad homography {h}") })?;
         Ok(Some(Homography([rows[0], rows[1], rows[2]])))
+    }
+
+    /// Each of `points` (pixels of `first`) followed into `second` by [`Baseline::Klt`]
+    /// (frames of the same size); `None` where it lost the point.
+    pub fn klt(
+        &mut self,
+        first: &GrayFrame,
+        second: &GrayFrame,
+        points: &[[f32; 2]],
+    ) -> Result<Vec<Option<[f32; 2]>>, BaselineError> {
+        let method = Baseline::Klt;
+        let request = serde_json::json!({"method": method.name(), "width": first.width, "height": first.height, "points": points});
+        let reply = self.ask(method, request, &[first, second])?;
+        let bad = || BaselineError::Frame { method: method.name(), message: format!("bad points in {reply}") };
+        let found = reply["points"].as_array().filter(|p| p.len() == points.len()).ok_or_else(bad)?;
+        found
+            .iter()
+            .map(|p| match p.as_array() {
+                None if p.is_null() => Ok(None),
+                Some(xy) if xy.len() == 2 => {
+                    Ok(Some([xy[0].as_f64().ok_or_else(bad)? as f32, xy[1].as_f64().ok_or_else(bad)? as f32]))
+                }
+                _ => Err(bad()),
+            })
+            .collect()
     }
 
     /// Keypoints and descriptors of `method` on `frame`: OpenCV's detectors on its

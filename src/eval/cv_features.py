@@ -7,13 +7,18 @@
 #   a JSON line {"method": "ecc", "width": W, "height": H, "levels": L, "blur_sigma": S}
 #   then two such frames; or
 #   a JSON line {"method": "describe", "width": W, "height": H, "keypoints": [[x, y, score], ...]}
-#   then one frame: ORB descriptors of the given keypoints (the event-corner baselines);
+#   then one frame: ORB descriptors of the given keypoints (the event-corner baselines); or
+#   a JSON line {"method": "klt", "width": W, "height": H, "points": [[x, y], ...]}
+#   then two frames: the points of the first followed into the second by pyramidal
+#   Lucas-Kanade (the tracks' baseline);
 # one JSON line per reply on stdout:
 #   {"keypoints": [[x, y, response], ...], "descriptor_bytes": D, "descriptors": "<hex>"}
 # (ORB and describe: 32 bytes each, only for the keypoints ORB keeps, away from the border;
 # SIFT: 128 little-endian f32 each), or for ECC
 #   {"homography": [[h11, h12, h13], [h21, h22, h23], [h31, h32, h33]] | null}
-# (frame-1 pixels to frame-2 pixels; null when ECC does not converge), or {"error": "..."}.
+# (frame-1 pixels to frame-2 pixels; null when ECC does not converge), or for KLT
+#   {"points": [[x, y] | null, ...]} (null where Lucas-Kanade lost the point), or
+# {"error": "..."}.
 import json
 import sys
 
@@ -57,6 +62,23 @@ def ecc(first, second, levels, blur_sigma):
     return (warp / warp[2, 2]).astype(float).tolist()
 
 
+# OpenCV's usual pyramidal Lucas-Kanade: 21x21 windows, 4 levels (a 50 ms step at
+# 700 px/s is 35 px, 2 px at the coarsest level), 30 iterations or 0.01 px.
+KLT_WINDOW, KLT_LEVELS = (21, 21), 3
+KLT_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+
+
+def klt(first, second, points):
+    """Each point of `first` followed into `second`; None where the flow failed."""
+    if not points:
+        return []
+    start = np.asarray(points, dtype=np.float32).reshape(-1, 1, 2)
+    found, status, _ = cv2.calcOpticalFlowPyrLK(
+        first, second, start, None, winSize=KLT_WINDOW, maxLevel=KLT_LEVELS, criteria=KLT_CRITERIA
+    )
+    return [p[0].astype(float).tolist() if ok else None for p, ok in zip(found, status.ravel())]
+
+
 def describe(img, points):
     """ORB descriptors of given keypoints at one scale, each oriented as ORB orients its
     own (the intensity centroid of its disc of radius 15), since ORB's `compute` takes the
@@ -95,6 +117,9 @@ while True:
         if req["method"] == "ecc":
             first, second = read_frame(w, h), read_frame(w, h)
             reply = {"homography": ecc(first, second, int(req["levels"]), float(req["blur_sigma"]))}
+        elif req["method"] == "klt":
+            first, second = read_frame(w, h), read_frame(w, h)
+            reply = {"points": klt(first, second, req["points"])}
         else:
             img = read_frame(w, h)
             if req["method"] == "describe":

@@ -184,12 +184,13 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
     }
 }
 
-/// The feature-age table of `sequences` (`eventpoint eval tracks`): every sequence, per
-/// motion kind and per speed, and over all.
-pub fn markdown(sequences: &[SequenceRecord]) -> String {
+/// The feature-age table of `sequences` (`eventpoint eval tracks`) for the tracks `ages`
+/// picks (the daemon's, or a baseline's): every sequence, per motion kind and per speed,
+/// and over all.
+pub fn markdown(sequences: &[SequenceRecord], ages: impl Fn(&SequenceRecord) -> TrackAges) -> String {
     let header = "| seeds | feature age 5 px | expected 5 px | feature age 3 px | expected 3 px | mean track frames | tracks that jump |\n";
     let row = |group: String, records: Vec<&SequenceRecord>| {
-        let at = |i: usize| FeatureAge::mean(&records.iter().map(|r| r.feature_age.at[i]).collect::<Vec<_>>());
+        let at = |i: usize| FeatureAge::mean(&records.iter().map(|r| ages(r).at[i]).collect::<Vec<_>>());
         let (five, three) = (at(0), at(1));
         format!(
             "| {group} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1} % |\n",
@@ -221,10 +222,10 @@ pub fn markdown(sequences: &[SequenceRecord]) -> String {
         md += &row(format!("{speed} px/s"), sequences.iter().filter(|r| r.speed_px_s == speed).collect());
     }
     md += &row("**all**".to_string(), sequences.iter().collect());
-    if sequences.iter().any(|r| r.feature_age.given.is_some()) {
+    if sequences.iter().any(|r| ages(r).given.is_some()) {
         md += &format!("\n| given points | in view throughout | within {GIVEN_PX} px at the end |\n|---|---|---|\n");
         let given_row = |group: String, records: Vec<&SequenceRecord>| {
-            let s = GivenScore::sum(records.iter().filter_map(|r| r.feature_age.given)).unwrap_or_default();
+            let s = GivenScore::sum(records.iter().filter_map(|r| ages(r).given)).unwrap_or_default();
             let share = 100.0 * s.followed as f64 / s.in_view.max(1) as f64;
             format!("| {group} | {} | {} ({share:.1} %) |\n", s.in_view, s.followed)
         };

@@ -14,12 +14,14 @@ pub mod denoise;
 #[cfg(feature = "dsec")]
 pub mod dsec;
 pub mod feature_age;
+pub mod klt;
 pub mod metrics;
 pub mod ncaltech;
 pub mod planar;
 pub mod plot;
 pub mod rpg;
 pub mod track;
+pub mod track_summary;
 
 use crate::encode::{GrayFrame, Window, tencode};
 use crate::events::{EventBatch, SensorSize};
