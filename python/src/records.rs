@@ -171,40 +171,25 @@ pub fn match_dtype(py: Python<'_>) -> PyResult<Bound<'_, PyArrayDescr>> {
     Ok(DTYPE.get_or_try_init(py, || record_dtype(py, &fields, size_of::<MatchRecord>()))?.bind(py).clone())
 }
 
-// SAFETY: all three are plain `Copy` data whose dtypes name every field at its offset with
-// its exact type, in records of the struct's size.
-unsafe impl Element for EventRecord {
-    const IS_COPY: bool = true;
+/// Implements numpy's `Element` for a record type with the dtype `$dtype` gives.
+macro_rules! record_element {
+    ($record:ty, $dtype:ident) => {
+        // SAFETY: the record is plain `Copy` data whose dtype names every field at its
+        // offset with its exact type, in records of the struct's size.
+        unsafe impl Element for $record {
+            const IS_COPY: bool = true;
 
-    fn get_dtype(py: Python<'_>) -> Bound<'_, PyArrayDescr> {
-        event_dtype(py).expect("numpy builds the event dtype")
-    }
+            fn get_dtype(py: Python<'_>) -> Bound<'_, PyArrayDescr> {
+                $dtype(py).expect("numpy builds the records' dtype")
+            }
 
-    fn clone_ref(&self, _py: Python<'_>) -> Self {
-        *self
-    }
+            fn clone_ref(&self, _py: Python<'_>) -> Self {
+                *self
+            }
+        }
+    };
 }
 
-unsafe impl Element for MatchRecord {
-    const IS_COPY: bool = true;
-
-    fn get_dtype(py: Python<'_>) -> Bound<'_, PyArrayDescr> {
-        match_dtype(py).expect("numpy builds the match dtype")
-    }
-
-    fn clone_ref(&self, _py: Python<'_>) -> Self {
-        *self
-    }
-}
-
-unsafe impl Element for TrackRecord {
-    const IS_COPY: bool = true;
-
-    fn get_dtype(py: Python<'_>) -> Bound<'_, PyArrayDescr> {
-        track_dtype(py).expect("numpy builds the track dtype")
-    }
-
-    fn clone_ref(&self, _py: Python<'_>) -> Self {
-        *self
-    }
-}
+record_element!(EventRecord, event_dtype);
+record_element!(TrackRecord, track_dtype);
+record_element!(MatchRecord, match_dtype);
