@@ -503,6 +503,8 @@ fn eval_tracks_tables_the_feature_age() {
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("tracks.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().unwrap().len(), 1, "{json}");
     assert!(json[0][4]["at"][0]["seeds"].as_u64().unwrap() > 0, "{json}");
+    let chart = std::fs::read_to_string(out.join("tracks.svg")).unwrap();
+    assert!(chart.starts_with("<svg") && chart.contains("KLT") && chart.contains("median error"), "{chart:.200}");
     assert!(!table.contains("given points"), "no given points asked for: {table}");
     let (refused, _, stderr) = eventpoint(&["eval", "track", "--baselines", "klt", "--config", config]);
     assert!(!refused && stderr.contains("baseline of `eval tracks`"), "{stderr}");

@@ -580,7 +580,9 @@ fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
             .map(|r| (r.texture.name(), r.motion, r.speed_px_s, r.feature_age, r.klt_feature_age))
             .collect();
         std::fs::write(args.out.join("tracks.json"), serde_json::to_string_pretty(&ages)?)?;
-        println!("saved {}", args.out.join("tracks.{md,json}").display());
+        let svg = eventpoint::eval::plot::tracks_svg(&result.sequences).map_err(anyhow::Error::msg)?;
+        std::fs::write(args.out.join("tracks.svg"), svg)?;
+        println!("saved {}", args.out.join("tracks.{md,json,svg}").display());
         return Ok(());
     }
     let table = eventpoint::eval::track_summary::markdown(&result, args.precision_px);

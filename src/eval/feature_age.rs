@@ -184,6 +184,52 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
     }
 }
 
+/// How the seeds' tracks stood in one later frame of a sequence.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TrackErrorAt {
+    /// Time since the first frame (the features' times), ms.
+    pub t_ms: f64,
+    /// Seeds whose point is on the sensor in this frame.
+    pub in_view: usize,
+    /// Of those, the seeds whose track is live here and within 5 px of the truth.
+    pub within_5px: usize,
+    /// Median error of the live tracks of those seeds, pixels (`None`: none live).
+    pub median_error_px: Option<f64>,
+}
+
+/// The seeds' tracks frame by frame (the same seeds and truth as [`feature_age`]), for
+/// the error-over-time chart ([`super::plot::tracks_svg`]).
+pub fn error_over_time(scene: &Scene, results: &[FrameResult]) -> Vec<TrackErrorAt> {
+    let Some(first) = results.first() else { return Vec::new() };
+    let sensor = scene.config.sensor;
+    let in_view = |(x, y): (f64, f64)| x >= 0.0 && y >= 0.0 && x < sensor.width as f64 && y < sensor.height as f64;
+    let t0_us = first.window.features_t_us();
+    results[1..]
+        .iter()
+        .filter_map(|r| {
+            let t_us = r.window.features_t_us();
+            let truth = scene.sensor_homography(t0_us, t_us)?;
+            let by_id: HashMap<u64, (f32, f32)> = r.tracks.iter().map(|p| (p.track_id, (p.x, p.y))).collect();
+            let mut errors = Vec::new();
+            let mut seen = 0;
+            for (k, id) in first.keypoints.iter().zip(&first.track_ids) {
+                let Some((tx, ty)) = truth.apply(k.x as f64, k.y as f64).filter(|&p| in_view(p)) else { continue };
+                seen += 1;
+                if let Some(&(x, y)) = by_id.get(id) {
+                    errors.push((x as f64 - tx).hypot(y as f64 - ty));
+                }
+            }
+            errors.sort_by(f64::total_cmp);
+            Some(TrackErrorAt {
+                t_ms: (t_us - t0_us) as f64 / 1e3,
+                in_view: seen,
+                within_5px: errors.iter().filter(|&&e| e <= 5.0).count(),
+                median_error_px: errors.get(errors.len() / 2).copied(),
+            })
+        })
+        .collect()
+}
+
 /// The feature-age table of `sequences` (`eventpoint eval tracks`) for the tracks `ages`
 /// picks (the daemon's, or a baseline's): every sequence, per motion kind and per speed,
 /// and over all.

@@ -199,6 +199,8 @@ pub struct SequenceRecord {
     pub feature_age: super::feature_age::TrackAges,
     /// The same for the KLT baseline's tracks from the same seeds ([`super::klt`]), when run.
     pub klt_feature_age: Option<super::feature_age::TrackAges>,
+    /// The daemon's and (when run) KLT's tracks frame by frame, for the chart.
+    pub track_errors: [Vec<super::feature_age::TrackErrorAt>; 2],
 }
 
 /// Averages over a group of pairs.
@@ -377,7 +379,7 @@ pub fn evaluate(
         let stats = daemon::run(&config, &daemon::Shutdown::new(), |r| results.push(r.clone()))
             .map_err(|source| TrackError::Daemon { path: scratch.to_path_buf(), source })?;
         pairs.extend(score(&scene, &results, index, protocol.precision_px));
-        let mut klt_feature_age = None;
+        let (mut klt_feature_age, mut klt_errors) = (None, Vec::new());
         if baselines.is_some() || matcher.is_some() {
             let events = EventReader::open(scratch, &ReadOptions::default())?.read_all()?;
             if let Some((params, model)) = matcher.as_mut() {
@@ -392,6 +394,7 @@ pub fn evaluate(
                 if methods.contains(&Baseline::Klt) {
                     let klt = super::klt::klt_results(&events, &results, protocol.sensor, worker)?;
                     klt_feature_age = Some(super::feature_age::TrackAges::of(&scene, &klt));
+                    klt_errors = super::feature_age::error_over_time(&scene, &klt);
                 }
             }
         }
@@ -405,6 +408,7 @@ pub fn evaluate(
             daemon: stats,
             feature_age: super::feature_age::TrackAges::of(&scene, &results),
             klt_feature_age,
+            track_errors: [super::feature_age::error_over_time(&scene, &results), klt_errors],
         };
         progress(index, &record);
         sequences.push(record);
