@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use eventpoint::encode::GrayFrame;
 use eventpoint::features::pair::{PairParams, extract};
 use eventpoint::features::refine::{MAX_SEARCH_RADIUS, MIN_PATCH_RADIUS, refine_point};
 use eventpoint::features::{Keypoint, MatchParams, PatchFrame, RefineParams, match_descriptors as mutual_matches};
@@ -48,6 +49,23 @@ pub struct Detector {
     source: String,
 }
 
+impl Detector {
+    /// The model's keypoints, scores and descriptors of `frame`, as arrays.
+    fn features_of<'py>(&mut self, py: Python<'py>, frame: &GrayFrame) -> PyResult<FeatureArrays<'py>> {
+        let (model, params) = (&mut self.model, &self.params);
+        let (features, _) =
+            py.detach(|| extract(model, frame, params)).map_err(|e| ModelError::new_err(message(&e)))?;
+        let (xy, scores) = keypoint_arrays(py, &features.keypoints);
+        let descriptors = match features.descriptors {
+            eventpoint::features::matching::Descriptors::Float(d) => d.values().clone(),
+            eventpoint::features::matching::Descriptors::Binary(_) => {
+                return Err(ModelError::new_err("the model gives binary descriptors; detect() returns float ones"));
+            }
+        };
+        Ok((xy, scores, descriptors.into_pyarray(py)))
+    }
+}
+
 #[pymethods]
 impl Detector {
     #[new]
@@ -87,17 +105,7 @@ impl Detector {
     /// first.
     fn detect<'py>(&mut self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<FeatureArrays<'py>> {
         let frame = gray_from_array(frame)?;
-        let (model, params) = (&mut self.model, &self.params);
-        let (features, _) =
-            py.detach(|| extract(model, &frame, params)).map_err(|e| ModelError::new_err(message(&e)))?;
-        let (xy, scores) = keypoint_arrays(py, &features.keypoints);
-        let descriptors = match features.descriptors {
-            eventpoint::features::matching::Descriptors::Float(d) => d.values().clone(),
-            eventpoint::features::matching::Descriptors::Binary(_) => {
-                return Err(ModelError::new_err("the model gives binary descriptors; detect() returns float ones"));
-            }
-        };
-        Ok((xy, scores, descriptors.into_pyarray(py)))
+        self.features_of(py, &frame)
     }
 
     /// ``detect`` on the events of ``[t_end_us - window_us, t_end_us)`` made into the
@@ -116,10 +124,7 @@ impl Detector {
         let (batch, window) = window_events(events, sensor, t_end_us, window_us)?;
         let input = self.model.info().input;
         let frame = py.detach(|| input.encode(&batch, 0..batch.len(), window, sensor));
-        let frame = ndarray::Array2::from_shape_vec((frame.height, frame.width), frame.data)
-            .expect("a frame holds H·W values")
-            .into_pyarray(py);
-        self.detect(py, frame.as_any())
+        self.features_of(py, &frame)
     }
 
     /// Where the model came from: its file, or the shipped model.

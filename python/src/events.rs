@@ -62,6 +62,21 @@ fn append_records(batch: &EventBatch, range: std::ops::Range<usize>, out: &mut V
     out.extend(t.iter().zip(x).zip(y).zip(p).map(|(((&t, &x), &y), &p)| EventRecord::new(t, x, y, p)));
 }
 
+/// Opens `path` and hands each decoded batch to `each`; what the reader repaired or
+/// skipped at the end.
+fn for_each_batch(
+    path: &std::path::Path,
+    options: &ReadOptions,
+    mut each: impl FnMut(&EventBatch),
+) -> Result<DecodeReport, formats::ReadError> {
+    let mut reader = formats::EventReader::open(path, options)?;
+    let mut batch = EventBatch::default();
+    while reader.next_batch(&mut batch)? {
+        each(&batch);
+    }
+    Ok(reader.report())
+}
+
 /// Every event of `path` as a structured array with fields ``t`` (int64, µs), ``x``,
 /// ``y`` (uint16) and ``p`` (int8, 1 ON, 0 OFF): ``eventpoint.EVENT_DTYPE``.
 ///
@@ -86,16 +101,9 @@ fn read<'py>(
     out_of_sensor: &str,
 ) -> PyResult<Bound<'py, PyArray1<EventRecord>>> {
     let options = read_options(format, sensor, topic, out_of_sensor)?;
-    let (records, report) = py
-        .detach(|| -> Result<_, formats::ReadError> {
-            let mut reader = formats::EventReader::open(&path, &options)?;
-            let mut batch = EventBatch::default();
-            let mut records = Vec::new();
-            while reader.next_batch(&mut batch)? {
-                append_records(&batch, 0..batch.len(), &mut records);
-            }
-            Ok((records, reader.report()))
-        })
+    let mut records = Vec::new();
+    let report = py
+        .detach(|| for_each_batch(&path, &options, |batch| append_records(batch, 0..batch.len(), &mut records)))
         .map_err(read_error)?;
     warn_losses(py, &path, &report)?;
     Ok(PyArray1::from_vec(py, records))
@@ -114,16 +122,9 @@ fn count_events(
     out_of_sensor: &str,
 ) -> PyResult<u64> {
     let options = read_options(format, sensor, topic, out_of_sensor)?;
-    py.detach(|| -> Result<u64, formats::ReadError> {
-        let mut reader = formats::EventReader::open(&path, &options)?;
-        let mut batch = EventBatch::default();
-        let mut n = 0u64;
-        while reader.next_batch(&mut batch)? {
-            n += batch.len() as u64;
-        }
-        Ok(n)
-    })
-    .map_err(read_error)
+    let mut n = 0u64;
+    py.detach(|| for_each_batch(&path, &options, |batch| n += batch.len() as u64)).map_err(read_error)?;
+    Ok(n)
 }
 
 /// The benchmarks' baseline: the Rust reader loading `path` into its own columns
@@ -293,7 +294,7 @@ impl EventReader {
     /// What the reader repaired or skipped so far, by kind (counts).
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        crate::tracker::json_to_py(py, &self.file().report())
+        crate::json_to_py(py, &self.file().report())
     }
 
     fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {

@@ -60,6 +60,13 @@ pub(crate) fn message(error: &dyn std::fmt::Display) -> String {
     error.to_string().replace("with --format", "with format=").replace("give --sensor", "give sensor=")
 }
 
+/// A serializable value as Python objects, through JSON: numbers as `json` parses
+/// them, so a dict equals the parsed JSON the CLI prints.
+pub(crate) fn json_to_py<'py>(py: Python<'py>, value: &impl serde::Serialize) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(value).map_err(|e| EventPointError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
 #[pymodule]
 fn _eventpoint(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();

@@ -24,14 +24,7 @@ use crate::detect::keypoint_arrays;
 use crate::encode::check_on_sensor;
 use crate::events::batch_from_events;
 use crate::records::{MatchRecord, TrackRecord};
-use crate::{EventPointError, ModelError, message, sensor_arg};
-
-/// A serializable value as Python objects, through JSON: numbers as `json` parses
-/// them, so a dict equals the parsed JSON the CLI prints.
-pub fn json_to_py<'py>(py: Python<'py>, value: &impl serde::Serialize) -> PyResult<Bound<'py, PyAny>> {
-    let text = serde_json::to_string(value).map_err(|e| EventPointError::new_err(e.to_string()))?;
-    py.import("json")?.call_method1("loads", (text,))
-}
+use crate::{EventPointError, ModelError, json_to_py, message, sensor_arg};
 
 /// The sections of a daemon config the chain uses; the others (camera, source, sinks)
 /// are left to the daemon.
