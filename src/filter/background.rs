@@ -31,10 +31,7 @@ impl BackgroundActivityFilter {
         // Reads of the map around each event are what this filter waits on: they are
         // asked for a few events ahead.
         batch.retain_looking_ahead(PREFETCH_AHEAD, |next, t, x, y, _| {
-            if let Some((nx, ny)) = next
-                && nx < width
-                && ny < height
-            {
+            if let Some((nx, ny)) = next {
                 stamps.prefetch_around(nx, ny);
             }
             if x >= width || y >= height {
@@ -46,9 +43,8 @@ impl BackgroundActivityFilter {
             // the pixels around it, not its own): one read decides, and the writes do not
             // wait. The same test as the newest of the neighbours' own times. Wrapping:
             // never-set stamps and newer ones (unsorted input) are far off.
-            let supported = now.wrapping_sub(stamps.get(i)) < window;
-            stamps.stamp_around(i, now);
-            supported
+            let newest_neighbour = stamps.replace_around(i, now);
+            now.wrapping_sub(newest_neighbour) < window
         })
     }
 }

@@ -34,7 +34,7 @@ impl RefractoryFilter {
     /// many.
     pub(super) fn retain(&mut self, batch: &mut EventBatch, width: u16, height: u16) -> usize {
         batch.retain_looking_ahead(PREFETCH_AHEAD, |next, t, x, y, _| {
-            if let Some((nx, ny)) = next.filter(|&(nx, ny)| nx < width && ny < height) {
+            if let Some((nx, ny)) = next {
                 self.last_kept.prefetch_one(nx, ny);
             }
             self.keep(t, x, y, (width, height))

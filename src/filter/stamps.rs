@@ -69,12 +69,14 @@ impl StampMap {
         self.stamps[i] = offset;
     }
 
-    /// Asks the cache for the stamps around pixel `(x, y)` of the sensor (its three
-    /// rows), which a neighbourhood read will want soon.
+    /// Asks the cache for the stamps around pixel `(x, y)` (its three rows), which a
+    /// neighbourhood read will want soon. A pixel off the sensor asks for nothing useful
+    /// and does no harm.
     #[inline(always)]
     pub(super) fn prefetch_around(&self, x: u16, y: u16) {
         let i = self.index(x, y);
-        [i - self.stride - 1, i - 1, i + self.stride - 1].into_iter().for_each(|row| prefetch(&self.stamps, row));
+        let s = self.stride;
+        [i - s - 1, i - 1, i + s - 1].into_iter().for_each(|row| prefetch(&self.stamps, row));
     }
 
     /// Asks the cache for pixel `(x, y)`'s stamp.
@@ -83,16 +85,19 @@ impl StampMap {
         prefetch(&self.stamps, self.index(x, y));
     }
 
-    /// Sets the 8 stamps around padded index `i` (not its own) to `offset`.
+    /// Sets the 8 stamps around padded index `i` (not its own) to `offset`; returns the
+    /// stamp `i` had.
     #[inline(always)]
-    pub(super) fn stamp_around(&mut self, i: usize, offset: u32) {
+    pub(super) fn replace_around(&mut self, i: usize, offset: u32) -> u32 {
         let s = self.stride;
         // One bounds check for the block of three rows; the rest is within it.
         let block = &mut self.stamps[i - s - 1..i + s + 2];
+        let own = block[s + 1];
         block[..3].fill(offset);
         block[s] = offset;
         block[s + 2] = offset;
         block[2 * s..].fill(offset);
+        own
     }
 }
 
@@ -101,16 +106,17 @@ impl StampMap {
 /// still there when they are read.
 pub(super) const PREFETCH_AHEAD: usize = 8;
 
-/// Asks the cache for `values[i]` (nothing when `i` is out of range): the filters' maps
-/// are read at random pixels, and waiting for those reads one event after another is
-/// what bounds them.
+/// Asks the cache for `values[i]`: the filters' maps are read at random pixels, and
+/// waiting for those reads one event after another is what bounds them. Nothing is read,
+/// so `i` needs no bounds check (a prefetch of an address out of range does nothing).
 #[inline(always)]
 pub(super) fn prefetch<T>(values: &[T], i: usize) {
     #[cfg(target_arch = "x86_64")]
-    if let Some(value) = values.get(i) {
+    {
         use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        // SAFETY: SSE is part of x86_64; a prefetch reads nothing and cannot fault.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>((value as *const T).cast()) };
+        // SAFETY: SSE is part of x86_64; a prefetch reads nothing and cannot fault, and
+        // the address is only computed (wrapping), never dereferenced.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(values.as_ptr().wrapping_add(i).cast()) };
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (values, i);
@@ -133,7 +139,7 @@ mod tests {
         // Back in time: everything forgotten.
         let back = map.offset(0);
         map.set(i, back);
-        map.stamp_around(i, back + 1);
+        assert_eq!(map.replace_around(i, back + 1), back);
         assert_eq!(map.get(i), back);
         assert_eq!(map.get(i - map.stride - 1), back + 1);
         assert_eq!(map.get(i + map.stride + 2), NEVER);
