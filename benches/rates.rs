@@ -197,7 +197,8 @@ impl Clip {
             let rate = events.len() as f64 / (duration_us as f64 * 1e-6) / 1e6;
             (events, rate)
         };
-        let guess = |speed_px_s: f64, rate: f64| (speed_px_s * (target_mev_s / rate).powf(1.0 / 1.6)).clamp(2.0, 6000.0);
+        let guess =
+            |speed_px_s: f64, rate: f64| (speed_px_s * (target_mev_s / rate).powf(1.0 / 1.6)).clamp(2.0, 6000.0);
         let (_, probe_rate) = simulate(1000.0, 20_000);
         let mut speed_px_s = guess(1000.0, probe_rate);
         let (mut events, mut rate_mev_s) = simulate(speed_px_s, duration_us);
@@ -215,7 +216,8 @@ impl Clip {
 
     /// The row's name: what the clip shows.
     fn name(&self) -> String {
-        format!("{:?} at {:.0} px/s, {} ms looped", self.texture, self.speed_px_s, self.duration_us / 1000).to_lowercase()
+        format!("{:?} at {:.0} px/s, {} ms looped", self.texture, self.speed_px_s, self.duration_us / 1000)
+            .to_lowercase()
     }
 
     /// Decode + the default filters + the ring on one thread, as fast as it goes, over
