@@ -249,12 +249,14 @@ fn ros2_tools_see_what_the_daemon_publishes() {
     }
 }
 
-/// The shared ROS 2 recording replayed as a ROS 2 camera (`eventpoint publish --ros2`)
-/// into the daemon's ros2 source: every event of its 105 EVT3 packets arrives (the
-/// reference count of ../shared/data/real/README.md), none lost, the type hash ours.
+/// The daemon's ros2 source fed the shared ROS 2 recording by `eventpoint publish --ros2`
+/// at `speed` (0: as fast as it reads) under a rate budget of `max_rate_mev_s`: its
+/// summary, each frame's ROS time, and what the publisher printed.
 #[cfg(feature = "zenoh")]
-#[test]
-fn the_shared_ros2_recording_replays_through_the_ros2_path() {
+fn ros2_daemon_fed_the_shared_recording(
+    max_rate_mev_s: f64,
+    speed: &str,
+) -> (eventpoint::daemon::DaemonStats, Vec<Option<i64>>, String) {
     use eventpoint::daemon::{self, DaemonConfig, Overload};
     let dir = tempfile::tempdir().unwrap();
     let recording = common::real_data().join("mcap/ros2_eventpacket_evt3.mcap");
@@ -264,6 +266,7 @@ fn the_shared_ros2_recording_replays_through_the_ros2_path() {
     c.source.kind = eventpoint::daemon::config::SourceKind::Ros2;
     c.source.topic = Some("/event_camera/events".into());
     c.source.idle_timeout_s = 3.0;
+    c.filter.max_rate_mev_s = max_rate_mev_s;
     c.inference.model = Some(common::probe_model(dir.path()));
     c.inference.threads = 1;
     c.inference.overload = Overload::Block;
@@ -280,13 +283,23 @@ fn the_shared_ros2_recording_replays_through_the_ros2_path() {
     });
     std::thread::sleep(std::time::Duration::from_millis(1000));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_eventpoint"))
-        .args(["publish", "--ros2", "/event_camera/events", "--connect", &endpoint, "--speed", "0"])
+        .args(["publish", "--ros2", "/event_camera/events", "--connect", &endpoint, "--speed", speed])
         .arg(&recording)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("105 EventPackets of /event_camera/events"));
     let (stats, ros_times) = daemon.join().unwrap().unwrap();
+    (stats, ros_times, String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The shared ROS 2 recording replayed as a ROS 2 camera (`eventpoint publish --ros2`)
+/// into the daemon's ros2 source: every event of its 105 EVT3 packets arrives (the
+/// reference count of ../shared/data/real/README.md), none lost, the type hash ours.
+#[cfg(feature = "zenoh")]
+#[test]
+fn the_shared_ros2_recording_replays_through_the_ros2_path() {
+    let (stats, ros_times, published) = ros2_daemon_fed_the_shared_recording(20.0, "0");
+    assert!(published.contains("105 EventPackets of /event_camera/events"), "{published}");
     // Frames carry ROS time from the packets' header stamps (2023, ns since the epoch).
     assert!(ros_times.len() >= 10, "{} frames", ros_times.len());
     assert!(ros_times.iter().all(|t| t.is_some_and(|t| t > 1_600_000_000_000_000_000)), "{ros_times:?}");
@@ -298,7 +311,22 @@ fn the_shared_ros2_recording_replays_through_the_ros2_path() {
         "{packets:?}"
     );
     assert_eq!(stats.events, 82_469);
+    assert_eq!(stats.skipped_to_keep_up, 0);
     assert_eq!(stats.decode.trigger_events, 2);
+}
+
+/// A ROS 2 camera faster than the rate budget (here 0.07 Mev/s against 0.02) is decoded
+/// only in part, as a paced file is: the EVT3 blocks the budget would thin anyway are
+/// skipped undecoded, and every event is decoded or counted skipped.
+#[cfg(feature = "zenoh")]
+#[test]
+fn a_ros2_camera_over_the_budget_is_skipped_undecoded_and_counted() {
+    let (stats, ros_times, _) = ros2_daemon_fed_the_shared_recording(0.02, "1");
+    assert_eq!(stats.events + stats.skipped_to_keep_up, 82_469, "every event decoded or counted");
+    let skipped = stats.skipped_to_keep_up as f64 / 82_469.0;
+    assert!((0.3..0.9).contains(&skipped), "{:.1} % skipped undecoded", 100.0 * skipped);
+    assert!(!ros_times.is_empty(), "frames still come");
+    assert!(stats.notes.iter().any(|n| n.contains("skipped undecoded")), "{:?}", stats.notes);
 }
 
 /// `ros/eventpoint_msgs` builds with ROS 2's own interface tools (Debian's rosidl, the

@@ -397,14 +397,21 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
         .await;
         network.ros2 = Some(Arc::new(sink.map_err(DaemonError::Config)?));
     }
+    // The budget holds per second of wall time, the pace the reader keeps; readers skip
+    // EVT3 blocks for the budget only where it thins at random, as skipping does.
+    let budget_mev_s = match config.filter.thinning {
+        crate::filter::Thinning::Random => config.filter.max_rate_mev_s,
+        _ => 0.0,
+    };
+    // A live source whose pipeline blocks it on purpose (every frame wanted) is not late
+    // by the camera's clock: only the budget lowers its share then.
+    #[cfg(feature = "zenoh")]
+    let live_keep_up = || {
+        let follows_lateness = config.inference.overload != crate::stage::queue::Overload::Block;
+        crate::source::keep_up::LiveKeepUp::new(budget_mev_s, follows_lateness)
+    };
     let (source, sensor) = match config.source.kind {
         SourceKind::File => {
-            // The budget holds per second of wall time, the pace the reader keeps; the
-            // reader skips blocks only for a budget that thins at random, as skipping does.
-            let budget_mev_s = match config.filter.thinning {
-                crate::filter::Thinning::Random => config.filter.max_rate_mev_s,
-                _ => 0.0,
-            };
             let file = FileSource::new(&config.source, budget_mev_s).map_err(DaemonError::Config)?;
             let sensor = file.sensor()?;
             (Source::File(file), sensor)
@@ -413,7 +420,8 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
         SourceKind::Zenoh => {
             use crate::source::zenoh::{FirstPacket, ZenohSource};
             let session = session.as_ref().expect("a zenoh source opens the session");
-            let mut zenoh = ZenohSource::on(session, &config.source).await.map_err(DaemonError::Config)?;
+            let mut zenoh =
+                ZenohSource::on(session, &config.source, live_keep_up()).await.map_err(DaemonError::Config)?;
             // Without `source.sensor`, the first packet says it.
             let sensor = match config.source.sensor_size().map_err(DaemonError::Config)? {
                 Some(s) => Some(s),
@@ -431,8 +439,9 @@ async fn connect(config: &DaemonConfig, shutdown: &Shutdown) -> Result<(Source, 
         #[cfg(feature = "zenoh")]
         SourceKind::Ros2 => {
             let session = session.as_ref().expect("a ros2 source opens the session");
-            let mut ros2 =
-                crate::source::ros2::Ros2Source::on(session, &config.source).await.map_err(DaemonError::Config)?;
+            let mut ros2 = crate::source::ros2::Ros2Source::on(session, &config.source, live_keep_up())
+                .await
+                .map_err(DaemonError::Config)?;
             let sensor = match config.source.sensor_size().map_err(DaemonError::Config)? {
                 Some(s) => Some(s),
                 None => match ros2.sensor(shutdown).await {

@@ -168,6 +168,8 @@ pub struct PacketStream {
     triggers: PendingTriggers,
     packets: u64,
     ros_offset_ns: Option<i64>,
+    /// The share of `evt3` words decoded ([`Evt3Decoder::set_keep_share`]).
+    keep_share: f64,
 }
 
 impl PacketStream {
@@ -182,7 +184,23 @@ impl PacketStream {
             triggers: PendingTriggers::default(),
             packets: 0,
             ros_offset_ns: None,
+            keep_share: 1.0,
         }
+    }
+
+    /// Decodes only `share` (0 to 1) of `evt3` packets' words from now on, skipping the
+    /// rest undecoded and counting its events ([`Self::skipped_events`]): how a live
+    /// source keeps up with a camera faster than it decodes. Other encodings decode whole.
+    pub fn set_keep_share(&mut self, share: f64) {
+        self.keep_share = share;
+        if let Some(words) = &mut self.evt3 {
+            words.set_keep_share(share);
+        }
+    }
+
+    /// Events of `evt3` packets skipped undecoded so far.
+    pub fn skipped_events(&self) -> u64 {
+        self.evt3.as_ref().map_or(0, Evt3Decoder::skipped_events)
     }
 
     /// The ROS clock against the sensor clock, ns: the last packet's header stamp minus
@@ -250,7 +268,12 @@ impl PacketStream {
         let mut emit = Emit { sensor, policy: self.policy, report: &mut self.report, out };
         match packet.encoding.as_str() {
             "evt3" => {
-                let words = self.evt3.get_or_insert_with(|| Evt3Decoder::new(sensor, self.policy, 0));
+                let keep_share = self.keep_share;
+                let words = self.evt3.get_or_insert_with(|| {
+                    let mut words = Evt3Decoder::new(sensor, self.policy, 0);
+                    words.set_keep_share(keep_share);
+                    words
+                });
                 words.decode(packet.events, 0, path, emit.out).map_err(|e| match e {
                     // Offsets inside a packet's payload are not file offsets.
                     ReadError::Corrupt { path, offset, what } => {

@@ -149,6 +149,54 @@ impl KeepUp {
     }
 }
 
+/// A live camera's clock going back by more than this, or ahead by more, starts its
+/// pacing again (a restarted camera, another publisher), µs.
+const LIVE_CLOCK_BACK_US: i64 = 1_000_000;
+const LIVE_CLOCK_AHEAD_US: i64 = 10_000_000;
+
+/// [`KeepUp`] for a live source of EVT3 packets (zenoh, ROS 2): the sensor's clock runs
+/// at real time, so a source is late by the wall time since its first packet less the
+/// sensor time since that packet's events — what waits in the subscriber's queue.
+#[derive(Debug)]
+pub struct LiveKeepUp {
+    keep_up: KeepUp,
+    /// When the pacing started, and the newest event then.
+    start: Option<(Instant, i64)>,
+    /// The newest event so far.
+    newest_t_us: i64,
+    /// Whether lateness lowers the share (not where the pipeline blocks its source on
+    /// purpose, every frame wanted: only the budget does then).
+    follows_lateness: bool,
+}
+
+impl LiveKeepUp {
+    /// Under a rate budget of `budget_mev_s` million events a second (0: none); with
+    /// `follows_lateness`, also less while the source is behind the camera's clock.
+    pub fn new(budget_mev_s: f64, follows_lateness: bool) -> Self {
+        Self { keep_up: KeepUp::new(budget_mev_s, 1.0), start: None, newest_t_us: i64::MIN, follows_lateness }
+    }
+
+    /// After a packet whose newest event is at `newest_t_us` (`None`: it had none
+    /// decoded), with `offered` events received so far (decoded or skipped): the share
+    /// to decode from now on, when it changed.
+    pub fn after_packet(&mut self, now: Instant, newest_t_us: Option<i64>, offered: u64) -> Option<f64> {
+        let t_us = newest_t_us?;
+        let jumped = self.newest_t_us != i64::MIN
+            && (t_us < self.newest_t_us - LIVE_CLOCK_BACK_US || t_us > self.newest_t_us + LIVE_CLOCK_AHEAD_US);
+        self.newest_t_us = if jumped { t_us } else { self.newest_t_us.max(t_us) };
+        if jumped || self.start.is_none() {
+            self.start = Some((now, t_us));
+        }
+        let (wall, first_us) = self.start.expect("set above");
+        let due = Duration::from_secs_f64((self.newest_t_us - first_us).max(0) as f64 * 1e-6);
+        let late = match self.follows_lateness {
+            true => now.duration_since(wall).saturating_sub(due),
+            false => Duration::ZERO,
+        };
+        self.keep_up.after_piece(now, late, offered, self.newest_t_us)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,5 +249,43 @@ mod tests {
         // 100 ms late at ×2 is 200 ms of sensor time: 400 000 bytes.
         assert_eq!((jump.bytes, jump.events_per_byte, jump.bytes_per_us), (400_000, 0.5, 2.0));
         assert_eq!(keep_up.jump(now + STEP, late, 4_000, 2_000, 2_000), None, "not twice within the threshold");
+    }
+
+    /// A live source whose packets wait in its queue (the wall clock runs ahead of the
+    /// sensor's) decodes less, and all again once it is on time; a camera's clock that
+    /// jumps starts the pacing again rather than reading as lateness.
+    #[test]
+    fn a_live_source_behind_its_packets_decodes_less_and_recovers() {
+        let mut live = LiveKeepUp::new(0.0, true);
+        let start = Instant::now();
+        let mut share = 1.0;
+        // 100 ms of wall time for every 50 ms of sensor time: ever later.
+        for i in 0..20u32 {
+            let now = start + Duration::from_millis(10 * i as u64);
+            if let Some(s) = live.after_packet(now, Some(5_000 * i as i64), 1_000 * i as u64) {
+                share = s;
+            }
+        }
+        assert!(share < 0.5, "share {share} while behind");
+        // The camera's clock jumps 20 s ahead: not lateness; then on time for a while.
+        let restart = start + Duration::from_millis(300);
+        for i in 0..200u32 {
+            let now = restart + Duration::from_millis(10 * i as u64);
+            let t_us = 20_000_000 + 10_000 * i as i64;
+            if let Some(s) = live.after_packet(now, Some(t_us), 50_000 + 1_000 * i as u64) {
+                share = s;
+            }
+        }
+        assert_eq!(share, 1.0, "on time again");
+        assert_eq!(live.after_packet(restart, None, 0), None, "a packet without events changes nothing");
+        // A source its pipeline blocks on purpose is late only by the budget.
+        let mut blocked = LiveKeepUp::new(0.0, false);
+        let changes = (0..20u32)
+            .filter_map(|i| {
+                let now = start + Duration::from_millis(10 * i as u64);
+                blocked.after_packet(now, Some(5_000 * i as i64), 1_000 * i as u64)
+            })
+            .count();
+        assert_eq!(changes, 0);
     }
 }

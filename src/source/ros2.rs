@@ -96,12 +96,22 @@ pub struct Ros2Source {
     last_seq: HashMap<[u8; 16], i64>,
     /// The RIHS01 hash of the EventPacket definition this source decodes.
     expected_hash: String,
+    /// How much of `evt3` packets to decode to keep up with the camera.
+    keep_up: super::keep_up::LiveKeepUp,
+    /// Events decoded so far.
+    decoded: u64,
 }
 
 impl Ros2Source {
     /// Subscribes to `section.topic` in ROS 2 domain `section.ros_domain_id` on `session`,
     /// and to the liveliness of its publishers.
-    pub async fn on(session: &zenoh::Session, section: &SourceSection) -> Result<Self, String> {
+    /// `evt3` packets are decoded only in part when they come faster than the rate budget
+    /// of `keep_up` keeps, or (where it follows lateness) than this host decodes them.
+    pub async fn on(
+        session: &zenoh::Session,
+        section: &SourceSection,
+        keep_up: super::keep_up::LiveKeepUp,
+    ) -> Result<Self, String> {
         let topic = section.topic.clone().ok_or("source.topic is required for a ros2 source")?;
         let key = data_key(section.ros_domain_id, &topic);
         let subscriber =
@@ -124,6 +134,8 @@ impl Ros2Source {
             topic,
             idle,
             stream: PacketStream::new(sensor, OutOfSensor::Drop),
+            keep_up,
+            decoded: 0,
             first: None,
             counts: PacketCounts::default(),
             last_seq: HashMap::new(),
@@ -228,9 +240,16 @@ impl Ros2Source {
                 tracing::warn!(topic = %self.topic, error = %e, dropped = self.counts.malformed, "event packet dropped");
                 continue;
             }
+            self.decoded += batch.len() as u64;
+            let (now, offered) = (std::time::Instant::now(), self.decoded + self.stream.skipped_events());
+            if let Some(share) = self.keep_up.after_packet(now, batch.t_us.last().copied(), offered) {
+                self.stream.set_keep_share(share);
+            }
             let (events, counts, decode) = (batch.len() as u64, self.counts.clone(), self.stream.report());
+            let skipped = self.stream.skipped_events();
             counters.update(|c| {
                 c.events += events;
+                c.skipped_to_keep_up = skipped;
                 c.packets.insert(self.key.clone(), counts);
                 c.decode = decode;
             });

@@ -10,6 +10,7 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 
+use super::keep_up::LiveKeepUp;
 use super::wire::{self, Packet};
 use super::{Ingest, SourceSection};
 use super::{PacketCounts, SourceCounters};
@@ -48,12 +49,18 @@ pub struct ZenohSource {
     /// The first packet, read by [`ZenohSource::sensor`] to learn the sensor size.
     first: Option<Packet>,
     counts: PacketCounts,
+    /// How much of the EVT3 words to decode to keep up with the camera.
+    keep_up: LiveKeepUp,
+    /// EVT3 events decoded so far.
+    evt3_decoded: u64,
 }
 
 impl ZenohSource {
     /// Subscribes to `section.key` on `session` (the process's one session, shared with
-    /// the zenoh sink).
-    pub async fn on(session: &zenoh::Session, section: &SourceSection) -> Result<Self, String> {
+    /// the zenoh sink). EVT3 packets are decoded only in part when they come faster than
+    /// the rate budget of `keep_up` keeps, or (where it follows lateness) than this
+    /// host decodes them.
+    pub async fn on(session: &zenoh::Session, section: &SourceSection, keep_up: LiveKeepUp) -> Result<Self, String> {
         let subscriber = session
             .declare_subscriber(section.key.clone())
             .await
@@ -66,6 +73,8 @@ impl ZenohSource {
             evt3: None,
             first: None,
             counts: PacketCounts::default(),
+            keep_up,
+            evt3_decoded: 0,
         })
     }
 
@@ -145,11 +154,19 @@ impl ZenohSource {
                 Packet::Evt3(sensor, words) => {
                     let decoder = self.evt3.get_or_insert_with(|| Evt3Decoder::new(Some(sensor), OutOfSensor::Drop, 0));
                     decoder.decode(&words, 0, std::path::Path::new(&self.key), &mut batch)?;
+                    self.evt3_decoded += batch.len() as u64;
+                    let offered = self.evt3_decoded + decoder.skipped_events();
+                    let now = std::time::Instant::now();
+                    if let Some(share) = self.keep_up.after_packet(now, batch.t_us.last().copied(), offered) {
+                        decoder.set_keep_share(share);
+                    }
                 }
             }
             let (events, counts) = (batch.len() as u64, self.counts.clone());
+            let skipped = self.evt3.as_ref().map_or(0, Evt3Decoder::skipped_events);
             counters.update(|c| {
                 c.events += events;
+                c.skipped_to_keep_up = skipped;
                 c.packets.insert(self.key.clone(), counts);
             });
             let arrival = super::Arrival { batch, ros_offset_ns: None, made_at };
