@@ -263,6 +263,11 @@ pub(super) fn follow(
                 j => (j, (x, y)),
             },
         };
+        // A given point is where the homography carried it (see the anchoring below).
+        let (x, y) = match track.point.given {
+            Some(_) => carried.unwrap_or((x, y)),
+            None => (x, y),
+        };
         if !in_view(x, y) {
             ends.left_view += 1;
             continue;
@@ -308,8 +313,11 @@ pub(super) fn follow(
             continue;
         }
         taken.insert(x, y, kept.len());
-        // A point the patches or a keypoint placed is anchored again where it is now.
-        if confirmed.is_some() || keypoint.is_some() {
+        // A point the patches or a keypoint placed is anchored again where it is now. A
+        // given point stays where the keyframe's homography carries it, the patches only
+        // confirming it: moved by them, frame after frame, it drifts (of a grid of given
+        // points, 72 % ended within 3 px moved by the patches, 84 % carried).
+        if (confirmed.is_some() || keypoint.is_some()) && track.point.given.is_none() {
             track.anchor = None;
         }
         track.point = TrackPoint {
