@@ -1,6 +1,7 @@
-//! How much of a paced replay the reader decodes, so that it keeps up with the sensor's
-//! clock: all of it while it is on time and the rate budget wants every event, less
-//! when it falls behind or when the budget would thin most of what it decodes anyway.
+//! How much of a paced replay, or of a live camera's EVT3 packets ([`LiveKeepUp`]), the
+//! reader decodes, so that it keeps up with the sensor's clock: all of it while it is on
+//! time and the rate budget wants every event, less when it falls behind or when the
+//! budget would thin most of what it decodes anyway.
 //!
 //! A 2-core host decodes an HD stream at a few tens of Mev/s beside the model; a camera
 //! in a burst sends 100–300 Mev/s. Decoding everything and thinning afterwards falls
