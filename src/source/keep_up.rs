@@ -11,6 +11,8 @@
 
 use std::time::{Duration, Instant};
 
+use crate::events::EventBatch;
+
 /// The share decoded goes up again while the reader is at most this late.
 const ON_TIME: Duration = Duration::from_millis(5);
 
@@ -165,6 +167,8 @@ pub struct LiveKeepUp {
     start: Option<(Instant, i64)>,
     /// The newest event so far.
     newest_t_us: i64,
+    /// Events decoded so far (the decoder counts those it skipped).
+    decoded: u64,
     /// Whether lateness lowers the share (not where the pipeline blocks its source on
     /// purpose, every frame wanted: only the budget does then).
     follows_lateness: bool,
@@ -174,13 +178,25 @@ impl LiveKeepUp {
     /// Under a rate budget of `budget_mev_s` million events a second (0: none); with
     /// `follows_lateness`, also less while the source is behind the camera's clock.
     pub fn new(budget_mev_s: f64, follows_lateness: bool) -> Self {
-        Self { keep_up: KeepUp::new(budget_mev_s, 1.0), start: None, newest_t_us: i64::MIN, follows_lateness }
+        Self {
+            keep_up: KeepUp::new(budget_mev_s, 1.0),
+            start: None,
+            newest_t_us: i64::MIN,
+            decoded: 0,
+            follows_lateness,
+        }
+    }
+
+    /// After a packet that gave `decoded`, with `skipped` events of the stream skipped
+    /// undecoded so far: the share to decode from now on, when it changed.
+    pub fn after_packet(&mut self, now: Instant, decoded: &EventBatch, skipped: u64) -> Option<f64> {
+        self.decoded += decoded.len() as u64;
+        self.after(now, decoded.t_us.last().copied(), self.decoded + skipped)
     }
 
     /// After a packet whose newest event is at `newest_t_us` (`None`: it had none
-    /// decoded), with `offered` events received so far (decoded or skipped): the share
-    /// to decode from now on, when it changed.
-    pub fn after_packet(&mut self, now: Instant, newest_t_us: Option<i64>, offered: u64) -> Option<f64> {
+    /// decoded), with `offered` events received so far (decoded or skipped).
+    fn after(&mut self, now: Instant, newest_t_us: Option<i64>, offered: u64) -> Option<f64> {
         let t_us = newest_t_us?;
         let jumped = self.newest_t_us != i64::MIN
             && (t_us < self.newest_t_us - LIVE_CLOCK_BACK_US || t_us > self.newest_t_us + LIVE_CLOCK_AHEAD_US);
@@ -263,7 +279,7 @@ mod tests {
         // 100 ms of wall time for every 50 ms of sensor time: ever later.
         for i in 0..20u32 {
             let now = start + Duration::from_millis(10 * i as u64);
-            if let Some(s) = live.after_packet(now, Some(5_000 * i as i64), 1_000 * i as u64) {
+            if let Some(s) = live.after(now, Some(5_000 * i as i64), 1_000 * i as u64) {
                 share = s;
             }
         }
@@ -273,18 +289,18 @@ mod tests {
         for i in 0..200u32 {
             let now = restart + Duration::from_millis(10 * i as u64);
             let t_us = 20_000_000 + 10_000 * i as i64;
-            if let Some(s) = live.after_packet(now, Some(t_us), 50_000 + 1_000 * i as u64) {
+            if let Some(s) = live.after(now, Some(t_us), 50_000 + 1_000 * i as u64) {
                 share = s;
             }
         }
         assert_eq!(share, 1.0, "on time again");
-        assert_eq!(live.after_packet(restart, None, 0), None, "a packet without events changes nothing");
+        assert_eq!(live.after(restart, None, 0), None, "a packet without events changes nothing");
         // A source its pipeline blocks on purpose is late only by the budget.
         let mut blocked = LiveKeepUp::new(0.0, false);
         let changes = (0..20u32)
             .filter_map(|i| {
                 let now = start + Duration::from_millis(10 * i as u64);
-                blocked.after_packet(now, Some(5_000 * i as i64), 1_000 * i as u64)
+                blocked.after(now, Some(5_000 * i as i64), 1_000 * i as u64)
             })
             .count();
         assert_eq!(changes, 0);

@@ -98,8 +98,6 @@ pub struct Ros2Source {
     expected_hash: String,
     /// How much of `evt3` packets to decode to keep up with the camera.
     keep_up: super::keep_up::LiveKeepUp,
-    /// Events decoded so far.
-    decoded: u64,
 }
 
 impl Ros2Source {
@@ -135,7 +133,6 @@ impl Ros2Source {
             idle,
             stream: PacketStream::new(sensor, OutOfSensor::Drop),
             keep_up,
-            decoded: 0,
             first: None,
             counts: PacketCounts::default(),
             last_seq: HashMap::new(),
@@ -240,9 +237,8 @@ impl Ros2Source {
                 tracing::warn!(topic = %self.topic, error = %e, dropped = self.counts.malformed, "event packet dropped");
                 continue;
             }
-            self.decoded += batch.len() as u64;
-            let (now, offered) = (std::time::Instant::now(), self.decoded + self.stream.skipped_events());
-            if let Some(share) = self.keep_up.after_packet(now, batch.t_us.last().copied(), offered) {
+            let now = std::time::Instant::now();
+            if let Some(share) = self.keep_up.after_packet(now, &batch, self.stream.skipped_events()) {
                 self.stream.set_keep_share(share);
             }
             let (events, counts, decode) = (batch.len() as u64, self.counts.clone(), self.stream.report());

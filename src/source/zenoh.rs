@@ -51,8 +51,6 @@ pub struct ZenohSource {
     counts: PacketCounts,
     /// How much of the EVT3 words to decode to keep up with the camera.
     keep_up: LiveKeepUp,
-    /// EVT3 events decoded so far.
-    evt3_decoded: u64,
 }
 
 impl ZenohSource {
@@ -74,7 +72,6 @@ impl ZenohSource {
             first: None,
             counts: PacketCounts::default(),
             keep_up,
-            evt3_decoded: 0,
         })
     }
 
@@ -154,10 +151,8 @@ impl ZenohSource {
                 Packet::Evt3(sensor, words) => {
                     let decoder = self.evt3.get_or_insert_with(|| Evt3Decoder::new(Some(sensor), OutOfSensor::Drop, 0));
                     decoder.decode(&words, 0, std::path::Path::new(&self.key), &mut batch)?;
-                    self.evt3_decoded += batch.len() as u64;
-                    let offered = self.evt3_decoded + decoder.skipped_events();
                     let now = std::time::Instant::now();
-                    if let Some(share) = self.keep_up.after_packet(now, batch.t_us.last().copied(), offered) {
+                    if let Some(share) = self.keep_up.after_packet(now, &batch, decoder.skipped_events()) {
                         decoder.set_keep_share(share);
                     }
                 }
