@@ -607,10 +607,12 @@ fn eval_track_scores_every_published_homography() {
     assert!(!out.join("sequence.raw").exists(), "the scratch sequence is removed");
 
     // 100 ms between frames: the slicer cuts each period into two steps the tracker
-    // follows, and the published pairs, 100 ms apart, still hold.
+    // follows, and the published pairs, 100 ms apart, still hold. Polygons fill the view:
+    // the few separate shapes a 240×180 sensor sees leave its corners, where homographies
+    // are scored, to extrapolation (3–10 px off where the view turns back).
     let run = args(&[
         "--texture",
-        "shapes",
+        "polygons",
         "--motion",
         "translation",
         "--speed",

@@ -109,6 +109,7 @@ def find_homography(
     confidence: float = 0.999,
     max_iterations: int = 2000,
     min_inliers: int = 8,
+    min_inlier_share: float = 0.2,
     seed: int = 0,
 ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]: ...
 
@@ -117,6 +118,8 @@ class TrackedFrame:
     def seq(self) -> int: ...
     @property
     def window(self) -> Tuple[int, int]: ...
+    @property
+    def features_t_us(self) -> int: ...
     @property
     def window_stretched(self) -> bool: ...
     @property

@@ -252,10 +252,11 @@ fn points(name: &str, array: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 2
 /// The homography ``H`` with ``H · a ≈ b`` by the project's RANSAC: ``(H, inliers)``,
 /// a float64 (3, 3) array normalised to ``H[2, 2] = 1`` and an (N,) bool mask.
 /// ``points_a``, ``points_b``: (N, 2) pixel coordinates of the same N correspondences;
-/// ``threshold_px``: the inlier reprojection error; ``seed``: the sampling's (results
-/// are reproducible). Raises ``NoHomographyError`` when none fits.
+/// ``threshold_px``: the inlier reprojection error; ``min_inlier_share``: the least share
+/// of the correspondences a model must hold; ``seed``: the sampling's (results are
+/// reproducible). Raises ``NoHomographyError`` when none fits.
 #[pyfunction]
-#[pyo3(signature = (points_a, points_b, threshold_px=3.0, confidence=0.999, max_iterations=2000, min_inliers=8, seed=0))]
+#[pyo3(signature = (points_a, points_b, threshold_px=3.0, confidence=0.999, max_iterations=2000, min_inliers=8, min_inlier_share=0.2, seed=0))]
 #[allow(clippy::too_many_arguments)]
 fn find_homography<'py>(
     py: Python<'py>,
@@ -265,16 +266,19 @@ fn find_homography<'py>(
     confidence: f64,
     max_iterations: usize,
     min_inliers: usize,
+    min_inlier_share: f64,
     seed: u64,
 ) -> PyResult<HomographyAndInliers<'py>> {
     let (a, b) = (points("points_a", &points_a)?, points("points_b", &points_b)?);
     if a.len() != b.len() {
         return Err(PyValueError::new_err(format!("{} points against {}: give pairs", a.len(), b.len())));
     }
-    if !(threshold_px > 0.0 && confidence > 0.0 && confidence < 1.0) {
-        return Err(PyValueError::new_err("threshold_px must be positive and confidence in (0, 1)"));
+    if !(threshold_px > 0.0 && confidence > 0.0 && confidence < 1.0 && (0.0..=1.0).contains(&min_inlier_share)) {
+        return Err(PyValueError::new_err(
+            "threshold_px must be positive, confidence in (0, 1) and min_inlier_share in [0, 1]",
+        ));
     }
-    let params = RansacParams { threshold_px, confidence, max_iterations, min_inliers, seed };
+    let params = RansacParams { threshold_px, confidence, max_iterations, min_inliers, min_inlier_share, seed };
     let estimate =
         py.detach(|| estimate_homography(&a, &b, &params)).map_err(|e| NoHomographyError::new_err(e.to_string()))?;
     let h = estimate.homography.normalized().0;

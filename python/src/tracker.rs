@@ -251,6 +251,13 @@ impl TrackedFrame {
         (self.result.window.t0_us, self.result.window.t1_us)
     }
 
+    /// When its keypoints' and tracks' positions hold, sensor µs: the time by which 15 %
+    /// of the window's events had come, where a Tencode frame shows its edges.
+    #[getter]
+    fn features_t_us(&self) -> i64 {
+        self.result.features_t_us
+    }
+
     /// Whether the window was stretched past ``window_ms`` to show enough structure.
     #[getter]
     fn window_stretched(&self) -> bool {

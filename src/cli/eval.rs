@@ -565,10 +565,11 @@ fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
     let _ = std::fs::remove_file(&scratch);
     let result = result?;
     if feature_age {
-        let mut table = eventpoint::eval::feature_age::markdown(&result.sequences, |r| r.feature_age);
+        let mut table = eventpoint::eval::feature_age::markdown(&result.sequences, |r| r.feature_age.clone());
         if result.sequences.iter().any(|r| r.klt_feature_age.is_some()) {
-            let klt =
-                eventpoint::eval::feature_age::markdown(&result.sequences, |r| r.klt_feature_age.unwrap_or_default());
+            let klt = eventpoint::eval::feature_age::markdown(&result.sequences, |r| {
+                r.klt_feature_age.clone().unwrap_or_default()
+            });
             table +=
                 &format!("\n## KLT (OpenCV pyramidal Lucas–Kanade) from the same seeds on the same frames\n\n{klt}");
         }
@@ -577,7 +578,7 @@ fn track(args: TrackArgs, feature_age: bool) -> Result<()> {
         let ages: Vec<_> = result
             .sequences
             .iter()
-            .map(|r| (r.texture.name(), r.motion, r.speed_px_s, r.feature_age, r.klt_feature_age))
+            .map(|r| (r.texture.name(), r.motion, r.speed_px_s, &r.feature_age, &r.klt_feature_age))
             .collect();
         std::fs::write(args.out.join("tracks.json"), serde_json::to_string_pretty(&ages)?)?;
         let svg = eventpoint::eval::plot::tracks_svg(&result.sequences).map_err(anyhow::Error::msg)?;

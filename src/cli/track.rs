@@ -24,7 +24,8 @@ pub struct Args {
     /// first frame).
     #[arg(long)]
     start_us: Option<i64>,
-    /// Write the tracks here (CSV: `point,t_us,x,y,state`; state `given` in the first
+    /// Write the tracks here (CSV: `point,t_us,x,y,state`, `t_us` the sensor time the
+    /// position holds at, when 15 % of its frame's events had come; state `given` in the first
     /// frame, `detected` where a keypoint shows the point, `refined` where the patches
     /// placed it, `carried` where the homography alone did, `lost` once at the end of a
     /// track); default: stdout.
@@ -47,7 +48,7 @@ pub fn run(args: Args) -> Result<()> {
     // Per point: the time it was lost, once followed.
     let (mut followed, mut lost_at) = (false, vec![None; points.len()]);
     let stats = replay(&args.chain.events, &options, model, &config, |result, _| {
-        let t_us = result.window.t1_us;
+        let t_us = result.features_t_us;
         let mut seen = vec![false; points.len()];
         let mut lines = String::new();
         for (i, p) in result.tracks.iter().filter_map(|p| p.given.map(|i| (i as usize, p))) {

@@ -43,14 +43,33 @@ impl Window {
     pub fn len_us(&self) -> i64 {
         self.t1_us - self.t0_us
     }
+}
 
-    /// When the edges were where a Tencode frame of this window shows its features: the
-    /// window's start. Tencode paints a pixel's oldest events brightest (green grows
-    /// with age), so a moving edge's trail is brightest where the edge was first seen,
-    /// and that is where detectors fire: scored at the starts, homographies of a fast
-    /// zoom over 100 ms have a median corner error of 1.2 px, at the ends 5.1 px.
-    pub fn features_t_us(&self) -> i64 {
-        self.t0_us
+/// The share of a window's events that came before the time its Tencode frame's keypoints
+/// show: calibrated on procedural scenes no evaluation scores (`eventpoint eval tracks
+/// --texture polygons shapes --given-grid-px 24`: the given points' end error is least
+/// there; docs/evaluation.md).
+pub const FEATURES_EVENT_SHARE: f64 = 0.15;
+
+/// When the edges were where a Tencode frame of `window` shows its keypoints: the time by
+/// which [`FEATURES_EVENT_SHARE`] of its events (times `t_us`) had come. Tencode paints a
+/// pixel's oldest events brightest (green grows with age), so a moving edge's trail is
+/// brightest near where the edge was first seen in the window, and detectors fire a
+/// little after it. Counted in events rather than in time, it holds when the motion
+/// speeds up or starts within the window: the events, like the trail, are where the edges
+/// moved. The time the tracking evaluations score positions at, and the published
+/// `features_t_us`.
+pub fn features_t_us(window: Window, t_us: &[i64]) -> i64 {
+    t_at_event_share(window, t_us, FEATURES_EVENT_SHARE)
+}
+
+/// The time by which `share` of the events `t_us` (sorted, as windows hold them) had come,
+/// within `window`; without events, the time `share` of the way through it.
+pub fn t_at_event_share(window: Window, t_us: &[i64], share: f64) -> i64 {
+    let share = share.clamp(0.0, 1.0);
+    match t_us.len() {
+        0 => window.t0_us + (window.len_us() as f64 * share).round() as i64,
+        n => t_us[((n - 1) as f64 * share).round() as usize].clamp(window.t0_us, window.t1_us),
     }
 }
 
@@ -210,5 +229,26 @@ mod network_input_tests {
             assert_ne!(fresh.data[3 * 6 + 5], fresh.data[1], "{input:?}: an event's pixel is not an empty one's");
         }
         assert_eq!(NetworkInput::from_name("tencode"), None, "RGB Tencode is not a network input");
+    }
+}
+
+#[cfg(test)]
+mod features_time_tests {
+    use super::*;
+
+    #[test]
+    fn the_features_time_follows_the_events_not_the_clock() {
+        let window = Window { t0_us: 1_000, t1_us: 11_000 };
+        // Events at a steady rate: 15 % of them by 15 % of the window.
+        let steady: Vec<i64> = (0..1000).map(|k| 1_000 + k * 10).collect();
+        assert_eq!(features_t_us(window, &steady), 1_000 + 150 * 10);
+        // A motion that starts in the window's second half: its events, and so its
+        // edges, come late, and the features' time with them.
+        let late: Vec<i64> = (0..1000).map(|k| 6_000 + k * 5).collect();
+        assert_eq!(features_t_us(window, &late), 6_000 + 150 * 5);
+        // No events: the share of the window's length.
+        assert_eq!(features_t_us(window, &[]), 1_000 + 1_500);
+        assert_eq!(t_at_event_share(window, &steady, 0.0), 1_000);
+        assert_eq!(t_at_event_share(window, &steady, 1.0), 10_990);
     }
 }

@@ -19,6 +19,8 @@ use std::collections::HashMap;
 use serde::Serialize;
 
 use super::track::SequenceRecord;
+use crate::encode::{FEATURES_EVENT_SHARE, t_at_event_share};
+use crate::events::EventBatch;
 use crate::sim::Scene;
 use crate::stage::chain::FrameResult;
 
@@ -63,23 +65,43 @@ impl FeatureAge {
 
 /// How long a sequence's tracks held, at 5 and at 3 px, and how well its given points
 /// were followed.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TrackAges {
     /// [`feature_age`] at 5 px and at 3 px.
     pub at: [FeatureAge; 2],
     /// [`given_score`], where the sequence followed given points.
     pub given: Option<GivenScore>,
+    /// The given points scored at the time each of [`CALIBRATION_SHARES`] of their
+    /// windows' events had come by, instead of at the features' time: the calibration of
+    /// [`FEATURES_EVENT_SHARE`] (empty without given points or the events).
+    pub given_by_time: Vec<GivenScore>,
 }
 
 impl TrackAges {
-    /// The ages and the given points' score of `results` (one sequence of `scene`).
-    pub fn of(scene: &Scene, results: &[FrameResult]) -> Self {
-        Self { at: [5.0, 3.0].map(|px| feature_age(scene, results, px)), given: given_score(scene, results) }
+    /// The ages and the given points' score of `results` (one sequence of `scene`), and
+    /// with the sequence's `events`, the given points' calibration.
+    pub fn of(scene: &Scene, results: &[FrameResult], events: Option<&EventBatch>) -> Self {
+        let at_share = |share: f64| {
+            let events = events?;
+            given_score_at(scene, results, |r: &FrameResult| {
+                let range = events.window(r.window.t0_us, r.window.t1_us);
+                t_at_event_share(r.window, &events.t_us[range], share)
+            })
+        };
+        Self {
+            at: [5.0, 3.0].map(|px| feature_age(scene, results, px)),
+            given: given_score(scene, results),
+            given_by_time: CALIBRATION_SHARES.iter().filter_map(|&share| at_share(share)).collect(),
+        }
     }
 }
 
 /// A given point is followed when its track lies this close to the truth at the end, px.
 pub const GIVEN_PX: f64 = 3.0;
+
+/// The shares of their windows' events by whose time [`TrackAges::given_by_time`] scores
+/// the given points.
+pub const CALIBRATION_SHARES: [f64; 10] = [0.0, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.75, 1.0];
 
 /// How well the points given to the tracker ([`crate::stage::carry::GivenPoints`]) were
 /// followed.
@@ -89,35 +111,60 @@ pub struct GivenScore {
     pub in_view: usize,
     /// Of those, the points whose track the last frame shows within [`GIVEN_PX`] of it.
     pub followed: usize,
+    /// Of those in view, the points whose track the last frame shows.
+    pub tracked: usize,
+    /// The sum over the tracked points of their end error, each clipped at [`JUMP_PX`]
+    /// (a track on another point weighs as a jump, however far off), pixels.
+    pub clipped_error_sum_px: f64,
 }
 
 impl GivenScore {
     /// The sum of `scores`.
     pub fn sum(scores: impl Iterator<Item = GivenScore>) -> Option<GivenScore> {
-        scores.reduce(|a, b| GivenScore { in_view: a.in_view + b.in_view, followed: a.followed + b.followed })
+        scores.reduce(|a, b| GivenScore {
+            in_view: a.in_view + b.in_view,
+            followed: a.followed + b.followed,
+            tracked: a.tracked + b.tracked,
+            clipped_error_sum_px: a.clipped_error_sum_px + b.clipped_error_sum_px,
+        })
+    }
+
+    /// The tracked points' mean end error, each clipped at [`JUMP_PX`], pixels.
+    pub fn mean_clipped_error_px(&self) -> f64 {
+        self.clipped_error_sum_px / self.tracked.max(1) as f64
     }
 }
 
-/// The given points of `results` (one sequence of `scene`, in order): each starts where
-/// it was given in the first frame that shows given tracks, and its truth is that
-/// position carried by the scene's homography. `None` without given points.
+/// The given points of `results` (one sequence of `scene`, in order), scored at the
+/// features' times ([`FrameResult::features_t_us`]): each starts where it was given in the
+/// first frame that shows given tracks, and its truth is that position carried by the
+/// scene's homography. `None` without given points.
 pub fn given_score(scene: &Scene, results: &[FrameResult]) -> Option<GivenScore> {
+    given_score_at(scene, results, |r| r.features_t_us)
+}
+
+/// [`given_score`] with the positions of each frame taken to hold at `time_of(frame)`.
+fn given_score_at(scene: &Scene, results: &[FrameResult], time_of: impl Fn(&FrameResult) -> i64) -> Option<GivenScore> {
     let start = results.iter().position(|r| r.tracks.iter().any(|p| p.given.is_some()))?;
     let (first, last) = (&results[start], results.last()?);
     let sensor = scene.config.sensor;
     let in_view = |(x, y): (f64, f64)| x >= 0.0 && y >= 0.0 && x < sensor.width as f64 && y < sensor.height as f64;
-    let t0_us = first.window.features_t_us();
+    let t0_us = time_of(first);
     let mut score = GivenScore::default();
     for p in first.tracks.iter().filter(|p| p.given.is_some()) {
         let (x0, y0) = (p.x as f64, p.y as f64);
-        let truth = |r: &FrameResult| scene.sensor_homography(t0_us, r.window.features_t_us())?.apply(x0, y0);
+        let truth = |r: &FrameResult| scene.sensor_homography(t0_us, time_of(r))?.apply(x0, y0);
         if !results[start..].iter().all(|r| truth(r).is_some_and(in_view)) {
             continue;
         }
         score.in_view += 1;
         let (tx, ty) = truth(last).expect("in view");
-        let end = last.tracks.iter().find(|q| q.track_id == p.track_id);
-        score.followed += end.is_some_and(|q| (q.x as f64 - tx).hypot(q.y as f64 - ty) <= GIVEN_PX) as usize;
+        if let Some(end) = last.tracks.iter().find(|q| q.track_id == p.track_id) {
+            let error_px = (end.x as f64 - tx).hypot(end.y as f64 - ty);
+            score.tracked += 1;
+            score.followed += (error_px <= GIVEN_PX) as usize;
+            score.clipped_error_sum_px += error_px.min(JUMP_PX);
+        }
     }
     Some(score)
 }
@@ -130,12 +177,12 @@ pub fn feature_age(scene: &Scene, results: &[FrameResult], threshold_px: f64) ->
     };
     let sensor = scene.config.sensor;
     let in_view = |(x, y): (f64, f64)| x >= 0.0 && y >= 0.0 && x < sensor.width as f64 && y < sensor.height as f64;
-    let t0_us = first.window.features_t_us();
+    let t0_us = first.features_t_us;
     // Each later frame: its time, the truth from the first frame, its keypoints by track.
     let frames: Vec<_> = results[1..]
         .iter()
         .filter_map(|r| {
-            let t_us = r.window.features_t_us();
+            let t_us = r.features_t_us;
             let truth = scene.sensor_homography(t0_us, t_us)?;
             // A track is where the tracker carried its point, shown by a keypoint or not.
             let by_id: HashMap<u64, (f32, f32)> = r.tracks.iter().map(|p| (p.track_id, (p.x, p.y))).collect();
@@ -203,11 +250,11 @@ pub fn error_over_time(scene: &Scene, results: &[FrameResult]) -> Vec<TrackError
     let Some(first) = results.first() else { return Vec::new() };
     let sensor = scene.config.sensor;
     let in_view = |(x, y): (f64, f64)| x >= 0.0 && y >= 0.0 && x < sensor.width as f64 && y < sensor.height as f64;
-    let t0_us = first.window.features_t_us();
+    let t0_us = first.features_t_us;
     results[1..]
         .iter()
         .filter_map(|r| {
-            let t_us = r.window.features_t_us();
+            let t_us = r.features_t_us;
             let truth = scene.sensor_homography(t0_us, t_us)?;
             let by_id: HashMap<u64, (f32, f32)> = r.tracks.iter().map(|p| (p.track_id, (p.x, p.y))).collect();
             let mut errors = Vec::new();
@@ -279,6 +326,20 @@ pub fn markdown(sequences: &[SequenceRecord], ages: impl Fn(&SequenceRecord) -> 
             md += &given_row(motion.name().to_string(), sequences.iter().filter(|r| r.motion == *motion).collect());
         }
         md += &given_row("**all**".to_string(), sequences.iter().collect());
+        md += &format!(
+            "\n| given points scored when this share of each window's events had come | within {GIVEN_PX} px at the end | mean end error (each at most {JUMP_PX} px) |\n|---|---|---|\n"
+        );
+        for (i, share) in CALIBRATION_SHARES.iter().enumerate() {
+            let s = GivenScore::sum(sequences.iter().filter_map(|r| ages(r).given_by_time.get(i).copied()))
+                .unwrap_or_default();
+            let features = if *share == FEATURES_EVENT_SHARE { " (the features' time)" } else { "" };
+            let followed = 100.0 * s.followed as f64 / s.in_view.max(1) as f64;
+            md += &format!(
+                "| {:.1} %{features} | {followed:.1} % | {:.2} px |\n",
+                100.0 * share,
+                s.mean_clipped_error_px()
+            );
+        }
     }
     md
 }

@@ -141,7 +141,7 @@ pub fn tracks_svg(sequences: &[SequenceRecord]) -> Result<String, String> {
     if sequences.iter().all(|r| r.klt_feature_age.is_some()) {
         let klt = sequences
             .iter()
-            .map(|r| (r.klt_feature_age.unwrap_or_default().at[0].feature_age, r.track_errors[1].as_slice()));
+            .map(|r| (r.klt_feature_age.as_ref().map_or(0.0, |k| k.at[0].feature_age), r.track_errors[1].as_slice()));
         lines.push(("KLT", klt.collect()));
     }
     let series = |points: Vec<(&'static str, Vec<(f64, f64)>)>| -> Vec<Series> {

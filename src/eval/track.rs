@@ -7,7 +7,8 @@
 //! Each sequence is one texture, one kind of motion and one speed; pairs are summarized
 //! per reference (previous frame or keyframe) and gap, per motion kind and per speed.
 //! The truth of a pair relates the times its frames' features show
-//! ([`Window::features_t_us`]: the windows' starts), for every method alike.
+//! ([`FrameResult::features_t_us`]: when 15 % of each window's events had come),
+//! for every method alike.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -52,6 +53,14 @@ const ROTATION_DEG: f64 = 30.0;
 
 /// Zoom amplitude of [`MotionKind::Zoom`]: the scale swings within [1/1.2, 1.2].
 const ZOOM: f64 = 0.2;
+
+/// How long each sequence's camera has been running before its first event is given to
+/// the daemon, µs: a simulator starts with every pixel's reference at the first image,
+/// so its first few milliseconds fire only where the image has already changed by the
+/// contrast threshold, which no camera that was on before the sequence shows (the first
+/// frame's keypoints then sit off the edges the next frames show, and every track and
+/// given point seeded there starts off by a few pixels).
+const WARM_UP_US: i64 = 50_000;
 
 /// Translation amplitude of the rotation and zoom sequences, as a share of the sensor's
 /// larger side: small enough to add under 1 % to their speed (the simulator derives its
@@ -365,14 +374,15 @@ pub fn evaluate(
             motion: motion.motion(speed_px_s, protocol.sensor),
             camera: CameraConfig { noise_rate_hz: protocol.noise_hz, ..CameraConfig::default() },
             seed: protocol.seed + index as u64,
-            t_start_us: 0,
+            t_start_us: -WARM_UP_US,
         })?;
         let duration_us = protocol.duration_ms * 1000;
         let mut writer = open_writer(scratch, Format::Evt3, Some(protocol.sensor))?;
-        let mut events = 0u64;
-        scene.simulate_into(duration_us, 10_000, |batch, _| {
-            events += batch.len() as u64;
-            writer.write_batch(batch)
+        let mut simulated = 0u64;
+        scene.simulate_into(WARM_UP_US + duration_us, 10_000, |batch, _| {
+            let sequence = batch.slice(batch.window(0, i64::MAX));
+            simulated += sequence.len() as u64;
+            writer.write_batch(&sequence)
         })?;
         writer.finish()?;
         let mut results = Vec::new();
@@ -380,20 +390,26 @@ pub fn evaluate(
             .map_err(|source| TrackError::Daemon { path: scratch.to_path_buf(), source })?;
         pairs.extend(score(&scene, &results, index, protocol.precision_px));
         let (mut klt_feature_age, mut klt_errors) = (None, Vec::new());
-        if baselines.is_some() || matcher.is_some() {
-            let events = EventReader::open(scratch, &ReadOptions::default())?.read_all()?;
+        // The events, for the methods run on the same windows and the given points'
+        // calibration.
+        let given = config.tracker.points.is_some();
+        let events = match baselines.is_some() || matcher.is_some() || given {
+            true => Some(EventReader::open(scratch, &ReadOptions::default())?.read_all()?),
+            false => None,
+        };
+        if let Some(events) = events.as_ref().filter(|_| baselines.is_some() || matcher.is_some()) {
             if let Some((params, model)) = matcher.as_mut() {
                 let max_step_us = config.slicer.config(protocol.sensor).max_step_us;
-                pairs.extend(score_match(&scene, &events, &results, index, model, params, max_step_us, protocol)?);
+                pairs.extend(score_match(&scene, events, &results, index, model, params, max_step_us, protocol)?);
             }
             if let Some((methods, worker)) = baselines.as_mut() {
                 let params = baseline_params(&config);
                 for &method in methods.iter().filter(|m| !m.is_tracker()) {
-                    pairs.extend(score_baseline(&scene, &events, &results, index, method, worker, &params, protocol)?);
+                    pairs.extend(score_baseline(&scene, events, &results, index, method, worker, &params, protocol)?);
                 }
                 if methods.contains(&Baseline::Klt) {
-                    let klt = super::klt::klt_results(&events, &results, protocol.sensor, worker)?;
-                    klt_feature_age = Some(super::feature_age::TrackAges::of(&scene, &klt));
+                    let klt = super::klt::klt_results(events, &results, protocol.sensor, worker)?;
+                    klt_feature_age = Some(super::feature_age::TrackAges::of(&scene, &klt, None));
                     klt_errors = super::feature_age::error_over_time(&scene, &klt);
                 }
             }
@@ -403,10 +419,10 @@ pub fn evaluate(
             motion,
             speed_px_s,
             seed: scene.config.seed,
-            events,
+            events: simulated,
             frames_due: (protocol.duration_ms as f64 / period_ms).floor() as u64,
             daemon: stats,
-            feature_age: super::feature_age::TrackAges::of(&scene, &results),
+            feature_age: super::feature_age::TrackAges::of(&scene, &results, events.as_ref()),
             klt_feature_age,
             track_errors: [super::feature_age::error_over_time(&scene, &results), klt_errors],
         };
@@ -424,14 +440,12 @@ pub fn evaluate(
 /// keyframe where that is an older frame.
 fn score(scene: &Scene, results: &[FrameResult], sequence: usize, precision_px: f64) -> Vec<TrackPair> {
     let sensor = scene.config.sensor;
-    let t0_us = scene.config.t_start_us;
     let by_time: HashMap<i64, &FrameResult> = results.iter().map(|r| (r.window.t1_us, r)).collect();
     let mut pairs = Vec::new();
     for (previous, current) in results.iter().zip(results.iter().skip(1)) {
         let t_us = current.window.t1_us;
         let mut add = |reference, earlier: &FrameResult, homography: Option<[[f64; 3]; 3]>, found: &[FrameMatch]| {
-            let Some(truth) = scene.sensor_homography(earlier.window.features_t_us(), current.window.features_t_us())
-            else {
+            let Some(truth) = scene.sensor_homography(earlier.features_t_us, current.features_t_us) else {
                 return;
             };
             let corner_error_px = homography
@@ -440,7 +454,7 @@ fn score(scene: &Scene, results: &[FrameResult], sequence: usize, precision_px: 
                 method: DAEMON.to_string(),
                 sequence,
                 reference,
-                t_ms: (t_us - t0_us) as f64 / 1e3,
+                t_ms: t_us as f64 / 1e3,
                 gap_ms: (t_us - earlier.window.t1_us) as f64 / 1e3,
                 corner_error_px,
                 success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
@@ -504,8 +518,7 @@ fn score_baseline(
         let frame = EvalFrame::new(events, current.window, sensor);
         let found = features(worker, &frame)?;
         if let Some((previous, previous_frame, previous_features)) = &earlier
-            && let Some(truth) =
-                scene.sensor_homography(previous.window.features_t_us(), current.window.features_t_us())
+            && let Some(truth) = scene.sensor_homography(previous.features_t_us, current.features_t_us)
         {
             let (estimate, precision, matches, inliers) = match (previous_features, &found) {
                 (Some(a), Some(b)) => {
@@ -550,7 +563,7 @@ fn to_previous(
         method: method.to_string(),
         sequence,
         reference: Reference::Previous,
-        t_ms: (current.t1_us - scene.config.t_start_us) as f64 / 1e3,
+        t_ms: current.t1_us as f64 / 1e3,
         gap_ms: (current.t1_us - earlier.t1_us) as f64 / 1e3,
         corner_error_px,
         success: corner_error_px.is_some_and(|e| e < SUCCESS_CORNER_ERROR_PX),
@@ -578,12 +591,13 @@ fn score_match(
         Ok(Method::Model(&mut *model).features(&EvalFrame::new(events, window, sensor), &params.pair)?)
     };
     let mut pairs = Vec::new();
-    let mut earlier: Option<(Window, Features)> = None;
+    let mut earlier: Option<(&FrameResult, Features)> = None;
     for current in results {
         let found = features(current.window)?;
-        if let Some((window, previous)) = earlier.take()
-            && let Some(truth) = scene.sensor_homography(window.features_t_us(), current.window.features_t_us())
+        if let Some((before, previous)) = earlier.take()
+            && let Some(truth) = scene.sensor_homography(before.features_t_us, current.features_t_us)
         {
+            let window = before.window;
             let steps = step_windows(window, current.window, max_step_us)
                 .into_iter()
                 .map(|w| Ok((w.t1_us, features(w)?)))
@@ -599,7 +613,7 @@ fn score_match(
             };
             pairs.push(to_previous(MATCH, scene, sequence, [window, current.window], &truth, found));
         }
-        earlier = Some((current.window, found));
+        earlier = Some((current, found));
     }
     Ok(pairs)
 }

@@ -26,13 +26,26 @@ pub struct RansacParams {
     pub max_iterations: usize,
     /// Fewest inliers accepted.
     pub min_inliers: usize,
+    /// Smallest share of the correspondences a model must hold: among a few hundred
+    /// matches, nearly all wrong (a frame that shares little with the other), the best
+    /// of 2000 samples still gathers a dozen by chance, packed where the wrong matches
+    /// crowd; right pairs of the tracking evaluation hold a quarter of their matches or
+    /// more.
+    pub min_inlier_share: f64,
     /// Seed of the sampling (estimates are reproducible).
     pub seed: u64,
 }
 
 impl Default for RansacParams {
     fn default() -> Self {
-        Self { threshold_px: 3.0, confidence: 0.999, max_iterations: 2000, min_inliers: 8, seed: 0 }
+        Self {
+            threshold_px: 3.0,
+            confidence: 0.999,
+            max_iterations: 2000,
+            min_inliers: 8,
+            min_inlier_share: 0.2,
+            seed: 0,
+        }
     }
 }
 
@@ -85,6 +98,8 @@ pub fn estimate_homography(
     if n < needed {
         return Err(NoHomography::TooFewMatches { count: n, needed });
     }
+    // The support a model needs: the fewest inliers, and their share of the matches.
+    let consensus = needed.max((params.min_inlier_share * n as f64).ceil() as usize);
     if a[..n].iter().chain(&b[..n]).flatten().any(|v| !v.is_finite()) {
         return Err(NoHomography::Degenerate);
     }
@@ -118,12 +133,13 @@ pub fn estimate_homography(
     let Some((h, _)) = best else {
         // No sample gave a model: try once more with every match before giving up.
         return if fits == 0 && !degenerate(&a[..n]) {
-            dlt(&a[..n], &b[..n]).map_or(Err(NoHomography::Degenerate), |h| finish(h, a, b, n, t2, needed, iterations))
+            dlt(&a[..n], &b[..n])
+                .map_or(Err(NoHomography::Degenerate), |h| finish(h, a, b, n, t2, consensus, iterations))
         } else {
             Err(NoHomography::Degenerate)
         };
     };
-    finish(h, a, b, n, t2, needed, iterations)
+    finish(h, a, b, n, t2, consensus, iterations)
 }
 
 /// Refits on the inliers of `h`, recounts, and checks the support.
@@ -600,6 +616,28 @@ mod tests {
         assert!((p.0 - q.0).hypot(p.1 - q.1) < 1.0);
         let again = estimate_homography(&a, &b, &RansacParams::default()).unwrap();
         assert_eq!(e, again, "seeded: reproducible");
+    }
+
+    #[test]
+    fn a_model_that_holds_too_small_a_share_of_the_matches_is_refused() {
+        // 38 correspondences agree (more than `min_inliers`), 162 are random: the model of
+        // the 38 holds 19 % of the matches, under the 20 % a pair must share.
+        let a = points(200, 7);
+        let h = truth();
+        let mut r = Rng::new(8);
+        let b: Vec<[f64; 2]> = a
+            .iter()
+            .enumerate()
+            .map(|(i, p)| match i < 38 {
+                true => h.apply(p[0], p[1]).map(|(x, y)| [x, y]).unwrap(),
+                false => [r.range(0.0, 640.0), r.range(0.0, 480.0)],
+            })
+            .collect();
+        let refused = estimate_homography(&a, &b, &RansacParams::default());
+        assert!(matches!(refused, Err(NoHomography::NoConsensus { best: 38.., needed: 40 })), "{refused:?}");
+        // Without the share, the same 38 are a model.
+        let any_share = RansacParams { min_inlier_share: 0.0, ..RansacParams::default() };
+        assert!(estimate_homography(&a, &b, &any_share).is_ok_and(|e| e.inlier_count >= 38));
     }
 
     #[test]

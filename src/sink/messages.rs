@@ -122,6 +122,11 @@ pub struct FeaturesMessage {
     pub t0_us: i64,
     /// First microsecond after it: the frame's time.
     pub t_us: i64,
+    /// When the keypoints' and tracks' positions hold, sensor µs: the time by which 15 %
+    /// of the window's events had come, where a Tencode frame shows its edges
+    /// (docs/consumer.md). Homographies map one frame's positions at this time to
+    /// another's.
+    pub features_t_us: i64,
     /// Events in the window.
     pub events: u64,
     /// Whether the window was stretched past the configured `slicer.window_ms` because
@@ -329,6 +334,7 @@ impl FrameMessages {
                 header: header.clone(),
                 t0_us: result.window.t0_us,
                 t_us,
+                features_t_us: result.features_t_us,
                 events: result.events as u64,
                 window_stretched: result.window_stretched,
                 lag_ms: result.lag_ms,
@@ -416,6 +422,7 @@ mod tests {
         let result = FrameResult {
             seq: 7,
             window: Window { t0_us: 40_000, t1_us: 50_000 },
+            features_t_us: 42_500,
             window_stretched: false,
             lag_ms: Some(31.5),
             ros_time_ns: None,

@@ -404,6 +404,7 @@ impl TrackStep {
         let result = FrameResult {
             seq,
             window: frame.window,
+            features_t_us: crate::encode::features_t_us(frame.window, &frame.events.t_us),
             window_stretched: frame.stretched,
             lag_ms: None,
             ros_time_ns: frame.ros_offset_ns.map(|o| frame.window.t1_us * 1000 + o),
@@ -480,6 +481,8 @@ pub struct FrameResult {
     pub seq: u64,
     /// The frame's window.
     pub window: Window,
+    /// When its keypoints' and tracks' positions hold ([`crate::encode::features_t_us`]).
+    pub features_t_us: i64,
     /// Whether the window was stretched past the slicer's window length for structure.
     pub window_stretched: bool,
     /// How far behind the sensor's clock the result was handed to the sinks, ms: from

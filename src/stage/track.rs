@@ -2,9 +2,9 @@
 //! matched to the previous frame and to a keyframe, homographies are estimated, and
 //! keypoints keep a track id while they are matched from frame to frame.
 //!
-//! A keypoint inherits the id of the previous-frame keypoint it matches (an inlier of
-//! the previous-frame homography when there is one, any mutual match otherwise); others
-//! start new tracks. The keyframe is replaced by the current frame when its homography
+//! A keypoint inherits the id of the previous-frame keypoint it matches as an inlier of
+//! the previous-frame homography; others start new tracks (without a homography, every
+//! keypoint does: an unconfirmed match would as likely hand an old id to a new point). The keyframe is replaced by the current frame when its homography
 //! fails or keeps fewer than `min_keyframe_inliers` inliers, or fewer than
 //! `min_keyframe_inlier_share` of the previous-frame pair's.
 //!
@@ -421,13 +421,14 @@ impl Tracker {
             }
             _ => None,
         };
+        // Ids pass along the inliers of the previous frame's homography only: a match no
+        // geometry confirms is as likely a new point taking over an old id.
         let mut track_ids = vec![u64::MAX; features.keypoints.len()];
-        if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
-            for (k, m) in pair.matches.iter().enumerate() {
-                let kept = pair.homography.as_ref().map_or(true, |h| h.inliers[k]);
-                if kept {
-                    track_ids[m.j] = prev.track_ids[m.i];
-                }
+        if let (Some(prev), Some(pair)) = (&self.previous, &to_previous)
+            && let Ok(estimate) = &pair.homography
+        {
+            for (m, _) in pair.matches.iter().zip(&estimate.inliers).filter(|(_, inlier)| **inlier) {
+                track_ids[m.j] = prev.track_ids[m.i];
             }
         }
         let needed = self
@@ -443,11 +444,18 @@ impl Tracker {
         let live = std::mem::take(&mut self.tracks);
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
             // Far behind, track points are not refined either. Without a homography the
-            // points stay where they were, carried a few frames unrefined.
+            // motion so far carries the points a few frames, unrefined; with no motion
+            // known either (the first pair), nothing says where they went: they end, and
+            // only given points stay where they were, to be carried on from there.
             let refine = self.params.pair.refine.as_ref().filter(|_| pace != Pace::FarBehind);
-            let (h, refine) = match &pair.homography {
-                Ok(estimate) => (estimate.homography, refine),
-                Err(_) => (Homography::IDENTITY, None),
+            let (h, refine, live) = match (&pair.homography, predicted_from_previous) {
+                (Ok(estimate), _) => (estimate.homography, refine, live),
+                (Err(_), Some(predicted)) => (predicted, None, live),
+                (Err(_), None) => {
+                    let (given, ended): (Vec<_>, Vec<_>) = live.into_iter().partition(|t| t.point.given.is_some());
+                    self.stats.ended.lost += ended.len() as u64;
+                    (Homography::IDENTITY, None, given)
+                }
             };
             let (ends, key) = (&mut self.stats.ended, held_keyframe.as_ref().map(|(t, hk)| (*t, hk)));
             self.tracks = follow(live, &prev.features, &features, &h, key, refine, &mut track_ids, ends);
@@ -661,6 +669,26 @@ mod tests {
         assert!(third.new_keyframe);
         assert_eq!(third.keyframe_t_us, 20_000);
         assert_eq!(t.stats(), TrackerStats { frames: 3, tracks_started: 30, keyframes: 2, ..TrackerStats::default() });
+    }
+
+    #[test]
+    fn a_pair_without_a_homography_hands_no_ids_on() {
+        // Two frames whose points match one to one but move every which way: the
+        // descriptors pair them, no homography holds them, and every keypoint of the
+        // second starts a track; with no motion known either, the first frame's end.
+        let mut t = Tracker::new(TrackerParams::default());
+        t.update(0, frame(0.0, 0.0, 0), Pace::OnTime);
+        let mut scattered = frame(0.0, 0.0, 0);
+        let mut rng = crate::rng::Rng::new(5);
+        for k in &mut scattered.keypoints {
+            (k.x, k.y) = (rng.range(10.0, 210.0) as f32, rng.range(10.0, 160.0) as f32);
+        }
+        let second = t.update(10_000, scattered, Pace::OnTime);
+        let pair = second.to_previous.as_ref().unwrap();
+        assert!(pair.matches.len() >= 25 && pair.homography.is_err(), "{} matches", pair.matches.len());
+        assert_eq!(second.track_ids, (30..60).collect::<Vec<u64>>(), "new tracks only");
+        assert!(second.tracks.iter().all(|p| p.track_id >= 30));
+        assert_eq!(t.stats().ended.lost, 30);
     }
 
     #[test]

@@ -11,6 +11,10 @@ uint64 wall_time_ns
 # The frame's window [t0_us, t_us), sensor µs.
 int64 t0_us
 int64 t_us
+# When the keypoints' and tracks' positions hold, sensor µs: the time by which 15 % of the
+# window's events had come, where a Tencode frame shows its edges; homographies map
+# positions at these times.
+int64 features_t_us
 uint64 events
 # Whether the window was stretched past the configured slicer.window_ms: that held too few
 # events to show the scene (t_us - t0_us is its length).
