@@ -87,8 +87,9 @@ def test_detect_match_refine_and_ransac_recover_a_simulated_homography(tmp_path,
     refined, zncc = ep.refine(frames[0], frames[1], a, b)
     good = zncc > 0
     assert good.mean() > 0.5
-    # Features are where the edges were at the window's start (Tencode paints the oldest
-    # events brightest): the truth between the two windows' starts.
+    # Features lie near where the edges were at the window's start (Tencode paints the
+    # oldest events brightest; the daemon's features_t_us is when 15 % of the window's
+    # events had come): the truth sampled at the two windows' starts.
     true_h = _true_homography(truth, t1_us, t2_us)
     corners = np.array([[0, 0, 1], [319, 0, 1], [319, 239, 1], [0, 239, 1]], dtype=float).T
 
