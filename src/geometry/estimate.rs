@@ -580,6 +580,23 @@ mod tests {
         (0..n).map(|_| [r.range(0.0, 640.0), r.range(0.0, 480.0)]).collect()
     }
 
+    /// `a` carried by [`truth`] with Gaussian noise of `noise_px` where `agrees(i)`, random
+    /// points on a 640×480 sensor elsewhere.
+    fn mapped_or_random(a: &[[f64; 2]], agrees: impl Fn(usize) -> bool, noise_px: f64, seed: u64) -> Vec<[f64; 2]> {
+        let (h, mut r) = (truth(), Rng::new(seed));
+        let mut out = Vec::with_capacity(a.len());
+        for (i, p) in a.iter().enumerate() {
+            out.push(match agrees(i) {
+                true => {
+                    let (x, y) = h.apply(p[0], p[1]).unwrap();
+                    [x + noise_px * r.normal(), y + noise_px * r.normal()]
+                }
+                false => [r.range(0.0, 640.0), r.range(0.0, 480.0)],
+            });
+        }
+        out
+    }
+
     #[test]
     fn exact_correspondences_give_the_homography() {
         let a = points(20, 1);
@@ -597,19 +614,7 @@ mod tests {
     fn half_outliers_and_noise_are_handled() {
         let a = points(200, 2);
         let h = truth();
-        let mut r = Rng::new(9);
-        let b: Vec<[f64; 2]> = a
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                if i % 2 == 0 {
-                    let (x, y) = h.apply(p[0], p[1]).unwrap();
-                    [x + 0.5 * r.normal(), y + 0.5 * r.normal()]
-                } else {
-                    [r.range(0.0, 640.0), r.range(0.0, 480.0)]
-                }
-            })
-            .collect();
+        let b = mapped_or_random(&a, |i| i % 2 == 0, 0.5, 9);
         let e = estimate_homography(&a, &b, &RansacParams::default()).unwrap();
         assert!(e.inlier_count >= 95 && e.inlier_count <= 110, "{} inliers", e.inlier_count);
         let (p, q) = (e.homography.apply(320.0, 240.0).unwrap(), h.apply(320.0, 240.0).unwrap());
@@ -623,16 +628,7 @@ mod tests {
         // 38 correspondences agree (more than `min_inliers`), 162 are random: the model of
         // the 38 holds 19 % of the matches, under the 20 % a pair must share.
         let a = points(200, 7);
-        let h = truth();
-        let mut r = Rng::new(8);
-        let b: Vec<[f64; 2]> = a
-            .iter()
-            .enumerate()
-            .map(|(i, p)| match i < 38 {
-                true => h.apply(p[0], p[1]).map(|(x, y)| [x, y]).unwrap(),
-                false => [r.range(0.0, 640.0), r.range(0.0, 480.0)],
-            })
-            .collect();
+        let b = mapped_or_random(&a, |i| i < 38, 0.0, 8);
         let refused = estimate_homography(&a, &b, &RansacParams::default());
         assert!(matches!(refused, Err(NoHomography::NoConsensus { best: 38.., needed: 40 })), "{refused:?}");
         // Without the share, the same 38 are a model.
