@@ -392,12 +392,12 @@ pub fn evaluate(
         let (mut klt_feature_age, mut klt_errors) = (None, Vec::new());
         // The events, for the methods run on the same windows and the given points'
         // calibration.
-        let given = config.tracker.points.is_some();
-        let events = match baselines.is_some() || matcher.is_some() || given {
+        let same_windows = baselines.is_some() || matcher.is_some();
+        let events = match same_windows || config.tracker.points.is_some() {
             true => Some(EventReader::open(scratch, &ReadOptions::default())?.read_all()?),
             false => None,
         };
-        if let Some(events) = events.as_ref().filter(|_| baselines.is_some() || matcher.is_some()) {
+        if let Some(events) = events.as_ref().filter(|_| same_windows) {
             if let Some((params, model)) = matcher.as_mut() {
                 let max_step_us = config.slicer.config(protocol.sensor).max_step_us;
                 pairs.extend(score_match(&scene, events, &results, index, model, params, max_step_us, protocol)?);
