@@ -4,9 +4,10 @@
 //!
 //! A keypoint inherits the id of the previous-frame keypoint it matches as an inlier of
 //! the previous-frame homography; others start new tracks (without a homography, every
-//! keypoint does: an unconfirmed match would as likely hand an old id to a new point). The keyframe is replaced by the current frame when its homography
-//! fails or keeps fewer than `min_keyframe_inliers` inliers, or fewer than
-//! `min_keyframe_inlier_share` of the previous-frame pair's.
+//! keypoint does: an unconfirmed match would as likely hand an old id to a new point).
+//! The keyframe is replaced by the current frame when its homography fails or keeps
+//! fewer than `min_keyframe_inliers` inliers, or fewer than `min_keyframe_inlier_share`
+//! of the previous-frame pair's.
 //!
 //! With `guided_radius_px`, both pairs are matched where the motion so far predicts
 //! ([`match_pair_guided`]): the previous frame by the last measured motion, carried over
