@@ -14,7 +14,8 @@ use eventpoint::stage::chain::{FeatureExtractor, FrameMaker, FrameResult, TrackS
 use eventpoint::stage::infer::InferenceSection;
 use eventpoint::stage::ring::RingSection;
 use eventpoint::stage::slicer::SlicerSection;
-use eventpoint::stage::track::{Pace, TrackerSection};
+use eventpoint::stage::track::Pace;
+use eventpoint::stage::track_config::TrackerSection;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;

@@ -15,7 +15,7 @@ pub use crate::stage::infer::InferenceSection;
 pub use crate::stage::queue::Overload;
 pub use crate::stage::ring::RingSection;
 pub use crate::stage::slicer::{SlicerClock, SlicerSection};
-pub use crate::stage::track::TrackerSection;
+pub use crate::stage::track_config::TrackerSection;
 
 /// Everything `eventpoint run` needs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

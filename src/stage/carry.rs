@@ -17,6 +17,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::given::{GivenRoutes, median};
 use crate::features::RefineParams;
 use crate::features::matching::Descriptors;
 use crate::features::pair::{Features, refine_carried};
@@ -186,9 +187,24 @@ pub(super) fn births(features: &Features, track_ids: &mut [u64], next_id: &mut u
     born
 }
 
+/// What carries the live tracks' points on into a frame.
+pub(super) struct Carriers<'a> {
+    /// Previous frame → this one: the previous-frame pair's homography, or the motion
+    /// predicted where the pair failed.
+    pub previous: &'a Homography,
+    /// Whether `previous` was measured (its pair held) rather than predicted.
+    pub measured: bool,
+    /// The keyframe's time and its homography to this frame, where that pair held.
+    pub keyframe: Option<(i64, &'a Homography)>,
+    /// Given points' positions carried from older frames ([`super::given`]).
+    pub given_routes: &'a GivenRoutes,
+}
+
 /// Follows the `live` tracks (their points in `previous`'s pixels) into `current`, oldest
-/// first: each point carried by `h` (previous → current) and, with `refine`, moved to
-/// where the patches correlate best within about 2 px ([`TRACK_SEARCH_RADIUS`]). `track_ids` holds the
+/// first: each point carried ([`Carriers`]) from the previous frame, or from its point in
+/// the keyframe, and, with `refine`, moved to where the patches correlate best within
+/// about 2 px ([`TRACK_SEARCH_RADIUS`]); a given point with routes from older frames goes
+/// to the median of those. `track_ids` holds the
 /// tracks the matches gave this frame's keypoints (`u64::MAX`: none). A track without a
 /// matched keypoint takes the nearest keypoint without a track within [`LINK_PX`] whose
 /// descriptor agrees (or within [`SAME_POINT_PX`] of its confirmed point). A track goes
@@ -196,17 +212,16 @@ pub(super) fn births(features: &Features, track_ids: &mut [u64], next_id: &mut u
 /// or have failed to for at most [`MAX_UNCONFIRMED_FRAMES`] in a row (unrefined: at most
 /// [`MAX_MISSED_FRAMES`] without a keypoint); it ends on the same point as an older one.
 /// Returns the tracks that go on, in `current`'s pixels; counts the ended in `ends`.
-#[allow(clippy::too_many_arguments)]
 pub(super) fn follow(
     mut live: Vec<LiveTrack>,
     previous: &Features,
     current: &Features,
-    h: &Homography,
-    keyframe: Option<(i64, &Homography)>,
+    by: &Carriers,
     refine: Option<&RefineParams>,
     track_ids: &mut [u64],
     ends: &mut TrackEnds,
 ) -> Vec<LiveTrack> {
+    let h = by.previous;
     let Descriptors::Float(descriptors) = &current.descriptors else {
         ends.lost += live.len() as u64;
         return Vec::new();
@@ -215,12 +230,27 @@ pub(super) fn follow(
     live.sort_by_key(|t| (t.point.given.is_none(), t.point.track_id));
     // Where each point should be: from its keyframe point by the keyframe's homography
     // where it has one, else from its previous point by the previous frame's.
+    // A given point with routes from older frames ([`super::given`]) goes where the
+    // median of them, the previous frame's and the keyframe's puts it.
+    // Each with whether a measured homography carried it (not only the predicted motion).
     let carry = |t: &LiveTrack| {
-        let from_keyframe = t.anchor.zip(keyframe).filter(|((at_us, _), (key_us, _))| at_us == key_us);
-        let (from, by) = from_keyframe.map_or(([t.point.x, t.point.y], h), |((_, p), (_, hk))| (p, hk));
-        by.apply(from[0] as f64, from[1] as f64).map(|(x, y)| [x as f32, y as f32])
+        let apply =
+            |hh: &Homography, p: [f32; 2]| hh.apply(p[0] as f64, p[1] as f64).map(|(x, y)| [x as f32, y as f32]);
+        let from_keyframe = t.anchor.zip(by.keyframe).filter(|((at_us, _), (key_us, _))| at_us == key_us);
+        let by_keyframe = from_keyframe.and_then(|((_, p), (_, hk))| apply(hk, p));
+        let by_previous = apply(h, [t.point.x, t.point.y]);
+        match by.given_routes.get(&t.point.track_id).filter(|_| t.point.given.is_some()) {
+            Some(routes) => {
+                let all: Vec<[f32; 2]> = routes.iter().copied().chain(by_previous).chain(by_keyframe).collect();
+                (median(&all), true)
+            }
+            None => match from_keyframe {
+                Some(_) => (by_keyframe, true),
+                None => (by_previous, by.measured),
+            },
+        }
     };
-    let carried: Vec<Option<[f32; 2]>> = live.iter().map(carry).collect();
+    let (carried, measured): (Vec<Option<[f32; 2]>>, Vec<bool>) = live.iter().map(carry).unzip();
     let points: Vec<([f32; 2], [f32; 2])> =
         live.iter().zip(&carried).map(|(t, c)| ([t.point.x, t.point.y], c.unwrap_or([t.point.x, t.point.y]))).collect();
     let refine = refine.map(|r| RefineParams { search_radius: TRACK_SEARCH_RADIUS, ..*r });
@@ -273,13 +303,15 @@ pub(super) fn follow(
             continue;
         }
         track.unconfirmed = if confirmed.is_some() { 0 } else { track.unconfirmed + 1 };
+        // A given point goes on wherever a measured homography carries it, refined or not
+        // (a flat patch, no structure there, gives the patches nothing to confirm); carried
+        // by the predicted motion alone, as any track does.
         let goes_on = keypoint.is_some()
+            || (track.point.given.is_some() && measured[n])
             || match answer {
                 // A correlation too weak, or a flat patch (its structure fired no events
                 // in the previous window).
-                // A given point is followed wherever the homography carries it: a flat
-                // patch (no structure there) gives the patches nothing to confirm.
-                Some(_) => track.unconfirmed <= MAX_UNCONFIRMED_FRAMES || track.point.given.is_some(),
+                Some(_) => track.unconfirmed <= MAX_UNCONFIRMED_FRAMES,
                 None => track.point.missed_frames < MAX_MISSED_FRAMES,
             };
         if !goes_on {
@@ -426,6 +458,12 @@ mod tests {
         Arc::new(PatchFrame::from_gray(&GrayFrame { width: w, height: h, data }))
     }
 
+    /// Carried by `h`, measured, without a keyframe or routes.
+    fn carriers(h: &Homography) -> Carriers<'_> {
+        static NO_ROUTES: std::sync::LazyLock<GivenRoutes> = std::sync::LazyLock::new(GivenRoutes::new);
+        Carriers { previous: h, measured: true, keyframe: None, given_routes: &NO_ROUTES }
+    }
+
     /// Live tracks at `points` of a previous frame, ids from `first_id` on.
     fn live(points: &[(f32, f32)], first_id: u64) -> Vec<LiveTrack> {
         let mut ids = vec![u64::MAX; points.len()];
@@ -446,7 +484,8 @@ mod tests {
         let current = features(&[(25.0, 17.0), (65.5, 37.0), (115.0, 77.0), (35.0, 87.0)], &[0, 1, 2, 9], None);
         let mut track_ids = vec![100, u64::MAX, u64::MAX, u64::MAX];
         let mut ends = TrackEnds::default();
-        let mut tracks = follow(live(&points, 100), &previous, &current, &shift, None, None, &mut track_ids, &mut ends);
+        let mut tracks =
+            follow(live(&points, 100), &previous, &current, &carriers(&shift), None, &mut track_ids, &mut ends);
         assert_eq!(track_ids, [100, 101, u64::MAX, u64::MAX]);
         let at = |t: &LiveTrack| (t.point.track_id, t.point.x, t.point.y, t.point.keypoint, t.point.missed_frames);
         let now: Vec<_> = tracks.iter().map(at).collect();
@@ -462,7 +501,7 @@ mod tests {
         // Frames without their points: carried, then lost after MAX_MISSED_FRAMES.
         let empty = features(&[], &[], None);
         for frame in 1..=MAX_MISSED_FRAMES + 1 {
-            tracks = follow(tracks, &empty, &empty, &shift, None, None, &mut [], &mut ends);
+            tracks = follow(tracks, &empty, &empty, &carriers(&shift), None, &mut [], &mut ends);
             // 102 and 103 have missed one frame more than 100 and 101.
             let alive: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
             let expected: &[u64] = match frame {
@@ -473,6 +512,34 @@ mod tests {
             assert_eq!(alive, expected, "{frame} frames without them");
         }
         assert_eq!(ends, TrackEnds { lost: 4, ..TrackEnds::default() });
+    }
+
+    /// A given point without a keypoint goes on unrefined wherever a measured homography
+    /// carries it (the previous frame's, or the keyframe's where the previous pair failed);
+    /// carried by the predicted motion alone, it ends after [`MAX_MISSED_FRAMES`] as any
+    /// track does.
+    #[test]
+    fn given_points_go_on_wherever_a_measured_homography_carries_them() {
+        let shift = Homography::translation(2.0, 0.0);
+        let empty = features(&[], &[], None);
+        let mut ends = TrackEnds::default();
+        let given = |anchor| {
+            let mut t = LiveTrack::given(9, 0, [50.0, 40.0], 32);
+            t.point.missed_frames = MAX_MISSED_FRAMES;
+            t.anchor = anchor;
+            vec![t]
+        };
+        let no_routes = GivenRoutes::new();
+        let predicted = Carriers { previous: &shift, measured: false, keyframe: None, given_routes: &no_routes };
+        let after = |by: &Carriers, anchor, ends: &mut TrackEnds| {
+            follow(given(anchor), &empty, &empty, by, None, &mut [], ends)
+        };
+        assert_eq!(after(&carriers(&shift), None, &mut ends)[0].point.x, 52.0, "measured");
+        let keyed = Homography::translation(5.0, 1.0);
+        let by_keyframe = Carriers { keyframe: Some((7, &keyed)), ..predicted };
+        let p = after(&by_keyframe, Some((7, [40.0, 30.0])), &mut ends)[0].point;
+        assert_eq!((p.x, p.y), (45.0, 31.0), "from its keyframe point");
+        assert!(after(&predicted, None, &mut ends).is_empty() && ends.lost == 1, "predicted only: lost");
     }
 
     /// Past [`MAX_TRACKS`], the youngest tracks without a keypoint end; tracks a keypoint
@@ -507,7 +574,8 @@ mod tests {
         // This frame: the texture moved by (6, 4), but flat where (150, 70) went.
         let current = features(&[], &[], Some(texture(6.0, 4.0, Some((156.0, 74.0)))));
         let mut ends = TrackEnds::default();
-        let mut tracks = follow(live(&points, 7), &previous, &current, &rough, None, Some(&refine), &mut [], &mut ends);
+        let mut tracks =
+            follow(live(&points, 7), &previous, &current, &carriers(&rough), Some(&refine), &mut [], &mut ends);
         assert_eq!(ends, TrackEnds { left_view: 1, lost: 0, replaced: 1, over_capacity: 0 });
         let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
         assert_eq!(ids, [7, 8], "the older of two tracks on one point goes on");
@@ -518,7 +586,7 @@ mod tests {
         assert_eq!((tracks[1].point.x, tracks[1].point.y), (156.9, 73.3), "unconfirmed: where the homography says");
         let still = Homography::IDENTITY;
         for frame in 2..=MAX_UNCONFIRMED_FRAMES + 1 {
-            tracks = follow(tracks, &current, &current, &still, None, Some(&refine), &mut [], &mut ends);
+            tracks = follow(tracks, &current, &current, &carriers(&still), Some(&refine), &mut [], &mut ends);
             let ids: Vec<u64> = tracks.iter().map(|t| t.point.track_id).collect();
             let expected: &[u64] = if frame <= MAX_UNCONFIRMED_FRAMES { &[7, 8] } else { &[7] };
             assert_eq!(ids, expected, "frame {frame}");

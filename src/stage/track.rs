@@ -38,7 +38,8 @@
 
 use serde::Serialize;
 
-use super::carry::{GivenPoints, LiveTrack, TrackEnds, TrackPoint, anchor, births, follow, keep_within_capacity};
+use super::carry::{Carriers, LiveTrack, TrackEnds, TrackPoint, anchor, births, follow, keep_within_capacity};
+use super::given::{GivenRoutes, RecentFrames};
 use crate::features::Match;
 use crate::features::matching::Descriptors;
 use crate::features::pair::{
@@ -190,6 +191,10 @@ pub struct TrackerStats {
     /// far behind ([`Pace::FarBehind`]).
     #[serde(default)]
     pub refinements_skipped: u64,
+    /// Pairs matched to frames before the previous one to place given points
+    /// ([`super::given`]; not while the tracker is behind).
+    #[serde(default)]
+    pub given_route_pairs: u64,
     /// Tracks ended, by reason.
     #[serde(default)]
     pub ended: TrackEnds,
@@ -211,6 +216,8 @@ pub struct Tracker {
     next_id: u64,
     /// The live tracks, at their points in the previous frame.
     tracks: Vec<LiveTrack>,
+    /// The newest frames, while given points are followed: they are placed from each.
+    recent: RecentFrames,
     stats: TrackerStats,
 }
 
@@ -248,6 +255,11 @@ impl Tracker {
         if let Some((key_t_us, to_keyframe)) = self.newest_to_keyframe(previous.t_us) {
             anchor(&mut given, key_t_us, to_keyframe.as_ref());
         }
+        self.recent.add_given(
+            previous.t_us,
+            &previous.features,
+            given.iter().map(|t| (t.point.track_id, [t.point.x, t.point.y])),
+        );
         let started = given.iter().map(|t| t.point).collect();
         self.tracks.extend(given);
         started
@@ -442,6 +454,22 @@ impl Tracker {
             (Some(key), Some(hk)) if inliers(&to_keyframe) >= needed => Some((key.t_us, hk)),
             _ => None,
         };
+        // Given points are placed from older frames as well, while the tracker keeps up.
+        let given_routes = match pace == Pace::OnTime && self.tracks.iter().any(|t| t.point.given.is_some()) {
+            true => {
+                let tracker = &*self;
+                // Each matched where the previous frame's pair (else the motion) puts it.
+                let from_previous = estimate(&to_previous).or(predicted_from_previous);
+                let (routes, pairs) = tracker.recent.carry(from_previous, |from, prediction| {
+                    let pair = tracker.pair(from, current, prediction);
+                    let min_inliers = tracker.params.min_keyframe_inliers;
+                    pair.homography.ok().filter(|h| h.inlier_count >= min_inliers).map(|h| h.homography)
+                });
+                self.stats.given_route_pairs += pairs as u64;
+                routes
+            }
+            false => GivenRoutes::new(),
+        };
         let live = std::mem::take(&mut self.tracks);
         if let (Some(prev), Some(pair)) = (&self.previous, &to_previous) {
             // Far behind, track points are not refined either. Without a homography the
@@ -458,8 +486,13 @@ impl Tracker {
                     (Homography::IDENTITY, None, given)
                 }
             };
-            let (ends, key) = (&mut self.stats.ended, held_keyframe.as_ref().map(|(t, hk)| (*t, hk)));
-            self.tracks = follow(live, &prev.features, &features, &h, key, refine, &mut track_ids, ends);
+            let by = Carriers {
+                previous: &h,
+                measured: pair.homography.is_ok(),
+                keyframe: held_keyframe.as_ref().map(|(t, hk)| (*t, hk)),
+                given_routes: &given_routes,
+            };
+            self.tracks = follow(live, &prev.features, &features, &by, refine, &mut track_ids, &mut self.stats.ended);
         } else {
             self.stats.ended.lost += live.len() as u64;
         }
@@ -497,6 +530,14 @@ impl Tracker {
         if let Some((key_t_us, to_keyframe)) = self.newest_to_keyframe(t_us) {
             anchor(&mut self.tracks, key_t_us, to_keyframe.as_ref());
         }
+        let given =
+            self.tracks.iter().filter(|t| t.point.given.is_some()).map(|t| (t.point.track_id, [t.point.x, t.point.y]));
+        match given.clone().next() {
+            Some(_) => {
+                self.recent.push(t_us, &frame.features, estimate(&to_previous).or(predicted_from_previous), given)
+            }
+            None => self.recent.clear(),
+        }
         self.previous = Some(frame);
         let tracks = self.tracks.iter().map(|t| t.point).collect();
         TrackUpdate { t_us, track_ids, tracks, to_previous, to_keyframe, keyframe_t_us, new_keyframe }
@@ -518,119 +559,6 @@ pub fn pair_through_steps(
         tracker.step(t_us, features);
     }
     tracker.update(last.0, last.1, Pace::OnTime).to_previous.expect("a second frame has one before it")
-}
-
-/// Largest `tracker.guided_radius_px`: past this a prediction constrains little.
-const MAX_GUIDED_RADIUS_PX: usize = 256;
-
-/// `[tracker]`.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrackerSection {
-    /// Fewest keyframe inliers before the keyframe is replaced.
-    pub min_keyframe_inliers: usize,
-    /// The keyframe is also replaced when it keeps fewer inliers than this percentage of
-    /// the previous-frame pair's.
-    pub min_keyframe_inlier_percent: usize,
-    /// Keypoints kept per frame, strongest first (0: all): matching cost grows with
-    /// the square of the count.
-    pub max_keypoints: usize,
-    /// Whether matches are refined on the frames' patches before estimation
-    /// ([`crate::features::refine`]).
-    pub refine: bool,
-    /// Half the side of the refinement's patches, pixels of the level compared (the
-    /// search runs at half resolution, the last sub-pixel step at full).
-    pub refine_patch_radius: usize,
-    /// Farthest refinement moves a match along each axis, half-resolution pixels
-    /// (twice that in frame pixels).
-    pub refine_search_radius: usize,
-    /// How far from where the motion so far predicts a match may lie, pixels (0: every
-    /// pair matched over the whole frame); see [`crate::stage::track`].
-    pub guided_radius_px: usize,
-    /// A CSV of points to follow (`x,y` a line, pixels; [`crate::formats::points`]):
-    /// each becomes a track of its own in `features.tracks`, with its index there.
-    pub points: Option<std::path::PathBuf>,
-    /// The sensor time from which `points` are followed (the first frame at or after
-    /// it), µs.
-    pub points_start_us: i64,
-}
-
-impl TrackerSection {
-    /// The points to follow, read from `points`.
-    pub fn given_points(&self) -> Result<Option<GivenPoints>, crate::formats::points::PointsError> {
-        let Some(path) = &self.points else { return Ok(None) };
-        let points = crate::formats::points::read_points_csv(path)?;
-        Ok(Some(GivenPoints { start_us: self.points_start_us, points }))
-    }
-
-    /// The refinement settings, `None` when off.
-    pub fn refine_params(&self) -> Option<crate::features::RefineParams> {
-        self.refine.then_some(crate::features::RefineParams {
-            patch_radius: self.refine_patch_radius,
-            search_radius: self.refine_search_radius,
-        })
-    }
-}
-
-impl Default for TrackerSection {
-    fn default() -> Self {
-        let refine = crate::features::RefineParams::default();
-        Self {
-            min_keyframe_inliers: 20,
-            min_keyframe_inlier_percent: (MIN_KEYFRAME_INLIER_SHARE * 100.0).round() as usize,
-            max_keypoints: 1000,
-            // On: what lifts the learned features above classical ones; with the shipped
-            // strided-stem model it fits beside inference at 20 frames/s on 2 AVX2 cores.
-            refine: true,
-            refine_patch_radius: refine.patch_radius,
-            refine_search_radius: refine.search_radius,
-            guided_radius_px: GUIDED_RADIUS_PX as usize,
-            points: None,
-            points_start_us: i64::MIN,
-        }
-    }
-}
-
-impl TrackerSection {
-    /// Checks every value, naming the key.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.refine_patch_radius == 0 {
-            return Err("tracker.refine_patch_radius must be at least 1".into());
-        }
-        if self.min_keyframe_inlier_percent > 100 {
-            return Err(format!(
-                "tracker.min_keyframe_inlier_percent = {} must be at most 100",
-                self.min_keyframe_inlier_percent
-            ));
-        }
-        if self.guided_radius_px > MAX_GUIDED_RADIUS_PX {
-            return Err(format!(
-                "tracker.guided_radius_px = {} must be at most {MAX_GUIDED_RADIUS_PX} (0 turns guided matching off)",
-                self.guided_radius_px
-            ));
-        }
-        let max_search = crate::features::refine::MAX_SEARCH_RADIUS;
-        if self.refine_search_radius > max_search {
-            return Err(format!(
-                "tracker.refine_search_radius = {} must be at most {max_search}",
-                self.refine_search_radius
-            ));
-        }
-        Ok(())
-    }
-
-    /// The tracker's settings for frames of the model described by `model`.
-    pub fn params(&self, model: &crate::infer::ModelInfo) -> TrackerParams {
-        let mut pair = crate::features::pair::PairParams::for_model(model);
-        pair.detector.top_k = (self.max_keypoints > 0).then_some(self.max_keypoints);
-        pair.refine = self.refine_params();
-        TrackerParams {
-            pair,
-            min_keyframe_inliers: self.min_keyframe_inliers,
-            guided_radius_px: self.guided_radius_px as f32,
-            min_keyframe_inlier_share: self.min_keyframe_inlier_percent as f32 / 100.0,
-        }
-    }
 }
 
 #[cfg(test)]
