@@ -454,12 +454,12 @@ impl Tracker {
             (Some(key), Some(hk)) if inliers(&to_keyframe) >= needed => Some((key.t_us, hk)),
             _ => None,
         };
-        // Given points are placed from older frames as well, while the tracker keeps up.
+        // Given points are placed from older frames as well, while the tracker keeps up:
+        // each matched where the previous frame's pair (else the motion) puts it.
+        let from_previous = estimate(&to_previous).or(predicted_from_previous);
         let given_routes = match pace == Pace::OnTime && self.tracks.iter().any(|t| t.point.given.is_some()) {
             true => {
                 let tracker = &*self;
-                // Each matched where the previous frame's pair (else the motion) puts it.
-                let from_previous = estimate(&to_previous).or(predicted_from_previous);
                 let (routes, pairs) = tracker.recent.carry(from_previous, |from, prediction| {
                     let pair = tracker.pair(from, current, prediction);
                     let min_inliers = tracker.params.min_keyframe_inliers;
@@ -530,11 +530,11 @@ impl Tracker {
         if let Some((key_t_us, to_keyframe)) = self.newest_to_keyframe(t_us) {
             anchor(&mut self.tracks, key_t_us, to_keyframe.as_ref());
         }
-        let given =
-            self.tracks.iter().filter(|t| t.point.given.is_some()).map(|t| (t.point.track_id, [t.point.x, t.point.y]));
-        match given.clone().next() {
+        let mut given = self.tracks.iter().filter(|t| t.point.given.is_some()).peekable();
+        match given.peek() {
             Some(_) => {
-                self.recent.push(t_us, &frame.features, estimate(&to_previous).or(predicted_from_previous), given)
+                let at = given.map(|t| (t.point.track_id, [t.point.x, t.point.y]));
+                self.recent.push(t_us, &frame.features, from_previous, at)
             }
             None => self.recent.clear(),
         }
