@@ -204,8 +204,8 @@ pub(super) struct Carriers<'a> {
 /// first: each point carried ([`Carriers`]) from the previous frame, or from its point in
 /// the keyframe, and, with `refine`, moved to where the patches correlate best within
 /// about 2 px ([`TRACK_SEARCH_RADIUS`]); a given point with routes from older frames goes
-/// to the median of those. `track_ids` holds the
-/// tracks the matches gave this frame's keypoints (`u64::MAX`: none). A track without a
+/// to the median of those. `track_ids` holds the tracks the matches gave this frame's
+/// keypoints (`u64::MAX`: none). A track without a
 /// matched keypoint takes the nearest keypoint without a track within [`LINK_PX`] whose
 /// descriptor agrees (or within [`SAME_POINT_PX`] of its confirmed point). A track goes
 /// on with a keypoint, or without one while the patches confirm it ([`MIN_CARRY_ZNCC`])
@@ -228,25 +228,25 @@ pub(super) fn follow(
     };
     // Given points first: no detected track replaces one.
     live.sort_by_key(|t| (t.point.given.is_none(), t.point.track_id));
-    // Where each point should be: from its keyframe point by the keyframe's homography
-    // where it has one, else from its previous point by the previous frame's.
-    // A given point with routes from older frames ([`super::given`]) goes where the
-    // median of them, the previous frame's and the keyframe's puts it.
-    // Each with whether a measured homography carried it (not only the predicted motion).
+    // Where each point should be, and whether a measured homography (not only the
+    // predicted motion) put it there: from its keyframe point by the keyframe's homography
+    // where it has one, else from its previous point by the previous frame's; a given
+    // point with routes from older frames ([`super::given`]) at the median of those two
+    // and the routes.
     let carry = |t: &LiveTrack| {
         let apply =
             |hh: &Homography, p: [f32; 2]| hh.apply(p[0] as f64, p[1] as f64).map(|(x, y)| [x as f32, y as f32]);
         let from_keyframe = t.anchor.zip(by.keyframe).filter(|((at_us, _), (key_us, _))| at_us == key_us);
-        let by_keyframe = from_keyframe.and_then(|((_, p), (_, hk))| apply(hk, p));
-        let by_previous = apply(h, [t.point.x, t.point.y]);
+        let by_keyframe = || from_keyframe.and_then(|((_, p), (_, hk))| apply(hk, p));
+        let by_previous = || apply(h, [t.point.x, t.point.y]);
         match by.given_routes.get(&t.point.track_id).filter(|_| t.point.given.is_some()) {
             Some(routes) => {
-                let all: Vec<[f32; 2]> = routes.iter().copied().chain(by_previous).chain(by_keyframe).collect();
+                let all: Vec<[f32; 2]> = routes.iter().copied().chain(by_previous()).chain(by_keyframe()).collect();
                 (median(&all), true)
             }
             None => match from_keyframe {
-                Some(_) => (by_keyframe, true),
-                None => (by_previous, by.measured),
+                Some(_) => (by_keyframe(), true),
+                None => (by_previous(), by.measured),
             },
         }
     };
